@@ -1,0 +1,15 @@
+//! fmrl-core: every algorithm of fmrl, pure and testable without a network.
+//!
+//! * [`pong`]: the deterministic Pong simulator, single and batched.
+//! * [`controllers`]: reference controllers (`oracle`, `chase`, `random`) and the neural policy.
+//! * [`policy`]: the ReLU network, backpropagation, Adam and the policy file format.
+//! * [`reinforce`]: the policy-gradient baseline of the paper's section 6.
+//! * [`eval`]: miss rates on streams of serves.
+//! * [`seeds`]: where every serve's seed comes from, keeping training and held-out serves apart.
+
+pub mod controllers;
+pub mod eval;
+pub mod policy;
+pub mod pong;
+pub mod reinforce;
+pub mod seeds;

@@ -1,0 +1,280 @@
+//! The ReLU multilayer perceptron: forward passes (single and batched) and backpropagation.
+
+use ndarray::{Array1, Array2, ArrayView2, Axis};
+use rand::Rng;
+
+use super::PolicyError;
+
+/// One affine layer `y = W x + b`, `W` stored row-major as `(outputs, inputs)`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Dense {
+    /// Weights, shape `(outputs, inputs)`.
+    pub weights: Array2<f32>,
+    /// Bias, length `outputs`.
+    pub bias: Array1<f32>,
+}
+
+/// A feed-forward network: fixed input normalisation `(x - offset) * scale`, then affine layers
+/// with ReLU between them and none after the last (its outputs are the action logits).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Mlp {
+    input_offset: Array1<f32>,
+    input_scale: Array1<f32>,
+    layers: Vec<Dense>,
+}
+
+/// Parameter gradients, shaped like the network's layers.
+#[derive(Clone, Debug)]
+pub struct Gradients {
+    /// `(dW, db)` per layer.
+    pub layers: Vec<(Array2<f32>, Array1<f32>)>,
+}
+
+/// Largest width of any layer; guards allocations when a file's header is corrupt.
+pub const MAX_LAYER_WIDTH: usize = 4096;
+
+impl Mlp {
+    /// A network with the given layer sizes (`[inputs, hidden.., outputs]`), He-uniform weights
+    /// and zero biases.
+    pub fn new_random(
+        sizes: &[usize],
+        input_offset: &[f32],
+        input_scale: &[f32],
+        rng: &mut impl Rng,
+    ) -> Result<Mlp, PolicyError> {
+        check_sizes(sizes)?;
+        let layers = sizes
+            .windows(2)
+            .map(|pair| {
+                let (inputs, outputs) = (pair[0], pair[1]);
+                let limit = (6.0 / inputs as f32).sqrt();
+                let weights =
+                    Array2::from_shape_fn((outputs, inputs), |_| rng.random_range(-limit..limit));
+                Dense { weights, bias: Array1::zeros(outputs) }
+            })
+            .collect();
+        Mlp::from_parts(layers, input_offset.to_vec(), input_scale.to_vec())
+    }
+
+    /// Assembles a network, checking that shapes chain and every number is finite.
+    pub fn from_parts(
+        layers: Vec<Dense>,
+        input_offset: Vec<f32>,
+        input_scale: Vec<f32>,
+    ) -> Result<Mlp, PolicyError> {
+        let first = layers.first().ok_or_else(|| PolicyError::Shape("no layers".into()))?;
+        let inputs = first.weights.ncols();
+        if input_offset.len() != inputs || input_scale.len() != inputs {
+            return Err(PolicyError::Shape(format!(
+                "input normalisation has {} offsets and {} scales for {inputs} inputs",
+                input_offset.len(),
+                input_scale.len()
+            )));
+        }
+        let mut sizes = vec![inputs];
+        for (i, layer) in layers.iter().enumerate() {
+            if layer.weights.ncols() != *sizes.last().unwrap_or(&0) {
+                return Err(PolicyError::Shape(format!(
+                    "layer {i} takes {} inputs but the previous layer gives {}",
+                    layer.weights.ncols(),
+                    sizes.last().unwrap_or(&0)
+                )));
+            }
+            if layer.bias.len() != layer.weights.nrows() {
+                return Err(PolicyError::Shape(format!(
+                    "layer {i} has {} outputs but {} biases",
+                    layer.weights.nrows(),
+                    layer.bias.len()
+                )));
+            }
+            sizes.push(layer.weights.nrows());
+        }
+        check_sizes(&sizes)?;
+        if !all_finite(&input_offset) || !all_finite(&input_scale) {
+            return Err(PolicyError::NonFinite("input normalisation".into()));
+        }
+        for (i, layer) in layers.iter().enumerate() {
+            if !all_finite(&layer.weights) || !all_finite(&layer.bias) {
+                return Err(PolicyError::NonFinite(format!("layer {i}")));
+            }
+        }
+        Ok(Mlp { input_offset: input_offset.into(), input_scale: input_scale.into(), layers })
+    }
+
+    /// `[inputs, hidden.., outputs]`.
+    pub fn layer_sizes(&self) -> Vec<usize> {
+        let mut sizes = vec![self.input_dim()];
+        sizes.extend(self.layers.iter().map(|l| l.weights.nrows()));
+        sizes
+    }
+
+    /// Number of inputs.
+    pub fn input_dim(&self) -> usize {
+        self.input_offset.len()
+    }
+
+    /// Number of outputs (actions).
+    pub fn output_dim(&self) -> usize {
+        self.layers.last().map_or(0, |l| l.weights.nrows())
+    }
+
+    /// The affine layers.
+    pub fn layers(&self) -> &[Dense] {
+        &self.layers
+    }
+
+    /// Input normalisation offset.
+    pub fn input_offset(&self) -> &[f32] {
+        self.input_offset.as_slice().unwrap_or(&[])
+    }
+
+    /// Input normalisation scale.
+    pub fn input_scale(&self) -> &[f32] {
+        self.input_scale.as_slice().unwrap_or(&[])
+    }
+
+    /// Number of trainable parameters.
+    pub fn parameter_count(&self) -> usize {
+        self.layers.iter().map(|l| l.weights.len() + l.bias.len()).sum()
+    }
+
+    /// Logits for one input, written to `out` (length `output_dim`). `scratch` is reused
+    /// between calls to avoid allocating on the hot path.
+    pub fn forward_into(&self, x: &[f32], scratch: &mut ForwardScratch, out: &mut [f32]) {
+        assert_eq!(x.len(), self.input_dim(), "input length");
+        assert_eq!(out.len(), self.output_dim(), "output length");
+        let (a, b) = (&mut scratch.a, &mut scratch.b);
+        a.clear();
+        a.extend(x.iter().zip(&self.input_offset).zip(&self.input_scale).map(|((x, o), s)| (x - o) * s));
+        let last = self.layers.len() - 1;
+        for (i, layer) in self.layers.iter().enumerate() {
+            b.clear();
+            for (row, bias) in layer.weights.rows().into_iter().zip(&layer.bias) {
+                let row = row.as_slice().unwrap_or(&[]);
+                let dot: f32 = row.iter().zip(a.iter()).map(|(w, v)| w * v).sum();
+                let z = dot + bias;
+                b.push(if i < last { z.max(0.0) } else { z });
+            }
+            std::mem::swap(a, b);
+        }
+        out.copy_from_slice(a);
+    }
+
+    /// Logits for one input.
+    pub fn forward(&self, x: &[f32]) -> Vec<f32> {
+        let mut out = vec![0.0; self.output_dim()];
+        self.forward_into(x, &mut ForwardScratch::default(), &mut out);
+        out
+    }
+
+    /// Logits for a batch, one input per row.
+    pub fn forward_batch(&self, x: ArrayView2<f32>) -> Array2<f32> {
+        self.forward_batch_trace(x).pop().unwrap_or_default()
+    }
+
+    /// The normalised input followed by the pre-activation of every layer (the last entry is
+    /// the logits): `trace[0]` feeds layer 0, `relu(trace[l])` feeds layer `l > 0`.
+    fn forward_batch_trace(&self, x: ArrayView2<f32>) -> Vec<Array2<f32>> {
+        let mut trace = Vec::with_capacity(self.layers.len() + 1);
+        trace.push((&x - &self.input_offset) * &self.input_scale);
+        for (l, layer) in self.layers.iter().enumerate() {
+            let previous = &trace[l];
+            let mut z = if l == 0 {
+                previous.dot(&layer.weights.t())
+            } else {
+                previous.mapv(|v| v.max(0.0)).dot(&layer.weights.t())
+            };
+            z += &layer.bias;
+            trace.push(z);
+        }
+        trace
+    }
+
+    /// Weighted cross-entropy `L = (1/N) sum_i w_i * -log softmax(f(x_i))[a_i]` and its
+    /// gradient. With `w_i = 1` this is supervised imitation; with `w_i` an advantage it is the
+    /// REINFORCE policy-gradient surrogate (negative weights push an action down).
+    pub fn weighted_cross_entropy(
+        &self,
+        x: ArrayView2<f32>,
+        actions: &[usize],
+        weights: &[f32],
+    ) -> (f64, Gradients) {
+        let n = x.nrows();
+        assert_eq!(actions.len(), n, "one action per row");
+        assert_eq!(weights.len(), n, "one weight per row");
+        let trace = self.forward_batch_trace(x);
+        let logits = &trace[trace.len() - 1];
+        let mut loss = 0.0f64;
+        let mut delta = Array2::<f32>::zeros(logits.raw_dim());
+        for (i, (row, mut d)) in logits.rows().into_iter().zip(delta.rows_mut()).enumerate() {
+            let max = row.fold(f32::NEG_INFINITY, |m, &v| m.max(v));
+            let sum: f64 = row.iter().map(|&v| f64::from(v - max).exp()).sum();
+            let log_sum = sum.ln() + f64::from(max);
+            loss += f64::from(weights[i]) * (log_sum - f64::from(row[actions[i]]));
+            let scale = weights[i] / n as f32;
+            for (k, (dk, &v)) in d.iter_mut().zip(row.iter()).enumerate() {
+                let p = (f64::from(v) - log_sum).exp() as f32;
+                *dk = scale * (p - if k == actions[i] { 1.0 } else { 0.0 });
+            }
+        }
+        loss /= n.max(1) as f64;
+        let mut grads = Vec::with_capacity(self.layers.len());
+        for l in (0..self.layers.len()).rev() {
+            // Activation feeding layer l: the normalised input, or ReLU of the previous layer.
+            let input = if l == 0 { trace[0].clone() } else { trace[l].mapv(|v| v.max(0.0)) };
+            let dw = delta.t().dot(&input);
+            let db = delta.sum_axis(Axis(0));
+            if l > 0 {
+                let mut back = delta.dot(&self.layers[l].weights);
+                back.zip_mut_with(&trace[l], |g, &z| {
+                    if z <= 0.0 {
+                        *g = 0.0
+                    }
+                });
+                delta = back;
+            }
+            grads.push((dw, db));
+        }
+        grads.reverse();
+        (loss, Gradients { layers: grads })
+    }
+
+    /// Mutable access to the layers for optimisers. Shapes must not change.
+    pub(crate) fn layers_mut(&mut self) -> &mut [Dense] {
+        &mut self.layers
+    }
+}
+
+/// Reusable buffers for [`Mlp::forward_into`].
+#[derive(Clone, Debug, Default)]
+pub struct ForwardScratch {
+    a: Vec<f32>,
+    b: Vec<f32>,
+}
+
+/// Index of the largest value; ties go to the lowest index (the verifier encodes the same rule).
+pub fn argmax(values: &[f32]) -> usize {
+    let mut best = 0;
+    for (i, &v) in values.iter().enumerate().skip(1) {
+        if v > values[best] {
+            best = i;
+        }
+    }
+    best
+}
+
+fn check_sizes(sizes: &[usize]) -> Result<(), PolicyError> {
+    if sizes.len() < 2 {
+        return Err(PolicyError::Shape(format!("need at least input and output sizes, got {sizes:?}")));
+    }
+    if let Some(bad) = sizes.iter().find(|&&s| s == 0 || s > MAX_LAYER_WIDTH) {
+        return Err(PolicyError::Shape(format!(
+            "layer width {bad} is outside 1..={MAX_LAYER_WIDTH} in {sizes:?}"
+        )));
+    }
+    Ok(())
+}
+
+fn all_finite<'a>(values: impl IntoIterator<Item = &'a f32>) -> bool {
+    values.into_iter().all(|v| v.is_finite())
+}

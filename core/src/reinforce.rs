@@ -1,0 +1,236 @@
+//! REINFORCE, as the paper's section 6 runs it: play serves with the stochastic policy, push up
+//! the log-probability of every action of a returned serve and push down every action of a
+//! missed one, then repeat.
+//!
+//! * Reward: +1 at the tick a serve is returned, -1 at the tick it is missed, 0 otherwise (and
+//!   for truncated serves).
+//! * Discounting: the return of tick `t` of a `T`-tick serve with final reward `r` is
+//!   `r * gamma^(T-1-t)`, so late actions, which decide the outcome most directly, weigh most.
+//! * Normalisation: the returns of each update's batch are standardised (mean 0, standard
+//!   deviation 1). Subtracting the mean is a baseline: in a batch that mostly misses, the
+//!   actions of the few returns get large positive weights.
+//! * Update: one Adam step on `(1/N) sum_t -A_t log pi(a_t | s_t)` after every
+//!   `episodes_per_update` finished serves, collected from `envs` games stepped as a batch.
+//!
+//! Serves come from the [`Purpose::Training`] stream of the seed, actions are sampled from the
+//! softmax with a ChaCha8 generator from the [`Purpose::Noise`] stream: a run is a pure
+//! function of its configuration.
+
+use ndarray::ArrayView2;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::policy::{Adam, ForwardScratch, Policy, PolicyError, DEFAULT_HIDDEN};
+use crate::pong::{Action, Outcome, PongBatch, PongConfig, PongError, NUM_ACTIONS, OBS_DIM};
+use crate::seeds::{Purpose, SeedStream};
+
+/// Settings of a REINFORCE run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ReinforceConfig {
+    /// Environment ticks to train for (the sample budget).
+    pub env_steps: u64,
+    /// Games stepped together.
+    pub envs: usize,
+    /// Seed of the serve stream, the exploration noise and the initial weights.
+    pub seed: u64,
+    /// Hidden layer widths of a fresh policy.
+    pub hidden: Vec<usize>,
+    /// Adam step size.
+    pub learning_rate: f32,
+    /// Per-tick discount.
+    pub gamma: f32,
+    /// Finished serves per gradient step.
+    pub episodes_per_update: usize,
+}
+
+impl Default for ReinforceConfig {
+    fn default() -> Self {
+        ReinforceConfig {
+            env_steps: 2_000_000,
+            envs: 64,
+            seed: 0,
+            hidden: DEFAULT_HIDDEN.to_vec(),
+            learning_rate: 3e-3,
+            gamma: 0.98,
+            episodes_per_update: 128,
+        }
+    }
+}
+
+/// Why a REINFORCE run could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum ReinforceError {
+    /// A setting is out of range.
+    #[error("invalid REINFORCE setting: {0}")]
+    Config(String),
+    /// The game configuration is invalid.
+    #[error(transparent)]
+    Pong(#[from] PongError),
+    /// The initial policy could not be built.
+    #[error(transparent)]
+    Policy(#[from] PolicyError),
+}
+
+/// Statistics of one gradient step.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct UpdateStats {
+    /// Gradient steps so far, this one included.
+    pub update: u64,
+    /// Environment ticks so far.
+    pub env_steps: u64,
+    /// Serves finished so far.
+    pub episodes: u64,
+    /// Miss rate of the serves in this update's batch (stochastic policy).
+    pub batch_miss_rate: f64,
+    /// Surrogate loss of this update.
+    pub loss: f64,
+}
+
+impl ReinforceConfig {
+    fn validate(&self) -> Result<(), ReinforceError> {
+        let bad = |m: &str| Err(ReinforceError::Config(m.into()));
+        if self.envs == 0 {
+            return bad("envs must be at least 1");
+        }
+        if self.episodes_per_update == 0 {
+            return bad("episodes_per_update must be at least 1");
+        }
+        if !(self.learning_rate.is_finite() && self.learning_rate > 0.0) {
+            return bad("learning_rate must be finite and > 0");
+        }
+        if !(self.gamma > 0.0 && self.gamma <= 1.0) {
+            return bad("gamma must be in (0, 1]");
+        }
+        Ok(())
+    }
+}
+
+/// Trains a policy with REINFORCE, from `init` or from fresh weights. `on_update` sees every
+/// gradient step with the current policy (for progress, logs and checkpoints).
+pub fn train(
+    pong: &PongConfig,
+    config: &ReinforceConfig,
+    init: Option<Policy>,
+    on_update: &mut dyn FnMut(&UpdateStats, &Policy),
+) -> Result<Policy, ReinforceError> {
+    config.validate()?;
+    let mut policy = match init {
+        Some(policy) => policy,
+        None => Policy::new_random(pong, &config.hidden, config.seed)?,
+    };
+    let serves = SeedStream::new(config.seed, Purpose::Training);
+    let mut rng = ChaCha8Rng::seed_from_u64(SeedStream::new(config.seed, Purpose::Noise).serve_seed(0));
+    let mut next_serve = config.envs as u64;
+    let seeds: Vec<u64> = (0..next_serve).map(|i| serves.serve_seed(i)).collect();
+    let mut batch = PongBatch::new(pong.clone(), &seeds)?;
+    let mut optimiser = Adam::new(&policy.net, config.learning_rate);
+
+    let mut episode_obs: Vec<Vec<f32>> = vec![Vec::new(); config.envs];
+    let mut episode_actions: Vec<Vec<usize>> = vec![Vec::new(); config.envs];
+    let mut buffer = UpdateBuffer::default();
+    let mut stats = UpdateStats { update: 0, env_steps: 0, episodes: 0, batch_miss_rate: 0.0, loss: 0.0 };
+    let mut scratch = ForwardScratch::default();
+    let mut logits = [0.0f32; NUM_ACTIONS];
+    let mut actions = vec![Action::Stay; config.envs];
+
+    while stats.env_steps < config.env_steps {
+        for (i, state) in batch.states().iter().enumerate() {
+            let obs = state.observation();
+            policy.net.forward_into(&obs, &mut scratch, &mut logits);
+            let action = sample_softmax(&logits, &mut rng);
+            actions[i] = Action::ALL[action];
+            episode_obs[i].extend_from_slice(&obs);
+            episode_actions[i].push(action);
+        }
+        let outcomes: Vec<Option<Outcome>> = batch.step(&actions).iter().map(|r| r.outcome).collect();
+        stats.env_steps += config.envs as u64;
+        for (i, outcome) in outcomes.into_iter().enumerate() {
+            let Some(outcome) = outcome else { continue };
+            let reward = match outcome {
+                Outcome::Returned => 1.0,
+                Outcome::Missed => -1.0,
+                Outcome::Truncated => 0.0,
+            };
+            buffer.push_episode(&episode_obs[i], &episode_actions[i], reward, config.gamma, outcome);
+            episode_obs[i].clear();
+            episode_actions[i].clear();
+            batch.reset_env(i, serves.serve_seed(next_serve));
+            next_serve += 1;
+            stats.episodes += 1;
+        }
+        if buffer.episodes >= config.episodes_per_update {
+            stats.update += 1;
+            stats.batch_miss_rate = buffer.misses as f64 / buffer.episodes as f64;
+            stats.loss = buffer.apply(&mut policy, &mut optimiser);
+            policy.version += 1;
+            on_update(&stats, &policy);
+        }
+    }
+    policy.info.insert("trained_by".into(), "reinforce".into());
+    policy.info.insert("env_steps".into(), stats.env_steps.into());
+    policy.info.insert("episodes".into(), stats.episodes.into());
+    policy.info.insert("seed".into(), config.seed.into());
+    Ok(policy)
+}
+
+fn sample_softmax(logits: &[f32; NUM_ACTIONS], rng: &mut ChaCha8Rng) -> usize {
+    let max = logits.iter().fold(f32::NEG_INFINITY, |m, &v| m.max(v));
+    let weights = logits.map(|v| (v - max).exp());
+    let mut u = rng.random::<f32>() * weights.iter().sum::<f32>();
+    for (i, w) in weights.iter().enumerate() {
+        if u < *w {
+            return i;
+        }
+        u -= w;
+    }
+    NUM_ACTIONS - 1
+}
+
+/// Finished serves waiting for the next gradient step.
+#[derive(Default)]
+struct UpdateBuffer {
+    observations: Vec<f32>,
+    actions: Vec<usize>,
+    returns: Vec<f32>,
+    episodes: usize,
+    misses: usize,
+}
+
+impl UpdateBuffer {
+    fn push_episode(&mut self, obs: &[f32], actions: &[usize], reward: f32, gamma: f32, outcome: Outcome) {
+        self.observations.extend_from_slice(obs);
+        self.actions.extend_from_slice(actions);
+        let mut discounted = reward;
+        let start = self.returns.len();
+        self.returns.resize(start + actions.len(), 0.0);
+        for g in self.returns[start..].iter_mut().rev() {
+            *g = discounted;
+            discounted *= gamma;
+        }
+        self.episodes += 1;
+        self.misses += usize::from(outcome == Outcome::Missed);
+    }
+
+    /// Standardises the returns, takes one Adam step and empties the buffer.
+    fn apply(&mut self, policy: &mut Policy, optimiser: &mut Adam) -> f64 {
+        let n = self.returns.len().max(1) as f64;
+        let mean = self.returns.iter().map(|&g| f64::from(g)).sum::<f64>() / n;
+        let var = self.returns.iter().map(|&g| (f64::from(g) - mean).powi(2)).sum::<f64>() / n;
+        let std = var.sqrt();
+        let mut loss = 0.0;
+        // All-returned or all-missed batches carry no preference between actions.
+        if std > 1e-6 {
+            let advantages: Vec<f32> =
+                self.returns.iter().map(|&g| ((f64::from(g) - mean) / std) as f32).collect();
+            let rows = self.actions.len();
+            if let Ok(x) = ArrayView2::from_shape((rows, OBS_DIM), &self.observations) {
+                let (l, grads) = policy.net.weighted_cross_entropy(x, &self.actions, &advantages);
+                optimiser.step(&mut policy.net, &grads);
+                loss = l;
+            }
+        }
+        *self = UpdateBuffer::default();
+        loss
+    }
+}
