@@ -90,3 +90,6 @@ impl Policy {
         Action::from_index(argmax(&logits)).unwrap_or(Action::Stay)
     }
 }
+
+#[cfg(test)]
+mod tests;
