@@ -1,1 +1,81 @@
-fn main() {}
+//! Hot paths of training and evaluation: simulator ticks and policy forward passes.
+//! Run with `cargo bench -p fmrl-core --bench hot_paths`; `scripts/bench-report` turns the
+//! results into BENCHMARKS.md.
+
+use criterion::{black_box, criterion_group, criterion_main, BatchSize, Criterion, Throughput};
+use fmrl_core::policy::{ForwardScratch, Policy, DEFAULT_HIDDEN};
+use fmrl_core::pong::{Action, Pong, PongBatch, PongConfig, NUM_ACTIONS, OBS_DIM};
+use ndarray::Array2;
+
+const TICKS: u64 = 10_000;
+const BATCH: usize = 256;
+
+fn simulator(c: &mut Criterion) {
+    let config = PongConfig::default();
+    let mut group = c.benchmark_group("simulator");
+    group.throughput(Throughput::Elements(TICKS));
+    group.bench_function("single_env_ticks", |b| {
+        let mut pong = Pong::new(config.clone()).unwrap();
+        let mut seed = 0;
+        b.iter(|| {
+            for t in 0..TICKS {
+                if pong.step(Action::ALL[(t % 3) as usize]).done() {
+                    seed += 1;
+                    pong.reset(seed);
+                }
+            }
+            black_box(pong.state());
+        })
+    });
+    let batch_ticks = TICKS / BATCH as u64;
+    group.throughput(Throughput::Elements(batch_ticks * BATCH as u64));
+    group.bench_function("batch_256_env_ticks", |b| {
+        let seeds: Vec<u64> = (0..BATCH as u64).collect();
+        let mut batch = PongBatch::new(config.clone(), &seeds).unwrap();
+        let actions: Vec<Action> = (0..BATCH).map(|i| Action::ALL[i % 3]).collect();
+        let mut next = BATCH as u64;
+        b.iter(|| {
+            for _ in 0..batch_ticks {
+                batch.step(&actions);
+                for i in 0..BATCH {
+                    if batch.is_done(i) {
+                        batch.reset_env(i, next);
+                        next += 1;
+                    }
+                }
+            }
+            black_box(batch.states());
+        })
+    });
+    group.finish();
+}
+
+fn forward(c: &mut Criterion) {
+    let config = PongConfig::default();
+    let policy = Policy::new_random(&config, &DEFAULT_HIDDEN, 1).unwrap();
+    let mut group = c.benchmark_group("forward_5_32_32_3");
+    group.throughput(Throughput::Elements(1));
+    group.bench_function("single", |b| {
+        let mut scratch = ForwardScratch::default();
+        let mut out = [0.0; NUM_ACTIONS];
+        let x = [0.3, 0.7, 0.01, -0.015, 0.5];
+        b.iter(|| {
+            policy.net.forward_into(black_box(&x), &mut scratch, &mut out);
+            black_box(out);
+        })
+    });
+    group.throughput(Throughput::Elements(BATCH as u64));
+    group.bench_function("batch_256", |b| {
+        let x =
+            Array2::from_shape_fn((BATCH, OBS_DIM), |(i, j)| ((i * 7 + j * 3) % 11) as f32 / 11.0);
+        b.iter_batched_ref(
+            || x.clone(),
+            |x| black_box(policy.net.forward_batch(x.view())),
+            BatchSize::SmallInput,
+        )
+    });
+    group.finish();
+}
+
+criterion_group!(benches, simulator, forward);
+criterion_main!(benches);

@@ -19,7 +19,8 @@ pub trait Controller {
 /// (then prefer left), so a controller settles instead of jittering.
 pub fn move_toward(config: &PongConfig, paddle_x: f32, target: f32) -> Action {
     let (lo, hi) = config.paddle_range();
-    let distance = |a: Action| ((paddle_x + a.direction() * config.paddle_speed).clamp(lo, hi) - target).abs();
+    let distance =
+        |a: Action| ((paddle_x + a.direction() * config.paddle_speed).clamp(lo, hi) - target).abs();
     [Action::Stay, Action::Left, Action::Right]
         .into_iter()
         .fold((Action::Stay, f32::INFINITY), |(best, d), a| {

@@ -67,7 +67,8 @@ pub fn evaluate(
     let mut missed = Vec::new();
     while active.iter().any(|&a| a) {
         controller.act_batch(batch.states(), &mut actions);
-        let outcomes: Vec<Option<Outcome>> = batch.step(&actions).iter().map(|r| r.outcome).collect();
+        let outcomes: Vec<Option<Outcome>> =
+            batch.step(&actions).iter().map(|r| r.outcome).collect();
         for (i, outcome) in outcomes.into_iter().enumerate() {
             if !active[i] {
                 continue;

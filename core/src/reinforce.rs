@@ -107,20 +107,22 @@ impl ReinforceConfig {
 }
 
 /// Trains a policy with REINFORCE, from `init` or from fresh weights. `on_update` sees every
-/// gradient step with the current policy (for progress, logs and checkpoints).
+/// gradient step with the current policy (for progress, logs and checkpoints). Returns the
+/// final policy and the run's totals.
 pub fn train(
     pong: &PongConfig,
     config: &ReinforceConfig,
     init: Option<Policy>,
     on_update: &mut dyn FnMut(&UpdateStats, &Policy),
-) -> Result<Policy, ReinforceError> {
+) -> Result<(Policy, UpdateStats), ReinforceError> {
     config.validate()?;
     let mut policy = match init {
         Some(policy) => policy,
         None => Policy::new_random(pong, &config.hidden, config.seed)?,
     };
     let serves = SeedStream::new(config.seed, Purpose::Training);
-    let mut rng = ChaCha8Rng::seed_from_u64(SeedStream::new(config.seed, Purpose::Noise).serve_seed(0));
+    let mut rng =
+        ChaCha8Rng::seed_from_u64(SeedStream::new(config.seed, Purpose::Noise).serve_seed(0));
     let mut next_serve = config.envs as u64;
     let seeds: Vec<u64> = (0..next_serve).map(|i| serves.serve_seed(i)).collect();
     let mut batch = PongBatch::new(pong.clone(), &seeds)?;
@@ -129,7 +131,8 @@ pub fn train(
     let mut episode_obs: Vec<Vec<f32>> = vec![Vec::new(); config.envs];
     let mut episode_actions: Vec<Vec<usize>> = vec![Vec::new(); config.envs];
     let mut buffer = UpdateBuffer::default();
-    let mut stats = UpdateStats { update: 0, env_steps: 0, episodes: 0, batch_miss_rate: 0.0, loss: 0.0 };
+    let mut stats =
+        UpdateStats { update: 0, env_steps: 0, episodes: 0, batch_miss_rate: 0.0, loss: 0.0 };
     let mut scratch = ForwardScratch::default();
     let mut logits = [0.0f32; NUM_ACTIONS];
     let mut actions = vec![Action::Stay; config.envs];
@@ -143,7 +146,8 @@ pub fn train(
             episode_obs[i].extend_from_slice(&obs);
             episode_actions[i].push(action);
         }
-        let outcomes: Vec<Option<Outcome>> = batch.step(&actions).iter().map(|r| r.outcome).collect();
+        let outcomes: Vec<Option<Outcome>> =
+            batch.step(&actions).iter().map(|r| r.outcome).collect();
         stats.env_steps += config.envs as u64;
         for (i, outcome) in outcomes.into_iter().enumerate() {
             let Some(outcome) = outcome else { continue };
@@ -152,7 +156,13 @@ pub fn train(
                 Outcome::Missed => -1.0,
                 Outcome::Truncated => 0.0,
             };
-            buffer.push_episode(&episode_obs[i], &episode_actions[i], reward, config.gamma, outcome);
+            buffer.push_episode(
+                &episode_obs[i],
+                &episode_actions[i],
+                reward,
+                config.gamma,
+                outcome,
+            );
             episode_obs[i].clear();
             episode_actions[i].clear();
             batch.reset_env(i, serves.serve_seed(next_serve));
@@ -171,7 +181,7 @@ pub fn train(
     policy.info.insert("env_steps".into(), stats.env_steps.into());
     policy.info.insert("episodes".into(), stats.episodes.into());
     policy.info.insert("seed".into(), config.seed.into());
-    Ok(policy)
+    Ok((policy, stats))
 }
 
 fn sample_softmax(logits: &[f32; NUM_ACTIONS], rng: &mut ChaCha8Rng) -> usize {
@@ -198,7 +208,14 @@ struct UpdateBuffer {
 }
 
 impl UpdateBuffer {
-    fn push_episode(&mut self, obs: &[f32], actions: &[usize], reward: f32, gamma: f32, outcome: Outcome) {
+    fn push_episode(
+        &mut self,
+        obs: &[f32],
+        actions: &[usize],
+        reward: f32,
+        gamma: f32,
+        outcome: Outcome,
+    ) {
         self.observations.extend_from_slice(obs);
         self.actions.extend_from_slice(actions);
         let mut discounted = reward;
@@ -232,5 +249,69 @@ impl UpdateBuffer {
         }
         *self = UpdateBuffer::default();
         loss
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::controllers::{PolicyController, RandomController};
+    use crate::eval::evaluate;
+
+    #[test]
+    fn returns_are_discounted_from_the_final_reward() {
+        let mut buffer = UpdateBuffer::default();
+        let obs = vec![0.0; 3 * OBS_DIM];
+        buffer.push_episode(&obs, &[0, 1, 2], -1.0, 0.5, Outcome::Missed);
+        assert_eq!(buffer.returns, vec![-0.25, -0.5, -1.0]);
+        assert_eq!((buffer.episodes, buffer.misses), (1, 1));
+    }
+
+    #[test]
+    fn same_seed_same_policy() {
+        let pong = PongConfig::default();
+        let config = ReinforceConfig { env_steps: 100_000, ..ReinforceConfig::default() };
+        let (a, _) = train(&pong, &config, None, &mut |_, _| {}).unwrap();
+        let (b, _) = train(&pong, &config, None, &mut |_, _| {}).unwrap();
+        assert_eq!(a, b);
+        let other = ReinforceConfig { seed: 1, ..config };
+        assert_ne!(train(&pong, &other, None, &mut |_, _| {}).unwrap().0, a);
+    }
+
+    /// A short run (a few seconds) must learn something real: its greedy policy misses far
+    /// fewer held-out serves than random play on the same serves.
+    #[test]
+    fn short_run_beats_random_play_clearly() {
+        let pong = PongConfig::default();
+        let config =
+            ReinforceConfig { env_steps: 4_000_000, seed: 11, ..ReinforceConfig::default() };
+        let (policy, stats) = train(&pong, &config, None, &mut |_, _| {}).unwrap();
+        assert!(stats.env_steps >= config.env_steps);
+        let held_out = SeedStream::new(crate::seeds::HELD_OUT_SEED, Purpose::Evaluation);
+        let trained =
+            evaluate(&pong, &mut PolicyController::new(&policy), held_out, 5_000).unwrap();
+        let random = evaluate(&pong, &mut RandomController::new(11), held_out, 5_000).unwrap();
+        println!("REINFORCE miss rate {:.3}, random {:.3}", trained.miss_rate, random.miss_rate);
+        assert!(
+            trained.miss_rate < random.miss_rate - 0.3,
+            "{:.3} vs random {:.3}",
+            trained.miss_rate,
+            random.miss_rate
+        );
+    }
+
+    #[test]
+    fn bad_settings_are_refused() {
+        let pong = PongConfig::default();
+        for config in [
+            ReinforceConfig { envs: 0, ..ReinforceConfig::default() },
+            ReinforceConfig { learning_rate: f32::NAN, ..ReinforceConfig::default() },
+            ReinforceConfig { gamma: 0.0, ..ReinforceConfig::default() },
+        ] {
+            assert!(matches!(
+                train(&pong, &config, None, &mut |_, _| {}),
+                Err(ReinforceError::Config(_))
+            ));
+        }
     }
 }

@@ -8,6 +8,9 @@
 
 use serde::{Deserialize, Serialize};
 
+/// User seed of the held-out evaluation set that every reported miss rate uses by default.
+pub const HELD_OUT_SEED: u64 = 1;
+
 /// What a stream of serves is used for.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub enum Purpose {

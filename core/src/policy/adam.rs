@@ -16,7 +16,16 @@ pub struct Adam {
     /// Denominator guard.
     pub epsilon: f32,
     steps: u64,
-    moments: Vec<(Array2<f32>, Array2<f32>, Array1<f32>, Array1<f32>)>,
+    moments: Vec<Moments>,
+}
+
+/// First and second moment estimates of one layer's weights and biases.
+#[derive(Clone, Debug)]
+struct Moments {
+    weights_m: Array2<f32>,
+    weights_v: Array2<f32>,
+    bias_m: Array1<f32>,
+    bias_v: Array1<f32>,
 }
 
 impl Adam {
@@ -25,13 +34,11 @@ impl Adam {
         let moments = net
             .layers()
             .iter()
-            .map(|l| {
-                (
-                    Array2::zeros(l.weights.raw_dim()),
-                    Array2::zeros(l.weights.raw_dim()),
-                    Array1::zeros(l.bias.raw_dim()),
-                    Array1::zeros(l.bias.raw_dim()),
-                )
+            .map(|l| Moments {
+                weights_m: Array2::zeros(l.weights.raw_dim()),
+                weights_v: Array2::zeros(l.weights.raw_dim()),
+                bias_m: Array1::zeros(l.bias.raw_dim()),
+                bias_v: Array1::zeros(l.bias.raw_dim()),
             })
             .collect();
         Adam { learning_rate, beta1: 0.9, beta2: 0.999, epsilon: 1e-8, steps: 0, moments }
@@ -48,19 +55,29 @@ impl Adam {
         let t = self.steps as i32;
         let (b1, b2, eps) = (self.beta1, self.beta2, self.epsilon);
         let lr = self.learning_rate * (1.0 - b2.powi(t)).sqrt() / (1.0 - b1.powi(t));
-        for ((layer, (dw, db)), (mw, vw, mb, vb)) in
-            net.layers_mut().iter_mut().zip(&grads.layers).zip(&mut self.moments)
-        {
-            Zip::from(&mut layer.weights).and(dw).and(mw).and(vw).for_each(|p, &g, m, v| {
-                *m = b1 * *m + (1.0 - b1) * g;
-                *v = b2 * *v + (1.0 - b2) * g * g;
-                *p -= lr * *m / (v.sqrt() + eps);
-            });
-            Zip::from(&mut layer.bias).and(db).and(mb).and(vb).for_each(|p, &g, m, v| {
-                *m = b1 * *m + (1.0 - b1) * g;
-                *v = b2 * *v + (1.0 - b2) * g * g;
-                *p -= lr * *m / (v.sqrt() + eps);
-            });
-        }
+        net.update_layers(|layers| {
+            for ((layer, (dw, db)), m) in
+                layers.iter_mut().zip(&grads.layers).zip(&mut self.moments)
+            {
+                Zip::from(&mut layer.weights)
+                    .and(dw)
+                    .and(&mut m.weights_m)
+                    .and(&mut m.weights_v)
+                    .for_each(|p, &g, m, v| adam_update(p, g, m, v, b1, b2, lr, eps));
+                Zip::from(&mut layer.bias)
+                    .and(db)
+                    .and(&mut m.bias_m)
+                    .and(&mut m.bias_v)
+                    .for_each(|p, &g, m, v| adam_update(p, g, m, v, b1, b2, lr, eps));
+            }
+        });
     }
+}
+
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn adam_update(p: &mut f32, g: f32, m: &mut f32, v: &mut f32, b1: f32, b2: f32, lr: f32, eps: f32) {
+    *m = b1 * *m + (1.0 - b1) * g;
+    *v = b2 * *v + (1.0 - b2) * g * g;
+    *p -= lr * *m / (v.sqrt() + eps);
 }

@@ -75,7 +75,10 @@ impl Policy {
         }
         let version = read_u32(bytes, 8);
         if version != FORMAT_VERSION {
-            return Err(PolicyError::UnsupportedVersion { found: version, supported: FORMAT_VERSION });
+            return Err(PolicyError::UnsupportedVersion {
+                found: version,
+                supported: FORMAT_VERSION,
+            });
         }
         let (body, crc) = bytes.split_at(bytes.len() - 4);
         if crc32fast::hash(body) != read_u32(crc, 0) {
@@ -100,7 +103,8 @@ impl Policy {
                 params.len() / 4
             )));
         }
-        let mut floats = params.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]));
+        let mut floats =
+            params.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]));
         let mut take = |n: usize| floats.by_ref().take(n).collect::<Vec<f32>>();
         let offset = take(sizes[0]);
         let scale = take(sizes[0]);

@@ -21,6 +21,9 @@ pub struct Mlp {
     input_offset: Array1<f32>,
     input_scale: Array1<f32>,
     layers: Vec<Dense>,
+    /// Each layer's weights transposed to `(inputs, outputs)`, for the single-input forward
+    /// pass; always derived from `layers` (see [`Mlp::update_layers`]).
+    transposed: Vec<Vec<f32>>,
 }
 
 /// Parameter gradients, shaped like the network's layers.
@@ -98,7 +101,13 @@ impl Mlp {
                 return Err(PolicyError::NonFinite(format!("layer {i}")));
             }
         }
-        Ok(Mlp { input_offset: input_offset.into(), input_scale: input_scale.into(), layers })
+        let transposed = layers.iter().map(transpose).collect();
+        Ok(Mlp {
+            input_offset: input_offset.into(),
+            input_scale: input_scale.into(),
+            layers,
+            transposed,
+        })
     }
 
     /// `[inputs, hidden.., outputs]`.
@@ -145,15 +154,25 @@ impl Mlp {
         assert_eq!(out.len(), self.output_dim(), "output length");
         let (a, b) = (&mut scratch.a, &mut scratch.b);
         a.clear();
-        a.extend(x.iter().zip(&self.input_offset).zip(&self.input_scale).map(|((x, o), s)| (x - o) * s));
+        a.extend(
+            x.iter().zip(&self.input_offset).zip(&self.input_scale).map(|((x, o), s)| (x - o) * s),
+        );
         let last = self.layers.len() - 1;
-        for (i, layer) in self.layers.iter().enumerate() {
+        for (i, (layer, wt)) in self.layers.iter().zip(&self.transposed).enumerate() {
+            let outputs = layer.bias.len();
             b.clear();
-            for (row, bias) in layer.weights.rows().into_iter().zip(&layer.bias) {
-                let row = row.as_slice().unwrap_or(&[]);
-                let dot: f32 = row.iter().zip(a.iter()).map(|(w, v)| w * v).sum();
-                let z = dot + bias;
-                b.push(if i < last { z.max(0.0) } else { z });
+            b.extend(layer.bias.iter());
+            // Accumulate input by input over contiguous columns of W: independent lanes that
+            // vectorise, and inactive ReLUs (zero inputs) cost nothing.
+            for (&xk, column) in a.iter().zip(wt.chunks_exact(outputs)) {
+                if xk != 0.0 {
+                    for (bj, &w) in b.iter_mut().zip(column) {
+                        *bj += w * xk;
+                    }
+                }
+            }
+            if i < last {
+                b.iter_mut().for_each(|v| *v = v.max(0.0));
             }
             std::mem::swap(a, b);
         }
@@ -239,9 +258,12 @@ impl Mlp {
         (loss, Gradients { layers: grads })
     }
 
-    /// Mutable access to the layers for optimisers. Shapes must not change.
-    pub(crate) fn layers_mut(&mut self) -> &mut [Dense] {
-        &mut self.layers
+    /// Changes the parameters in place (optimisers, tests) and refreshes what is derived from
+    /// them. Shapes must not change.
+    pub(crate) fn update_layers<R>(&mut self, f: impl FnOnce(&mut [Dense]) -> R) -> R {
+        let result = f(&mut self.layers);
+        self.transposed = self.layers.iter().map(transpose).collect();
+        result
     }
 }
 
@@ -265,7 +287,9 @@ pub fn argmax(values: &[f32]) -> usize {
 
 fn check_sizes(sizes: &[usize]) -> Result<(), PolicyError> {
     if sizes.len() < 2 {
-        return Err(PolicyError::Shape(format!("need at least input and output sizes, got {sizes:?}")));
+        return Err(PolicyError::Shape(format!(
+            "need at least input and output sizes, got {sizes:?}"
+        )));
     }
     if let Some(bad) = sizes.iter().find(|&&s| s == 0 || s > MAX_LAYER_WIDTH) {
         return Err(PolicyError::Shape(format!(
@@ -277,4 +301,8 @@ fn check_sizes(sizes: &[usize]) -> Result<(), PolicyError> {
 
 fn all_finite<'a>(values: impl IntoIterator<Item = &'a f32>) -> bool {
     values.into_iter().all(|v| v.is_finite())
+}
+
+fn transpose(layer: &Dense) -> Vec<f32> {
+    layer.weights.t().iter().copied().collect()
 }

@@ -44,7 +44,7 @@ pub enum PolicyError {
         supported: u32,
     },
     /// Reading or writing failed.
-    #[error("{0}")]
+    #[error(transparent)]
     Io(#[from] std::io::Error),
 }
 
@@ -62,7 +62,11 @@ pub struct Policy {
 
 impl Policy {
     /// A randomly initialised Pong policy with the given hidden widths.
-    pub fn new_random(config: &PongConfig, hidden: &[usize], seed: u64) -> Result<Policy, PolicyError> {
+    pub fn new_random(
+        config: &PongConfig,
+        hidden: &[usize],
+        seed: u64,
+    ) -> Result<Policy, PolicyError> {
         let mut sizes = vec![OBS_DIM];
         sizes.extend_from_slice(hidden);
         sizes.push(NUM_ACTIONS);

@@ -9,9 +9,11 @@ fn small_net(seed: u64) -> Mlp {
     let offset: Vec<f32> = (0..4).map(|_| rng.random_range(-0.5..0.5)).collect();
     let scale: Vec<f32> = (0..4).map(|_| rng.random_range(0.5..2.0)).collect();
     let mut net = Mlp::new_random(&[4, 7, 6, 3], &offset, &scale, &mut rng).unwrap();
-    for layer in net.layers_mut() {
-        layer.bias.mapv_inplace(|_| rng.random_range(-0.3..0.3));
-    }
+    net.update_layers(|layers| {
+        for layer in layers {
+            layer.bias.mapv_inplace(|_| rng.random_range(-0.3..0.3));
+        }
+    });
     net
 }
 
@@ -53,11 +55,10 @@ fn gradient_matches_finite_differences() {
         for (r, c) in params {
             let loss_at = |delta: f32| {
                 let mut probe = net.clone();
-                let layer = &mut probe.layers_mut()[l];
-                match c {
-                    Some(c) => layer.weights[(r, c)] += delta,
-                    None => layer.bias[r] += delta,
-                }
+                probe.update_layers(|layers| match c {
+                    Some(c) => layers[l].weights[(r, c)] += delta,
+                    None => layers[l].bias[r] += delta,
+                });
                 probe.weighted_cross_entropy(x.view(), &actions, &weights).0
             };
             let numeric = (loss_at(eps) - loss_at(-eps)) / (2.0 * f64::from(eps));
@@ -83,7 +84,8 @@ fn adam_reduces_supervised_loss() {
     let mut net = small_net(5);
     let x = random_batch(64, 4, 6);
     // A learnable target: the sign pattern of two inputs.
-    let actions: Vec<usize> = x.rows().into_iter().map(|r| usize::from(r[0] > 0.0) + usize::from(r[1] > 0.0)).collect();
+    let actions: Vec<usize> =
+        x.rows().into_iter().map(|r| usize::from(r[0] > 0.0) + usize::from(r[1] > 0.0)).collect();
     let weights = vec![1.0; 64];
     let mut adam = Adam::new(&net, 1e-2);
     let before = net.weighted_cross_entropy(x.view(), &actions, &weights).0;
@@ -104,7 +106,8 @@ fn argmax_breaks_ties_to_the_lowest_index() {
 }
 
 fn pong_policy() -> Policy {
-    let mut p = Policy::new_random(&crate::pong::PongConfig::default(), &DEFAULT_HIDDEN, 9).unwrap();
+    let mut p =
+        Policy::new_random(&crate::pong::PongConfig::default(), &DEFAULT_HIDDEN, 9).unwrap();
     p.version = 42;
     p.info.insert("trained_by".into(), "test".into());
     p
@@ -160,11 +163,18 @@ fn wrong_shapes_and_non_finite_weights_are_refused() {
     let short = Policy::from_bytes(&forge(header, &params[..30])).unwrap_err().to_string();
     assert!(short.contains("need 31 parameters"), "{short}");
     params[20] = f32::NAN;
-    assert!(Policy::from_bytes(&forge(header, &params)).unwrap_err().to_string().contains("non-finite"));
+    assert!(Policy::from_bytes(&forge(header, &params))
+        .unwrap_err()
+        .to_string()
+        .contains("non-finite"));
     params[20] = f32::INFINITY;
-    assert!(Policy::from_bytes(&forge(header, &params)).unwrap_err().to_string().contains("non-finite"));
+    assert!(Policy::from_bytes(&forge(header, &params))
+        .unwrap_err()
+        .to_string()
+        .contains("non-finite"));
     // A valid network that is not a Pong policy (4 inputs).
-    let not_pong = Policy::from_bytes(&forge(r#"{"layer_sizes":[4,2,3],"version":1}"#, &[0.5; 8 + 10 + 9]));
+    let not_pong =
+        Policy::from_bytes(&forge(r#"{"layer_sizes":[4,2,3],"version":1}"#, &[0.5; 8 + 10 + 9]));
     assert!(not_pong.unwrap_err().to_string().contains("maps 5 inputs"));
     let huge = Policy::from_bytes(&forge(r#"{"layer_sizes":[5,100000,3],"version":1}"#, &[]));
     assert!(huge.unwrap_err().to_string().contains("unusable layer sizes"));

@@ -19,7 +19,12 @@ impl PongBatch {
         config.validate()?;
         let states = seeds.iter().map(|&seed| serve(&config, seed)).collect();
         let idle = StepResult { reward: 0.0, terminated: false, truncated: false, outcome: None };
-        Ok(PongBatch { config, states, done: vec![false; seeds.len()], results: vec![idle; seeds.len()] })
+        Ok(PongBatch {
+            config,
+            states,
+            done: vec![false; seeds.len()],
+            results: vec![idle; seeds.len()],
+        })
     }
 
     /// Number of games.
@@ -74,13 +79,14 @@ impl PongBatch {
     pub fn step(&mut self, actions: &[Action]) -> &[StepResult] {
         assert_eq!(actions.len(), self.len(), "one action per game");
         let idle = StepResult { reward: 0.0, terminated: false, truncated: false, outcome: None };
-        for i in 0..self.states.len() {
-            self.results[i] = if self.done[i] {
+        let games = self.states.iter_mut().zip(&mut self.done).zip(&mut self.results);
+        for (((state, done), result), &action) in games.zip(actions) {
+            *result = if *done {
                 idle
             } else {
-                let result = advance(&self.config, &mut self.states[i], actions[i]);
-                self.done[i] = result.done();
-                result
+                let step = advance(&self.config, state, action);
+                *done = step.done();
+                step
             };
         }
         &self.results

@@ -333,7 +333,8 @@ pub fn serve(config: &PongConfig, seed: u64) -> PongState {
 pub fn advance(config: &PongConfig, state: &mut PongState, action: Action) -> StepResult {
     let (lo, hi) = config.paddle_range();
     state.paddle_x = (state.paddle_x + action.direction() * config.paddle_speed).clamp(lo, hi);
-    let toward_ball = (state.ball_x - state.opponent_x).clamp(-config.paddle_speed, config.paddle_speed);
+    let toward_ball =
+        (state.ball_x - state.opponent_x).clamp(-config.paddle_speed, config.paddle_speed);
     state.opponent_x = (state.opponent_x + toward_ball).clamp(lo, hi);
     advance_ball(config, state);
     state.step += 1;
@@ -343,7 +344,12 @@ pub fn advance(config: &PongConfig, state: &mut PongState, action: Action) -> St
             if returned { (1.0, Outcome::Returned) } else { (-1.0, Outcome::Missed) };
         StepResult { reward, terminated: true, truncated: false, outcome: Some(outcome) }
     } else if state.step >= config.max_steps {
-        StepResult { reward: 0.0, terminated: false, truncated: true, outcome: Some(Outcome::Truncated) }
+        StepResult {
+            reward: 0.0,
+            terminated: false,
+            truncated: true,
+            outcome: Some(Outcome::Truncated),
+        }
     } else {
         StepResult { reward: 0.0, terminated: false, truncated: false, outcome: None }
     }

@@ -24,7 +24,9 @@ fn default_config_is_valid() {
 #[test]
 fn infeasible_or_degenerate_configs_are_refused() {
     let slow_paddle = PongConfig { paddle_speed: 0.01, ..PongConfig::default() };
-    assert!(matches!(slow_paddle.validate(), Err(PongError::InvalidConfig(m)) if m.contains("infeasible")));
+    assert!(
+        matches!(slow_paddle.validate(), Err(PongError::InvalidConfig(m)) if m.contains("infeasible"))
+    );
     let nan = PongConfig { width: f32::NAN, ..PongConfig::default() };
     assert!(nan.validate().is_err());
     assert!(Pong::new(PongConfig { max_steps: 10, ..PongConfig::default() }).is_err());
@@ -37,7 +39,9 @@ fn same_seed_gives_identical_trajectories() {
         let a = trajectory(seed, &mut |t| pattern(t));
         let b = trajectory(seed, &mut |t| pattern(t));
         assert_eq!(a, b);
-        let bits = |s: &[PongState]| s.iter().map(|x| (x.ball_x.to_bits(), x.paddle_x.to_bits())).collect::<Vec<_>>();
+        let bits = |s: &[PongState]| {
+            s.iter().map(|x| (x.ball_x.to_bits(), x.paddle_x.to_bits())).collect::<Vec<_>>()
+        };
         assert_eq!(bits(&a), bits(&b));
     }
     assert_ne!(trajectory(1, &mut |_| Action::Stay), trajectory(2, &mut |_| Action::Stay));
@@ -160,7 +164,12 @@ fn chase_misses_often_and_random_far_more() {
     let random = evaluate(&config, &mut RandomController::new(77), stream, 10_000).unwrap();
     println!("chase miss rate {:.3}, random miss rate {:.3}", chase.miss_rate, random.miss_rate);
     assert!(chase.miss_rate >= 0.20, "chase misses only {:.3}", chase.miss_rate);
-    assert!(random.miss_rate >= chase.miss_rate + 0.2, "random {:.3} vs chase {:.3}", random.miss_rate, chase.miss_rate);
+    assert!(
+        random.miss_rate >= chase.miss_rate + 0.2,
+        "random {:.3} vs chase {:.3}",
+        random.miss_rate,
+        chase.miss_rate
+    );
 }
 
 #[test]

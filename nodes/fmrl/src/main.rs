@@ -1,1 +1,84 @@
-fn main() {}
+//! `fmrl`: the command line of fmrl. Every subcommand is a thin shell around `fmrl-core`;
+//! commands that report take `--json` and then print exactly one JSON object on stdout.
+
+mod commands;
+mod logging;
+
+use std::process::ExitCode;
+
+use clap::{error::ErrorKind, Parser, Subcommand};
+
+/// Formal-methods-guided reinforcement learning on Pong.
+#[derive(Parser)]
+#[command(name = "fmrl", version, about, long_about = None)]
+struct Cli {
+    /// Log filter (error, warn, info, debug, trace, or a tracing directive); RUST_LOG overrides it.
+    #[arg(long, global = true, default_value = "info")]
+    log_level: String,
+    /// Hide progress bars.
+    #[arg(long, global = true)]
+    quiet: bool,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Play a policy or a reference controller on held-out serves and count misses.
+    Eval(commands::eval::EvalArgs),
+    /// Train a policy.
+    #[command(subcommand)]
+    Train(commands::train::TrainCommand),
+}
+
+fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => return usage_error(e),
+    };
+    let quiet = cli.quiet || commands::wants_json(&cli.command);
+    let output = match logging::Output::init(&cli.log_level, quiet) {
+        Ok(output) => output,
+        Err(e) => {
+            eprintln!("fmrl: error: {e:#}");
+            return ExitCode::from(2);
+        }
+    };
+    match commands::run(cli.command, &output) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("fmrl: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// Help and version go to stdout as usual; a real usage error becomes one line on stderr.
+fn usage_error(e: clap::Error) -> ExitCode {
+    match e.kind() {
+        ErrorKind::DisplayHelp
+        | ErrorKind::DisplayVersion
+        | ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand => {
+            let _ = e.print();
+            if e.kind() == ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand {
+                ExitCode::from(2)
+            } else {
+                ExitCode::SUCCESS
+            }
+        }
+        _ => {
+            // clap's message is the text before its usage block; keep it on one line.
+            let text = e.render().to_string();
+            let message: Vec<&str> = text
+                .lines()
+                .take_while(|l| !l.starts_with("Usage:") && !l.starts_with("For more information"))
+                .map(str::trim)
+                .filter(|l| !l.is_empty())
+                .collect();
+            let message = message.join(" ");
+            let message = message.trim_start_matches("error: ");
+            eprintln!("fmrl: error: {message} (see 'fmrl --help')");
+            ExitCode::from(2)
+        }
+    }
+}

@@ -1,0 +1,53 @@
+//! The subcommands.
+
+pub mod eval;
+pub mod train;
+
+use std::path::Path;
+
+use anyhow::Context;
+use fmrl_core::policy::Policy;
+
+use crate::logging::Output;
+use crate::Command;
+
+/// Whether the command will print JSON (progress bars are then hidden).
+pub fn wants_json(command: &Command) -> bool {
+    match command {
+        Command::Eval(args) => args.json,
+        Command::Train(train) => train.json(),
+    }
+}
+
+/// Runs one subcommand.
+pub fn run(command: Command, output: &Output) -> anyhow::Result<()> {
+    match command {
+        Command::Eval(args) => eval::run(args),
+        Command::Train(train) => train::run(train, output),
+    }
+}
+
+/// Loads a policy file with the path in any error.
+pub fn load_policy(path: &Path) -> anyhow::Result<Policy> {
+    Policy::load(path).with_context(|| format!("cannot load policy '{}'", path.display()))
+}
+
+/// Prints `value` as one JSON object on stdout.
+pub fn print_json(value: &impl serde::Serialize) -> anyhow::Result<()> {
+    println!("{}", serde_json::to_string(value).context("cannot encode the report as JSON")?);
+    Ok(())
+}
+
+/// A `u64` argument that must be at least 1.
+pub fn positive_u64(text: &str) -> Result<u64, String> {
+    let value: i128 = text.trim().parse().map_err(|_| format!("'{text}' is not a whole number"))?;
+    if value < 1 {
+        return Err(format!("must be at least 1, got {value}"));
+    }
+    u64::try_from(value).map_err(|_| format!("{value} is too large"))
+}
+
+/// A `usize` argument that must be at least 1.
+pub fn positive_usize(text: &str) -> Result<usize, String> {
+    positive_u64(text).and_then(|v| usize::try_from(v).map_err(|_| format!("{v} is too large")))
+}

@@ -1,0 +1,199 @@
+//! `fmrl train reinforce`: the policy-gradient baseline.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::Context;
+use clap::{Args, Subcommand};
+use fmrl_core::controllers::PolicyController;
+use fmrl_core::eval::{evaluate, EvalReport};
+use fmrl_core::policy::DEFAULT_HIDDEN;
+use fmrl_core::pong::PongConfig;
+use fmrl_core::reinforce::{self, ReinforceConfig};
+use fmrl_core::seeds::{Purpose, SeedStream, HELD_OUT_SEED};
+use serde::Serialize;
+
+use super::{load_policy, positive_u64, positive_usize, print_json};
+use crate::logging::Output;
+
+/// Training methods.
+#[derive(Subcommand)]
+pub enum TrainCommand {
+    /// Policy gradient (REINFORCE) from game outcomes, as in the paper's section 6.
+    Reinforce(ReinforceArgs),
+}
+
+impl TrainCommand {
+    /// Whether the command prints JSON.
+    pub fn json(&self) -> bool {
+        match self {
+            TrainCommand::Reinforce(args) => args.json,
+        }
+    }
+}
+
+/// Arguments of `fmrl train reinforce`.
+#[derive(Args)]
+pub struct ReinforceArgs {
+    /// Environment steps to train for (the sample budget).
+    #[arg(long, default_value_t = 20_000_000, value_name = "N", value_parser = positive_u64, allow_negative_numbers = true)]
+    pub steps: u64,
+    /// Games stepped together.
+    #[arg(long, default_value_t = 64, value_name = "N", value_parser = positive_usize, allow_negative_numbers = true)]
+    pub envs: usize,
+    /// Seed of serves, exploration and initial weights.
+    #[arg(long, default_value_t = 0, value_name = "S")]
+    pub seed: u64,
+    /// Where to write the trained policy.
+    #[arg(long, value_name = "FILE")]
+    pub out: PathBuf,
+    /// Continue from this policy instead of fresh weights (e.g. a checkpoint).
+    #[arg(long, value_name = "FILE")]
+    pub init: Option<PathBuf>,
+    /// Hidden layer widths of a fresh policy, comma-separated.
+    #[arg(long, value_delimiter = ',', default_values_t = DEFAULT_HIDDEN.to_vec(), value_parser = positive_usize)]
+    pub hidden: Vec<usize>,
+    /// Adam step size.
+    #[arg(long, default_value_t = ReinforceConfig::default().learning_rate)]
+    pub lr: f32,
+    /// Per-tick discount of the final reward.
+    #[arg(long, default_value_t = ReinforceConfig::default().gamma)]
+    pub gamma: f32,
+    /// Finished serves per gradient step.
+    #[arg(long, default_value_t = ReinforceConfig::default().episodes_per_update, value_parser = positive_usize)]
+    pub episodes_per_update: usize,
+    /// Write a checkpoint (`<out>.ckpt`, replaced atomically) every N environment steps.
+    #[arg(long, default_value_t = 1_000_000, value_name = "N", value_parser = positive_u64)]
+    pub checkpoint_every: u64,
+    /// Held-out serves to evaluate the final policy on (0: skip).
+    #[arg(long, default_value_t = 10_000, value_name = "N")]
+    pub eval_serves: u64,
+    /// Print one JSON object with the run's figures.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Serialize)]
+struct ReinforceReport {
+    out: PathBuf,
+    env_steps: u64,
+    episodes: u64,
+    updates: u64,
+    wall_seconds: f64,
+    env_steps_per_second: f64,
+    last_batch_miss_rate: f64,
+    policy_version: u64,
+    config: ReinforceConfig,
+    held_out: Option<EvalReport>,
+}
+
+/// Runs a training subcommand.
+pub fn run(command: TrainCommand, output: &Output) -> anyhow::Result<()> {
+    match command {
+        TrainCommand::Reinforce(args) => run_reinforce(args, output),
+    }
+}
+
+fn checkpoint_path(out: &Path) -> PathBuf {
+    let mut name = out.file_name().unwrap_or_default().to_os_string();
+    name.push(".ckpt");
+    out.with_file_name(name)
+}
+
+fn run_reinforce(args: ReinforceArgs, output: &Output) -> anyhow::Result<()> {
+    let pong = PongConfig::default();
+    let config = ReinforceConfig {
+        env_steps: args.steps,
+        envs: args.envs,
+        seed: args.seed,
+        hidden: args.hidden.clone(),
+        learning_rate: args.lr,
+        gamma: args.gamma,
+        episodes_per_update: args.episodes_per_update,
+    };
+    let init = args.init.as_deref().map(load_policy).transpose()?;
+    ensure_writable_dir(&args.out)?;
+    let checkpoint = checkpoint_path(&args.out);
+    tracing::info!(steps = args.steps, envs = args.envs, seed = args.seed, out = %args.out.display(), "REINFORCE training");
+    let bar = output.bar(args.steps, "steps");
+    let started = Instant::now();
+    let mut next_checkpoint = args.checkpoint_every;
+    let mut checkpoint_error = None;
+    let (policy, last) = reinforce::train(&pong, &config, init, &mut |stats, policy| {
+        bar.set_position(stats.env_steps.min(args.steps));
+        bar.set_message(format!("batch miss rate {:.3}", stats.batch_miss_rate));
+        tracing::debug!(
+            update = stats.update,
+            env_steps = stats.env_steps,
+            episodes = stats.episodes,
+            batch_miss_rate = stats.batch_miss_rate,
+            loss = stats.loss,
+            "update"
+        );
+        if stats.env_steps >= next_checkpoint && checkpoint_error.is_none() {
+            next_checkpoint += args.checkpoint_every;
+            match policy.save(&checkpoint) {
+                Ok(()) => tracing::info!(env_steps = stats.env_steps, episodes = stats.episodes,
+                    batch_miss_rate = format!("{:.4}", stats.batch_miss_rate), checkpoint = %checkpoint.display(), "checkpoint"),
+                Err(e) => checkpoint_error = Some(e),
+            }
+        }
+    })?;
+    bar.finish_and_clear();
+    if let Some(e) = checkpoint_error {
+        return Err(e)
+            .with_context(|| format!("cannot write checkpoint '{}'", checkpoint.display()));
+    }
+    let wall_seconds = started.elapsed().as_secs_f64();
+    policy
+        .save(&args.out)
+        .with_context(|| format!("cannot write policy '{}'", args.out.display()))?;
+    let _ = std::fs::remove_file(&checkpoint);
+    let held_out = if args.eval_serves > 0 {
+        let stream = SeedStream::new(HELD_OUT_SEED, Purpose::Evaluation);
+        Some(evaluate(&pong, &mut PolicyController::new(&policy), stream, args.eval_serves)?)
+    } else {
+        None
+    };
+    let report = ReinforceReport {
+        out: args.out.clone(),
+        env_steps: last.env_steps,
+        episodes: last.episodes,
+        updates: last.update,
+        wall_seconds,
+        env_steps_per_second: last.env_steps as f64 / wall_seconds.max(1e-9),
+        last_batch_miss_rate: last.batch_miss_rate,
+        policy_version: policy.version,
+        config,
+        held_out,
+    };
+    if args.json {
+        return print_json(&report);
+    }
+    println!(
+        "trained {} steps ({} serves, {} updates) in {:.1} s ({:.0} steps/s)",
+        report.env_steps,
+        report.episodes,
+        report.updates,
+        wall_seconds,
+        report.env_steps_per_second
+    );
+    if let Some(h) = &report.held_out {
+        println!(
+            "held-out miss rate {:.2}% ({} of {} serves, evaluation seed {})",
+            100.0 * h.miss_rate,
+            h.misses,
+            h.serves,
+            h.seed
+        );
+    }
+    println!("policy written to {}", args.out.display());
+    Ok(())
+}
+
+/// Fails early, before training, if the output's directory does not exist.
+fn ensure_writable_dir(out: &Path) -> anyhow::Result<()> {
+    let dir = out.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    anyhow::ensure!(dir.is_dir(), "output directory '{}' does not exist", dir.display());
+    Ok(())
+}

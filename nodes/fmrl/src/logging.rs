@@ -1,0 +1,68 @@
+//! Logging for the command line: `tracing` to stderr, drawn around any live progress bars so
+//! log lines and bars do not overwrite each other.
+
+use std::io::{IsTerminal, Write};
+
+use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
+use tracing_subscriber::{fmt::MakeWriter, EnvFilter};
+
+/// Where progress bars are drawn; log lines suspend them while they print.
+#[derive(Clone)]
+pub struct Output {
+    bars: MultiProgress,
+}
+
+/// A writer that prints to stderr with the progress bars hidden.
+pub struct SuspendedStderr {
+    bars: MultiProgress,
+}
+
+impl Write for SuspendedStderr {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.bars.suspend(|| std::io::stderr().write_all(buf))?;
+        Ok(buf.len())
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        std::io::stderr().flush()
+    }
+}
+
+impl<'a> MakeWriter<'a> for Output {
+    type Writer = SuspendedStderr;
+    fn make_writer(&'a self) -> SuspendedStderr {
+        SuspendedStderr { bars: self.bars.clone() }
+    }
+}
+
+impl Output {
+    /// Starts logging at `level` (a `tracing` filter such as `info` or `fmrl=debug`); `RUST_LOG`
+    /// overrides it. Progress bars are hidden when stderr is not a terminal or `quiet` is set.
+    pub fn init(level: &str, quiet: bool) -> anyhow::Result<Output> {
+        let bars = MultiProgress::new();
+        if quiet {
+            bars.set_draw_target(ProgressDrawTarget::hidden());
+        }
+        let output = Output { bars };
+        let filter = match std::env::var("RUST_LOG") {
+            Ok(env) if !env.is_empty() => EnvFilter::try_new(env),
+            _ => EnvFilter::try_new(level),
+        }
+        .map_err(|e| anyhow::anyhow!("invalid log level '{level}': {e}"))?;
+        tracing_subscriber::fmt()
+            .with_env_filter(filter)
+            .with_writer(output.clone())
+            .with_target(false)
+            .with_ansi(std::io::stderr().is_terminal())
+            .init();
+        Ok(output)
+    }
+
+    /// A progress bar counting to `total` in `unit`s.
+    pub fn bar(&self, total: u64, unit: &str) -> ProgressBar {
+        let style = ProgressStyle::with_template(&format!(
+            "{{spinner}} [{{elapsed_precise}}] {{wide_bar}} {{human_pos}}/{{human_len}} {unit} ({{per_sec}}, eta {{eta}}) {{msg}}"
+        ))
+        .unwrap_or_else(|_| ProgressStyle::default_bar());
+        self.bars.add(ProgressBar::new(total).with_style(style))
+    }
+}
