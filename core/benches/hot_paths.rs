@@ -77,5 +77,9 @@ fn forward(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, simulator, forward);
-criterion_main!(benches);
+mod harness {
+    #![allow(missing_docs)]
+    use super::*;
+    criterion_group!(benches, simulator, forward);
+}
+criterion_main!(harness::benches);
