@@ -13,3 +13,4 @@ pub mod policy;
 pub mod pong;
 pub mod reinforce;
 pub mod seeds;
+pub mod smt;
