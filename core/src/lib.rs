@@ -5,12 +5,20 @@
 //! * [`policy`]: the ReLU network, backpropagation, Adam and the policy file format.
 //! * [`reinforce`]: the policy-gradient baseline of the paper's section 6.
 //! * [`eval`]: miss rates on streams of serves.
+//! * [`trajectory`]: recorded serves, replay and the trajectory file format.
+//! * [`smt`]: exact rationals and Z3 queries (program logic; later the network encoding).
+//! * [`diagnosis`]: Algorithm 2, the backward search that turns a failure into expert labels.
+//! * [`dataset`]: the expert dataset D, its aggregation rule and file format.
 //! * [`seeds`]: where every serve's seed comes from, keeping training and held-out serves apart.
 
 pub mod controllers;
+pub mod dataset;
+pub mod diagnosis;
 pub mod eval;
+pub mod files;
 pub mod policy;
 pub mod pong;
 pub mod reinforce;
 pub mod seeds;
 pub mod smt;
+pub mod trajectory;

@@ -126,7 +126,7 @@ impl Policy {
     /// Writes the policy to `path` atomically (a temporary file renamed into place), so a
     /// crash never leaves a half-written policy behind.
     pub fn save(&self, path: &Path) -> Result<(), PolicyError> {
-        write_atomically(path, &self.to_bytes())?;
+        crate::files::write_atomically(path, &self.to_bytes())?;
         Ok(())
     }
 
@@ -138,16 +138,4 @@ impl Policy {
 
 fn read_u32(bytes: &[u8], at: usize) -> u32 {
     u32::from_le_bytes([bytes[at], bytes[at + 1], bytes[at + 2], bytes[at + 3]])
-}
-
-/// Writes `bytes` to a sibling temporary file, syncs it and renames it over `path`.
-pub(crate) fn write_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    use std::io::Write;
-    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let tmp = dir.join(format!(".{name}.tmp{}", std::process::id()));
-    let mut file = std::fs::File::create(&tmp)?;
-    file.write_all(bytes)?;
-    file.sync_all()?;
-    std::fs::rename(&tmp, path)
 }
