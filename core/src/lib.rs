@@ -8,10 +8,12 @@
 //! * [`trajectory`]: recorded serves, replay and the trajectory file format.
 //! * [`smt`]: exact rationals and Z3 queries (program logic; later the network encoding).
 //! * [`diagnosis`]: Algorithm 2, the backward search that turns a failure into expert labels.
+//! * [`dagger`]: Algorithm 1, DAgger with the diagnosis expert.
 //! * [`dataset`]: the expert dataset D, its aggregation rule and file format.
 //! * [`seeds`]: where every serve's seed comes from, keeping training and held-out serves apart.
 
 pub mod controllers;
+pub mod dagger;
 pub mod dataset;
 pub mod diagnosis;
 pub mod eval;
