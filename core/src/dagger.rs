@@ -223,12 +223,13 @@ impl DaggerConfig {
     }
 }
 
-/// Runs Algorithm 1 from `init`. `on_iteration` sees every iteration's figures.
+/// Runs Algorithm 1 from `init`. `on_iteration` sees every iteration's figures and the
+/// retrained policy.
 pub fn train(
     pong: &PongConfig,
     config: &DaggerConfig,
     init: Policy,
-    on_iteration: &mut dyn FnMut(&IterationReport),
+    on_iteration: &mut dyn FnMut(&IterationReport, &Policy),
 ) -> Result<DaggerOutcome, DaggerError> {
     config.validate()?;
     let serves = SeedStream::new(config.seed, Purpose::Training);
@@ -324,7 +325,7 @@ pub fn train(
             validation_misses: report.misses,
             best: is_best,
         };
-        on_iteration(&summary);
+        on_iteration(&summary, &policy);
         iterations.push(summary);
         if best.1.misses == 0 {
             stop = StopReason::NoValidationMisses;

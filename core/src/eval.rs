@@ -30,8 +30,8 @@ pub struct EvalReport {
     pub miss_rate: f64,
     /// Simulator ticks played.
     pub steps: u64,
-    /// Indices (within the stream) of the first missed serves, for diagnosis.
-    pub first_missed_serves: Vec<u64>,
+    /// Seeds of the first missed serves (in stream order), for `fmrl diagnose --seed`.
+    pub first_missed_seeds: Vec<u64>,
 }
 
 /// Plays serves `0..serves` of `stream` with `controller`.
@@ -62,7 +62,7 @@ pub fn evaluate(
         truncated: 0,
         miss_rate: 0.0,
         steps: 0,
-        first_missed_serves: Vec::new(),
+        first_missed_seeds: Vec::new(),
     };
     let mut missed = Vec::new();
     while active.iter().any(|&a| a) {
@@ -94,7 +94,7 @@ pub fn evaluate(
     }
     missed.sort_unstable();
     missed.truncate(LISTED_MISSES);
-    report.first_missed_serves = missed;
+    report.first_missed_seeds = missed.into_iter().map(|i| stream.serve_seed(i)).collect();
     report.miss_rate = if serves == 0 { 0.0 } else { report.misses as f64 / serves as f64 };
     Ok(report)
 }

@@ -29,6 +29,8 @@ enum Command {
     /// Train a policy.
     #[command(subcommand)]
     Train(commands::train::TrainCommand),
+    /// Diagnose a failed serve (Algorithm 2): the actions that avoid the miss, as expert labels.
+    Diagnose(commands::diagnose::DiagnoseArgs),
 }
 
 fn main() -> ExitCode {

@@ -76,8 +76,11 @@ fn print_table(r: &EvalReport) {
         println!("truncated    {}", r.truncated);
     }
     println!("steps        {}", r.steps);
-    if !r.first_missed_serves.is_empty() {
-        let list: Vec<String> = r.first_missed_serves.iter().map(u64::to_string).collect();
-        println!("first missed serves: {}", list.join(", "));
+    if !r.first_missed_seeds.is_empty() {
+        let list: Vec<String> = r.first_missed_seeds.iter().take(5).map(u64::to_string).collect();
+        println!(
+            "seeds of the first missed serves (for fmrl diagnose --seed): {}",
+            list.join(", ")
+        );
     }
 }

@@ -1,5 +1,6 @@
 //! The subcommands.
 
+pub mod diagnose;
 pub mod eval;
 pub mod train;
 
@@ -16,6 +17,7 @@ pub fn wants_json(command: &Command) -> bool {
     match command {
         Command::Eval(args) => args.json,
         Command::Train(train) => train.json(),
+        Command::Diagnose(args) => args.json,
     }
 }
 
@@ -24,6 +26,7 @@ pub fn run(command: Command, output: &Output) -> anyhow::Result<()> {
     match command {
         Command::Eval(args) => eval::run(args),
         Command::Train(train) => train::run(train, output),
+        Command::Diagnose(args) => diagnose::run(args),
     }
 }
 

@@ -6,6 +6,7 @@ use std::time::Instant;
 use anyhow::Context;
 use clap::{Args, Subcommand};
 use fmrl_core::controllers::PolicyController;
+use fmrl_core::dagger::{self, DaggerConfig, DaggerOutcome, RetrainFrom};
 use fmrl_core::eval::{evaluate, EvalReport};
 use fmrl_core::policy::DEFAULT_HIDDEN;
 use fmrl_core::pong::PongConfig;
@@ -21,6 +22,8 @@ use crate::logging::Output;
 pub enum TrainCommand {
     /// Policy gradient (REINFORCE) from game outcomes, as in the paper's section 6.
     Reinforce(ReinforceArgs),
+    /// DAgger (Algorithm 1) with the diagnosis expert (Algorithm 2), from an initial policy.
+    Dagger(DaggerArgs),
 }
 
 impl TrainCommand {
@@ -28,6 +31,7 @@ impl TrainCommand {
     pub fn json(&self) -> bool {
         match self {
             TrainCommand::Reinforce(args) => args.json,
+            TrainCommand::Dagger(args) => args.json,
         }
     }
 }
@@ -91,6 +95,7 @@ struct ReinforceReport {
 pub fn run(command: TrainCommand, output: &Output) -> anyhow::Result<()> {
     match command {
         TrainCommand::Reinforce(args) => run_reinforce(args, output),
+        TrainCommand::Dagger(args) => run_dagger(args, output),
     }
 }
 
@@ -195,5 +200,183 @@ fn run_reinforce(args: ReinforceArgs, output: &Output) -> anyhow::Result<()> {
 fn ensure_writable_dir(out: &Path) -> anyhow::Result<()> {
     let dir = out.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
     anyhow::ensure!(dir.is_dir(), "output directory '{}' does not exist", dir.display());
+    Ok(())
+}
+
+/// Arguments of `fmrl train dagger`.
+#[derive(Args)]
+pub struct DaggerArgs {
+    /// The policy to repair (e.g. a REINFORCE policy).
+    #[arg(long, value_name = "FILE")]
+    pub init: PathBuf,
+    /// Largest number of expert labels in D.
+    #[arg(long, default_value_t = DaggerConfig::default().max_labels, value_name = "N", value_parser = positive_usize, allow_negative_numbers = true)]
+    pub max_labels: usize,
+    /// Seed of the training and validation serves and of shuffling.
+    #[arg(long, default_value_t = 0, value_name = "S")]
+    pub seed: u64,
+    /// Where to write the best policy.
+    #[arg(long, value_name = "FILE")]
+    pub out: PathBuf,
+    /// Where to write D.
+    #[arg(long, value_name = "FILE")]
+    pub dataset_out: Option<PathBuf>,
+    /// Iterations at most.
+    #[arg(long, default_value_t = DaggerConfig::default().max_iterations, value_parser = positive_usize)]
+    pub max_iterations: usize,
+    /// Misses to collect and diagnose per iteration.
+    #[arg(long, default_value_t = DaggerConfig::default().failures_per_iteration, value_parser = positive_usize)]
+    pub failures_per_iteration: usize,
+    /// Validation serves that pick the best policy.
+    #[arg(long, default_value_t = DaggerConfig::default().validation_serves, value_parser = positive_u64)]
+    pub validation_serves: u64,
+    /// Passes over D per retraining.
+    #[arg(long, default_value_t = DaggerConfig::default().fit.epochs, value_parser = positive_usize)]
+    pub epochs: usize,
+    /// Retrain from the current policy or from scratch.
+    #[arg(long, value_enum, default_value_t = RetrainArg::Current)]
+    pub retrain_from: RetrainArg,
+    /// Diagnosis threads (default: all cores).
+    #[arg(long, value_parser = positive_usize)]
+    pub threads: Option<usize>,
+    /// Held-out serves to evaluate the result on (0: skip).
+    #[arg(long, default_value_t = 10_000, value_name = "N")]
+    pub eval_serves: u64,
+    /// Print one JSON object with the run's figures.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `--retrain-from` values.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum RetrainArg {
+    /// Fine-tune the current policy.
+    Current,
+    /// Fresh weights every iteration.
+    Scratch,
+}
+
+#[derive(Serialize)]
+struct DaggerReport<'a> {
+    out: &'a Path,
+    dataset_out: Option<&'a Path>,
+    stop: dagger::StopReason,
+    totals: dagger::Totals,
+    all_simulator_steps: u64,
+    wall_seconds: f64,
+    initial_validation_misses: u64,
+    best_validation_misses: u64,
+    validation_serves: u64,
+    iterations: &'a [dagger::IterationReport],
+    held_out: Option<EvalReport>,
+}
+
+fn run_dagger(args: DaggerArgs, output: &Output) -> anyhow::Result<()> {
+    let pong = PongConfig::default();
+    let init = load_policy(&args.init)?;
+    ensure_writable_dir(&args.out)?;
+    if let Some(path) = &args.dataset_out {
+        ensure_writable_dir(path)?;
+    }
+    let defaults = DaggerConfig::default();
+    let config = DaggerConfig {
+        seed: args.seed,
+        max_labels: args.max_labels,
+        max_iterations: args.max_iterations,
+        failures_per_iteration: args.failures_per_iteration,
+        validation_serves: args.validation_serves,
+        fit: dagger::FitConfig { epochs: args.epochs, ..defaults.fit.clone() },
+        retrain_from: match args.retrain_from {
+            RetrainArg::Current => RetrainFrom::Current,
+            RetrainArg::Scratch => RetrainFrom::Scratch,
+        },
+        threads: args.threads.unwrap_or(defaults.threads),
+        ..defaults
+    };
+    tracing::info!(init = %args.init.display(), max_labels = config.max_labels, seed = config.seed, "DAgger training");
+    let bar = output.bar(config.max_iterations as u64, "iterations");
+    let started = Instant::now();
+    let outcome: DaggerOutcome = dagger::train(&pong, &config, init, &mut |it, _| {
+        bar.inc(1);
+        bar.set_message(format!(
+            "|D| {} validation misses {}",
+            it.labels_total, it.validation_misses
+        ));
+        tracing::info!(
+            iteration = it.iteration,
+            serves = it.serves,
+            failures = it.failures,
+            unavoidable = it.unavoidable,
+            labels_added = it.labels_added,
+            labels = it.labels_total,
+            diagnosis_steps = it.diagnosis.sim_steps,
+            smt_checks = it.diagnosis.smt_checks,
+            validation_misses = it.validation_misses,
+            best = it.best,
+            "iteration"
+        );
+    })?;
+    bar.finish_and_clear();
+    let wall_seconds = started.elapsed().as_secs_f64();
+    outcome
+        .policy
+        .save(&args.out)
+        .with_context(|| format!("cannot write policy '{}'", args.out.display()))?;
+    if let Some(path) = &args.dataset_out {
+        outcome
+            .dataset
+            .save(path)
+            .with_context(|| format!("cannot write dataset '{}'", path.display()))?;
+    }
+    let held_out = if args.eval_serves > 0 {
+        let stream = SeedStream::new(HELD_OUT_SEED, Purpose::Evaluation);
+        Some(evaluate(
+            &pong,
+            &mut PolicyController::new(&outcome.policy),
+            stream,
+            args.eval_serves,
+        )?)
+    } else {
+        None
+    };
+    let report = DaggerReport {
+        out: &args.out,
+        dataset_out: args.dataset_out.as_deref(),
+        stop: outcome.stop,
+        totals: outcome.totals,
+        all_simulator_steps: outcome.totals.all_steps(),
+        wall_seconds,
+        initial_validation_misses: outcome.initial_validation.misses,
+        best_validation_misses: outcome.best_validation.misses,
+        validation_serves: config.validation_serves,
+        iterations: &outcome.iterations,
+        held_out,
+    };
+    if args.json {
+        return print_json(&report);
+    }
+    let t = &report.totals;
+    println!(
+        "DAgger stopped after {} iterations ({:?}) in {:.1} s",
+        report.iterations.len(),
+        report.stop,
+        wall_seconds
+    );
+    println!(
+        "expert labels {} from {} diagnosed failures ({} unavoidable)",
+        t.labels, t.failures, t.unavoidable
+    );
+    println!(
+        "simulator ticks: {} rollouts + {} diagnosis + {} validation = {}",
+        t.rollout_steps, t.diagnosis_steps, t.validation_steps, report.all_simulator_steps
+    );
+    println!(
+        "validation misses {} -> {} of {}",
+        report.initial_validation_misses, report.best_validation_misses, report.validation_serves
+    );
+    if let Some(h) = &report.held_out {
+        println!("held-out misses {} of {} ({:.2}%)", h.misses, h.serves, 100.0 * h.miss_rate);
+    }
+    println!("policy written to {}", args.out.display());
     Ok(())
 }
