@@ -4,8 +4,10 @@
 //! `failures_per_iteration` misses are collected or `max_serves_per_iteration` are played;
 //! diagnose every miss (Algorithm 2, in parallel over `threads`); aggregate the labels into D;
 //! retrain on all of D with cross-entropy; measure the new policy on a fixed validation set and
-//! keep the best. Stop when a policy misses no validation serve, when D is full, or after
-//! `max_iterations`.
+//! keep the best (ties go to the later policy, which has learnt from more failures). Stop when
+//! an iteration's fresh serves contain no miss at all (so the policy misses less than about one
+//! in `max_serves_per_iteration`), when D is full, or after `max_iterations`. Zero validation
+//! misses alone is not a stopping point: it happens by luck well before the policy is that good.
 //!
 //! Retraining continues from the current policy rather than from scratch: D holds labels only
 //! for states near failures, and the policy's behaviour everywhere else (most serves it already
@@ -43,8 +45,12 @@ pub enum RetrainFrom {
 /// Supervised training on D.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct FitConfig {
-    /// Passes over D per retraining.
+    /// Passes over D per retraining, at most.
     pub epochs: usize,
+    /// Stop early once every label's action has at least this softmax probability (0: never).
+    /// Training only as long as D needs limits how far the policy drifts on the states D does
+    /// not cover (Adam takes full-size steps even when the loss is already small).
+    pub target_confidence: f32,
     /// Labels per gradient step.
     pub batch_size: usize,
     /// Adam step size.
@@ -53,7 +59,7 @@ pub struct FitConfig {
 
 impl Default for FitConfig {
     fn default() -> Self {
-        FitConfig { epochs: 40, batch_size: 64, learning_rate: 1e-3 }
+        FitConfig { epochs: 40, target_confidence: 0.0, batch_size: 64, learning_rate: 1e-3 }
     }
 }
 
@@ -89,7 +95,7 @@ impl Default for DaggerConfig {
             max_labels: 5_000,
             max_iterations: 40,
             failures_per_iteration: 40,
-            max_serves_per_iteration: 20_000,
+            max_serves_per_iteration: 100_000,
             validation_serves: 10_000,
             diagnosis: DiagnosisConfig::default(),
             fit: FitConfig::default(),
@@ -119,8 +125,6 @@ pub enum DaggerError {
 /// Why the run ended.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 pub enum StopReason {
-    /// A policy missed no validation serve.
-    NoValidationMisses,
     /// The current policy missed none of the serves played in an iteration.
     NoFailuresFound,
     /// D reached `max_labels`.
@@ -152,6 +156,8 @@ pub struct IterationReport {
     pub validation_misses: u64,
     /// Whether it is the best so far.
     pub best: bool,
+    /// Every simulator tick of the run so far (rollouts, diagnosis, validation).
+    pub simulator_steps_so_far: u64,
 }
 
 /// The result of a run.
@@ -248,13 +254,7 @@ pub fn train(
     let mut iterations = Vec::new();
     let mut next_serve = 0u64;
     let mut stop = StopReason::IterationLimit;
-    if best.1.misses == 0 {
-        stop = StopReason::NoValidationMisses;
-    }
     for iteration in 1..=config.max_iterations {
-        if stop == StopReason::NoValidationMisses {
-            break;
-        }
         // 1. Roll out the current policy on fresh serves, keeping the misses.
         let (mut failures, mut played, mut rollout_steps) = (Vec::new(), 0u64, 0u64);
         while failures.len() < config.failures_per_iteration
@@ -309,7 +309,7 @@ pub fn train(
         }
         let report = validate(&policy)?;
         totals.validation_steps += report.steps;
-        let is_best = report.misses < best.1.misses;
+        let is_best = added > 0 && report.misses <= best.1.misses;
         if is_best {
             best = (policy.clone(), report.clone());
         }
@@ -324,12 +324,11 @@ pub fn train(
             diagnosis: cost,
             validation_misses: report.misses,
             best: is_best,
+            simulator_steps_so_far: totals.all_steps(),
         };
         on_iteration(&summary, &policy);
         iterations.push(summary);
-        if best.1.misses == 0 {
-            stop = StopReason::NoValidationMisses;
-        } else if full {
+        if full {
             stop = StopReason::DatasetFull;
             break;
         }
@@ -406,7 +405,20 @@ pub fn fit(
     let mut optimiser = Adam::new(&policy.net, config.learning_rate);
     let mut order: Vec<usize> = (0..labels.len()).collect();
     let mut x = Array2::<f32>::zeros((config.batch_size, OBS_DIM));
+    let all_states =
+        Array2::from_shape_fn((labels.len(), OBS_DIM), |(i, d)| labels[i].state.observation()[d]);
+    let confident = |policy: &Policy| {
+        let logits = policy.net.forward_batch(all_states.view());
+        logits.rows().into_iter().zip(labels).all(|(row, label)| {
+            let max = row.fold(f32::NEG_INFINITY, |m, &v| m.max(v));
+            let sum: f32 = row.iter().map(|&v| (v - max).exp()).sum();
+            (row[label.action.index()] - max).exp() / sum >= config.target_confidence
+        })
+    };
     for _ in 0..config.epochs {
+        if config.target_confidence > 0.0 && confident(&policy) {
+            break;
+        }
         order.shuffle(rng);
         for batch in order.chunks(config.batch_size) {
             let rows = batch.len();

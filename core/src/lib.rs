@@ -10,6 +10,7 @@
 //! * [`diagnosis`]: Algorithm 2, the backward search that turns a failure into expert labels.
 //! * [`dagger`]: Algorithm 1, DAgger with the diagnosis expert.
 //! * [`dataset`]: the expert dataset D, its aggregation rule and file format.
+//! * [`experiment`]: the sample-efficiency comparison of REINFORCE and DAgger.
 //! * [`seeds`]: where every serve's seed comes from, keeping training and held-out serves apart.
 
 pub mod controllers;
@@ -17,6 +18,7 @@ pub mod dagger;
 pub mod dataset;
 pub mod diagnosis;
 pub mod eval;
+pub mod experiment;
 pub mod files;
 pub mod policy;
 pub mod pong;

@@ -9,8 +9,11 @@
 //! * Normalisation: the returns of each update's batch are standardised (mean 0, standard
 //!   deviation 1). Subtracting the mean is a baseline: in a batch that mostly misses, the
 //!   actions of the few returns get large positive weights.
-//! * Update: one Adam step on `(1/N) sum_t -A_t log pi(a_t | s_t)` after every
-//!   `episodes_per_update` finished serves, collected from `envs` games stepped as a batch.
+//! * Update: one Adam step on `(1/N) sum_t -A_t log pi(a_t | s_t) - beta H(pi(. | s_t))` after every
+//!   `episodes_per_update` finished serves, collected from `envs` games stepped as a batch. The
+//!   entropy bonus `beta` (0.01) is the usual guard against the policy collapsing onto one
+//!   action: without it, runs here collapsed to always-the-same-action (90% misses) between
+//!   1e7 and 3e7 steps.
 //!
 //! Serves come from the [`Purpose::Training`] stream of the seed, actions are sampled from the
 //! softmax with a ChaCha8 generator from the [`Purpose::Noise`] stream: a run is a pure
@@ -42,6 +45,8 @@ pub struct ReinforceConfig {
     pub gamma: f32,
     /// Finished serves per gradient step.
     pub episodes_per_update: usize,
+    /// Weight of the entropy bonus in the loss.
+    pub entropy_bonus: f32,
 }
 
 impl Default for ReinforceConfig {
@@ -54,6 +59,7 @@ impl Default for ReinforceConfig {
             learning_rate: 3e-3,
             gamma: 0.98,
             episodes_per_update: 128,
+            entropy_bonus: 0.01,
         }
     }
 }
@@ -98,6 +104,9 @@ impl ReinforceConfig {
         }
         if !(self.learning_rate.is_finite() && self.learning_rate > 0.0) {
             return bad("learning_rate must be finite and > 0");
+        }
+        if !(self.entropy_bonus.is_finite() && self.entropy_bonus >= 0.0) {
+            return bad("entropy_bonus must be finite and >= 0");
         }
         if !(self.gamma > 0.0 && self.gamma <= 1.0) {
             return bad("gamma must be in (0, 1]");
@@ -172,7 +181,7 @@ pub fn train(
         if buffer.episodes >= config.episodes_per_update {
             stats.update += 1;
             stats.batch_miss_rate = buffer.misses as f64 / buffer.episodes as f64;
-            stats.loss = buffer.apply(&mut policy, &mut optimiser);
+            stats.loss = buffer.apply(&mut policy, &mut optimiser, config.entropy_bonus);
             policy.version += 1;
             on_update(&stats, &policy);
         }
@@ -230,7 +239,7 @@ impl UpdateBuffer {
     }
 
     /// Standardises the returns, takes one Adam step and empties the buffer.
-    fn apply(&mut self, policy: &mut Policy, optimiser: &mut Adam) -> f64 {
+    fn apply(&mut self, policy: &mut Policy, optimiser: &mut Adam, entropy_bonus: f32) -> f64 {
         let n = self.returns.len().max(1) as f64;
         let mean = self.returns.iter().map(|&g| f64::from(g)).sum::<f64>() / n;
         let var = self.returns.iter().map(|&g| (f64::from(g) - mean).powi(2)).sum::<f64>() / n;
@@ -242,7 +251,8 @@ impl UpdateBuffer {
                 self.returns.iter().map(|&g| ((f64::from(g) - mean) / std) as f32).collect();
             let rows = self.actions.len();
             if let Ok(x) = ArrayView2::from_shape((rows, OBS_DIM), &self.observations) {
-                let (l, grads) = policy.net.weighted_cross_entropy(x, &self.actions, &advantages);
+                let (l, grads) =
+                    policy.net.policy_loss(x, &self.actions, &advantages, entropy_bonus);
                 optimiser.step(&mut policy.net, &grads);
                 loss = l;
             }

@@ -34,7 +34,7 @@ use crate::smt::{ProgramChecker, ProgramLogic, SmtError, SymbolicBox};
 use crate::trajectory::{rollout, Trajectory, TrajectoryError};
 
 /// Settings of the search.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct DiagnosisConfig {
     /// How many ticks before the failure a correction may start (`None`: anywhere).
     pub max_depth: Option<usize>,
@@ -42,16 +42,6 @@ pub struct DiagnosisConfig {
     pub symbolic: SymbolicBox,
     /// The control program's rules.
     pub logic: ProgramLogic,
-}
-
-impl Default for DiagnosisConfig {
-    fn default() -> Self {
-        DiagnosisConfig {
-            max_depth: None,
-            symbolic: SymbolicBox::default(),
-            logic: ProgramLogic::default(),
-        }
-    }
 }
 
 /// What the search cost.

@@ -218,6 +218,19 @@ impl Mlp {
         actions: &[usize],
         weights: &[f32],
     ) -> (f64, Gradients) {
+        self.policy_loss(x, actions, weights, 0.0)
+    }
+
+    /// [`Mlp::weighted_cross_entropy`] minus `entropy_bonus` times the mean entropy of the
+    /// action distributions, and its gradient. The bonus keeps a policy-gradient learner from
+    /// collapsing onto one action before it has learnt anything.
+    pub fn policy_loss(
+        &self,
+        x: ArrayView2<f32>,
+        actions: &[usize],
+        weights: &[f32],
+        entropy_bonus: f32,
+    ) -> (f64, Gradients) {
         let n = x.nrows();
         assert_eq!(actions.len(), n, "one action per row");
         assert_eq!(weights.len(), n, "one weight per row");
@@ -225,15 +238,21 @@ impl Mlp {
         let logits = &trace[trace.len() - 1];
         let mut loss = 0.0f64;
         let mut delta = Array2::<f32>::zeros(logits.raw_dim());
+        let beta = f64::from(entropy_bonus);
         for (i, (row, mut d)) in logits.rows().into_iter().zip(delta.rows_mut()).enumerate() {
             let max = row.fold(f32::NEG_INFINITY, |m, &v| m.max(v));
             let sum: f64 = row.iter().map(|&v| f64::from(v - max).exp()).sum();
             let log_sum = sum.ln() + f64::from(max);
-            loss += f64::from(weights[i]) * (log_sum - f64::from(row[actions[i]]));
-            let scale = weights[i] / n as f32;
-            for (k, (dk, &v)) in d.iter_mut().zip(row.iter()).enumerate() {
-                let p = (f64::from(v) - log_sum).exp() as f32;
-                *dk = scale * (p - if k == actions[i] { 1.0 } else { 0.0 });
+            let log_p: Vec<f64> = row.iter().map(|&v| f64::from(v) - log_sum).collect();
+            let entropy: f64 = -log_p.iter().map(|&lp| lp.exp() * lp).sum::<f64>();
+            loss += f64::from(weights[i]) * -log_p[actions[i]] - beta * entropy;
+            let w = f64::from(weights[i]);
+            for (k, (dk, &lp)) in d.iter_mut().zip(&log_p).enumerate() {
+                let p = lp.exp();
+                let ce = w * (p - if k == actions[i] { 1.0 } else { 0.0 });
+                // d(-H)/dz_k = p_k (log p_k + H)
+                let ent = beta * p * (lp + entropy);
+                *dk = ((ce + ent) / n as f64) as f32;
             }
         }
         loss /= n.max(1) as f64;

@@ -42,7 +42,8 @@ fn gradient_matches_finite_differences() {
     let actions: Vec<usize> = (0..16).map(|i| i % 3).collect();
     // Signed weights, as REINFORCE uses them.
     let weights: Vec<f32> = (0..16).map(|i| if i % 4 == 0 { -0.7 } else { 1.3 }).collect();
-    let (_, grads) = net.weighted_cross_entropy(x.view(), &actions, &weights);
+    let bonus = 0.3;
+    let (_, grads) = net.policy_loss(x.view(), &actions, &weights, bonus);
     let eps = 1e-2f32;
     let (mut dot, mut analytic_sq, mut numeric_sq) = (0.0f64, 0.0f64, 0.0f64);
     let mut checked = 0;
@@ -59,7 +60,7 @@ fn gradient_matches_finite_differences() {
                     Some(c) => layers[l].weights[(r, c)] += delta,
                     None => layers[l].bias[r] += delta,
                 });
-                probe.weighted_cross_entropy(x.view(), &actions, &weights).0
+                probe.policy_loss(x.view(), &actions, &weights, bonus).0
             };
             let numeric = (loss_at(eps) - loss_at(-eps)) / (2.0 * f64::from(eps));
             let analytic = f64::from(match c {

@@ -3,6 +3,8 @@
 
 mod commands;
 mod logging;
+mod machine;
+mod plot;
 
 use std::process::ExitCode;
 
@@ -31,6 +33,9 @@ enum Command {
     Train(commands::train::TrainCommand),
     /// Diagnose a failed serve (Algorithm 2): the actions that avoid the miss, as expert labels.
     Diagnose(commands::diagnose::DiagnoseArgs),
+    /// Run an experiment and write its results (docs/RESULTS.md and plots by default).
+    #[command(subcommand)]
+    Experiment(commands::experiment::ExperimentCommand),
 }
 
 fn main() -> ExitCode {

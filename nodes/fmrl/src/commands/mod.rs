@@ -2,6 +2,7 @@
 
 pub mod diagnose;
 pub mod eval;
+pub mod experiment;
 pub mod train;
 
 use std::path::Path;
@@ -18,6 +19,7 @@ pub fn wants_json(command: &Command) -> bool {
         Command::Eval(args) => args.json,
         Command::Train(train) => train.json(),
         Command::Diagnose(args) => args.json,
+        Command::Experiment(e) => e.json(),
     }
 }
 
@@ -27,6 +29,7 @@ pub fn run(command: Command, output: &Output) -> anyhow::Result<()> {
         Command::Eval(args) => eval::run(args),
         Command::Train(train) => train::run(train, output),
         Command::Diagnose(args) => diagnose::run(args),
+        Command::Experiment(e) => experiment::run(e, output),
     }
 }
 

@@ -66,6 +66,9 @@ pub struct ReinforceArgs {
     /// Finished serves per gradient step.
     #[arg(long, default_value_t = ReinforceConfig::default().episodes_per_update, value_parser = positive_usize)]
     pub episodes_per_update: usize,
+    /// Weight of the entropy bonus that keeps the policy from collapsing onto one action.
+    #[arg(long, default_value_t = ReinforceConfig::default().entropy_bonus)]
+    pub entropy_bonus: f32,
     /// Write a checkpoint (`<out>.ckpt`, replaced atomically) every N environment steps.
     #[arg(long, default_value_t = 1_000_000, value_name = "N", value_parser = positive_u64)]
     pub checkpoint_every: u64,
@@ -115,6 +118,7 @@ fn run_reinforce(args: ReinforceArgs, output: &Output) -> anyhow::Result<()> {
         learning_rate: args.lr,
         gamma: args.gamma,
         episodes_per_update: args.episodes_per_update,
+        entropy_bonus: args.entropy_bonus,
     };
     let init = args.init.as_deref().map(load_policy).transpose()?;
     ensure_writable_dir(&args.out)?;

@@ -1,0 +1,283 @@
+//! `fmrl experiment sample-efficiency`: REINFORCE against DAgger with the diagnosis expert;
+//! writes the table (markdown and JSON) and the learning-curve plot.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use clap::{Args, Subcommand};
+use fmrl_core::experiment::{
+    self, CurvePoint, Progress, SampleEfficiencyConfig, SampleEfficiencyResult,
+};
+use fmrl_core::pong::PongConfig;
+use plotters::style::RGBColor;
+
+use super::{positive_u64, positive_usize, print_json};
+use crate::logging::Output;
+use crate::machine;
+use crate::plot::{LogXChart, Series};
+
+/// Experiments.
+#[derive(Subcommand)]
+pub enum ExperimentCommand {
+    /// REINFORCE at growing budgets against DAgger from a poor REINFORCE policy.
+    SampleEfficiency(SampleEfficiencyArgs),
+}
+
+impl ExperimentCommand {
+    /// Whether the command prints JSON.
+    pub fn json(&self) -> bool {
+        match self {
+            ExperimentCommand::SampleEfficiency(a) => a.json,
+        }
+    }
+}
+
+/// Arguments of `fmrl experiment sample-efficiency`.
+#[derive(Args)]
+pub struct SampleEfficiencyArgs {
+    /// Training seed of both methods.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// REINFORCE budgets in environment steps, ascending (e.g. 1e5,1e6,1e7,1e8).
+    #[arg(long, value_delimiter = ',', value_parser = parse_count)]
+    pub budgets: Option<Vec<u64>>,
+    /// REINFORCE budget whose policy DAgger starts from (one of the budgets).
+    #[arg(long, value_parser = parse_count)]
+    pub dagger_init_steps: Option<u64>,
+    /// Largest number of DAgger expert labels.
+    #[arg(long, value_parser = positive_usize)]
+    pub max_labels: Option<usize>,
+    /// Held-out serves per evaluation.
+    #[arg(long, default_value_t = 10_000, value_parser = positive_u64)]
+    pub held_out_serves: u64,
+    /// Directory for RESULTS.md, sample-efficiency.json and learning-curve.{svg,png}.
+    #[arg(long, default_value = "docs")]
+    pub out_dir: PathBuf,
+    /// Print the result as one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Parses counts such as `100000`, `1e5` or `3e6`.
+fn parse_count(text: &str) -> Result<u64, String> {
+    let value: f64 = text.trim().parse().map_err(|_| format!("'{text}' is not a number"))?;
+    if !(value.is_finite() && value >= 1.0 && value.fract() == 0.0 && value <= 1e15) {
+        return Err(format!("'{text}' is not a whole number between 1 and 1e15"));
+    }
+    Ok(value as u64)
+}
+
+/// Runs an experiment.
+pub fn run(command: ExperimentCommand, output: &Output) -> anyhow::Result<()> {
+    match command {
+        ExperimentCommand::SampleEfficiency(args) => run_sample_efficiency(args, output),
+    }
+}
+
+fn run_sample_efficiency(args: SampleEfficiencyArgs, output: &Output) -> anyhow::Result<()> {
+    let defaults = SampleEfficiencyConfig::default();
+    let mut config = SampleEfficiencyConfig {
+        seed: args.seed,
+        reinforce_budgets: args.budgets.clone().unwrap_or(defaults.reinforce_budgets.clone()),
+        dagger_init_steps: args.dagger_init_steps.unwrap_or(defaults.dagger_init_steps),
+        held_out_serves: args.held_out_serves,
+        ..defaults
+    };
+    if let Some(max) = args.max_labels {
+        config.dagger.max_labels = max;
+    }
+    std::fs::create_dir_all(&args.out_dir)
+        .with_context(|| format!("cannot create output directory '{}'", args.out_dir.display()))?;
+    let largest = *config.reinforce_budgets.last().unwrap_or(&1);
+    let bar = output.bar(largest, "REINFORCE steps");
+    let result =
+        experiment::sample_efficiency(&PongConfig::default(), &config, &mut |p| match p {
+            Progress::Reinforce(point) => {
+                bar.set_position(point.simulator_steps.min(largest));
+                tracing::info!(
+                    env_steps = point.simulator_steps,
+                    held_out_miss_rate = point.miss_rate,
+                    "REINFORCE budget"
+                );
+            }
+            Progress::Dagger(point) => {
+                bar.set_message(format!("DAgger |D| {} misses {}", point.labels, point.misses));
+                tracing::info!(
+                    labels = point.labels,
+                    simulator_steps = point.simulator_steps,
+                    held_out_miss_rate = point.miss_rate,
+                    "DAgger iteration"
+                );
+            }
+        })?;
+    bar.finish_and_clear();
+    let command = reproduce_command(&args);
+    write_outputs(&result, &args.out_dir, &command)?;
+    if args.json {
+        return print_json(&result);
+    }
+    print!("{}", table(&result));
+    println!(
+        "wrote {}/RESULTS.md, sample-efficiency.json, learning-curve.svg and .png",
+        args.out_dir.display()
+    );
+    Ok(())
+}
+
+fn reproduce_command(args: &SampleEfficiencyArgs) -> String {
+    let mut cmd = format!("fmrl experiment sample-efficiency --seed {}", args.seed);
+    if let Some(b) = &args.budgets {
+        let list: Vec<String> = b.iter().map(u64::to_string).collect();
+        let _ = write!(cmd, " --budgets {}", list.join(","));
+    }
+    if let Some(s) = args.dagger_init_steps {
+        let _ = write!(cmd, " --dagger-init-steps {s}");
+    }
+    if let Some(m) = args.max_labels {
+        let _ = write!(cmd, " --max-labels {m}");
+    }
+    if args.held_out_serves != 10_000 {
+        let _ = write!(cmd, " --held-out-serves {}", args.held_out_serves);
+    }
+    let _ = write!(cmd, " --out-dir {}", args.out_dir.display());
+    cmd
+}
+
+/// Writes RESULTS.md, the JSON and the plot into `dir`.
+pub fn write_outputs(
+    result: &SampleEfficiencyResult,
+    dir: &Path,
+    command: &str,
+) -> anyhow::Result<()> {
+    let json = serde_json::to_string_pretty(result).context("cannot encode the result")?;
+    let json_path = dir.join("sample-efficiency.json");
+    std::fs::write(&json_path, json)
+        .with_context(|| format!("cannot write '{}'", json_path.display()))?;
+    learning_curve(result, &dir.join("learning-curve.svg"), &dir.join("learning-curve.png"))?;
+    let md_path = dir.join("RESULTS.md");
+    std::fs::write(&md_path, results_markdown(result, command))
+        .with_context(|| format!("cannot write '{}'", md_path.display()))?;
+    Ok(())
+}
+
+/// Draws held-out miss rate against samples for both methods.
+pub fn learning_curve(
+    result: &SampleEfficiencyResult,
+    svg: &Path,
+    png: &Path,
+) -> anyhow::Result<()> {
+    let pct = |p: &CurvePoint| 100.0 * p.miss_rate;
+    let series = [
+        Series {
+            name: "REINFORCE (x = environment steps)".into(),
+            points: result.reinforce.iter().map(|p| (p.simulator_steps as f64, pct(p))).collect(),
+            color: RGBColor(200, 60, 40),
+        },
+        Series {
+            name: "DAgger + diagnosis (x = expert labels)".into(),
+            points: result.dagger.iter().map(|p| (p.labels as f64, pct(p))).collect(),
+            color: RGBColor(40, 90, 200),
+        },
+        Series {
+            name: "DAgger + diagnosis (x = all simulator steps, warm-up included)".into(),
+            points: result.dagger.iter().map(|p| (p.simulator_steps as f64, pct(p))).collect(),
+            color: RGBColor(40, 160, 90),
+        },
+    ];
+    let title =
+        format!("Held-out miss rate against samples ({} serves)", result.config.held_out_serves);
+    LogXChart {
+        title: &title,
+        x_label: "samples (log scale)",
+        y_label: "held-out miss rate (%)",
+        series: &series,
+    }
+    .write(svg, png)
+}
+
+fn sci(x: u64) -> String {
+    if x < 10_000 {
+        return x.to_string();
+    }
+    let e = (x as f64).log10().floor() as i32;
+    let m = x as f64 / 10f64.powi(e);
+    format!("{m:.2}e{e}")
+}
+
+fn table(r: &SampleEfficiencyResult) -> String {
+    let mut t = String::new();
+    let _ = writeln!(t, "| method | expert labels | training samples | all simulator steps | held-out misses | miss rate |");
+    let _ = writeln!(t, "|---|---:|---:|---:|---:|---:|");
+    for p in &r.reinforce {
+        let _ = writeln!(
+            t,
+            "| REINFORCE | 0 | {} | {} | {} | {:.2}% |",
+            sci(p.training_samples),
+            sci(p.simulator_steps),
+            p.misses,
+            100.0 * p.miss_rate
+        );
+    }
+    let init = &r.dagger_init;
+    if let Some(last) = r.dagger.last() {
+        let _ = writeln!(
+            t,
+            "| DAgger + diagnosis, from REINFORCE at {} steps ({:.2}% misses) | {} | {} | {} | {} | {:.2}% |",
+            sci(init.simulator_steps), 100.0 * init.miss_rate, last.labels, sci(last.training_samples), sci(last.simulator_steps), last.misses, 100.0 * last.miss_rate
+        );
+    }
+    t
+}
+
+fn results_markdown(r: &SampleEfficiencyResult, command: &str) -> String {
+    let mut md = String::new();
+    let held = r.config.held_out_serves;
+    let _ = writeln!(
+        md,
+        "# Results: sample efficiency of DAgger with the diagnosis expert against REINFORCE\n"
+    );
+    let _ = writeln!(
+        md,
+        "Generated by `{command}` on {} ({}); do not edit by hand.",
+        machine::now_utc(),
+        machine::describe()
+    );
+    let _ = writeln!(md, "Training seed {}; every miss rate is on the same {held} held-out serves (evaluation stream seed {}), which no training or validation step saw. REINFORCE took {:.0} s, DAgger {:.0} s.\n", r.config.seed, r.held_out_seed, r.reinforce_seconds, r.dagger_seconds);
+    let _ = writeln!(md, "![learning curve](learning-curve.svg)\n");
+    md.push_str(&table(r));
+    md.push('\n');
+    let _ = writeln!(md, "Training samples are the state-action pairs a learner trains on: environment steps for REINFORCE, expert labels for DAgger. All simulator steps count every tick either method simulated; for DAgger that is the REINFORCE warm-up that made its starting policy, the rollouts that found failures, every tick of the diagnosis search and the validation serves.\n");
+    if let (Some(best_r), Some(last_d)) = (r.reinforce.last(), r.dagger.last()) {
+        let _ = writeln!(md, "## What the numbers say\n");
+        let d = &r.dagger_totals;
+        let _ = writeln!(md, "- DAgger stopped with `{}` after {} iterations: {} labels from {} diagnosed failures ({} unavoidable), {} Z3 checks, and {} held-out misses ({:.2}%).", r.dagger_stop, r.dagger.len(), last_d.labels, d.failures, d.unavoidable, d.smt_checks, last_d.misses, 100.0 * last_d.miss_rate);
+        let _ = writeln!(
+            md,
+            "- REINFORCE after {} environment steps misses {:.2}% of the held-out serves.",
+            sci(best_r.simulator_steps),
+            100.0 * best_r.miss_rate
+        );
+        match r.reinforce.iter().find(|p| p.miss_rate <= last_d.miss_rate) {
+            Some(p) => {
+                let _ = writeln!(md, "- REINFORCE first matched DAgger's held-out miss rate at {} environment steps.", sci(p.simulator_steps));
+            }
+            None => {
+                let _ = writeln!(md, "- REINFORCE never matched DAgger's held-out miss rate within {} environment steps.", sci(best_r.simulator_steps));
+            }
+        }
+        let by_labels = best_r.training_samples as f64 / last_d.labels.max(1) as f64;
+        let by_steps = best_r.simulator_steps as f64 / last_d.simulator_steps.max(1) as f64;
+        let _ = writeln!(md, "- Samples, counted as the paper does (REINFORCE's state-action pairs against DAgger's expert labels): {:.3e} / {} = {by_labels:.3e}, about 10^{:.1} (the paper: 5·10^8 / 5·10^3 = 10^5).", best_r.training_samples as f64, last_d.labels, by_labels.log10());
+        let _ = writeln!(md, "- Counted as all simulator steps (the fair count): {:.3e} / {:.3e} = {by_steps:.2}; {}.", best_r.simulator_steps as f64, last_d.simulator_steps as f64, if by_steps >= 1.0 { "DAgger still used fewer steps than this REINFORCE budget" } else { "by this count DAgger used more simulator steps than REINFORCE" });
+        let _ = writeln!(md, "- Of DAgger's {} simulator steps, {} were the REINFORCE warm-up, {} failure-finding rollouts, {} diagnosis and {} validation.", sci(last_d.simulator_steps), sci(r.dagger_init.simulator_steps), sci(d.rollout_steps), sci(d.diagnosis_steps), sci(d.validation_steps));
+    }
+    let seconds = r.reinforce_seconds + r.dagger_seconds;
+    let duration = if seconds < 120.0 {
+        format!("{seconds:.0} s")
+    } else {
+        format!("{:.0} minutes", seconds / 60.0)
+    };
+    let _ = writeln!(md, "\nReproduce with `{command}` (about {duration} on this machine). The raw figures are in `sample-efficiency.json`.");
+    md
+}

@@ -1,0 +1,224 @@
+//! `fmrl diagnose`, `fmrl train dagger` and `fmrl experiment sample-efficiency` as users run
+//! them: a missed serve is diagnosed into labels, trajectory files that are not failures of this
+//! simulator are refused with the reason, and the experiment writes its table, JSON and plots.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn fmrl(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_fmrl")).args(args).output().expect("fmrl runs")
+}
+
+fn json(output: &Output) -> serde_json::Value {
+    assert!(output.status.success(), "fmrl failed: {}", String::from_utf8_lossy(&output.stderr));
+    serde_json::from_slice(&output.stdout).expect("stdout is one JSON object")
+}
+
+fn error_line(output: &Output) -> String {
+    let stderr = String::from_utf8_lossy(&output.stderr).to_string();
+    assert!(!output.status.success(), "expected failure");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    let errors: Vec<&str> = stderr.lines().filter(|l| l.starts_with("fmrl: error: ")).collect();
+    assert_eq!(errors.len(), 1, "{stderr}");
+    errors[0].to_string()
+}
+
+/// A poor policy (a short REINFORCE run) in `dir`.
+fn poor_policy(dir: &Path) -> PathBuf {
+    let path = dir.join("poor.fmrlpol");
+    json(&fmrl(&[
+        "train",
+        "reinforce",
+        "--steps",
+        "300000",
+        "--out",
+        path.to_str().unwrap(),
+        "--eval-serves",
+        "0",
+        "--json",
+    ]));
+    path
+}
+
+#[test]
+fn a_missed_serve_is_diagnosed_from_its_seed_and_from_its_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let policy = poor_policy(dir.path());
+    let p = policy.to_str().unwrap();
+    let eval = json(&fmrl(&["eval", "--policy", p, "--serves", "200", "--json"]));
+    let seed = eval["first_missed_seeds"][0].as_u64().expect("the poor policy misses").to_string();
+    let traj = dir.path().join("failure.json");
+    let labels = dir.path().join("labels.jsonl");
+    let from_seed = json(&fmrl(&[
+        "diagnose",
+        "--policy",
+        p,
+        "--seed",
+        &seed,
+        "--json",
+        "--trajectory-out",
+        traj.to_str().unwrap(),
+        "--labels-out",
+        labels.to_str().unwrap(),
+    ]));
+    let from_file =
+        json(&fmrl(&["diagnose", "--policy", p, "--trajectory", traj.to_str().unwrap(), "--json"]));
+    assert_eq!(from_seed["labels"], from_file["labels"]);
+    assert_eq!(from_seed["correction"], from_file["correction"]);
+    let n = from_seed["labels"].as_array().unwrap().len();
+    let text = std::fs::read_to_string(&labels).unwrap();
+    assert_eq!(text.lines().count(), n + 1, "header plus one line per label");
+    assert!(from_seed["cost"]["smt_checks"].as_u64().unwrap() > 0);
+}
+
+#[test]
+fn trajectories_that_are_not_failures_of_this_simulator_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let policy = poor_policy(dir.path());
+    let p = policy.to_str().unwrap();
+    let eval = json(&fmrl(&["eval", "--policy", p, "--serves", "200", "--json"]));
+    let seed = eval["first_missed_seeds"][0].as_u64().unwrap().to_string();
+    let traj = dir.path().join("failure.json");
+    json(&fmrl(&[
+        "diagnose",
+        "--policy",
+        p,
+        "--seed",
+        &seed,
+        "--json",
+        "--trajectory-out",
+        traj.to_str().unwrap(),
+    ]));
+    let original: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&traj).unwrap()).unwrap();
+    let write = |name: &str, value: &serde_json::Value| {
+        let path = dir.path().join(name);
+        std::fs::write(&path, serde_json::to_string(value).unwrap()).unwrap();
+        path
+    };
+    let diagnose = |path: &Path| {
+        error_line(&fmrl(&["diagnose", "--policy", p, "--trajectory", path.to_str().unwrap()]))
+    };
+
+    let mut longer = original.clone();
+    longer["actions"] = format!("{}S", original["actions"].as_str().unwrap()).into();
+    assert!(diagnose(&write("longer.json", &longer)).contains("does not match the simulator"));
+    let mut shorter = original.clone();
+    let actions = original["actions"].as_str().unwrap();
+    shorter["actions"] = actions[..actions.len() - 1].into();
+    assert!(diagnose(&write("shorter.json", &shorter)).contains("does not match the simulator"));
+    // Start the same ball with the paddle right under its landing point: the serve is returned.
+    let mut returned = original.clone();
+    returned["actions"] = "S".repeat(actions.len()).into();
+    let landing = replay_landing_x(&original);
+    returned["initial_state"]["paddle_x"] = landing.clamp(0.05, 0.95).into();
+    assert!(diagnose(&write("returned.json", &returned)).contains("does not end in a failure"));
+    let mut bad_letter = original.clone();
+    bad_letter["actions"] = "LSX".into();
+    assert!(diagnose(&write("letter.json", &bad_letter)).contains("expected L, S or R"));
+    let garbage = dir.path().join("garbage.json");
+    std::fs::write(&garbage, "{ not json").unwrap();
+    assert!(diagnose(&garbage).contains("not a valid trajectory file"));
+    assert!(error_line(&fmrl(&["diagnose", "--policy", p, "--trajectory", "/no/such/file"]))
+        .contains("No such file"));
+}
+
+/// Where the ball of a trajectory file crosses the paddle line, by the game's rules
+/// (constant velocity, mirror reflection at x = 0 and x = 1), computed independently here.
+fn replay_landing_x(trajectory: &serde_json::Value) -> f64 {
+    let s = &trajectory["initial_state"];
+    let (mut x, mut y) = (s["ball_x"].as_f64().unwrap(), s["ball_y"].as_f64().unwrap());
+    let (mut vx, vy) = (s["ball_vx"].as_f64().unwrap(), s["ball_vy"].as_f64().unwrap());
+    while y > 0.0 {
+        x += vx;
+        if x < 0.0 {
+            x = -x;
+            vx = -vx;
+        } else if x > 1.0 {
+            x = 2.0 - x;
+            vx = -vx;
+        }
+        y += vy;
+    }
+    x
+}
+
+#[test]
+fn dagger_repairs_a_poor_policy_and_writes_d() {
+    let dir = tempfile::tempdir().unwrap();
+    let policy = poor_policy(dir.path());
+    let out = dir.path().join("dagger.fmrlpol");
+    let d = dir.path().join("d.jsonl");
+    let report = json(&fmrl(&[
+        "train",
+        "dagger",
+        "--init",
+        policy.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--dataset-out",
+        d.to_str().unwrap(),
+        "--max-iterations",
+        "3",
+        "--validation-serves",
+        "1000",
+        "--eval-serves",
+        "1000",
+        "--json",
+    ]));
+    let labels = report["totals"]["labels"].as_u64().unwrap();
+    assert!(labels > 0 && labels <= 5000);
+    assert!(report["held_out"]["misses"].as_u64().unwrap() < 1000);
+    assert_eq!(std::fs::read_to_string(&d).unwrap().lines().count() as u64, labels + 1);
+    assert!(out.exists());
+    let bad = error_line(&fmrl(&[
+        "train",
+        "dagger",
+        "--init",
+        d.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]));
+    assert!(bad.contains("magic"), "{bad}");
+}
+
+#[test]
+fn the_experiment_writes_its_table_json_and_plots() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("docs");
+    let result = json(&fmrl(&[
+        "experiment",
+        "sample-efficiency",
+        "--budgets",
+        "2e5,1e6",
+        "--dagger-init-steps",
+        "1e6",
+        "--max-labels",
+        "300",
+        "--held-out-serves",
+        "500",
+        "--out-dir",
+        out.to_str().unwrap(),
+        "--json",
+    ]));
+    assert_eq!(result["reinforce"].as_array().unwrap().len(), 2);
+    assert!(!result["dagger"].as_array().unwrap().is_empty());
+    assert!(result["dagger_totals"]["labels"].as_u64().unwrap() <= 300);
+    for file in ["RESULTS.md", "sample-efficiency.json", "learning-curve.svg", "learning-curve.png"]
+    {
+        assert!(out.join(file).metadata().unwrap().len() > 100, "{file}");
+    }
+    let md = std::fs::read_to_string(out.join("RESULTS.md")).unwrap();
+    assert!(md.contains("| DAgger + diagnosis") && md.contains("--budgets 200000,1000000"));
+    let png = std::fs::read(out.join("learning-curve.png")).unwrap();
+    assert_eq!(&png[1..4], b"PNG");
+    let bad = error_line(&fmrl(&[
+        "experiment",
+        "sample-efficiency",
+        "--budgets",
+        "1e6,2e5",
+        "--out-dir",
+        out.to_str().unwrap(),
+    ]));
+    assert!(bad.contains("ascending"), "{bad}");
+}
