@@ -36,6 +36,9 @@ enum Command {
     /// Run an experiment and write its results (docs/RESULTS.md and plots by default).
     #[command(subcommand)]
     Experiment(commands::experiment::ExperimentCommand),
+    /// Draw charts from experiment results.
+    #[command(subcommand)]
+    Plot(commands::plot::PlotCommand),
 }
 
 fn main() -> ExitCode {

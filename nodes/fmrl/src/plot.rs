@@ -35,14 +35,15 @@ fn ensure_font() -> anyhow::Result<()> {
 pub struct Series {
     /// Legend text.
     pub name: String,
-    /// `(x, y)` points, `x > 0` (the x axis is logarithmic).
+    /// `(x, y)` points, `x > 0`.
     pub points: Vec<(f64, f64)>,
     /// Line colour.
     pub color: RGBColor,
 }
 
-/// A chart with a logarithmic x axis and a linear y axis.
-pub struct LogXChart<'a> {
+/// A chart with logarithmic axes; y values below `y_floor` are drawn at `y_floor` (so a zero,
+/// which a log axis cannot show, sits on the bottom line).
+pub struct LogLogChart<'a> {
     /// Title above the plot.
     pub title: &'a str,
     /// X axis label.
@@ -51,9 +52,11 @@ pub struct LogXChart<'a> {
     pub y_label: &'a str,
     /// The lines.
     pub series: &'a [Series],
+    /// Smallest y drawn.
+    pub y_floor: f64,
 }
 
-impl LogXChart<'_> {
+impl LogLogChart<'_> {
     /// Writes the chart as SVG and PNG (1000 x 600).
     pub fn write(&self, svg: &Path, png: &Path) -> anyhow::Result<()> {
         ensure_font()?;
@@ -85,19 +88,22 @@ impl LogXChart<'_> {
             .margin(20)
             .x_label_area_size(50)
             .y_label_area_size(70)
-            .build_cartesian_2d((lo..hi).log_scale(), 0.0..y_max)
+            .build_cartesian_2d((lo..hi).log_scale(), (self.y_floor..y_max).log_scale())
             .map_err(err)?;
         chart
             .configure_mesh()
             .x_desc(self.x_label)
             .y_desc(self.y_label)
             .x_label_formatter(&|x| format!("{x:.0e}"))
+            .y_label_formatter(&|y| format!("{y}"))
             .label_style(("sans-serif", 15))
             .draw()
             .map_err(err)?;
         for s in self.series {
             let color = s.color;
-            let points: Vec<(f64, f64)> = s.points.iter().copied().filter(|p| p.0 > 0.0).collect();
+            let floor = self.y_floor;
+            let points: Vec<(f64, f64)> =
+                s.points.iter().filter(|p| p.0 > 0.0).map(|&(x, y)| (x, y.max(floor))).collect();
             chart
                 .draw_series(LineSeries::new(points.clone(), color.stroke_width(2)))
                 .map_err(err)?
@@ -111,7 +117,7 @@ impl LogXChart<'_> {
         }
         chart
             .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
+            .position(SeriesLabelPosition::LowerMiddle)
             .background_style(WHITE.mix(0.9))
             .border_style(BLACK)
             .label_font(("sans-serif", 15))

@@ -15,7 +15,7 @@ use plotters::style::RGBColor;
 use super::{positive_u64, positive_usize, print_json};
 use crate::logging::Output;
 use crate::machine;
-use crate::plot::{LogXChart, Series};
+use crate::plot::{LogLogChart, Series};
 
 /// Experiments.
 #[derive(Subcommand)]
@@ -185,13 +185,17 @@ pub fn learning_curve(
             color: RGBColor(40, 160, 90),
         },
     ];
-    let title =
-        format!("Held-out miss rate against samples ({} serves)", result.config.held_out_serves);
-    LogXChart {
+    let serves = result.config.held_out_serves;
+    let title = format!("Held-out miss rate against samples ({serves} serves)");
+    // Zero misses are drawn at half a miss, the bottom line of the log axis.
+    let floor = 100.0 * 0.5 / serves as f64;
+    let y_label = format!("held-out miss rate, % (0 misses drawn at {floor:.3}%)");
+    LogLogChart {
         title: &title,
         x_label: "samples (log scale)",
-        y_label: "held-out miss rate (%)",
+        y_label: &y_label,
         series: &series,
+        y_floor: floor,
     }
     .write(svg, png)
 }
@@ -278,6 +282,9 @@ fn results_markdown(r: &SampleEfficiencyResult, command: &str) -> String {
     } else {
         format!("{:.0} minutes", seconds / 60.0)
     };
+    if let Some(best_r) = r.reinforce.last() {
+        let _ = writeln!(md, "\nReading this against the paper: its policy gradient learnt Pong from pixels and stayed poor after 5·10^8 samples. fmrl's learners see the five-number state (ball position and velocity, paddle position), which makes policy gradient far easier: here REINFORCE reaches {:.2}% misses at {} steps. What carries over is the shape: the diagnosis expert needs about a thousand labels where policy gradient needs 10^7 to 10^8 samples, and it drives the misses to zero where REINFORCE plateaus. Counted in simulator steps, most of DAgger's cost is finding the rare remaining failures (the failure-finding rollouts), not the diagnosis itself.", 100.0 * best_r.miss_rate, sci(best_r.simulator_steps));
+    }
     let _ = writeln!(md, "\nReproduce with `{command}` (about {duration} on this machine). The raw figures are in `sample-efficiency.json`.");
     md
 }

@@ -3,6 +3,7 @@
 pub mod diagnose;
 pub mod eval;
 pub mod experiment;
+pub mod plot;
 pub mod train;
 
 use std::path::Path;
@@ -20,6 +21,7 @@ pub fn wants_json(command: &Command) -> bool {
         Command::Train(train) => train.json(),
         Command::Diagnose(args) => args.json,
         Command::Experiment(e) => e.json(),
+        Command::Plot(_) => false,
     }
 }
 
@@ -30,6 +32,7 @@ pub fn run(command: Command, output: &Output) -> anyhow::Result<()> {
         Command::Train(train) => train::run(train, output),
         Command::Diagnose(args) => diagnose::run(args),
         Command::Experiment(e) => experiment::run(e, output),
+        Command::Plot(p) => plot::run(p),
     }
 }
 
