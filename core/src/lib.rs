@@ -10,6 +10,7 @@
 //! * [`diagnosis`]: Algorithm 2, the backward search that turns a failure into expert labels.
 //! * [`dagger`]: Algorithm 1, DAgger with the diagnosis expert.
 //! * [`dataset`]: the expert dataset D, its aggregation rule and file format.
+//! * [`verify`]: bounds, attack and Z3 verification of pointwise robustness, and Algorithm 3.
 //! * [`experiment`]: the sample-efficiency comparison of REINFORCE and DAgger.
 //! * [`seeds`]: where every serve's seed comes from, keeping training and held-out serves apart.
 
@@ -26,3 +27,4 @@ pub mod reinforce;
 pub mod seeds;
 pub mod smt;
 pub mod trajectory;
+pub mod verify;

@@ -179,6 +179,55 @@ impl Mlp {
         out.copy_from_slice(a);
     }
 
+    /// Logits for one input and the gradient of `sum_k c_k * logit_k` with respect to the
+    /// input (for gradient attacks).
+    pub fn input_gradient(&self, x: &[f32], c: &[f32]) -> (Vec<f32>, Vec<f32>) {
+        assert_eq!(x.len(), self.input_dim(), "input length");
+        assert_eq!(c.len(), self.output_dim(), "coefficient length");
+        let mut pre = Vec::with_capacity(self.layers.len());
+        let mut h: Vec<f32> = x
+            .iter()
+            .zip(&self.input_offset)
+            .zip(&self.input_scale)
+            .map(|((x, o), s)| (x - o) * s)
+            .collect();
+        for (i, layer) in self.layers.iter().enumerate() {
+            let z: Vec<f32> = layer
+                .weights
+                .rows()
+                .into_iter()
+                .zip(&layer.bias)
+                .map(|(row, b)| row.iter().zip(&h).map(|(w, v)| w * v).sum::<f32>() + b)
+                .collect();
+            h = if i + 1 < self.layers.len() {
+                z.iter().map(|v| v.max(0.0)).collect()
+            } else {
+                z.clone()
+            };
+            pre.push(z);
+        }
+        let logits = h;
+        let mut g = c.to_vec();
+        for (l, layer) in self.layers.iter().enumerate().rev() {
+            let mut back = vec![0.0f32; layer.weights.ncols()];
+            for (row, gj) in layer.weights.rows().into_iter().zip(&g) {
+                for (bk, w) in back.iter_mut().zip(row.iter()) {
+                    *bk += w * gj;
+                }
+            }
+            if l > 0 {
+                for (bk, z) in back.iter_mut().zip(&pre[l - 1]) {
+                    if *z <= 0.0 {
+                        *bk = 0.0;
+                    }
+                }
+            }
+            g = back;
+        }
+        let grad = g.iter().zip(&self.input_scale).map(|(g, s)| g * s).collect();
+        (logits, grad)
+    }
+
     /// Logits for one input.
     pub fn forward(&self, x: &[f32]) -> Vec<f32> {
         let mut out = vec![0.0; self.output_dim()];

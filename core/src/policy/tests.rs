@@ -182,3 +182,26 @@ fn wrong_shapes_and_non_finite_weights_are_refused() {
     let junk = Policy::from_bytes(&forge("{not json", &[]));
     assert!(junk.unwrap_err().to_string().contains("not valid JSON"));
 }
+
+#[test]
+fn input_gradient_matches_finite_differences() {
+    let net = small_net(8);
+    let c = [1.0f32, -1.0, 0.5];
+    let x = [0.3f32, -0.2, 0.9, 0.1];
+    let (logits, grad) = net.input_gradient(&x, &c);
+    assert_eq!(logits, net.forward(&x));
+    let objective =
+        |x: &[f32]| -> f64 { net.forward(x).iter().zip(&c).map(|(z, c)| f64::from(z * c)).sum() };
+    for d in 0..4 {
+        let eps = 1e-3f32;
+        let (mut up, mut down) = (x, x);
+        up[d] += eps;
+        down[d] -= eps;
+        let numeric = (objective(&up) - objective(&down)) / (2.0 * f64::from(eps));
+        assert!(
+            (numeric - f64::from(grad[d])).abs() < 1e-2 * (1.0 + numeric.abs()),
+            "dim {d}: {numeric} vs {}",
+            grad[d]
+        );
+    }
+}

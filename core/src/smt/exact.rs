@@ -30,7 +30,33 @@ pub fn f32_ratio(x: f32) -> Option<(String, String)> {
     })
 }
 
-/// `m * 2^k` in decimal, for any `k` an `f32` can need.
+/// A finite `f64` as an exact fraction, like [`f32_ratio`].
+pub fn f64_ratio(x: f64) -> Option<(String, String)> {
+    if !x.is_finite() {
+        return None;
+    }
+    let bits = x.to_bits();
+    let negative = bits >> 63 == 1;
+    let exponent = ((bits >> 52) & 0x7ff) as i32;
+    let fraction = bits & ((1 << 52) - 1);
+    let (mut mantissa, mut power) =
+        if exponent == 0 { (fraction, -1074) } else { (fraction | 1 << 52, exponent - 1075) };
+    if mantissa == 0 {
+        return Some(("0".into(), "1".into()));
+    }
+    while power < 0 && mantissa % 2 == 0 {
+        mantissa /= 2;
+        power += 1;
+    }
+    let sign = if negative { "-" } else { "" };
+    Some(if power >= 0 {
+        (format!("{sign}{}", big_decimal(mantissa, power as u32)), "1".into())
+    } else {
+        (format!("{sign}{mantissa}"), big_decimal(1, (-power) as u32))
+    })
+}
+
+/// `m * 2^k` in decimal, for any `k` an `f32` or `f64` can need.
 fn big_decimal(m: u64, k: u32) -> String {
     const BASE: u64 = 1_000_000_000;
     // Little-endian base-10^9 digits.
@@ -76,6 +102,8 @@ mod tests {
         let (n, d) = f32_ratio(f32::MIN_POSITIVE / 4.0).unwrap();
         assert_eq!(n, "1");
         assert_eq!(d, "340282366920938463463374607431768211456", "2^128");
+        assert_eq!(f64_ratio(0.1), Some(("3602879701896397".into(), "36028797018963968".into())));
+        assert_eq!(f64_ratio(-2.5), Some(("-5".into(), "2".into())));
         for x in [1e30f32, -7.25e-20, 123456.78, f32::MAX] {
             assert!((approx(x) - f64::from(x)).abs() <= f64::from(x).abs() * 1e-15, "{x}");
         }

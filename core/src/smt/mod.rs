@@ -27,3 +27,9 @@ pub fn real(x: f32) -> Result<Real, SmtError> {
     let (num, den) = exact::f32_ratio(x).ok_or(SmtError::NonFinite(x))?;
     Real::from_rational_str(&num, &den).ok_or(SmtError::NonFinite(x))
 }
+
+/// The exact Z3 rational equal to the `f64` `x`.
+pub fn real64(x: f64) -> Result<Real, SmtError> {
+    let (num, den) = exact::f64_ratio(x).ok_or(SmtError::NonFinite(x as f32))?;
+    Real::from_rational_str(&num, &den).ok_or(SmtError::NonFinite(x as f32))
+}
