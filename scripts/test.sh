@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
-# Every check fmrl has: formatting, lints, and all tests. This is the README's test command and
-# what CI runs (.ci/run). It installs nothing by hand: Rust dependencies come from Cargo.lock.
+# Every check fmrl has: formatting, lints, all Rust tests, and the interop tests against
+# independent peers (onnx, onnxruntime). This is the README's test command and what CI runs
+# (.ci/run). Rust dependencies come from Cargo.lock; the Python peers are installed, pinned, by
+# scripts/setup-python.sh into .venv.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 echo "== cargo fmt --check"
@@ -9,3 +11,7 @@ echo "== cargo clippy -D warnings"
 cargo clippy --workspace --all-targets --locked -- -D warnings
 echo "== cargo test"
 cargo test --workspace --locked
+echo "== interop tests (pytest, pinned peers in .venv)"
+./scripts/setup-python.sh
+cargo build --locked -p fmrl
+FMRL_BIN=target/debug/fmrl .venv/bin/python -m pytest -q tests/interop

@@ -11,6 +11,7 @@
 //! * [`dagger`]: Algorithm 1, DAgger with the diagnosis expert.
 //! * [`dataset`]: the expert dataset D, its aggregation rule and file format.
 //! * [`verify`]: bounds, attack and Z3 verification of pointwise robustness, and Algorithm 3.
+//! * [`export`]: ONNX, VNN-LIB and VNN-COMP result files for other tools.
 //! * [`experiment`]: the sample-efficiency comparison of REINFORCE and DAgger.
 //! * [`seeds`]: where every serve's seed comes from, keeping training and held-out serves apart.
 
@@ -20,6 +21,7 @@ pub mod dataset;
 pub mod diagnosis;
 pub mod eval;
 pub mod experiment;
+pub mod export;
 pub mod files;
 pub mod policy;
 pub mod pong;

@@ -33,6 +33,15 @@ enum Command {
     Train(commands::train::TrainCommand),
     /// Diagnose a failed serve (Algorithm 2): the actions that avoid the miss, as expert labels.
     Diagnose(commands::diagnose::DiagnoseArgs),
+    /// Verify pointwise robustness of a policy on the pairs of D (the paper's section 4).
+    Verify(commands::verify::VerifyArgs),
+    /// Algorithm 3: verify, diagnose genuine counterexamples, retrain, repeat.
+    Repair(commands::verify::RepairArgs),
+    /// Export the policy (ONNX) or its verification queries (VNN-LIB) for other tools.
+    #[command(subcommand)]
+    Export(commands::export::ExportCommand),
+    /// The policy's logits for observations read from a JSON file.
+    Forward(commands::export::ForwardArgs),
     /// Run an experiment and write its results (docs/RESULTS.md and plots by default).
     #[command(subcommand)]
     Experiment(commands::experiment::ExperimentCommand),

@@ -3,8 +3,10 @@
 pub mod diagnose;
 pub mod eval;
 pub mod experiment;
+pub mod export;
 pub mod plot;
 pub mod train;
+pub mod verify;
 
 use std::path::Path;
 
@@ -21,7 +23,10 @@ pub fn wants_json(command: &Command) -> bool {
         Command::Train(train) => train.json(),
         Command::Diagnose(args) => args.json,
         Command::Experiment(e) => e.json(),
-        Command::Plot(_) => false,
+        Command::Plot(_) | Command::Export(_) => false,
+        Command::Forward(_) => true,
+        Command::Verify(args) => args.options.json,
+        Command::Repair(args) => args.options.json,
     }
 }
 
@@ -33,6 +38,10 @@ pub fn run(command: Command, output: &Output) -> anyhow::Result<()> {
         Command::Diagnose(args) => diagnose::run(args),
         Command::Experiment(e) => experiment::run(e, output),
         Command::Plot(p) => plot::run(p),
+        Command::Export(e) => export::run(e),
+        Command::Forward(args) => export::run_forward(args),
+        Command::Verify(args) => verify::run_verify(args, output),
+        Command::Repair(args) => verify::run_repair(args, output),
     }
 }
 
