@@ -13,5 +13,5 @@ echo "== cargo test"
 cargo test --workspace --locked
 echo "== interop tests (pytest, pinned peers in .venv)"
 ./scripts/setup-python.sh
-cargo build --locked -p fmrl
+# target/debug/fmrl was built by cargo test above (test profile, optimised).
 FMRL_BIN=target/debug/fmrl .venv/bin/python -m pytest -q tests/interop

@@ -1,6 +1,8 @@
-//! The paper's central claim on fmrl's Pong, as a test: a poor REINFORCE policy (at least 10%
-//! of held-out serves missed) is repaired by DAgger with the diagnosis expert until it misses
-//! none of the 10,000 held-out serves, with at most 5,000 expert labels. Default settings
+//! The paper's pipeline on fmrl's Pong, as a test: a poor REINFORCE policy (at least 10% of
+//! held-out serves missed) is repaired by DAgger with the diagnosis expert until it misses none
+//! of the 10,000 held-out serves, with at most 5,000 expert labels; then every pair of its D gets
+//! a verdict at the default eta (none unknown), verification finds genuine counterexamples that
+//! the held-out serves did not show, and Algorithm 3 reduces their number. Default settings
 //! throughout; the held-out serves are never seen by training or validation.
 
 use fmrl_core::controllers::PolicyController;
@@ -9,9 +11,11 @@ use fmrl_core::eval::evaluate;
 use fmrl_core::pong::PongConfig;
 use fmrl_core::reinforce::{self, ReinforceConfig};
 use fmrl_core::seeds::{Purpose, SeedStream, HELD_OUT_SEED};
+use fmrl_core::verify::repair::{repair, RepairConfig};
+use fmrl_core::verify::{verify_dataset, VerifyConfig, VerifySummary};
 
 #[test]
-fn dagger_reaches_zero_held_out_misses_from_a_poor_reinforce_policy() {
+fn dagger_repairs_reinforce_and_verification_guides_a_further_repair() {
     let pong = PongConfig::default();
     let held_out = SeedStream::new(HELD_OUT_SEED, Purpose::Evaluation);
     let warm_up = ReinforceConfig { env_steps: 3_000_000, ..ReinforceConfig::default() };
@@ -44,4 +48,28 @@ fn dagger_reaches_zero_held_out_misses_from_a_poor_reinforce_policy() {
         .labels()
         .iter()
         .all(|l| l.provenance.policy_version < outcome.policy.version));
+
+    // Verification of every pair of D, then Algorithm 3.
+    let config = VerifyConfig::default();
+    let results =
+        verify_dataset(&pong, &outcome.policy, &outcome.dataset, &config, &|_| {}).unwrap();
+    let before = VerifySummary::of(&results);
+    println!("verification: {before:?}");
+    assert_eq!(before.queries, outcome.dataset.len());
+    assert_eq!(before.unknown, 0, "every query gets a verdict");
+    assert!(before.genuine > 0, "verification finds failures the held-out serves did not show");
+    let repaired =
+        repair(&pong, outcome.policy, outcome.dataset, &RepairConfig::default(), &mut |_| {})
+            .unwrap();
+    let after = VerifySummary::of(&repaired.after);
+    println!("after repair: {after:?}");
+    assert!(after.genuine < before.genuine, "{} -> {}", before.genuine, after.genuine);
+    let verdicts = |r: &[fmrl_core::verify::QueryResult]| {
+        r.iter().map(|q| q.verdict.clone()).collect::<Vec<_>>()
+    };
+    assert_eq!(
+        verdicts(&repaired.before),
+        verdicts(&results),
+        "repair starts from the same verification"
+    );
 }

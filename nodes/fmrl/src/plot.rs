@@ -126,3 +126,93 @@ impl LogLogChart<'_> {
         Ok(())
     }
 }
+
+/// A pair of ball positions: an expert state and its counterexample.
+pub struct BallPair {
+    /// Expert state's ball position.
+    pub expert: (f64, f64),
+    /// Counterexample's ball position.
+    pub perturbed: (f64, f64),
+    /// Colour by class.
+    pub color: RGBColor,
+}
+
+/// The paper's figures 1 and 2: pairs of ball positions on the field where the policy's actions
+/// differ, each pair joined by a line, with a legend of classes.
+pub fn field_pairs(
+    title: &str,
+    pairs: &[BallPair],
+    legend: &[(&str, RGBColor)],
+    svg: &Path,
+    png: &Path,
+) -> anyhow::Result<()> {
+    ensure_font()?;
+    {
+        let root = SVGBackend::new(svg, (800, 860)).into_drawing_area();
+        draw_field(&root, title, pairs, legend)
+            .with_context(|| format!("cannot draw {}", svg.display()))?;
+        root.present().map_err(|e| anyhow!("cannot write {}: {e}", svg.display()))?;
+    }
+    let root = BitMapBackend::new(png, (800, 860)).into_drawing_area();
+    draw_field(&root, title, pairs, legend)
+        .with_context(|| format!("cannot draw {}", png.display()))?;
+    root.present().map_err(|e| anyhow!("cannot write {}: {e}", png.display()))?;
+    Ok(())
+}
+
+fn draw_field<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    title: &str,
+    pairs: &[BallPair],
+    legend: &[(&str, RGBColor)],
+) -> anyhow::Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    let err = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("{e:?}");
+    root.fill(&WHITE).map_err(err)?;
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, ("sans-serif", 20))
+        .margin(20)
+        .x_label_area_size(45)
+        .y_label_area_size(55)
+        .build_cartesian_2d(0.0..1.0f64, 0.0..1.0f64)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc("ball x (field units)")
+        .y_desc("ball y (0 = the agent's paddle line)")
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(err)?;
+    for p in pairs {
+        let c = p.color;
+        chart
+            .draw_series(std::iter::once(PathElement::new(
+                vec![p.expert, p.perturbed],
+                c.stroke_width(2),
+            )))
+            .map_err(err)?;
+        chart
+            .draw_series(std::iter::once(Circle::new(p.expert, 6, c.stroke_width(2))))
+            .map_err(err)?;
+        chart.draw_series(std::iter::once(Circle::new(p.perturbed, 4, c.filled()))).map_err(err)?;
+    }
+    for (name, color) in legend {
+        let color = *color;
+        chart
+            .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
+            .map_err(err)?
+            .label(*name)
+            .legend(move |(x, y)| Circle::new((x + 10, y), 5, color.filled()));
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.9))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .draw()
+        .map_err(err)?;
+    Ok(())
+}

@@ -222,3 +222,54 @@ fn the_experiment_writes_its_table_json_and_plots() {
     ]));
     assert!(bad.contains("ascending"), "{bad}");
 }
+
+#[test]
+fn verification_commands_refuse_bad_input_and_report_verdicts() {
+    let dir = tempfile::tempdir().unwrap();
+    let policy = poor_policy(dir.path());
+    let p = policy.to_str().unwrap();
+    let eval = json(&fmrl(&["eval", "--policy", p, "--serves", "300", "--json"]));
+    let seed = eval["first_missed_seeds"][0].as_u64().unwrap().to_string();
+    let d = dir.path().join("d.jsonl");
+    let ds = d.to_str().unwrap();
+    json(&fmrl(&["diagnose", "--policy", p, "--seed", &seed, "--json", "--labels-out", ds]));
+    let report = json(&fmrl(&["verify", "--policy", p, "--dataset", ds, "--json"]));
+    let s = &report["summary"];
+    let answered =
+        ["robust_by_bounds", "robust_by_smt", "genuine", "benign", "float_artifacts", "unknown"]
+            .iter()
+            .map(|k| s[*k].as_u64().unwrap())
+            .sum::<u64>();
+    assert_eq!(answered, s["queries"].as_u64().unwrap());
+    assert!(
+        report["timing"]["p95_seconds"].as_f64().unwrap()
+            >= report["timing"]["median_seconds"].as_f64().unwrap()
+    );
+
+    for eta in ["0", "-0.1", "NaN", "inf"] {
+        let e = error_line(&fmrl(&["verify", "--policy", p, "--dataset", ds, "--eta", eta]));
+        assert!(e.contains("eta"), "{eta}: {e}");
+    }
+    let e = error_line(&fmrl(&["verify", "--policy", p, "--dataset", ds, "--dims", "ball_z"]));
+    assert!(e.contains("unknown dimension 'ball_z'"), "{e}");
+    let text = std::fs::read_to_string(&d).unwrap();
+    let wide = dir.path().join("wide.jsonl");
+    std::fs::write(&wide, text.replace("\"obs_dim\":5", "\"obs_dim\":6")).unwrap();
+    let e = error_line(&fmrl(&["verify", "--policy", p, "--dataset", wide.to_str().unwrap()]));
+    assert!(e.contains("6 dimensions"), "{e}");
+    let e = error_line(&fmrl(&["repair", "--policy", ds, "--dataset", ds, "--out", "x.fmrlpol"]));
+    assert!(e.contains("cannot load policy"), "{e}");
+    let e = error_line(&fmrl(&[
+        "export",
+        "vnnlib",
+        "--policy",
+        p,
+        "--dataset",
+        ds,
+        "--eta",
+        "-1",
+        "--out-dir",
+        "x",
+    ]));
+    assert!(e.contains("eta"), "{e}");
+}

@@ -22,6 +22,9 @@ use crate::plot::{LogLogChart, Series};
 pub enum ExperimentCommand {
     /// REINFORCE at growing budgets against DAgger from a poor REINFORCE policy.
     SampleEfficiency(SampleEfficiencyArgs),
+    /// Verification of the DAgger policy on D, timing with and without tightening, random
+    /// testing for comparison, and Algorithm 3 (writes docs/VERIFICATION.md and figures).
+    Verification(super::verification::VerificationArgs),
 }
 
 impl ExperimentCommand {
@@ -29,6 +32,7 @@ impl ExperimentCommand {
     pub fn json(&self) -> bool {
         match self {
             ExperimentCommand::SampleEfficiency(a) => a.json,
+            ExperimentCommand::Verification(a) => a.json,
         }
     }
 }
@@ -72,6 +76,7 @@ fn parse_count(text: &str) -> Result<u64, String> {
 pub fn run(command: ExperimentCommand, output: &Output) -> anyhow::Result<()> {
     match command {
         ExperimentCommand::SampleEfficiency(args) => run_sample_efficiency(args, output),
+        ExperimentCommand::Verification(args) => super::verification::run(args, output),
     }
 }
 

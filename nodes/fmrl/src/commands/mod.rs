@@ -6,6 +6,7 @@ pub mod experiment;
 pub mod export;
 pub mod plot;
 pub mod train;
+pub mod verification;
 pub mod verify;
 
 use std::path::Path;

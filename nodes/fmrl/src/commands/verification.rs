@@ -1,0 +1,308 @@
+//! `fmrl experiment verification`: the paper's verification experiment end to end. Trains the
+//! DAgger policy (REINFORCE warm-up, then DAgger), verifies every pair of its D, times Z3 with
+//! and without bound tightening on a sample, compares with random testing, runs Algorithm 3,
+//! and writes docs/VERIFICATION.md, the figures and the artefacts (policies, D, verdicts).
+
+use std::fmt::Write as _;
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::Args;
+use fmrl_core::controllers::PolicyController;
+use fmrl_core::dagger::{self, DaggerConfig};
+use fmrl_core::dataset::Dataset;
+use fmrl_core::eval::evaluate;
+use fmrl_core::pong::PongConfig;
+use fmrl_core::reinforce::{self, ReinforceConfig};
+use fmrl_core::seeds::{Purpose, SeedStream, HELD_OUT_SEED};
+use fmrl_core::verify::repair::{repair, RepairConfig};
+use fmrl_core::verify::{verify_dataset, QueryResult, VerifyConfig, VerifySummary};
+use serde::Serialize;
+
+use super::plot::robustness_figures;
+use super::verify::{timing, RepairResults, Timing};
+use super::{positive_u64, positive_usize, print_json};
+use crate::logging::Output;
+use crate::machine;
+
+/// Arguments of `fmrl experiment verification`.
+#[derive(Args)]
+pub struct VerificationArgs {
+    /// Training seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// REINFORCE warm-up steps before DAgger.
+    #[arg(long, default_value_t = 3_000_000, value_parser = positive_u64)]
+    pub warm_up_steps: u64,
+    /// Box radius.
+    #[arg(long, default_value_t = VerifyConfig::default().eta)]
+    pub eta: f32,
+    /// Queries in the timing sample (with and without bound tightening).
+    #[arg(long, default_value_t = 40, value_parser = positive_usize)]
+    pub timing_sample: usize,
+    /// Z3 time limit per query in the timing sample, milliseconds.
+    #[arg(long, default_value_t = 5_000)]
+    pub sample_timeout_ms: u32,
+    /// Serves of random testing to compare verification with.
+    #[arg(long, default_value_t = 100_000, value_parser = positive_u64)]
+    pub random_test_serves: u64,
+    /// Repair rounds at most.
+    #[arg(long, default_value_t = RepairConfig::default().rounds, value_parser = positive_usize)]
+    pub rounds: usize,
+    /// Output directory (VERIFICATION.md, figures, verification/ artefacts).
+    #[arg(long, default_value = "docs")]
+    pub out_dir: PathBuf,
+    /// Print the figures as one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Serialize)]
+struct Sampled {
+    config: &'static str,
+    summary: VerifySummary,
+    timing: Timing,
+}
+
+#[derive(Serialize)]
+struct VerificationReport {
+    seed: u64,
+    eta: f32,
+    labels: usize,
+    full: VerifySummary,
+    full_timing: Timing,
+    full_wall_seconds: f64,
+    sample: Vec<Sampled>,
+    random_test_serves: u64,
+    random_test_misses: u64,
+    held_out_misses_before: u64,
+    held_out_misses_after: u64,
+    repair_rounds: Vec<fmrl_core::verify::repair::RoundReport>,
+    after: VerifySummary,
+    labels_after: usize,
+}
+
+/// Runs the experiment.
+pub fn run(args: VerificationArgs, output: &Output) -> anyhow::Result<()> {
+    let pong = PongConfig::default();
+    let dir = args.out_dir.join("verification");
+    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create '{}'", dir.display()))?;
+    tracing::info!(steps = args.warm_up_steps, "REINFORCE warm-up");
+    let warm_up = ReinforceConfig {
+        env_steps: args.warm_up_steps,
+        seed: args.seed,
+        ..ReinforceConfig::default()
+    };
+    let (poor, _) = reinforce::train(&pong, &warm_up, None, &mut |_, _| {})?;
+    tracing::info!("DAgger");
+    let dagger_config = DaggerConfig { seed: args.seed, ..DaggerConfig::default() };
+    let trained = dagger::train(&pong, &dagger_config, poor, &mut |_, _| {})?;
+    let (policy, dataset) = (trained.policy, trained.dataset);
+    policy.save(&dir.join("dagger.fmrlpol"))?;
+    dataset.save(&dir.join("dataset.jsonl"))?;
+
+    let config = VerifyConfig { eta: args.eta, ..VerifyConfig::default() };
+    tracing::info!(queries = dataset.len(), "verifying every pair of D");
+    let bar = output.bar(dataset.len() as u64, "queries");
+    let started = std::time::Instant::now();
+    let full = verify_dataset(&pong, &policy, &dataset, &config, &|_| bar.inc(1))?;
+    bar.finish_and_clear();
+    let full_wall_seconds = started.elapsed().as_secs_f64();
+
+    // Timing sample: evenly spaced pairs, Z3 with and without tightening, no attack.
+    let step = (dataset.len() / args.timing_sample).max(1);
+    let mut sample = Dataset::new();
+    let picked: Vec<_> =
+        dataset.labels().iter().step_by(step).take(args.timing_sample).cloned().collect();
+    for label in &picked {
+        sample.aggregate(std::slice::from_ref(label), usize::MAX);
+    }
+    let mut sampled = Vec::new();
+    for (name, use_bounds) in [
+        ("bounds + Z3 (tightened encoding)", true),
+        ("plain Z3 (the paper's encoding as written)", false),
+    ] {
+        tracing::info!(config = name, queries = sample.len(), "timing sample");
+        let c = VerifyConfig {
+            use_bounds,
+            use_attack: false,
+            timeout_ms: args.sample_timeout_ms,
+            ..config.clone()
+        };
+        let results = verify_dataset(&pong, &policy, &sample, &c, &|_| {})?;
+        sampled.push(Sampled {
+            config: name,
+            summary: VerifySummary::of(&results),
+            timing: timing(&results),
+        });
+    }
+
+    // Random testing of the same policy on fresh serves.
+    let random_stream = SeedStream::new(args.seed ^ 0x5eed, Purpose::Evaluation);
+    let random = evaluate(
+        &pong,
+        &mut PolicyController::new(&policy),
+        random_stream,
+        args.random_test_serves,
+    )?;
+    let held_out = SeedStream::new(HELD_OUT_SEED, Purpose::Evaluation);
+    let before_eval = evaluate(&pong, &mut PolicyController::new(&policy), held_out, 10_000)?;
+
+    tracing::info!("Algorithm 3");
+    let repair_config = RepairConfig {
+        rounds: args.rounds,
+        verify: config.clone(),
+        seed: args.seed,
+        ..RepairConfig::default()
+    };
+    let outcome = repair(&pong, policy, dataset.clone(), &repair_config, &mut |r| {
+        tracing::info!(
+            round = r.round,
+            genuine = r.summary.genuine,
+            benign = r.summary.benign,
+            "repair round"
+        );
+    })?;
+    outcome.policy.save(&dir.join("repaired.fmrlpol"))?;
+    let after_eval =
+        evaluate(&pong, &mut PolicyController::new(&outcome.policy), held_out, 10_000)?;
+    let results =
+        RepairResults { eta: args.eta, before: full.clone(), after: outcome.after.clone() };
+    std::fs::write(dir.join("verdicts.json"), serde_json::to_string(&results)?)?;
+    robustness_figures(&results, &args.out_dir.join("robustness"))?;
+
+    let report = VerificationReport {
+        seed: args.seed,
+        eta: args.eta,
+        labels: dataset.len(),
+        full: VerifySummary::of(&full),
+        full_timing: timing(&full),
+        full_wall_seconds,
+        sample: sampled,
+        random_test_serves: random.serves,
+        random_test_misses: random.misses,
+        held_out_misses_before: before_eval.misses,
+        held_out_misses_after: after_eval.misses,
+        repair_rounds: outcome.rounds.clone(),
+        after: VerifySummary::of(&outcome.after),
+        labels_after: outcome.dataset.len(),
+    };
+    let command = format!(
+        "fmrl experiment verification --seed {} --warm-up-steps {} --eta {} --timing-sample {} --sample-timeout-ms {} --random-test-serves {} --rounds {} --out-dir {}",
+        args.seed, args.warm_up_steps, args.eta, args.timing_sample, args.sample_timeout_ms, args.random_test_serves, args.rounds, args.out_dir.display()
+    );
+    std::fs::write(args.out_dir.join("VERIFICATION.md"), markdown(&report, &full, &command))?;
+    std::fs::write(dir.join("report.json"), serde_json::to_string_pretty(&report)?)?;
+    if args.json {
+        return print_json(&report);
+    }
+    println!(
+        "wrote {}/VERIFICATION.md, robustness-{{before,after}}.{{svg,png}} and verification/",
+        args.out_dir.display()
+    );
+    Ok(())
+}
+
+fn row(name: &str, s: &VerifySummary) -> String {
+    format!(
+        "| {name} | {} | {} | {} | {} | {} | {} | {} |\n",
+        s.queries,
+        s.robust_by_bounds,
+        s.robust_by_smt,
+        s.genuine,
+        s.benign,
+        s.float_artifacts,
+        s.unknown
+    )
+}
+
+fn markdown(r: &VerificationReport, full: &[QueryResult], command: &str) -> String {
+    let mut md = String::new();
+    let _ =
+        writeln!(md, "# Verification: pointwise robustness of the DAgger policy and Algorithm 3\n");
+    let _ = writeln!(md, "Generated by `{command}` on {} ({}); do not edit by hand. Artefacts (policies, D, every verdict) are in `verification/`.\n", machine::now_utc(), machine::describe());
+    let _ = writeln!(md, "Each pair (s*, a*) of D is a query: is there a state whose ball position is within eta = {} of s* (L-infinity, clipped to the field) where the policy does not choose a*? Verdicts: robust (proved by CROWN bounds or by Z3), counterexample (found by the f32 attack or in a Z3 model; genuine if the policy then misses the serve, benign if it still returns it, float artifact if only the exact-real network changes its action), unknown (Z3 timed out).\n", r.eta);
+    let _ = writeln!(md, "## Every pair of D ({} queries)\n", r.labels);
+    let _ = writeln!(md, "| policy | queries | robust (bounds) | robust (Z3) | genuine | benign | float artifacts | unknown |\n|---|---:|---:|---:|---:|---:|---:|---:|");
+    md.push_str(&row("DAgger policy", &r.full));
+    md.push_str(&row("after Algorithm 3", &r.after));
+    let t = &r.full_timing;
+    let _ = writeln!(md, "\nFull verifier (bounds, then attack, then tightened Z3): {:.1} s wall for all queries; per query median {:.3} ms, p95 {:.3} ms, max {:.1} ms.\n", r.full_wall_seconds, 1e3 * t.median_seconds, 1e3 * t.p95_seconds, 1e3 * t.max_seconds);
+    let _ = writeln!(
+        md,
+        "## Z3 with and without bound tightening ({} evenly spaced pairs, no attack)\n",
+        r.sample.first().map_or(0, |s| s.summary.queries)
+    );
+    let _ = writeln!(md, "| encoding | robust | counterexamples | unknown | median | p95 |\n|---|---:|---:|---:|---:|---:|");
+    for s in &r.sample {
+        let c = &s.summary;
+        let _ = writeln!(
+            md,
+            "| {} | {} | {} | {} | {:.1} ms | {:.1} ms |",
+            s.config,
+            c.robust_by_bounds + c.robust_by_smt,
+            c.genuine + c.benign + c.float_artifacts,
+            c.unknown,
+            1e3 * s.timing.median_seconds,
+            1e3 * s.timing.p95_seconds
+        );
+    }
+    let _ = writeln!(md, "\n## Verification against random testing\n");
+    let _ = writeln!(md, "Random testing played the DAgger policy on {} fresh serves and saw {} misses (DAgger itself stopped only after 100,000 fresh serves without one). Verification of D's neighbourhoods found {} genuine counterexamples: perturbed states, {} field units from states the expert labelled, from which the policy misses.\n", r.random_test_serves, r.random_test_misses, r.full.genuine, r.eta);
+    let genuine: Vec<&QueryResult> = full
+        .iter()
+        .filter(|q| {
+            matches!(
+                q.verdict,
+                fmrl_core::verify::Verdict::Counterexample {
+                    class: fmrl_core::verify::CounterexampleClass::Genuine,
+                    ..
+                }
+            )
+        })
+        .collect();
+    if !genuine.is_empty() {
+        let _ = writeln!(md, "| pair | expert ball (x, y) | counterexample ball (x, y) | paddle x | action there |\n|---:|---|---|---:|---|");
+        for q in genuine.iter().take(20) {
+            if let fmrl_core::verify::Verdict::Counterexample { state, action, .. } = &q.verdict {
+                let _ = writeln!(
+                    md,
+                    "| {} | ({:.4}, {:.4}) | ({:.4}, {:.4}) | {:.3} | {:?} instead of {:?} |",
+                    q.index,
+                    q.state.ball_x,
+                    q.state.ball_y,
+                    state.ball_x,
+                    state.ball_y,
+                    state.paddle_x,
+                    action,
+                    q.action
+                );
+            }
+        }
+        md.push('\n');
+    }
+    let _ = writeln!(md, "## Algorithm 3\n");
+    let _ = writeln!(md, "| round | genuine | benign | float artifacts | unknown | labels added | labels removed | unavoidable | |D| after | seconds |\n|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
+    for round in &r.repair_rounds {
+        let s = &round.summary;
+        let _ = writeln!(
+            md,
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.1} |",
+            round.round,
+            s.genuine,
+            s.benign,
+            s.float_artifacts,
+            s.unknown,
+            round.labels_added,
+            round.labels_removed,
+            round.unavoidable,
+            round.labels_total,
+            round.seconds
+        );
+    }
+    let _ = writeln!(md, "\nGenuine counterexamples: {} before, {} after. D: {} labels before, {} after (benign counterexamples remove their pair, the paper's rule). Held-out misses (10,000 serves): {} before, {} after.\n", r.full.genuine, r.after.genuine, r.labels, r.labels_after, r.held_out_misses_before, r.held_out_misses_after);
+    let _ =
+        writeln!(md, "![Figure 1](robustness-before.svg)\n\n![Figure 2](robustness-after.svg)\n");
+    let _ = writeln!(md, "Each pair of circles is an expert ball position (ring) and its counterexample (dot), as in the paper's figures 1 and 2.");
+    md
+}
