@@ -45,12 +45,8 @@ pub enum RetrainFrom {
 /// Supervised training on D.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct FitConfig {
-    /// Passes over D per retraining, at most.
+    /// Passes over D per retraining.
     pub epochs: usize,
-    /// Stop early once every label's action has at least this softmax probability (0: never).
-    /// Training only as long as D needs limits how far the policy drifts on the states D does
-    /// not cover (Adam takes full-size steps even when the loss is already small).
-    pub target_confidence: f32,
     /// Labels per gradient step.
     pub batch_size: usize,
     /// Adam step size.
@@ -59,7 +55,7 @@ pub struct FitConfig {
 
 impl Default for FitConfig {
     fn default() -> Self {
-        FitConfig { epochs: 40, target_confidence: 0.0, batch_size: 64, learning_rate: 1e-3 }
+        FitConfig { epochs: 40, batch_size: 64, learning_rate: 1e-3 }
     }
 }
 
@@ -405,20 +401,7 @@ pub fn fit(
     let mut optimiser = Adam::new(&policy.net, config.learning_rate);
     let mut order: Vec<usize> = (0..labels.len()).collect();
     let mut x = Array2::<f32>::zeros((config.batch_size, OBS_DIM));
-    let all_states =
-        Array2::from_shape_fn((labels.len(), OBS_DIM), |(i, d)| labels[i].state.observation()[d]);
-    let confident = |policy: &Policy| {
-        let logits = policy.net.forward_batch(all_states.view());
-        logits.rows().into_iter().zip(labels).all(|(row, label)| {
-            let max = row.fold(f32::NEG_INFINITY, |m, &v| m.max(v));
-            let sum: f32 = row.iter().map(|&v| (v - max).exp()).sum();
-            (row[label.action.index()] - max).exp() / sum >= config.target_confidence
-        })
-    };
     for _ in 0..config.epochs {
-        if config.target_confidence > 0.0 && confident(&policy) {
-            break;
-        }
         order.shuffle(rng);
         for batch in order.chunks(config.batch_size) {
             let rows = batch.len();

@@ -70,7 +70,9 @@ def test_vnnlib_verdicts_hold_under_onnxruntime(trained, tmp_path):
             x = np.array([float(v) for v in re.findall(r"\(X_\d+ ([-0-9.eE+]+)\)", verdict[1])], dtype=np.float32)
             assert (lo <= x).all() and (x <= hi).all(), "witness outside the box"
             y = session.run(None, {"obs": x[None, :]})[0][0]
-            assert any(y[a] >= y[b] for a, b in rivals), f"{prop}: witness {x} does not violate: {y}"
+            # A float artifact violates only in exact arithmetic: allow f32 rounding.
+            slack = 1e-5 * (1 + np.abs(y).max())
+            assert any(y[a] >= y[b] - slack for a, b in rivals), f"{prop}: witness {x} does not violate: {y}"
         elif verdict[0] == "unsat":
             x = (lo + (hi - lo) * rng.random((2000, 5))).astype(np.float32)
             y = session.run(None, {"obs": x})[0]

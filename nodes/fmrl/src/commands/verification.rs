@@ -238,7 +238,7 @@ fn markdown(r: &VerificationReport, full: &[QueryResult], command: &str) -> Stri
         let c = &s.summary;
         let _ = writeln!(
             md,
-            "| {} | {} | {} | {} | {:.1} ms | {:.1} ms |",
+            "| {} | {} | {} | {} | {:.3} ms | {:.3} ms |",
             s.config,
             c.robust_by_bounds + c.robust_by_smt,
             c.genuine + c.benign + c.float_artifacts,
@@ -247,7 +247,8 @@ fn markdown(r: &VerificationReport, full: &[QueryResult], command: &str) -> Stri
             1e3 * s.timing.p95_seconds
         );
     }
-    let _ = writeln!(md, "\n## Verification against random testing\n");
+    let _ = writeln!(md, "\nWith tightening most queries never reach Z3: the CROWN bounds prove them outright in microseconds, and the bounds fix most ReLUs of the rest. The plain encoding leaves all 64 ReLUs as disjunctions.\n");
+    let _ = writeln!(md, "## Verification against random testing\n");
     let _ = writeln!(md, "Random testing played the DAgger policy on {} fresh serves and saw {} misses (DAgger itself stopped only after 100,000 fresh serves without one). Verification of D's neighbourhoods found {} genuine counterexamples: perturbed states, {} field units from states the expert labelled, from which the policy misses.\n", r.random_test_serves, r.random_test_misses, r.full.genuine, r.eta);
     let genuine: Vec<&QueryResult> = full
         .iter()
