@@ -42,6 +42,8 @@ enum Command {
     Export(commands::export::ExportCommand),
     /// The policy's logits for observations read from a JSON file.
     Forward(commands::export::ForwardArgs),
+    /// The pong_msgs message types (fields and constants).
+    Interfaces(commands::interfaces::InterfacesArgs),
     /// Run an experiment and write its results (docs/RESULTS.md and plots by default).
     #[command(subcommand)]
     Experiment(commands::experiment::ExperimentCommand),

@@ -4,6 +4,7 @@ pub mod diagnose;
 pub mod eval;
 pub mod experiment;
 pub mod export;
+pub mod interfaces;
 pub mod plot;
 pub mod train;
 pub mod verification;
@@ -26,6 +27,7 @@ pub fn wants_json(command: &Command) -> bool {
         Command::Experiment(e) => e.json(),
         Command::Plot(_) | Command::Export(_) => false,
         Command::Forward(_) => true,
+        Command::Interfaces(args) => args.json,
         Command::Verify(args) => args.options.json,
         Command::Repair(args) => args.options.json,
     }
@@ -41,6 +43,7 @@ pub fn run(command: Command, output: &Output) -> anyhow::Result<()> {
         Command::Plot(p) => plot::run(p),
         Command::Export(e) => export::run(e),
         Command::Forward(args) => export::run_forward(args),
+        Command::Interfaces(args) => interfaces::run(args),
         Command::Verify(args) => verify::run_verify(args, output),
         Command::Repair(args) => verify::run_repair(args, output),
     }
