@@ -1,0 +1,6 @@
+//! Plumbing shared by fmrl's ROS 2 nodes: the `--ros-args` conventions and the checked
+//! conversions between pong_msgs messages and fmrl-core types. Node binaries stay thin: they
+//! parse arguments here, convert messages here, and call `fmrl-core` for every decision.
+
+pub mod convert;
+pub mod ros_args;

@@ -1,0 +1,357 @@
+//! ROS 2 command-line arguments, as `rcl` reads them: everything between `--ros-args` and `--`
+//! (or the end) is ROS's, the rest is the program's.
+//!
+//! Supported: `-p`/`--param name:=value` (the value read as YAML, as rcl does),
+//! `--params-file FILE` (`node_name:` or `/**:` with `ros__parameters:`; a fully qualified
+//! `/ns/node:` key also matches), `-r`/`--remap [node:]from:=to` including `__ns:=` and
+//! `__node:=`, and `--log-level [logger:=]level`. Anything else after `--ros-args` is an error,
+//! so a typo is not silently ignored.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// A parameter value, as ROS 2 types them.
+#[derive(Clone, Debug, PartialEq)]
+pub enum ParamValue {
+    /// `bool`
+    Bool(bool),
+    /// `int64`
+    Integer(i64),
+    /// `double`
+    Double(f64),
+    /// `string`
+    String(String),
+    /// `bool[]`
+    BoolArray(Vec<bool>),
+    /// `int64[]`
+    IntegerArray(Vec<i64>),
+    /// `double[]`
+    DoubleArray(Vec<f64>),
+    /// `string[]`
+    StringArray(Vec<String>),
+}
+
+/// What `--ros-args` said.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RosArgs {
+    /// Parameter overrides, later ones winning (files first, then `-p`, in order).
+    pub params: BTreeMap<String, ParamValue>,
+    /// Topic and service remappings `from -> to` that apply to this node.
+    pub remaps: Vec<(String, String)>,
+    /// `__ns:=` if given.
+    pub namespace: Option<String>,
+    /// `__node:=` if given.
+    pub node_name: Option<String>,
+    /// `--log-level` for this node's logger (or all loggers).
+    pub log_level: Option<String>,
+    /// Parameter files read, in order.
+    pub params_files: Vec<PathBuf>,
+}
+
+/// A malformed ROS argument.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum RosArgsError {
+    /// The argument is not one ROS knows.
+    #[error("unknown ROS argument '{0}' (supported: -p/--param, --params-file, -r/--remap, --log-level)")]
+    Unknown(String),
+    /// The option needs a value.
+    #[error("'{0}' needs a value")]
+    MissingValue(String),
+    /// A `name:=value` pair is malformed.
+    #[error("'{0}' is not of the form name:=value")]
+    NotAssignment(String),
+    /// A parameter value cannot be read.
+    #[error("parameter '{name}': {reason}")]
+    BadValue {
+        /// The parameter.
+        name: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A parameters file cannot be used.
+    #[error("parameters file '{path}': {reason}")]
+    ParamsFile {
+        /// The file.
+        path: String,
+        /// What is wrong.
+        reason: String,
+    },
+}
+
+/// Splits `args` (without the program name) into the program's own arguments and the ROS
+/// arguments, and parses the latter for the node named `node` (its default name).
+pub fn split(args: &[String], node: &str) -> Result<(Vec<String>, RosArgs), RosArgsError> {
+    let mut own = Vec::new();
+    let mut ros = Vec::new();
+    let mut in_ros = false;
+    for arg in args {
+        match arg.as_str() {
+            "--ros-args" => in_ros = true,
+            "--" if in_ros => in_ros = false,
+            _ if in_ros => ros.push(arg.clone()),
+            _ => own.push(arg.clone()),
+        }
+    }
+    Ok((own, parse(&ros, node)?))
+}
+
+fn assignment(text: &str) -> Result<(&str, &str), RosArgsError> {
+    text.split_once(":=").ok_or_else(|| RosArgsError::NotAssignment(text.to_string()))
+}
+
+/// Parses the arguments that follow `--ros-args`.
+pub fn parse(args: &[String], node: &str) -> Result<RosArgs, RosArgsError> {
+    let mut out = RosArgs::default();
+    let mut files = Vec::new();
+    let mut overrides = Vec::new();
+    let mut it = args.iter();
+    while let Some(arg) = it.next() {
+        let mut value =
+            || it.next().cloned().ok_or_else(|| RosArgsError::MissingValue(arg.clone()));
+        match arg.as_str() {
+            "-p" | "--param" => {
+                let text = value()?;
+                let (name, v) = assignment(&text)?;
+                overrides.push((name.to_string(), parse_value(name, v)?));
+            }
+            "--params-file" => files.push(PathBuf::from(value()?)),
+            "-r" | "--remap" => {
+                let text = value()?;
+                let (lhs, to) = assignment(&text)?;
+                // `node:from:=to` applies only to that node.
+                let from = match lhs.rsplit_once(':') {
+                    Some((target, from)) if !target.is_empty() && !from.is_empty() => {
+                        if target != node {
+                            continue;
+                        }
+                        from
+                    }
+                    _ => lhs,
+                };
+                match from {
+                    "__ns" => out.namespace = Some(to.to_string()),
+                    "__node" | "__name" => out.node_name = Some(to.to_string()),
+                    _ => out.remaps.push((from.to_string(), to.to_string())),
+                }
+            }
+            "--log-level" => {
+                let text = value()?;
+                match text.split_once(":=") {
+                    Some((logger, level)) if logger == node => {
+                        out.log_level = Some(level.to_string())
+                    }
+                    Some(_) => {}
+                    None => out.log_level = Some(text),
+                }
+            }
+            other => return Err(RosArgsError::Unknown(other.to_string())),
+        }
+    }
+    let name = out.node_name.clone().unwrap_or_else(|| node.to_string());
+    for file in &files {
+        for (k, v) in read_params_file(file, &name, out.namespace.as_deref())? {
+            out.params.insert(k, v);
+        }
+    }
+    out.params_files = files;
+    for (k, v) in overrides {
+        out.params.insert(k, v);
+    }
+    Ok(out)
+}
+
+/// Reads a parameter value the way rcl does: as a YAML scalar or flow sequence.
+pub fn parse_value(name: &str, text: &str) -> Result<ParamValue, RosArgsError> {
+    let yaml: serde_yaml::Value = serde_yaml::from_str(text).map_err(|e| {
+        RosArgsError::BadValue { name: name.into(), reason: format!("not YAML: {e}") }
+    })?;
+    from_yaml(name, &yaml)
+}
+
+fn from_yaml(name: &str, v: &serde_yaml::Value) -> Result<ParamValue, RosArgsError> {
+    use serde_yaml::Value as Y;
+    let bad = |reason: &str| RosArgsError::BadValue { name: name.into(), reason: reason.into() };
+    Ok(match v {
+        Y::Bool(b) => ParamValue::Bool(*b),
+        Y::Number(n) if n.is_i64() => ParamValue::Integer(n.as_i64().unwrap_or_default()),
+        Y::Number(n) => ParamValue::Double(n.as_f64().ok_or_else(|| bad("number out of range"))?),
+        Y::String(s) => ParamValue::String(s.clone()),
+        Y::Null => ParamValue::String(String::new()),
+        Y::Sequence(items) => {
+            let values = items.iter().map(|i| from_yaml(name, i)).collect::<Result<Vec<_>, _>>()?;
+            match values.first() {
+                None => ParamValue::StringArray(Vec::new()),
+                Some(ParamValue::Bool(_)) => ParamValue::BoolArray(
+                    values
+                        .iter()
+                        .map(|v| {
+                            if let ParamValue::Bool(b) = v {
+                                Ok(*b)
+                            } else {
+                                Err(bad("mixed array"))
+                            }
+                        })
+                        .collect::<Result<_, _>>()?,
+                ),
+                Some(ParamValue::Integer(_))
+                    if values.iter().all(|v| matches!(v, ParamValue::Integer(_))) =>
+                {
+                    ParamValue::IntegerArray(
+                        values
+                            .iter()
+                            .filter_map(|v| {
+                                if let ParamValue::Integer(i) = v {
+                                    Some(*i)
+                                } else {
+                                    None
+                                }
+                            })
+                            .collect(),
+                    )
+                }
+                Some(ParamValue::Integer(_) | ParamValue::Double(_)) => ParamValue::DoubleArray(
+                    values
+                        .iter()
+                        .map(|v| match v {
+                            ParamValue::Integer(i) => Ok(*i as f64),
+                            ParamValue::Double(d) => Ok(*d),
+                            _ => Err(bad("mixed array")),
+                        })
+                        .collect::<Result<_, _>>()?,
+                ),
+                Some(ParamValue::String(_)) => ParamValue::StringArray(
+                    values
+                        .iter()
+                        .map(|v| {
+                            if let ParamValue::String(s) = v {
+                                Ok(s.clone())
+                            } else {
+                                Err(bad("mixed array"))
+                            }
+                        })
+                        .collect::<Result<_, _>>()?,
+                ),
+                Some(_) => return Err(bad("nested arrays are not parameter values")),
+            }
+        }
+        Y::Mapping(_) | Y::Tagged(_) => return Err(bad("maps are not parameter values")),
+    })
+}
+
+/// The parameters a ROS 2 YAML parameters file gives the node `name` in `namespace`: entries
+/// under `/**`, under `name`, and under its fully qualified name, in that order.
+pub fn read_params_file(
+    path: &Path,
+    name: &str,
+    namespace: Option<&str>,
+) -> Result<BTreeMap<String, ParamValue>, RosArgsError> {
+    let err =
+        |reason: String| RosArgsError::ParamsFile { path: path.display().to_string(), reason };
+    let text = std::fs::read_to_string(path).map_err(|e| err(e.to_string()))?;
+    let doc: serde_yaml::Value =
+        serde_yaml::from_str(&text).map_err(|e| err(format!("not YAML: {e}")))?;
+    let map = doc
+        .as_mapping()
+        .ok_or_else(|| err("the top level must map node names to ros__parameters".into()))?;
+    let ns = namespace.unwrap_or("").trim_end_matches('/');
+    let fqn = format!("{ns}/{name}");
+    let mut out = BTreeMap::new();
+    for key in ["/**", name, fqn.as_str(), fqn.trim_start_matches('/')] {
+        let Some(section) = map.get(key) else { continue };
+        let params = section
+            .get("ros__parameters")
+            .and_then(|p| p.as_mapping())
+            .ok_or_else(|| err(format!("'{key}' has no ros__parameters map")))?;
+        flatten(params, "", &mut out).map_err(|e| err(e.to_string()))?;
+    }
+    Ok(out)
+}
+
+/// Nested maps become dotted names, as in ROS 2.
+fn flatten(
+    map: &serde_yaml::Mapping,
+    prefix: &str,
+    out: &mut BTreeMap<String, ParamValue>,
+) -> Result<(), RosArgsError> {
+    for (k, v) in map {
+        let key = k.as_str().map(str::to_string).unwrap_or_else(|| format!("{k:?}"));
+        let name = if prefix.is_empty() { key } else { format!("{prefix}.{key}") };
+        match v {
+            serde_yaml::Value::Mapping(inner) => flatten(inner, &name, out)?,
+            other => {
+                out.insert(name.clone(), from_yaml(&name, other)?);
+            }
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args(text: &str) -> Vec<String> {
+        text.split_whitespace().map(str::to_string).collect()
+    }
+
+    #[test]
+    fn splits_program_and_ros_arguments() {
+        let (own, ros) =
+            split(&args("--json --ros-args -p envs:=16 -r __ns:=/a -- --extra"), "pong_sim")
+                .unwrap();
+        assert_eq!(own, args("--json --extra"));
+        assert_eq!(ros.params["envs"], ParamValue::Integer(16));
+        assert_eq!(ros.namespace.as_deref(), Some("/a"));
+    }
+
+    #[test]
+    fn reads_parameters_remaps_names_and_log_levels() {
+        let ros = parse(
+            &args("-p eta:=0.005 -p name:=fast -p on:=true -p dims:=[0,1] -p mix:=[1,2.5] -r states:=/other/states -r pong_sim:__node:=sim2 -r learner:__node:=nope --log-level debug"),
+            "pong_sim",
+        )
+        .unwrap();
+        assert_eq!(ros.params["eta"], ParamValue::Double(0.005));
+        assert_eq!(ros.params["name"], ParamValue::String("fast".into()));
+        assert_eq!(ros.params["on"], ParamValue::Bool(true));
+        assert_eq!(ros.params["dims"], ParamValue::IntegerArray(vec![0, 1]));
+        assert_eq!(ros.params["mix"], ParamValue::DoubleArray(vec![1.0, 2.5]));
+        assert_eq!(ros.remaps, vec![("states".to_string(), "/other/states".to_string())]);
+        assert_eq!(
+            ros.node_name.as_deref(),
+            Some("sim2"),
+            "remaps aimed at other nodes are ignored"
+        );
+        assert_eq!(ros.log_level.as_deref(), Some("debug"));
+        let other = parse(&args("--log-level learner:=warn"), "pong_sim").unwrap();
+        assert_eq!(other.log_level, None);
+    }
+
+    #[test]
+    fn params_files_apply_wildcard_then_node_then_overrides() {
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("p.yaml");
+        std::fs::write(
+            &file,
+            "/**:\n  ros__parameters:\n    envs: 8\n    seed: 1\npong_sim:\n  ros__parameters:\n    envs: 32\n    physics:\n      speed: 0.02\n",
+        )
+        .unwrap();
+        let text = format!("--params-file {} -p seed:=5", file.display());
+        let ros = parse(&args(&text), "pong_sim").unwrap();
+        assert_eq!(ros.params["envs"], ParamValue::Integer(32));
+        assert_eq!(ros.params["seed"], ParamValue::Integer(5));
+        assert_eq!(ros.params["physics.speed"], ParamValue::Double(0.02));
+    }
+
+    #[test]
+    fn mistakes_are_errors() {
+        assert_eq!(parse(&args("-p"), "n").unwrap_err(), RosArgsError::MissingValue("-p".into()));
+        assert!(matches!(parse(&args("-p envs=16"), "n"), Err(RosArgsError::NotAssignment(_))));
+        assert!(matches!(parse(&args("--enclave x"), "n"), Err(RosArgsError::Unknown(_))));
+        assert!(matches!(parse(&args("-p x:={a: 1}"), "n"), Err(RosArgsError::BadValue { .. })));
+        assert!(matches!(
+            parse(&args("--params-file /no/such.yaml"), "n"),
+            Err(RosArgsError::ParamsFile { .. })
+        ));
+    }
+}
