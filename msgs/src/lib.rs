@@ -4,6 +4,8 @@
 //! test can compare it with the official parser's reading of the `.msg` files
 //! (`tests/interop/test_msgs.py`).
 
+pub mod qos;
+
 use serde::{Deserialize, Serialize};
 
 /// The package name.

@@ -1,0 +1,74 @@
+//! The named QoS profiles of every fmrl topic, in one place; no topic relies on a library
+//! default (ros2-client's default subscription is best-effort, keep-last 1).
+//!
+//! Resource limits: ros2-client 0.12's `QosProfile` has no ResourceLimits field, and RustDDS
+//! bounds a reader's cache at 64 samples when none are given; a reader that falls further
+//! behind loses samples even under RELIABLE (measured on this kind of machine under CPU load).
+//! RustDDS raises that bound to the KeepLast depth when the depth is larger
+//! (`TopicCache::update_keep_limits`), so the loss-sensitive profile uses
+//! `KeepLast { depth: LOSSLESS_DEPTH }`: the explicit limit is the depth. Writers retain up to
+//! 8192 unacknowledged samples (RustDDS's `DEFAULT_WRITER_MAX_SAMPLES`).
+
+use std::time::Duration;
+
+use ros2_client::qos::{Durability, History, QosProfile, Reliability, WhenFull};
+
+/// Samples a loss-sensitive reader may hold before the application takes them.
+pub const LOSSLESS_DEPTH: usize = 10_000;
+/// How long a reliable publish waits for window space before reporting failure.
+pub const PUBLISH_BLOCKING: Duration = Duration::from_secs(2);
+
+/// Data that must not be lost: trajectories, failures, expert labels, dataset edits,
+/// counterexamples, verification reports. RELIABLE, VOLATILE, KEEP_LAST(10,000).
+pub const LOSSLESS: QosProfile = QosProfile::publisher_default()
+    .reliability(Reliability::Reliable { when_full: WhenFull::Wait(PUBLISH_BLOCKING) })
+    .durability(Durability::Volatile)
+    .history(History::KeepLast { depth: LOSSLESS_DEPTH });
+
+/// The simulator/actor loop (state and action batches): RELIABLE so a batch step is never
+/// skipped, VOLATILE, KEEP_LAST(64) (the loop has at most one batch in flight per direction).
+pub const CONTROL_LOOP: QosProfile = QosProfile::publisher_default()
+    .reliability(Reliability::Reliable { when_full: WhenFull::Wait(PUBLISH_BLOCKING) })
+    .durability(Durability::Volatile)
+    .history(History::KeepLast { depth: 64 });
+
+/// Policy weights and pipeline status: the latest value, delivered to late joiners.
+/// RELIABLE, TRANSIENT_LOCAL, KEEP_LAST(1).
+pub const LATEST: QosProfile = QosProfile::publisher_default()
+    .reliability(Reliability::Reliable { when_full: WhenFull::Wait(PUBLISH_BLOCKING) })
+    .durability(Durability::TransientLocal)
+    .history(History::KeepLast { depth: 1 });
+
+/// The live view for RViz and Foxglove: BEST_EFFORT, VOLATILE, KEEP_LAST(1); a dropped frame
+/// is replaced by the next.
+pub const VIEW: QosProfile = QosProfile::subscription_default()
+    .reliability(Reliability::BestEffort)
+    .durability(Durability::Volatile)
+    .history(History::KeepLast { depth: 1 });
+
+#[cfg(test)]
+mod tests {
+    use rustdds::policy;
+    use rustdds::QosPolicies;
+
+    use super::*;
+
+    #[test]
+    fn profiles_reach_rustdds_as_named() {
+        let lossless = QosPolicies::from(&LOSSLESS);
+        assert!(matches!(lossless.reliability(), Some(policy::Reliability::Reliable { .. })));
+        assert_eq!(
+            lossless.history(),
+            Some(policy::History::KeepLast { depth: LOSSLESS_DEPTH as i32 })
+        );
+        assert_eq!(lossless.durability(), Some(policy::Durability::Volatile));
+        let latest = QosPolicies::from(&LATEST);
+        assert_eq!(latest.durability(), Some(policy::Durability::TransientLocal));
+        assert_eq!(latest.history(), Some(policy::History::KeepLast { depth: 1 }));
+        assert_eq!(QosPolicies::from(&VIEW).reliability(), Some(policy::Reliability::BestEffort));
+        assert!(
+            LOSSLESS_DEPTH > 64,
+            "the depth must exceed RustDDS's default cache bound to matter"
+        );
+    }
+}
