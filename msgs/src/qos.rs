@@ -15,6 +15,9 @@ use ros2_client::qos::{Durability, History, QosProfile, Reliability, WhenFull};
 
 /// Samples a loss-sensitive reader may hold before the application takes them.
 pub const LOSSLESS_DEPTH: usize = 10_000;
+// The depth must exceed RustDDS's default reader-cache bound (64) to matter.
+const _: () = assert!(LOSSLESS_DEPTH > 64);
+
 /// How long a reliable publish waits for window space before reporting failure.
 pub const PUBLISH_BLOCKING: Duration = Duration::from_secs(2);
 
@@ -66,9 +69,5 @@ mod tests {
         assert_eq!(latest.durability(), Some(policy::Durability::TransientLocal));
         assert_eq!(latest.history(), Some(policy::History::KeepLast { depth: 1 }));
         assert_eq!(QosPolicies::from(&VIEW).reliability(), Some(policy::Reliability::BestEffort));
-        assert!(
-            LOSSLESS_DEPTH > 64,
-            "the depth must exceed RustDDS's default cache bound to matter"
-        );
     }
 }
