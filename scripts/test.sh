@@ -9,9 +9,10 @@ echo "== cargo fmt --check"
 cargo fmt --all -- --check
 echo "== cargo clippy -D warnings"
 cargo clippy --workspace --all-targets --locked -- -D warnings
+echo "== cargo build (every binary: the end-to-end tests start them as processes)"
+cargo build --workspace --bins --locked
 echo "== cargo test"
 cargo test --workspace --locked
 echo "== interop tests (pytest, pinned peers in .venv)"
 ./scripts/setup-python.sh
-# target/debug/fmrl was built by cargo test above (test profile, optimised).
 FMRL_BIN=target/debug/fmrl .venv/bin/python -m pytest -q tests/interop

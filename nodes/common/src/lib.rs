@@ -3,4 +3,5 @@
 //! parse arguments here, convert messages here, and call `fmrl-core` for every decision.
 
 pub mod convert;
+pub mod node;
 pub mod ros_args;

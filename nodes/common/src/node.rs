@@ -1,0 +1,209 @@
+//! Starting a node the way ROS 2 users expect: `--ros-args` for name, namespace, parameters,
+//! remaps and log level; `ROS_DOMAIN_ID` for the domain; declared parameters with defaults and
+//! types, reachable through the parameter services; logs through `tracing` (with the `log`
+//! output of ros2-client and RustDDS bridged) and on /rosout.
+
+use std::collections::BTreeMap;
+
+use ros2_client::{
+    Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions, ParameterValue,
+    QosProfile,
+};
+
+use crate::ros_args::{self, ParamValue, RosArgs, RosArgsError};
+
+/// Why a node could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum StartError {
+    /// Bad `--ros-args`.
+    #[error(transparent)]
+    RosArgs(#[from] RosArgsError),
+    /// `ROS_DOMAIN_ID` is not a domain id.
+    #[error("ROS_DOMAIN_ID '{0}' is not a number from 0 to 232")]
+    DomainId(String),
+    /// A parameter override has the wrong type or an invalid value.
+    #[error("parameter '{name}': {reason}")]
+    Parameter {
+        /// The parameter.
+        name: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A name is not a valid ROS name.
+    #[error("invalid ROS name '{0}': {1}")]
+    Name(String, String),
+    /// DDS could not be set up.
+    #[error("cannot start DDS: {0}")]
+    Dds(String),
+}
+
+/// A declared parameter: name, default and description.
+pub struct Param {
+    /// Parameter name.
+    pub name: &'static str,
+    /// Default value (its type is the parameter's type).
+    pub default: ParamValue,
+    /// What it does.
+    pub description: &'static str,
+}
+
+/// A started node with its resolved settings.
+pub struct Started {
+    /// The ros2-client node.
+    pub node: Node,
+    /// Parameter values after defaults, files and `-p` overrides.
+    pub params: BTreeMap<String, ParamValue>,
+    /// The parsed `--ros-args`.
+    pub ros_args: RosArgs,
+    /// The program's own arguments (those outside `--ros-args`).
+    pub own_args: Vec<String>,
+    /// The DDS domain.
+    pub domain_id: u16,
+}
+
+/// The domain from `ROS_DOMAIN_ID` (0 when unset, as in ROS 2).
+pub fn domain_id() -> Result<u16, StartError> {
+    match std::env::var("ROS_DOMAIN_ID") {
+        Err(_) => Ok(0),
+        Ok(text) if text.trim().is_empty() => Ok(0),
+        Ok(text) => match text.trim().parse::<u16>() {
+            Ok(id) if id <= 232 => Ok(id),
+            _ => Err(StartError::DomainId(text)),
+        },
+    }
+}
+
+fn to_ros(v: &ParamValue) -> ParameterValue {
+    match v {
+        ParamValue::Bool(b) => ParameterValue::Boolean(*b),
+        ParamValue::Integer(i) => ParameterValue::Integer(*i),
+        ParamValue::Double(d) => ParameterValue::Double(*d),
+        ParamValue::String(s) => ParameterValue::String(s.clone()),
+        ParamValue::BoolArray(a) => ParameterValue::BooleanArray(a.clone()),
+        ParamValue::IntegerArray(a) => ParameterValue::IntegerArray(a.clone()),
+        ParamValue::DoubleArray(a) => ParameterValue::DoubleArray(a.clone()),
+        ParamValue::StringArray(a) => ParameterValue::StringArray(a.clone()),
+    }
+}
+
+/// Whether `value` may be stored in a parameter whose default is `default` (integers are
+/// accepted for doubles, as rcl does).
+fn coerce(default: &ParamValue, value: ParamValue) -> Option<ParamValue> {
+    match (default, value) {
+        (ParamValue::Double(_), ParamValue::Integer(i)) => Some(ParamValue::Double(i as f64)),
+        (d, v) if std::mem::discriminant(d) == std::mem::discriminant(&v) => Some(v),
+        _ => None,
+    }
+}
+
+/// Starts logging (to stderr, level from `--log-level`, else `RUST_LOG`, else info) with the
+/// `log` records of ros2-client and RustDDS bridged into `tracing`.
+pub fn init_logging(ros: &RosArgs) {
+    let level = ros
+        .log_level
+        .clone()
+        .or_else(|| std::env::var("RUST_LOG").ok())
+        .unwrap_or_else(|| "info".into());
+    // RustDDS is chatty at info; its warnings still show.
+    let filter = format!("{level},rustdds=warn,ros2_client=warn");
+    let _ = tracing_log::LogTracer::init();
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_new(filter).unwrap_or_else(|_| "info".into()),
+        )
+        .with_writer(std::io::stderr)
+        .with_ansi(false)
+        .try_init();
+}
+
+/// Parses the command line, starts logging and DDS, and creates the node `default_name`
+/// (namespace `/` unless remapped) with `params` declared.
+pub fn start(default_name: &str, params: &[Param]) -> Result<Started, StartError> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let (own_args, ros) = ros_args::split(&args, default_name)?;
+    init_logging(&ros);
+    let mut values = BTreeMap::new();
+    for p in params {
+        values.insert(p.name.to_string(), p.default.clone());
+    }
+    for (name, value) in &ros.params {
+        let Some(p) = params.iter().find(|p| p.name == name) else {
+            tracing::warn!(parameter = %name, "ignoring a parameter this node does not declare");
+            continue;
+        };
+        let coerced = coerce(&p.default, value.clone()).ok_or_else(|| StartError::Parameter {
+            name: name.clone(),
+            reason: format!("expected a value like {:?}, got {value:?}", p.default),
+        })?;
+        values.insert(name.clone(), coerced);
+    }
+    let domain_id = domain_id()?;
+    let context = Context::with_options(ContextOptions::new().domain_id(domain_id))
+        .map_err(|e| StartError::Dds(format!("{e:?}")))?;
+    let namespace = ros.namespace.clone().unwrap_or_else(|| "/".into());
+    let name = ros.node_name.clone().unwrap_or_else(|| default_name.to_string());
+    let node_name = NodeName::new(&namespace, &name)
+        .map_err(|e| StartError::Name(format!("{namespace}/{name}"), format!("{e:?}")))?;
+    let mut options = NodeOptions::new().enable_rosout(true);
+    for (k, v) in &values {
+        options = options.declare_parameter(k, to_ros(v));
+    }
+    let node =
+        context.new_node(node_name, options).map_err(|e| StartError::Dds(format!("{e:?}")))?;
+    tracing::info!(node = %node.fully_qualified_name(), domain_id, "node started");
+    Ok(Started { node, params: values, ros_args: ros, own_args, domain_id })
+}
+
+impl Started {
+    /// A topic by its name relative to the node's namespace, after `-r` remaps.
+    pub fn topic(
+        &mut self,
+        name: &str,
+        type_name: &str,
+        qos: &QosProfile,
+    ) -> Result<rustdds::Topic, StartError> {
+        let remapped = self
+            .ros_args
+            .remaps
+            .iter()
+            .find(|(from, _)| from == name)
+            .map_or(name, |(_, to)| to.as_str());
+        let parsed = Name::parse(remapped)
+            .map_err(|e| StartError::Name(remapped.into(), format!("{e:?}")))?;
+        self.node
+            .create_topic(&parsed, MessageTypeName::new(pong_msgs::PACKAGE, type_name), qos)
+            .map_err(|e| StartError::Dds(format!("{e:?}")))
+    }
+
+    /// An integer parameter.
+    pub fn int(&self, name: &str) -> i64 {
+        match self.params.get(name) {
+            Some(ParamValue::Integer(i)) => *i,
+            _ => 0,
+        }
+    }
+
+    /// A string parameter.
+    pub fn string(&self, name: &str) -> String {
+        match self.params.get(name) {
+            Some(ParamValue::String(s)) => s.clone(),
+            _ => String::new(),
+        }
+    }
+}
+
+/// Resolves on SIGINT or SIGTERM, so a node exits cleanly under Ctrl-C, `kill` and launchers.
+pub async fn shutdown_signal() {
+    let mut term = match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+        Ok(s) => s,
+        Err(e) => {
+            tracing::warn!("cannot watch SIGTERM: {e}");
+            let _ = tokio::signal::ctrl_c().await;
+            return;
+        }
+    };
+    tokio::select! {
+        _ = tokio::signal::ctrl_c() => tracing::info!("SIGINT: shutting down"),
+        _ = term.recv() => tracing::info!("SIGTERM: shutting down"),
+    }
+}

@@ -1,0 +1,126 @@
+//! policy_actor: answers every StateBatch with the greedy actions of the current policy.
+//!
+//! The policy comes from the `policy_file` parameter at start and from `policy_weights`
+//! (RELIABLE + TRANSIENT_LOCAL, so a late joiner gets the current one); a weights message with
+//! the wrong shape or a NaN is refused with a log line and the previous policy stays. Topics
+//! (relative to the namespace): `states` (in), `actions` (out), `policy_weights` (in).
+
+use anyhow::Context as _;
+use fmrl_core::policy::{ForwardScratch, Policy};
+use fmrl_core::pong::PongConfig;
+use fmrl_node::convert;
+use fmrl_node::node::{start, Param};
+use fmrl_node::ros_args::ParamValue;
+use futures::{FutureExt, StreamExt};
+use pong_msgs::{qos, ActionBatch, MessageId, PolicyWeights, StateBatch};
+
+fn params() -> Vec<Param> {
+    vec![Param {
+        name: "policy_file",
+        default: ParamValue::String(String::new()),
+        description: "policy to act with until weights arrive on policy_weights",
+    }]
+}
+
+fn main() -> std::process::ExitCode {
+    let runtime = match tokio::runtime::Builder::new_current_thread().enable_all().build() {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("policy_actor: cannot start the runtime: {e}");
+            return std::process::ExitCode::FAILURE;
+        }
+    };
+    match runtime.block_on(run()) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            tracing::error!("{e:#}");
+            eprintln!("policy_actor: error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+async fn run() -> anyhow::Result<()> {
+    let mut started = start("policy_actor", &params())?;
+    let file = started.string("policy_file");
+    let mut policy: Option<Policy> = if file.is_empty() {
+        None
+    } else {
+        Some(
+            Policy::load(std::path::Path::new(&file))
+                .with_context(|| format!("cannot load policy '{file}'"))?,
+        )
+    };
+    let producer = started.node.fully_qualified_name();
+    let states_topic = started.topic("states", "StateBatch", &qos::CONTROL_LOOP)?;
+    let actions_topic = started.topic("actions", "ActionBatch", &qos::CONTROL_LOOP)?;
+    let weights_topic = started.topic("policy_weights", "PolicyWeights", &qos::LATEST)?;
+    let node = &mut started.node;
+    let states = node.create_subscription::<StateBatch>(&states_topic, None)?;
+    let actions = node.create_publisher::<ActionBatch>(&actions_topic, None)?;
+    let weights = node.create_subscription::<PolicyWeights>(&weights_topic, None)?;
+    tokio::spawn(node.spinner()?.spin());
+    let config = PongConfig::default();
+    let mut scratch = ForwardScratch::default();
+    let mut sequence = 0u64;
+    let state_stream = states.async_stream().fuse();
+    let weight_stream = weights.async_stream().fuse();
+    futures::pin_mut!(state_stream, weight_stream);
+    let shutdown = fmrl_node::node::shutdown_signal().fuse();
+    futures::pin_mut!(shutdown);
+    loop {
+        futures::select! {
+            _ = shutdown => break,
+            w = weight_stream.next() => match w {
+                Some(Ok((m, _))) => match convert::policy(&m) {
+                    Ok(p) => {
+                        tracing::info!(version = p.version, "new policy weights");
+                        policy = Some(p);
+                    }
+                    Err(e) => tracing::warn!(version = m.version, producer = %m.id.producer, "refusing policy weights: {e}"),
+                },
+                Some(Err(e)) => tracing::warn!("unreadable policy weights: {e:?}"),
+                None => break,
+            },
+            s = state_stream.next() => match s {
+                Some(Ok((batch, _))) => {
+                    let Some(policy) = policy.as_ref() else {
+                        tracing::warn!(batch_step = batch.batch_step, "no policy yet: the state batch waits for weights");
+                        continue;
+                    };
+                    if batch.env_ids.len() != batch.states.len() {
+                        tracing::warn!(batch_step = batch.batch_step, "refusing a state batch whose env_ids and states differ in length");
+                        continue;
+                    }
+                    let mut codes = Vec::with_capacity(batch.states.len());
+                    let mut bad = None;
+                    for s in &batch.states {
+                        match convert::valid_state(s, &config) {
+                            Ok(state) => codes.push(convert::action_code(policy.act(&state.observation(), &mut scratch))),
+                            Err(e) => bad = Some(e),
+                        }
+                    }
+                    if let Some(e) = bad {
+                        tracing::warn!(batch_step = batch.batch_step, "refusing a state batch: {e}");
+                        continue;
+                    }
+                    let reply = ActionBatch {
+                        id: MessageId { producer: producer.clone(), sequence },
+                        batch_step: batch.batch_step,
+                        policy_version: policy.version,
+                        env_ids: batch.env_ids,
+                        actions: codes,
+                    };
+                    sequence += 1;
+                    if let Err(e) = actions.async_publish(reply).await {
+                        tracing::warn!("cannot publish actions: {e:?}");
+                    }
+                }
+                Some(Err(e)) => tracing::warn!("unreadable state batch: {e:?}"),
+                None => break,
+            },
+        }
+    }
+    tracing::info!("shutting down");
+    Ok(())
+}

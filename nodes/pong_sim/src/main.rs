@@ -1,0 +1,236 @@
+//! pong_sim: steps a batch of Pong games, one StateBatch out and one ActionBatch back per tick,
+//! and publishes every finished serve (trajectories) and every miss (failures).
+//!
+//! Parameters: `envs` (games per batch), `seed` and `stream` (where serve seeds come from:
+//! `evaluation` or `training`), `serves` (stop after this many; 0 runs until shut down),
+//! `action_timeout_ms`. Topics (relative to the namespace): `states` (out), `actions` (in),
+//! `trajectories` and `failures` (out). On finishing it prints one JSON summary on stdout.
+
+use std::time::Duration;
+
+use anyhow::Context as _;
+use fmrl_core::pong::{Action, Outcome, PongBatch, PongConfig, PongState};
+use fmrl_core::seeds::{Purpose, SeedStream};
+use fmrl_core::trajectory::Trajectory;
+use fmrl_node::convert;
+use fmrl_node::node::{start, Param};
+use fmrl_node::ros_args::ParamValue;
+use pong_msgs::{qos, ActionBatch, FailureEvent, MessageId, StateBatch};
+
+fn params() -> Vec<Param> {
+    vec![
+        Param {
+            name: "envs",
+            default: ParamValue::Integer(64),
+            description: "games stepped per batch",
+        },
+        Param {
+            name: "seed",
+            default: ParamValue::Integer(1),
+            description: "seed of the serve stream",
+        },
+        Param {
+            name: "stream",
+            default: ParamValue::String("evaluation".into()),
+            description: "serve stream: evaluation or training",
+        },
+        Param {
+            name: "serves",
+            default: ParamValue::Integer(0),
+            description: "serves to play, 0 for no limit",
+        },
+        Param {
+            name: "action_timeout_ms",
+            default: ParamValue::Integer(10_000),
+            description: "longest wait for an action batch",
+        },
+    ]
+}
+
+fn main() -> std::process::ExitCode {
+    let runtime = match tokio::runtime::Builder::new_current_thread().enable_all().build() {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("pong_sim: cannot start the runtime: {e}");
+            return std::process::ExitCode::FAILURE;
+        }
+    };
+    match runtime.block_on(run()) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            tracing::error!("{e:#}");
+            eprintln!("pong_sim: error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+struct Game {
+    serve: u64,
+    seed: u64,
+    initial: PongState,
+    actions: Vec<Action>,
+    active: bool,
+}
+
+async fn run() -> anyhow::Result<()> {
+    let mut started = start("pong_sim", &params())?;
+    let envs = usize::try_from(started.int("envs"))
+        .ok()
+        .filter(|&n| n > 0)
+        .context("parameter envs must be at least 1")?;
+    let serves_limit =
+        u64::try_from(started.int("serves")).context("parameter serves must be >= 0")?;
+    let purpose = match started.string("stream").as_str() {
+        "evaluation" => Purpose::Evaluation,
+        "training" => Purpose::Training,
+        other => anyhow::bail!("parameter stream must be evaluation or training, not '{other}'"),
+    };
+    let stream = SeedStream::new(started.int("seed") as u64, purpose);
+    let timeout = Duration::from_millis(started.int("action_timeout_ms").max(1) as u64);
+    let producer = started.node.fully_qualified_name();
+
+    let states_topic = started.topic("states", "StateBatch", &qos::CONTROL_LOOP)?;
+    let actions_topic = started.topic("actions", "ActionBatch", &qos::CONTROL_LOOP)?;
+    let traj_topic = started.topic("trajectories", "Trajectory", &qos::LOSSLESS)?;
+    let fail_topic = started.topic("failures", "FailureEvent", &qos::LOSSLESS)?;
+    let node = &mut started.node;
+    let states = node.create_publisher::<StateBatch>(&states_topic, None)?;
+    let actions = node.create_subscription::<ActionBatch>(&actions_topic, None)?;
+    let trajectories = node.create_publisher::<pong_msgs::Trajectory>(&traj_topic, None)?;
+    let failures = node.create_publisher::<FailureEvent>(&fail_topic, None)?;
+    tokio::spawn(node.spinner()?.spin());
+
+    let config = PongConfig::default();
+    let width = if serves_limit > 0 { envs.min(serves_limit as usize) } else { envs };
+    let mut next_serve = 0u64;
+    let mut games: Vec<Game> = Vec::with_capacity(width);
+    let mut seeds = Vec::with_capacity(width);
+    for _ in 0..width {
+        let seed = stream.serve_seed(next_serve);
+        seeds.push(seed);
+        games.push(Game {
+            serve: next_serve,
+            seed,
+            initial: fmrl_core::pong::serve(&config, seed),
+            actions: Vec::new(),
+            active: true,
+        });
+        next_serve += 1;
+    }
+    let mut batch = PongBatch::new(config.clone(), &seeds)?;
+    tracing::info!(envs = width, "waiting for a policy_actor");
+    states.wait_for_subscription(&started.node).await;
+    let (mut sequence, mut traj_seq, mut fail_seq) = (0u64, 0u64, 0u64);
+    let (mut played, mut misses, mut ticks) = (0u64, 0u64, 0u64);
+    let mut batch_step = 0u64;
+    while games.iter().any(|g| g.active) {
+        let env_ids: Vec<u32> = (0..width).filter(|&i| games[i].active).map(|i| i as u32).collect();
+        let message = StateBatch {
+            id: MessageId { producer: producer.clone(), sequence },
+            batch_step,
+            policy_version: 0,
+            env_ids: env_ids.clone(),
+            states: env_ids
+                .iter()
+                .map(|&i| convert::game_state(&batch.states()[i as usize]))
+                .collect(),
+        };
+        sequence += 1;
+        states
+            .async_publish(message)
+            .await
+            .map_err(|e| anyhow::anyhow!("cannot publish states: {e:?}"))?;
+        let reply = loop {
+            let (reply, _) = tokio::time::timeout(timeout, actions.async_take())
+                .await
+                .with_context(|| {
+                    format!("no action batch for step {batch_step} within {timeout:?}")
+                })?
+                .map_err(|e| anyhow::anyhow!("cannot read actions: {e:?}"))?;
+            if reply.batch_step == batch_step
+                && reply.env_ids == env_ids
+                && reply.actions.len() == env_ids.len()
+            {
+                break reply;
+            }
+            tracing::warn!(
+                expected = batch_step,
+                got = reply.batch_step,
+                games = reply.env_ids.len(),
+                "refusing an action batch that does not answer the current step"
+            );
+        };
+        let mut chosen = vec![Action::Stay; width];
+        let mut refused = None;
+        for (&i, &code) in env_ids.iter().zip(&reply.actions) {
+            match convert::action(code) {
+                Ok(a) => chosen[i as usize] = a,
+                Err(e) => refused = Some(e),
+            }
+        }
+        if let Some(e) = refused {
+            tracing::warn!("refusing action batch {batch_step}: {e}; the step is requested again");
+            continue;
+        }
+        let results = batch.step(&chosen).to_vec();
+        batch_step += 1;
+        for &i in &env_ids {
+            let i = i as usize;
+            ticks += 1;
+            games[i].actions.push(chosen[i]);
+            let Some(outcome) = results[i].outcome else { continue };
+            played += 1;
+            let game = &games[i];
+            let trajectory = Trajectory {
+                id: game.serve,
+                serve_seed: Some(game.seed),
+                policy_version: reply.policy_version,
+                initial_state: game.initial,
+                actions: game.actions.clone(),
+            };
+            let msg = convert::trajectory_msg(
+                &trajectory,
+                outcome,
+                MessageId { producer: producer.clone(), sequence: traj_seq },
+            );
+            traj_seq += 1;
+            trajectories
+                .async_publish(msg.clone())
+                .await
+                .map_err(|e| anyhow::anyhow!("cannot publish a trajectory: {e:?}"))?;
+            if outcome == Outcome::Missed {
+                misses += 1;
+                let event = FailureEvent {
+                    id: MessageId { producer: producer.clone(), sequence: fail_seq },
+                    trajectory: msg,
+                };
+                fail_seq += 1;
+                failures
+                    .async_publish(event)
+                    .await
+                    .map_err(|e| anyhow::anyhow!("cannot publish a failure: {e:?}"))?;
+            }
+            if serves_limit == 0 || next_serve < serves_limit {
+                let seed = stream.serve_seed(next_serve);
+                batch.reset_env(i, seed);
+                games[i] = Game {
+                    serve: next_serve,
+                    seed,
+                    initial: batch.states()[i],
+                    actions: Vec::new(),
+                    active: true,
+                };
+                next_serve += 1;
+            } else {
+                games[i].active = false;
+            }
+        }
+    }
+    tracing::info!(serves = played, misses, ticks, "all serves played");
+    let summary = serde_json::json!({ "serves": played, "misses": misses, "ticks": ticks, "batch_steps": batch_step });
+    println!("{summary}");
+    // Give reliable writers a moment to deliver the last samples before the participant goes.
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    Ok(())
+}

@@ -1,0 +1,19 @@
+//! Helpers for the end-to-end tests in `tests/tests/`: locating the node binaries that
+//! `cargo build --workspace --bins` put beside the test executable, and a private DDS domain.
+
+use std::path::PathBuf;
+
+/// Path of a workspace binary (`target/<profile>/<name>`), which must have been built first
+/// (`scripts/test.sh` builds all binaries before the tests).
+pub fn binary(name: &str) -> PathBuf {
+    let exe = std::env::current_exe().expect("test executable path");
+    let dir = exe.parent().and_then(|deps| deps.parent()).expect("target/<profile>");
+    let path = dir.join(name);
+    assert!(path.exists(), "{} is missing: run `cargo build --workspace --bins` (scripts/test.sh does) before the end-to-end tests", path.display());
+    path
+}
+
+/// A DDS domain id no other test run of this machine is likely to use at the same time.
+pub fn private_domain(offset: u16) -> u16 {
+    100 + (std::process::id() as u16 % 60) * 2 + offset % 2
+}

@@ -1,0 +1,74 @@
+//! pong_sim and policy_actor as separate processes on a private DDS domain play the held-out
+//! serves with a policy; the serves, ticks and misses they report must equal an in-process
+//! evaluation of the same policy on the same serves, exactly: the DDS loop changes nothing.
+//! Also: an actor started with --ros-args namespace remapping pairs only with its own simulator.
+
+use std::process::{Command, Stdio};
+use std::time::Instant;
+
+use fmrl_core::controllers::PolicyController;
+use fmrl_core::eval::evaluate;
+use fmrl_core::pong::PongConfig;
+use fmrl_core::reinforce::{self, ReinforceConfig};
+use fmrl_core::seeds::{Purpose, SeedStream, HELD_OUT_SEED};
+use fmrl_e2e::{binary, private_domain};
+
+#[test]
+fn the_dds_loop_plays_exactly_like_in_process_evaluation() {
+    let dir = tempfile::tempdir().unwrap();
+    let pong = PongConfig::default();
+    let config = ReinforceConfig { env_steps: 300_000, seed: 4, ..ReinforceConfig::default() };
+    let (policy, _) = reinforce::train(&pong, &config, None, &mut |_, _| {}).unwrap();
+    let path = dir.path().join("p.fmrlpol");
+    policy.save(&path).unwrap();
+    let serves = 400;
+    let expected = evaluate(
+        &pong,
+        &mut PolicyController::new(&policy),
+        SeedStream::new(HELD_OUT_SEED, Purpose::Evaluation),
+        serves,
+    )
+    .unwrap();
+    assert!(
+        expected.misses > 0,
+        "the policy must miss some serves for the comparison to mean something"
+    );
+
+    let domain = private_domain(0).to_string();
+    let mut actor = Command::new(binary("policy_actor"))
+        .args(["--ros-args", "-r", "__ns:=/e2e", "-p"])
+        .arg(format!("policy_file:={}", path.display()))
+        .env("ROS_DOMAIN_ID", &domain)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let started = Instant::now();
+    let sim = Command::new(binary("pong_sim"))
+        .args([
+            "--ros-args",
+            "-r",
+            "__ns:=/e2e",
+            "-p",
+            &format!("serves:={serves}"),
+            "-p",
+            "envs:=32",
+        ])
+        .env("ROS_DOMAIN_ID", &domain)
+        .output()
+        .unwrap();
+    let elapsed = started.elapsed();
+    let _ = Command::new("kill").arg(actor.id().to_string()).status();
+    let actor_exit = actor.wait().unwrap();
+    assert!(sim.status.success(), "pong_sim failed: {}", String::from_utf8_lossy(&sim.stderr));
+    let summary: serde_json::Value =
+        serde_json::from_slice(&sim.stdout).expect("pong_sim prints a JSON summary");
+    println!(
+        "{summary} in {elapsed:?}; in process: {} misses, {} ticks",
+        expected.misses, expected.steps
+    );
+    assert_eq!(summary["serves"], serves);
+    assert_eq!(summary["misses"], expected.misses);
+    assert_eq!(summary["ticks"], expected.steps);
+    assert!(actor_exit.success(), "policy_actor must exit cleanly on SIGTERM: {actor_exit:?}");
+}
