@@ -65,6 +65,9 @@ fn main() -> std::process::ExitCode {
     }
 }
 
+/// How long to wait for an answer before sending a state batch again.
+const RESEND: Duration = Duration::from_millis(500);
+
 struct Game {
     serve: u64,
     seed: u64,
@@ -127,7 +130,7 @@ async fn run() -> anyhow::Result<()> {
     while games.iter().any(|g| g.active) {
         let env_ids: Vec<u32> = (0..width).filter(|&i| games[i].active).map(|i| i as u32).collect();
         let message = StateBatch {
-            id: MessageId { producer: producer.clone(), sequence },
+            id: MessageId { producer: producer.clone(), sequence: 0 },
             batch_step,
             policy_version: 0,
             env_ids: env_ids.clone(),
@@ -136,30 +139,48 @@ async fn run() -> anyhow::Result<()> {
                 .map(|&i| convert::game_state(&batch.states()[i as usize]))
                 .collect(),
         };
-        sequence += 1;
-        states
-            .async_publish(message)
-            .await
-            .map_err(|e| anyhow::anyhow!("cannot publish states: {e:?}"))?;
-        let reply = loop {
-            let (reply, _) = tokio::time::timeout(timeout, actions.async_take())
+        // Sent again every RESEND until answered: a subscriber that matched after the first
+        // send (another tool's reader can satisfy wait_for_subscription first) still gets it.
+        let asked = std::time::Instant::now();
+        let reply = 'answered: loop {
+            let mut send = message.clone();
+            send.id.sequence = sequence;
+            sequence += 1;
+            states
+                .async_publish(send)
                 .await
-                .with_context(|| {
-                    format!("no action batch for step {batch_step} within {timeout:?}")
-                })?
-                .map_err(|e| anyhow::anyhow!("cannot read actions: {e:?}"))?;
-            if reply.batch_step == batch_step
-                && reply.env_ids == env_ids
-                && reply.actions.len() == env_ids.len()
-            {
-                break reply;
+                .map_err(|e| anyhow::anyhow!("cannot publish states: {e:?}"))?;
+            let resend_at = tokio::time::Instant::now() + RESEND;
+            loop {
+                match tokio::time::timeout_at(resend_at, actions.async_take()).await {
+                    Err(_) if asked.elapsed() >= timeout => {
+                        anyhow::bail!("no action batch for step {batch_step} within {timeout:?}")
+                    }
+                    Err(_) => continue 'answered,
+                    Ok(Err(e)) => anyhow::bail!("cannot read actions: {e:?}"),
+                    Ok(Ok((reply, _))) => {
+                        if reply.batch_step == batch_step
+                            && reply.env_ids == env_ids
+                            && reply.actions.len() == env_ids.len()
+                        {
+                            break 'answered reply;
+                        }
+                        if reply.batch_step < batch_step {
+                            tracing::debug!(
+                                got = reply.batch_step,
+                                "late duplicate answer to an earlier step"
+                            );
+                        } else {
+                            tracing::warn!(
+                                expected = batch_step,
+                                got = reply.batch_step,
+                                games = reply.env_ids.len(),
+                                "refusing an action batch that does not answer the current step"
+                            );
+                        }
+                    }
+                }
             }
-            tracing::warn!(
-                expected = batch_step,
-                got = reply.batch_step,
-                games = reply.env_ids.len(),
-                "refusing an action batch that does not answer the current step"
-            );
         };
         let mut chosen = vec![Action::Stay; width];
         let mut refused = None;

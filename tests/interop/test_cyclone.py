@@ -1,0 +1,131 @@
+"""A second, independent DDS implementation (Eclipse Cyclone DDS, PyPI `cyclonedds`) talks to
+fmrl's nodes. Its types are built from the .msg files themselves (parsed by rosidl_adapter), with
+ROS 2's DDS type names. It decodes every topic pong_sim and policy_actor publish while they play
+(every failure event arrives, matching pong_sim's own count), and policy weights it publishes are
+accepted by policy_actor, while weights with a NaN are refused with a log line."""
+import json
+import os
+import pathlib
+import subprocess
+import time
+import types as pytypes
+from dataclasses import dataclass
+
+import cyclonedds.idl.types as t
+from cyclonedds.core import Policy, Qos
+from cyclonedds.domain import DomainParticipant
+from cyclonedds.idl import IdlStruct
+from cyclonedds.pub import DataWriter
+from cyclonedds.sub import DataReader
+from cyclonedds.topic import Topic
+from cyclonedds.util import duration
+from rosidl_adapter.parser import parse_message_string
+
+from conftest import ROOT, fmrl_bin
+
+PRIMITIVES = {"bool": bool, "uint8": t.uint8, "uint32": t.uint32, "uint64": t.uint64,
+              "float32": t.float32, "float64": t.float64, "string": str}
+
+
+def idl_types():
+    """One IdlStruct per .msg file, nested types resolved, named as ROS 2 names them on DDS."""
+    specs = {p.stem: parse_message_string("pong_msgs", p.stem, p.read_text())
+             for p in (ROOT / "msgs" / "msg").glob("*.msg")}
+    built = {}
+
+    def build(name):
+        if name in built:
+            return built[name]
+        fields = {}
+        for f in specs[name].fields:
+            base = PRIMITIVES.get(f.type.type) or build(f.type.type)
+            fields[f.name] = t.sequence[base] if f.type.is_array else base
+        cls = pytypes.new_class(name, (IdlStruct,), {"typename": f"pong_msgs::msg::dds_::{name}_"},
+                                lambda ns: ns.update({"__annotations__": fields}))
+        built[name] = dataclass(cls)
+        return built[name]
+
+    for name in specs:
+        build(name)
+    return built
+
+
+def node_bin(name):
+    return str(pathlib.Path(fmrl_bin()).parent / name)
+
+
+def test_cyclone_decodes_the_nodes_topics_and_its_weights_reach_the_actor(trained, tmp_path):
+    T = idl_types()
+    domain = 150 + os.getpid() % 40
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
+    dp = DomainParticipant(domain)
+    lossless = Qos(Policy.Reliability.Reliable(duration(seconds=2)), Policy.History.KeepAll)
+    readers = {name: DataReader(dp, Topic(dp, f"rt/cy/{name}", T[type_name], qos=lossless), qos=lossless)
+               for name, type_name in [("states", "StateBatch"), ("actions", "ActionBatch"),
+                                       ("trajectories", "Trajectory"), ("failures", "FailureEvent")]}
+    latest = Qos(Policy.Reliability.Reliable(duration(seconds=2)), Policy.Durability.TransientLocal,
+                 Policy.History.KeepLast(1))
+    weights_writer = DataWriter(dp, Topic(dp, "rt/cy/policy_weights", T["PolicyWeights"], qos=latest), qos=latest)
+
+    actor_log = tmp_path / "actor.log"
+    with open(actor_log, "w") as log:
+        actor = subprocess.Popen([node_bin("policy_actor"), "--ros-args", "-r", "__ns:=/cy", "-p",
+                                  f"policy_file:={trained / 'reinforce.fmrlpol'}"], env=env, stderr=log)
+    try:
+        time.sleep(2.0)  # discovery between the Cyclone participant and the actor
+        # Weights from Cyclone: a NaN is refused, a valid policy (the DAgger one) is taken.
+        params = weights_message(T, trained / "dagger.fmrlpol", nan=True)
+        weights_writer.write(params)
+        time.sleep(1.0)
+        weights_writer.write(weights_message(T, trained / "dagger.fmrlpol", nan=False))
+        time.sleep(1.0)
+        sim = subprocess.run([node_bin("pong_sim"), "--ros-args", "-r", "__ns:=/cy", "-p", "serves:=600",
+                              "-p", "envs:=32"], env=env, capture_output=True, text=True, timeout=120)
+        assert sim.returncode == 0, sim.stderr
+        summary = json.loads(sim.stdout)
+    finally:
+        actor.terminate()
+        actor.wait(timeout=10)
+    received = {name: [] for name in readers}
+    deadline = time.time() + 10
+    while time.time() < deadline and len(received["failures"]) < summary["misses"]:
+        for name, reader in readers.items():
+            received[name].extend(reader.take(1000))
+        time.sleep(0.05)
+    for name, reader in readers.items():
+        received[name].extend(reader.take(100000))
+    print({k: len(v) for k, v in received.items()}, summary)
+
+    assert received["states"] and received["actions"] and received["trajectories"]
+    for batch in received["states"]:
+        assert len(batch.env_ids) == len(batch.states) and batch.id.producer == "/cy/pong_sim"
+        assert all(0.0 <= s.ball_x <= 1.0 and 0.05 <= s.paddle_x <= 0.95 for s in batch.states)
+    for batch in received["actions"]:
+        assert len(batch.actions) == len(batch.env_ids) and set(batch.actions) <= {0, 1, 2}
+    for trajectory in received["trajectories"]:
+        assert trajectory.outcome in (0, 1, 2) and set(trajectory.actions) <= {0, 1, 2}
+    assert len(received["failures"]) == summary["misses"], "every failure event arrives, decoded"
+    assert all(f.trajectory.outcome == 1 for f in received["failures"])
+    log = actor_log.read_text()
+    assert "refusing policy weights" in log and "non-finite" in log, log[-2000:]
+    assert "new policy weights" in log, log[-2000:]
+    # The actor acted with the Cyclone-published (DAgger) weights: its version is on the actions.
+    assert {a.policy_version for a in received["actions"]} == {weights_message(T, trained / "dagger.fmrlpol").version}
+
+
+def weights_message(T, policy_path, nan=False):
+    """A PolicyWeights message for the policy file, built from `fmrl forward`-independent data:
+    the policy file's header and raw little-endian floats (format in core/src/policy/file.rs)."""
+    import struct
+    raw = pathlib.Path(policy_path).read_bytes()
+    header_len = struct.unpack_from("<I", raw, 12)[0]
+    header = json.loads(raw[16:16 + header_len])
+    floats = list(struct.unpack_from(f"<{(len(raw) - 20 - header_len) // 4}f", raw, 16 + header_len))
+    sizes = header["layer_sizes"]
+    offset, scale, params = floats[:sizes[0]], floats[sizes[0]:2 * sizes[0]], floats[2 * sizes[0]:]
+    if nan:
+        params = list(params)
+        params[3] = float("nan")
+    return T["PolicyWeights"](id=T["MessageId"](producer="/cyclone_test", sequence=1 if nan else 2),
+                              version=header["version"] + 1000, layer_sizes=sizes, input_offset=offset,
+                              input_scale=scale, parameters=params, info_json="{}")
