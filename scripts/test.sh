@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Every check fmrl has: formatting, lints, all Rust tests, and the interop tests against
-# independent peers (onnx, onnxruntime, rosidl_adapter, Cyclone DDS). This is the README's test command and what CI runs
+# independent peers (onnx, onnxruntime, rosidl_adapter, Cyclone DDS, rclpy on Fast DDS). This is the README's test command and what CI runs
 # (.ci/run). Rust dependencies come from Cargo.lock; the Python peers are installed, pinned, by
 # scripts/setup-python.sh into .venv.
 set -euo pipefail

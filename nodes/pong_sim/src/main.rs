@@ -55,7 +55,13 @@ fn main() -> std::process::ExitCode {
             return std::process::ExitCode::FAILURE;
         }
     };
-    match runtime.block_on(run()) {
+    let until_signal = async {
+        tokio::select! {
+            result = run() => result,
+            () = fmrl_node::node::shutdown_signal() => Ok(()),
+        }
+    };
+    match runtime.block_on(until_signal) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
             tracing::error!("{e:#}");
