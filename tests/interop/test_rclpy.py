@@ -1,6 +1,7 @@
 """rclpy from the PyPI ROS 2 wheels (Fast DDS) sees fmrl's nodes as ordinary ROS 2 nodes: it
 lists them with their namespaces, lists their topics with the pong_msgs types, and gets and sets
-a parameter on each through the rcl_interfaces parameter services."""
+a parameter on each through the rcl_interfaces parameter services; a value of the wrong type is
+refused and the node keeps its old value and keeps running."""
 import os
 import pathlib
 import subprocess
@@ -82,6 +83,13 @@ def test_rclpy_lists_nodes_topics_and_reaches_parameters(nodes):
             assert result.results[0].successful, result
             again = call(GetParameters, f"{node}/get_parameters", GetParameters.Request(names=[param])).values[0]
             assert (again.integer_value if isinstance(new_value, int) else again.string_value) == new_value
+        # A value of the wrong type is refused, and the node answers on.
+        wrong = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value="many")
+        refused = call(SetParameters, "/ros/pong_sim/set_parameters",
+                       SetParameters.Request(parameters=[Parameter(name="envs", value=wrong)]))
+        assert not refused.results[0].successful and "type" in refused.results[0].reason.lower(), refused
+        still = call(GetParameters, "/ros/pong_sim/get_parameters", GetParameters.Request(names=["envs"])).values[0]
+        assert still.type == ParameterType.PARAMETER_INTEGER and still.integer_value == 64
         probe.destroy_node()
     finally:
         rclpy.shutdown()
