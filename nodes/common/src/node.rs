@@ -207,3 +207,33 @@ pub async fn shutdown_signal() {
         _ = term.recv() => tracing::info!("SIGTERM: shutting down"),
     }
 }
+
+/// A node binary's `main`: runs `run` on a single-threaded tokio runtime until it finishes or
+/// SIGINT/SIGTERM arrives (exit 0), and turns an error into one `name: error: ...` line and a
+/// non-zero exit.
+pub fn main_with(
+    name: &str,
+    run: impl std::future::Future<Output = anyhow::Result<()>>,
+) -> std::process::ExitCode {
+    let runtime = match tokio::runtime::Builder::new_current_thread().enable_all().build() {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("{name}: error: cannot start the runtime: {e}");
+            return std::process::ExitCode::FAILURE;
+        }
+    };
+    let until_signal = async {
+        tokio::select! {
+            result = run => result,
+            () = shutdown_signal() => Ok(()),
+        }
+    };
+    match runtime.block_on(until_signal) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            tracing::error!("{e:#}");
+            eprintln!("{name}: error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

@@ -11,7 +11,7 @@ use fmrl_core::pong::PongConfig;
 use fmrl_node::convert;
 use fmrl_node::node::{start, Param};
 use fmrl_node::ros_args::ParamValue;
-use futures::{FutureExt, StreamExt};
+use futures::StreamExt;
 use pong_msgs::{qos, ActionBatch, MessageId, PolicyWeights, StateBatch};
 
 fn params() -> Vec<Param> {
@@ -23,21 +23,7 @@ fn params() -> Vec<Param> {
 }
 
 fn main() -> std::process::ExitCode {
-    let runtime = match tokio::runtime::Builder::new_current_thread().enable_all().build() {
-        Ok(r) => r,
-        Err(e) => {
-            eprintln!("policy_actor: cannot start the runtime: {e}");
-            return std::process::ExitCode::FAILURE;
-        }
-    };
-    match runtime.block_on(run()) {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            tracing::error!("{e:#}");
-            eprintln!("policy_actor: error: {e:#}");
-            std::process::ExitCode::FAILURE
-        }
-    }
+    fmrl_node::node::main_with("policy_actor", run())
 }
 
 async fn run() -> anyhow::Result<()> {
@@ -66,11 +52,8 @@ async fn run() -> anyhow::Result<()> {
     let state_stream = states.async_stream().fuse();
     let weight_stream = weights.async_stream().fuse();
     futures::pin_mut!(state_stream, weight_stream);
-    let shutdown = fmrl_node::node::shutdown_signal().fuse();
-    futures::pin_mut!(shutdown);
     loop {
         futures::select! {
-            _ = shutdown => break,
             w = weight_stream.next() => match w {
                 Some(Ok((m, _))) => match convert::policy(&m) {
                     Ok(p) => {

@@ -48,27 +48,7 @@ fn params() -> Vec<Param> {
 }
 
 fn main() -> std::process::ExitCode {
-    let runtime = match tokio::runtime::Builder::new_current_thread().enable_all().build() {
-        Ok(r) => r,
-        Err(e) => {
-            eprintln!("pong_sim: cannot start the runtime: {e}");
-            return std::process::ExitCode::FAILURE;
-        }
-    };
-    let until_signal = async {
-        tokio::select! {
-            result = run() => result,
-            () = fmrl_node::node::shutdown_signal() => Ok(()),
-        }
-    };
-    match runtime.block_on(until_signal) {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            tracing::error!("{e:#}");
-            eprintln!("pong_sim: error: {e:#}");
-            std::process::ExitCode::FAILURE
-        }
-    }
+    fmrl_node::node::main_with("pong_sim", run())
 }
 
 /// How long to wait for an answer before sending a state batch again.
