@@ -176,7 +176,7 @@ pub struct DaggerOutcome {
 }
 
 /// Everything the run simulated and labelled.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Totals {
     /// |D| at the end.
     pub labels: usize,

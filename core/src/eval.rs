@@ -2,9 +2,10 @@
 
 use serde::Serialize;
 
-use crate::controllers::Controller;
+use crate::controllers::{Controller, PolicyController};
+use crate::policy::Policy;
 use crate::pong::{Action, Outcome, PongBatch, PongConfig, PongError};
-use crate::seeds::SeedStream;
+use crate::seeds::{Purpose, SeedStream, HELD_OUT_SEED};
 
 /// Games stepped together during evaluation.
 pub const EVAL_BATCH: usize = 256;
@@ -97,4 +98,15 @@ pub fn evaluate(
     report.first_missed_seeds = missed.into_iter().map(|i| stream.serve_seed(i)).collect();
     report.miss_rate = if serves == 0 { 0.0 } else { report.misses as f64 / serves as f64 };
     Ok(report)
+}
+
+/// Plays `policy` greedily on the first `serves` of the held-out evaluation set, the serves
+/// every reported miss rate uses.
+pub fn held_out(
+    config: &PongConfig,
+    policy: &Policy,
+    serves: u64,
+) -> Result<EvalReport, PongError> {
+    let stream = SeedStream::new(HELD_OUT_SEED, Purpose::Evaluation);
+    evaluate(config, &mut PolicyController::new(policy), stream, serves)
 }

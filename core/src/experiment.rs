@@ -10,13 +10,12 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::controllers::PolicyController;
 use crate::dagger::{self, DaggerConfig, DaggerError, Totals};
-use crate::eval::evaluate;
+use crate::eval::held_out;
 use crate::policy::Policy;
 use crate::pong::{PongConfig, PongError};
 use crate::reinforce::{self, ReinforceConfig, ReinforceError};
-use crate::seeds::{Purpose, SeedStream, HELD_OUT_SEED};
+use crate::seeds::HELD_OUT_SEED;
 
 /// Settings of the experiment.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -87,44 +86,11 @@ pub struct SampleEfficiencyResult {
     /// DAgger after each iteration.
     pub dagger: Vec<CurvePoint>,
     /// DAgger's sample accounting (without the warm-up).
-    pub dagger_totals: DaggerTotals,
+    pub dagger_totals: Totals,
     /// DAgger wall time, seconds.
     pub dagger_seconds: f64,
     /// Why DAgger stopped.
     pub dagger_stop: String,
-}
-
-/// DAgger's accounting, serialisable.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct DaggerTotals {
-    /// |D|.
-    pub labels: u64,
-    /// Failures diagnosed.
-    pub failures: u64,
-    /// Failures found unavoidable.
-    pub unavoidable: u64,
-    /// Ticks of rollouts that found failures.
-    pub rollout_steps: u64,
-    /// Ticks of diagnosis.
-    pub diagnosis_steps: u64,
-    /// Ticks of validation.
-    pub validation_steps: u64,
-    /// Z3 checks.
-    pub smt_checks: u64,
-}
-
-impl From<Totals> for DaggerTotals {
-    fn from(t: Totals) -> Self {
-        DaggerTotals {
-            labels: t.labels as u64,
-            failures: t.failures,
-            unavoidable: t.unavoidable,
-            rollout_steps: t.rollout_steps,
-            diagnosis_steps: t.diagnosis_steps,
-            validation_steps: t.validation_steps,
-            smt_checks: t.smt_checks,
-        }
-    }
 }
 
 /// Why the experiment could not run.
@@ -173,17 +139,14 @@ pub fn sample_efficiency(
     if config.held_out_serves == 0 {
         return Err(ExperimentError::Config("held_out_serves must be at least 1".into()));
     }
-    let held_out = SeedStream::new(HELD_OUT_SEED, Purpose::Evaluation);
     let measure = |policy: &Policy, labels: u64, simulator_steps: u64, training_samples: u64| {
-        evaluate(pong, &mut PolicyController::new(policy), held_out, config.held_out_serves).map(
-            |r| CurvePoint {
-                labels,
-                simulator_steps,
-                training_samples,
-                misses: r.misses,
-                miss_rate: r.miss_rate,
-            },
-        )
+        held_out(pong, policy, config.held_out_serves).map(|r| CurvePoint {
+            labels,
+            simulator_steps,
+            training_samples,
+            misses: r.misses,
+            miss_rate: r.miss_rate,
+        })
     };
 
     let reinforce_config = ReinforceConfig {
@@ -253,7 +216,7 @@ pub fn sample_efficiency(
         reinforce_seconds,
         dagger_init,
         dagger: dagger_curve,
-        dagger_totals: outcome.totals.into(),
+        dagger_totals: outcome.totals,
         dagger_seconds,
         dagger_stop: format!("{:?}", outcome.stop),
     })

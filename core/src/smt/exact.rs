@@ -1,36 +1,17 @@
 //! Exact rational values of `f32` numbers, for handing weights and states to Z3 without
-//! rounding. Every finite `f32` is `M * 2^E` with an integer `M < 2^24`, so it is the fraction
+//! rounding. Every finite `f32` or `f64` is `M * 2^E` with an integer `M`, so it is the fraction
 //! `num / den` with `den` a power of two; both are produced as decimal strings (Z3's string
 //! constructors are the ones that link against the system libz3 4.8.12).
 
 /// A finite `f32` as an exact fraction of decimal integer strings, `(numerator, denominator)`,
 /// in lowest terms (the denominator is positive). `None` for NaN and infinities.
 pub fn f32_ratio(x: f32) -> Option<(String, String)> {
-    if !x.is_finite() {
-        return None;
-    }
-    let bits = x.to_bits();
-    let negative = bits >> 31 == 1;
-    let exponent = ((bits >> 23) & 0xff) as i32;
-    let fraction = u64::from(bits & 0x7f_ffff);
-    let (mut mantissa, mut power) =
-        if exponent == 0 { (fraction, -149) } else { (fraction | 1 << 23, exponent - 150) };
-    if mantissa == 0 {
-        return Some(("0".into(), "1".into()));
-    }
-    while power < 0 && mantissa % 2 == 0 {
-        mantissa /= 2;
-        power += 1;
-    }
-    let sign = if negative { "-" } else { "" };
-    Some(if power >= 0 {
-        (format!("{sign}{}", big_decimal(mantissa, power as u32)), "1".into())
-    } else {
-        (format!("{sign}{mantissa}"), big_decimal(1, (-power) as u32))
-    })
+    // Every f32 is exactly an f64, so their fractions in lowest terms are the same.
+    f64_ratio(f64::from(x))
 }
 
-/// A finite `f64` as an exact fraction, like [`f32_ratio`].
+/// A finite `f64` as an exact fraction of decimal integer strings, in lowest terms; `None` for
+/// NaN and infinities.
 pub fn f64_ratio(x: f64) -> Option<(String, String)> {
     if !x.is_finite() {
         return None;

@@ -24,8 +24,7 @@ pub enum SmtError {
 
 /// The exact Z3 rational equal to `x`.
 pub fn real(x: f32) -> Result<Real, SmtError> {
-    let (num, den) = exact::f32_ratio(x).ok_or(SmtError::NonFinite(x))?;
-    Real::from_rational_str(&num, &den).ok_or(SmtError::NonFinite(x))
+    real64(f64::from(x))
 }
 
 /// The exact Z3 rational equal to the `f64` `x`.

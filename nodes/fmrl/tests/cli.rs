@@ -3,27 +3,9 @@
 //! and that bad input gets one clear error line and a non-zero exit, never a panic.
 
 use std::path::Path;
-use std::process::{Command, Output};
 
-fn fmrl(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_fmrl")).args(args).output().expect("fmrl runs")
-}
-
-fn json(output: &Output) -> serde_json::Value {
-    assert!(output.status.success(), "fmrl failed: {}", String::from_utf8_lossy(&output.stderr));
-    serde_json::from_slice(&output.stdout).expect("stdout is one JSON object")
-}
-
-/// A usage or input error: non-zero exit, exactly one line on stderr saying what is wrong.
-fn assert_one_line_error(output: &Output, mentions: &str) {
-    let stderr = String::from_utf8_lossy(&output.stderr);
-    assert!(!output.status.success(), "expected failure, stderr: {stderr}");
-    assert!(!stderr.contains("panicked"), "panic: {stderr}");
-    let lines: Vec<&str> = stderr.lines().collect();
-    assert_eq!(lines.len(), 1, "want one error line, got: {stderr}");
-    assert!(lines[0].starts_with("fmrl: error: "), "{stderr}");
-    assert!(lines[0].contains(mentions), "error should mention '{mentions}': {stderr}");
-}
+mod common;
+use common::{assert_one_line_error, fmrl, json};
 
 #[test]
 fn oracle_never_misses_chase_often_random_mostly() {

@@ -3,25 +3,9 @@
 //! simulator are refused with the reason, and the experiment writes its table, JSON and plots.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 
-fn fmrl(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_fmrl")).args(args).output().expect("fmrl runs")
-}
-
-fn json(output: &Output) -> serde_json::Value {
-    assert!(output.status.success(), "fmrl failed: {}", String::from_utf8_lossy(&output.stderr));
-    serde_json::from_slice(&output.stdout).expect("stdout is one JSON object")
-}
-
-fn error_line(output: &Output) -> String {
-    let stderr = String::from_utf8_lossy(&output.stderr).to_string();
-    assert!(!output.status.success(), "expected failure");
-    assert!(!stderr.contains("panicked"), "{stderr}");
-    let errors: Vec<&str> = stderr.lines().filter(|l| l.starts_with("fmrl: error: ")).collect();
-    assert_eq!(errors.len(), 1, "{stderr}");
-    errors[0].to_string()
-}
+mod common;
+use common::{error_line, fmrl, json};
 
 /// A poor policy (a short REINFORCE run) in `dir`.
 fn poor_policy(dir: &Path) -> PathBuf {

@@ -13,6 +13,7 @@ pub mod verify;
 use std::path::Path;
 
 use anyhow::Context;
+use fmrl_core::dataset::Dataset;
 use fmrl_core::policy::Policy;
 
 use crate::logging::Output;
@@ -52,6 +53,16 @@ pub fn run(command: Command, output: &Output) -> anyhow::Result<()> {
 /// Loads a policy file with the path in any error.
 pub fn load_policy(path: &Path) -> anyhow::Result<Policy> {
     Policy::load(path).with_context(|| format!("cannot load policy '{}'", path.display()))
+}
+
+/// Writes a policy file with the path in any error.
+pub fn save_policy(policy: &Policy, path: &Path) -> anyhow::Result<()> {
+    policy.save(path).with_context(|| format!("cannot write policy '{}'", path.display()))
+}
+
+/// Writes a dataset file with the path in any error.
+pub fn save_dataset(dataset: &Dataset, path: &Path) -> anyhow::Result<()> {
+    dataset.save(path).with_context(|| format!("cannot write dataset '{}'", path.display()))
 }
 
 /// Prints `value` as one JSON object on stdout.

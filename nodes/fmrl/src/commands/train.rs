@@ -5,16 +5,14 @@ use std::time::Instant;
 
 use anyhow::Context;
 use clap::{Args, Subcommand};
-use fmrl_core::controllers::PolicyController;
 use fmrl_core::dagger::{self, DaggerConfig, DaggerOutcome, RetrainFrom};
-use fmrl_core::eval::{evaluate, EvalReport};
+use fmrl_core::eval::{held_out, EvalReport};
 use fmrl_core::policy::DEFAULT_HIDDEN;
 use fmrl_core::pong::PongConfig;
 use fmrl_core::reinforce::{self, ReinforceConfig};
-use fmrl_core::seeds::{Purpose, SeedStream, HELD_OUT_SEED};
 use serde::Serialize;
 
-use super::{load_policy, positive_u64, positive_usize, print_json};
+use super::{load_policy, positive_u64, positive_usize, print_json, save_dataset, save_policy};
 use crate::logging::Output;
 
 /// Training methods.
@@ -154,16 +152,10 @@ fn run_reinforce(args: ReinforceArgs, output: &Output) -> anyhow::Result<()> {
             .with_context(|| format!("cannot write checkpoint '{}'", checkpoint.display()));
     }
     let wall_seconds = started.elapsed().as_secs_f64();
-    policy
-        .save(&args.out)
-        .with_context(|| format!("cannot write policy '{}'", args.out.display()))?;
+    save_policy(&policy, &args.out)?;
     let _ = std::fs::remove_file(&checkpoint);
-    let held_out = if args.eval_serves > 0 {
-        let stream = SeedStream::new(HELD_OUT_SEED, Purpose::Evaluation);
-        Some(evaluate(&pong, &mut PolicyController::new(&policy), stream, args.eval_serves)?)
-    } else {
-        None
-    };
+    let held_out =
+        (args.eval_serves > 0).then(|| held_out(&pong, &policy, args.eval_serves)).transpose()?;
     let report = ReinforceReport {
         out: args.out.clone(),
         env_steps: last.env_steps,
@@ -322,27 +314,13 @@ fn run_dagger(args: DaggerArgs, output: &Output) -> anyhow::Result<()> {
     })?;
     bar.finish_and_clear();
     let wall_seconds = started.elapsed().as_secs_f64();
-    outcome
-        .policy
-        .save(&args.out)
-        .with_context(|| format!("cannot write policy '{}'", args.out.display()))?;
+    save_policy(&outcome.policy, &args.out)?;
     if let Some(path) = &args.dataset_out {
-        outcome
-            .dataset
-            .save(path)
-            .with_context(|| format!("cannot write dataset '{}'", path.display()))?;
+        save_dataset(&outcome.dataset, path)?;
     }
-    let held_out = if args.eval_serves > 0 {
-        let stream = SeedStream::new(HELD_OUT_SEED, Purpose::Evaluation);
-        Some(evaluate(
-            &pong,
-            &mut PolicyController::new(&outcome.policy),
-            stream,
-            args.eval_serves,
-        )?)
-    } else {
-        None
-    };
+    let held_out = (args.eval_serves > 0)
+        .then(|| held_out(&pong, &outcome.policy, args.eval_serves))
+        .transpose()?;
     let report = DaggerReport {
         out: &args.out,
         dataset_out: args.dataset_out.as_deref(),

@@ -11,17 +11,17 @@ use clap::Args;
 use fmrl_core::controllers::PolicyController;
 use fmrl_core::dagger::{self, DaggerConfig};
 use fmrl_core::dataset::Dataset;
-use fmrl_core::eval::evaluate;
+use fmrl_core::eval::{evaluate, held_out};
 use fmrl_core::pong::PongConfig;
 use fmrl_core::reinforce::{self, ReinforceConfig};
-use fmrl_core::seeds::{Purpose, SeedStream, HELD_OUT_SEED};
+use fmrl_core::seeds::{Purpose, SeedStream};
 use fmrl_core::verify::repair::{repair, RepairConfig};
 use fmrl_core::verify::{verify_dataset, QueryResult, VerifyConfig, VerifySummary};
 use serde::Serialize;
 
 use super::plot::robustness_figures;
 use super::verify::{timing, RepairResults, Timing};
-use super::{positive_u64, positive_usize, print_json};
+use super::{positive_u64, positive_usize, print_json, save_dataset, save_policy};
 use crate::logging::Output;
 use crate::machine;
 
@@ -98,8 +98,8 @@ pub fn run(args: VerificationArgs, output: &Output) -> anyhow::Result<()> {
     let dagger_config = DaggerConfig { seed: args.seed, ..DaggerConfig::default() };
     let trained = dagger::train(&pong, &dagger_config, poor, &mut |_, _| {})?;
     let (policy, dataset) = (trained.policy, trained.dataset);
-    policy.save(&dir.join("dagger.fmrlpol"))?;
-    dataset.save(&dir.join("dataset.jsonl"))?;
+    save_policy(&policy, &dir.join("dagger.fmrlpol"))?;
+    save_dataset(&dataset, &dir.join("dataset.jsonl"))?;
 
     let config = VerifyConfig { eta: args.eta, ..VerifyConfig::default() };
     tracing::info!(queries = dataset.len(), "verifying every pair of D");
@@ -145,8 +145,7 @@ pub fn run(args: VerificationArgs, output: &Output) -> anyhow::Result<()> {
         random_stream,
         args.random_test_serves,
     )?;
-    let held_out = SeedStream::new(HELD_OUT_SEED, Purpose::Evaluation);
-    let before_eval = evaluate(&pong, &mut PolicyController::new(&policy), held_out, 10_000)?;
+    let before_eval = held_out(&pong, &policy, 10_000)?;
 
     tracing::info!("Algorithm 3");
     let repair_config = RepairConfig {
@@ -163,9 +162,8 @@ pub fn run(args: VerificationArgs, output: &Output) -> anyhow::Result<()> {
             "repair round"
         );
     })?;
-    outcome.policy.save(&dir.join("repaired.fmrlpol"))?;
-    let after_eval =
-        evaluate(&pong, &mut PolicyController::new(&outcome.policy), held_out, 10_000)?;
+    save_policy(&outcome.policy, &dir.join("repaired.fmrlpol"))?;
+    let after_eval = held_out(&pong, &outcome.policy, 10_000)?;
     let results =
         RepairResults { eta: args.eta, before: full.clone(), after: outcome.after.clone() };
     std::fs::write(dir.join("verdicts.json"), serde_json::to_string(&results)?)?;

@@ -6,17 +6,15 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 use anyhow::{ensure, Context};
 use clap::Args;
-use fmrl_core::controllers::PolicyController;
 use fmrl_core::dataset::Dataset;
-use fmrl_core::eval::evaluate;
+use fmrl_core::eval::held_out;
 use fmrl_core::policy::Policy;
 use fmrl_core::pong::{PongConfig, OBS_DIM, OBS_NAMES};
-use fmrl_core::seeds::{Purpose, SeedStream, HELD_OUT_SEED};
 use fmrl_core::verify::repair::{repair, RepairConfig, RoundReport};
 use fmrl_core::verify::{verify_dataset, QueryResult, VerifyConfig, VerifySummary};
 use serde::Serialize;
 
-use super::{load_policy, positive_usize, print_json};
+use super::{load_policy, positive_usize, print_json, save_dataset, save_policy};
 use crate::logging::Output;
 
 /// Verification options shared by `verify` and `repair`.
@@ -262,8 +260,7 @@ pub fn run_repair(args: RepairArgs, output: &Output) -> anyhow::Result<()> {
     let labels_before = dataset.len();
     let config =
         RepairConfig { rounds: args.rounds, verify: verify.clone(), ..RepairConfig::default() };
-    let held_out = SeedStream::new(HELD_OUT_SEED, Purpose::Evaluation);
-    let before_eval = evaluate(&pong, &mut PolicyController::new(&policy), held_out, 10_000)?;
+    let before_eval = held_out(&pong, &policy, 10_000)?;
     let bar = output.bar(args.rounds as u64, "rounds");
     let started = std::time::Instant::now();
     let outcome = repair(&pong, policy, dataset, &config, &mut |round| {
@@ -285,15 +282,9 @@ pub fn run_repair(args: RepairArgs, output: &Output) -> anyhow::Result<()> {
     })?;
     bar.finish_and_clear();
     let wall_seconds = started.elapsed().as_secs_f64();
-    outcome
-        .policy
-        .save(&args.out)
-        .with_context(|| format!("cannot write policy '{}'", args.out.display()))?;
+    save_policy(&outcome.policy, &args.out)?;
     if let Some(path) = &args.dataset_out {
-        outcome
-            .dataset
-            .save(path)
-            .with_context(|| format!("cannot write dataset '{}'", path.display()))?;
+        save_dataset(&outcome.dataset, path)?;
     }
     if let Some(path) = &args.results_out {
         let results = RepairResults {
@@ -304,8 +295,7 @@ pub fn run_repair(args: RepairArgs, output: &Output) -> anyhow::Result<()> {
         std::fs::write(path, serde_json::to_string(&results)?)
             .with_context(|| format!("cannot write '{}'", path.display()))?;
     }
-    let after_eval =
-        evaluate(&pong, &mut PolicyController::new(&outcome.policy), held_out, 10_000)?;
+    let after_eval = held_out(&pong, &outcome.policy, 10_000)?;
     let report = RepairReport {
         out: &args.out,
         verified: outcome.verified,
