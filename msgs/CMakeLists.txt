@@ -15,6 +15,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Provenance.msg"
   "msg/ExpertLabel.msg"
   "msg/ExpertLabels.msg"
+  "msg/Dataset.msg"
   "msg/DatasetEdit.msg"
   "msg/Counterexample.msg"
   "msg/VerificationReport.msg"

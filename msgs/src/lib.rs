@@ -292,8 +292,14 @@ message! {
         consts {}
         /// Message identity.
         id: MessageId,
-        /// The diagnosed failure.
+        /// Id of the diagnosed Trajectory or Counterexample message.
+        failure: MessageId,
+        /// Trajectory id, or the counterexample's query index.
         failure_id: u64,
+        /// The policy that failed and was diagnosed.
+        policy_version: u64,
+        /// Provenance::ROLLOUT or Provenance::COUNTEREXAMPLE.
+        source: u8,
         /// No correction found.
         unavoidable: bool,
         /// The labels.
@@ -310,6 +316,21 @@ message! {
 }
 
 message! {
+    /// The expert dataset a verification round checks.
+    Dataset {
+        consts {}
+        /// Message identity.
+        id: MessageId,
+        /// The policy to verify against D.
+        policy_version: u64,
+        /// Verification round, from 1.
+        round: u32,
+        /// D; query i is labels[i].
+        labels: Vec<ExpertLabel>,
+    }
+}
+
+message! {
     /// A change to D other than new labels.
     DatasetEdit {
         consts {
@@ -318,6 +339,10 @@ message! {
         }
         /// Message identity.
         id: MessageId,
+        /// The Counterexample message that caused the edit.
+        counterexample: MessageId,
+        /// The verified policy.
+        policy_version: u64,
         /// The kind of edit.
         kind: u8,
         /// The state concerned.
@@ -346,6 +371,8 @@ message! {
         id: MessageId,
         /// Verified policy version.
         policy_version: u64,
+        /// Verification round.
+        round: u32,
         /// Index of the pair in D.
         query_index: u64,
         /// The expert state.
@@ -373,8 +400,14 @@ message! {
         policy_version: u64,
         /// Round number.
         round: u32,
+        /// This verifier's index, from 0.
+        worker: u32,
+        /// Verifiers sharing the round.
+        workers: u32,
         /// Box radius.
         eta: f32,
+        /// The queries of this share.
+        query_indices: Vec<u32>,
         /// Queries answered.
         queries: u32,
         /// Robust by bounds.
@@ -413,6 +446,12 @@ message! {
         phase: String,
         /// Current weights version.
         policy_version: u64,
+        /// DAgger iteration or verification round.
+        iteration: u32,
+        /// DAGGER: serves a simulator plays with one policy version at most.
+        serves_per_version: u64,
+        /// DAGGER: misses a simulator reports per policy version at most.
+        failures_per_version: u32,
         /// |D|.
         labels: u64,
         /// Environment steps so far.
@@ -437,6 +476,7 @@ pub fn schema() -> Vec<MessageSchema> {
         Provenance::schema(),
         ExpertLabel::schema(),
         ExpertLabels::schema(),
+        Dataset::schema(),
         DatasetEdit::schema(),
         Counterexample::schema(),
         VerificationReport::schema(),
