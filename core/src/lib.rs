@@ -10,6 +10,8 @@
 //! * [`diagnosis`]: Algorithm 2, the backward search that turns a failure into expert labels.
 //! * [`dagger`]: Algorithm 1, DAgger with the diagnosis expert.
 //! * [`dataset`]: the expert dataset D, its aggregation rule and file format.
+//! * [`delivery`]: (producer, sequence) identities, de-duplication, gaps and work sharing.
+//! * [`pipeline`]: the learner's phases (REINFORCE, DAgger, verification) driven by messages.
 //! * [`verify`]: bounds, attack and Z3 verification of pointwise robustness, and Algorithm 3.
 //! * [`export`]: ONNX, VNN-LIB and VNN-COMP result files for other tools.
 //! * [`experiment`]: the sample-efficiency comparison of REINFORCE and DAgger.
@@ -18,11 +20,13 @@
 pub mod controllers;
 pub mod dagger;
 pub mod dataset;
+pub mod delivery;
 pub mod diagnosis;
 pub mod eval;
 pub mod experiment;
 pub mod export;
 pub mod files;
+pub mod pipeline;
 pub mod policy;
 pub mod pong;
 pub mod reinforce;

@@ -27,6 +27,7 @@ use serde::{Deserialize, Serialize};
 use crate::policy::{Adam, ForwardScratch, Policy, PolicyError, DEFAULT_HIDDEN};
 use crate::pong::{Action, Outcome, PongBatch, PongConfig, PongError, NUM_ACTIONS, OBS_DIM};
 use crate::seeds::{Purpose, SeedStream};
+use crate::trajectory::{Trajectory, TrajectoryError};
 
 /// Settings of a REINFORCE run.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -115,6 +116,82 @@ impl ReinforceConfig {
     }
 }
 
+/// The learning half of REINFORCE: finished serves go in, and every `episodes_per_update`
+/// serves one gradient step comes out. [`train`] feeds it from an in-process batch of games;
+/// the learner node feeds it trajectories that simulators publish.
+pub struct Learner {
+    config: ReinforceConfig,
+    optimiser: Adam,
+    buffer: UpdateBuffer,
+    stats: UpdateStats,
+}
+
+impl Learner {
+    /// A learner for `policy` (the optimiser's moments are shaped after its network).
+    pub fn new(policy: &Policy, config: &ReinforceConfig) -> Result<Learner, ReinforceError> {
+        config.validate()?;
+        Ok(Learner {
+            config: config.clone(),
+            optimiser: Adam::new(&policy.net, config.learning_rate),
+            buffer: UpdateBuffer::default(),
+            stats: UpdateStats {
+                update: 0,
+                env_steps: 0,
+                episodes: 0,
+                batch_miss_rate: 0.0,
+                loss: 0.0,
+            },
+        })
+    }
+
+    /// Adds one finished serve: its observations (row-major, `OBS_DIM` per tick), the action
+    /// index of every tick and its outcome.
+    pub fn push_episode(&mut self, observations: &[f32], actions: &[usize], outcome: Outcome) {
+        let reward = match outcome {
+            Outcome::Returned => 1.0,
+            Outcome::Missed => -1.0,
+            Outcome::Truncated => 0.0,
+        };
+        self.buffer.push_episode(observations, actions, reward, self.config.gamma, outcome);
+        self.stats.env_steps += actions.len() as u64;
+        self.stats.episodes += 1;
+    }
+
+    /// Adds a recorded serve, replaying it to recover its observations.
+    pub fn push_trajectory(
+        &mut self,
+        pong: &PongConfig,
+        trajectory: &Trajectory,
+    ) -> Result<Outcome, TrajectoryError> {
+        let replay = trajectory.replay(pong)?;
+        let mut observations = Vec::with_capacity(trajectory.actions.len() * OBS_DIM);
+        for state in &replay.states[..trajectory.actions.len()] {
+            observations.extend_from_slice(&state.observation());
+        }
+        let actions: Vec<usize> = trajectory.actions.iter().map(|a| a.index()).collect();
+        self.push_episode(&observations, &actions, replay.outcome);
+        Ok(replay.outcome)
+    }
+
+    /// Takes a gradient step on `policy` (and bumps its version) if enough serves are waiting.
+    pub fn maybe_update(&mut self, policy: &mut Policy) -> Option<&UpdateStats> {
+        if self.buffer.episodes < self.config.episodes_per_update {
+            return None;
+        }
+        self.stats.update += 1;
+        self.stats.batch_miss_rate = self.buffer.misses as f64 / self.buffer.episodes as f64;
+        self.stats.loss =
+            self.buffer.apply(policy, &mut self.optimiser, self.config.entropy_bonus);
+        policy.version += 1;
+        Some(&self.stats)
+    }
+
+    /// Totals so far.
+    pub fn stats(&self) -> &UpdateStats {
+        &self.stats
+    }
+}
+
 /// Trains a policy with REINFORCE, from `init` or from fresh weights. `on_update` sees every
 /// gradient step with the current policy (for progress, logs and checkpoints). Returns the
 /// final policy and the run's totals.
@@ -135,57 +212,40 @@ pub fn train(
     let mut next_serve = config.envs as u64;
     let seeds: Vec<u64> = (0..next_serve).map(|i| serves.serve_seed(i)).collect();
     let mut batch = PongBatch::new(pong.clone(), &seeds)?;
-    let mut optimiser = Adam::new(&policy.net, config.learning_rate);
+    let mut learner = Learner::new(&policy, config)?;
 
     let mut episode_obs: Vec<Vec<f32>> = vec![Vec::new(); config.envs];
     let mut episode_actions: Vec<Vec<usize>> = vec![Vec::new(); config.envs];
-    let mut buffer = UpdateBuffer::default();
-    let mut stats =
-        UpdateStats { update: 0, env_steps: 0, episodes: 0, batch_miss_rate: 0.0, loss: 0.0 };
     let mut scratch = ForwardScratch::default();
-    let mut logits = [0.0f32; NUM_ACTIONS];
     let mut actions = vec![Action::Stay; config.envs];
+    let mut env_steps = 0u64;
 
-    while stats.env_steps < config.env_steps {
+    while env_steps < config.env_steps {
         for (i, state) in batch.states().iter().enumerate() {
             let obs = state.observation();
-            policy.net.forward_into(&obs, &mut scratch, &mut logits);
-            let action = sample_softmax(&logits, &mut rng);
-            actions[i] = Action::ALL[action];
+            let action = sample_action(&policy, &obs, &mut scratch, &mut rng);
+            actions[i] = action;
             episode_obs[i].extend_from_slice(&obs);
-            episode_actions[i].push(action);
+            episode_actions[i].push(action.index());
         }
         let outcomes: Vec<Option<Outcome>> =
             batch.step(&actions).iter().map(|r| r.outcome).collect();
-        stats.env_steps += config.envs as u64;
+        env_steps += config.envs as u64;
         for (i, outcome) in outcomes.into_iter().enumerate() {
             let Some(outcome) = outcome else { continue };
-            let reward = match outcome {
-                Outcome::Returned => 1.0,
-                Outcome::Missed => -1.0,
-                Outcome::Truncated => 0.0,
-            };
-            buffer.push_episode(
-                &episode_obs[i],
-                &episode_actions[i],
-                reward,
-                config.gamma,
-                outcome,
-            );
+            learner.push_episode(&episode_obs[i], &episode_actions[i], outcome);
             episode_obs[i].clear();
             episode_actions[i].clear();
             batch.reset_env(i, serves.serve_seed(next_serve));
             next_serve += 1;
-            stats.episodes += 1;
         }
-        if buffer.episodes >= config.episodes_per_update {
-            stats.update += 1;
-            stats.batch_miss_rate = buffer.misses as f64 / buffer.episodes as f64;
-            stats.loss = buffer.apply(&mut policy, &mut optimiser, config.entropy_bonus);
-            policy.version += 1;
+        if let Some(stats) = learner.maybe_update(&mut policy) {
+            // Ticks of unfinished serves count too: the budget is simulator use.
+            let stats = UpdateStats { env_steps, ..stats.clone() };
             on_update(&stats, &policy);
         }
     }
+    let stats = UpdateStats { env_steps, ..learner.stats().clone() };
     policy.info.insert("trained_by".into(), "reinforce".into());
     policy.info.insert("env_steps".into(), stats.env_steps.into());
     policy.info.insert("episodes".into(), stats.episodes.into());
@@ -193,7 +253,19 @@ pub fn train(
     Ok((policy, stats))
 }
 
-fn sample_softmax(logits: &[f32; NUM_ACTIONS], rng: &mut ChaCha8Rng) -> usize {
+/// Samples an action from the policy's softmax at `observation` (exploration for REINFORCE).
+pub fn sample_action(
+    policy: &Policy,
+    observation: &[f32; OBS_DIM],
+    scratch: &mut ForwardScratch,
+    rng: &mut impl Rng,
+) -> Action {
+    let mut logits = [0.0f32; NUM_ACTIONS];
+    policy.net.forward_into(observation, scratch, &mut logits);
+    Action::ALL[sample_softmax(&logits, rng)]
+}
+
+fn sample_softmax(logits: &[f32; NUM_ACTIONS], rng: &mut impl Rng) -> usize {
     let max = logits.iter().fold(f32::NEG_INFINITY, |m, &v| m.max(v));
     let weights = logits.map(|v| (v - max).exp());
     let mut u = rng.random::<f32>() * weights.iter().sum::<f32>();

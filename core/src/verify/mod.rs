@@ -355,8 +355,48 @@ pub fn verify_dataset(
     config: &VerifyConfig,
     on_result: &(dyn Fn(&QueryResult) + Sync),
 ) -> Result<Vec<QueryResult>, VerifyError> {
+    verify_share(pong, policy, dataset.labels(), Share::ALL, config, on_result)
+}
+
+/// A verifier's part of a round: worker `worker` of `workers` answers the queries whose index
+/// `i` has `i % workers == worker`, so N verifiers cover D exactly once between them.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Share {
+    /// This worker, from 0.
+    pub worker: usize,
+    /// Workers in all (at least 1).
+    pub workers: usize,
+}
+
+impl Share {
+    /// The whole of D.
+    pub const ALL: Share = Share { worker: 0, workers: 1 };
+
+    /// Whether query `index` belongs to this share.
+    pub fn contains(&self, index: usize) -> bool {
+        index % self.workers.max(1) == self.worker
+    }
+}
+
+/// Verifies the pairs of `labels` in `share` on `config.threads` threads; results carry their
+/// index in `labels` and come in that order.
+pub fn verify_share(
+    pong: &PongConfig,
+    policy: &Policy,
+    labels: &[ExpertLabel],
+    share: Share,
+    config: &VerifyConfig,
+    on_result: &(dyn Fn(&QueryResult) + Sync),
+) -> Result<Vec<QueryResult>, VerifyError> {
     config.validate()?;
-    let labels: Vec<(usize, &ExpertLabel)> = dataset.labels().iter().enumerate().collect();
+    if share.workers == 0 || share.worker >= share.workers {
+        return Err(VerifyError::Config(format!(
+            "worker {} of {} does not exist: the worker index must be below the worker count",
+            share.worker, share.workers
+        )));
+    }
+    let labels: Vec<(usize, &ExpertLabel)> =
+        labels.iter().enumerate().filter(|(i, _)| share.contains(*i)).collect();
     let threads = config.threads.clamp(1, labels.len().max(1));
     let next = std::sync::atomic::AtomicUsize::new(0);
     let results = std::thread::scope(|scope| {

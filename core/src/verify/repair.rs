@@ -20,7 +20,7 @@ use crate::dagger::{fit, FitConfig};
 use crate::dataset::{Dataset, LabelSource};
 use crate::diagnosis::{Diagnoser, DiagnosisConfig, DiagnosisError};
 use crate::policy::{ForwardScratch, Policy};
-use crate::pong::PongConfig;
+use crate::pong::{PongConfig, PongState};
 use crate::seeds::{Purpose, SeedStream};
 use crate::trajectory::{rollout, Trajectory};
 
@@ -101,6 +101,25 @@ pub struct RepairOutcome {
     pub verified: bool,
 }
 
+/// The failure a genuine counterexample stands for: the policy played from the perturbed
+/// `state` until it misses, as a trajectory Algorithm 2 can diagnose (`id` names the query).
+pub fn counterexample_failure(
+    pong: &PongConfig,
+    policy: &Policy,
+    state: &PongState,
+    id: u64,
+    scratch: &mut ForwardScratch,
+) -> Trajectory {
+    let (actions, _) = rollout(pong, policy, *state, scratch);
+    Trajectory {
+        id,
+        serve_seed: None,
+        policy_version: policy.version,
+        initial_state: *state,
+        actions,
+    }
+}
+
 /// Runs Algorithm 3 from `policy` and `dataset`.
 pub fn repair(
     pong: &PongConfig,
@@ -132,14 +151,13 @@ pub fn repair(
                 CounterexampleClass::Benign => removed += dataset.remove_state(&r.state),
                 CounterexampleClass::FloatArtifact => {}
                 CounterexampleClass::Genuine => {
-                    let (actions, _) = rollout(pong, &policy, *state, &mut scratch);
-                    let failure = Trajectory {
-                        id: r.index as u64,
-                        serve_seed: None,
-                        policy_version: policy.version,
-                        initial_state: *state,
-                        actions,
-                    };
+                    let failure = counterexample_failure(
+                        pong,
+                        &policy,
+                        state,
+                        r.index as u64,
+                        &mut scratch,
+                    );
                     let d = diagnoser.diagnose(&policy, &failure, LabelSource::Counterexample)?;
                     if d.unavoidable() {
                         unavoidable += 1;

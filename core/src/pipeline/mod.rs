@@ -1,0 +1,759 @@
+//! The learner of the distributed pipeline as a state machine: messages from simulators,
+//! diagnosers and verifiers go in, commands (publish the policy, publish D for a verification
+//! round, finished) come out. It runs the same algorithms as the offline commands — the
+//! REINFORCE learner, DAgger's aggregation, fit and validation (Algorithm 1), and Algorithm 3's
+//! rounds — but its data arrive over the network, in any order, possibly twice.
+//!
+//! Phases:
+//! 1. **REINFORCE** until the simulators' trajectories add up to the warm-up budget of ticks.
+//!    Simulators play freely and actors sample from the policy.
+//! 2. **DAgger.** Each iteration fixes a policy version. Simulators play it greedily, each at
+//!    most `max_serves_per_iteration` serves and `failures_per_iteration` misses per version.
+//!    The iteration closes once `failures_per_iteration` misses of that version have been seen
+//!    (or its serve quota was played) and every one of them has been diagnosed. Labels of any
+//!    diagnosis join D when they arrive. The policy is then fitted on D and validated in
+//!    process, and the best one on validation is kept. DAgger ends when a version plays its
+//!    full serve quota without a single miss, or at the iteration or label limit.
+//! 3. **Verification.** Round r publishes D and the policy. Each verifier answers its share and
+//!    reports it. Diagnosers answer every genuine counterexample with labels and every benign
+//!    one with a removal. Once every share and every answer is in, the round stops if nothing
+//!    genuine was found or the round limit is reached; otherwise D is edited, the policy is
+//!    fitted and the next round starts. As in [`crate::verify::repair`], the last round verifies
+//!    the policy that is returned.
+//!
+//! A late answer (one about an older version) still contributes its labels but does not
+//! count toward the current iteration; a duplicate (same producer and sequence) is dropped.
+
+use std::collections::{BTreeMap, BTreeSet};
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+use crate::controllers::PolicyController;
+use crate::dagger::{fit, DaggerConfig, Totals};
+use crate::dataset::{Dataset, ExpertLabel, LabelSource};
+use crate::delivery::{Arrival, MessageKey, SequenceTracker};
+use crate::eval::{evaluate, EvalReport};
+use crate::policy::Policy;
+use crate::pong::{Outcome, PongConfig, PongError, PongState};
+use crate::reinforce::{self, ReinforceConfig, ReinforceError, UpdateStats};
+use crate::seeds::{Purpose, SeedStream};
+use crate::trajectory::{Trajectory, TrajectoryError};
+use crate::verify::repair::RepairConfig;
+use crate::verify::VerifySummary;
+
+/// The learner's phase.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Phase {
+    /// Policy-gradient warm-up.
+    Reinforce,
+    /// DAgger iterations (Algorithm 1).
+    Dagger,
+    /// Verification and repair rounds (Algorithm 3).
+    Verify,
+    /// Finished.
+    Done,
+}
+
+impl Phase {
+    /// The name used on the status topic (`PipelineStatus.phase`).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Phase::Reinforce => "reinforce",
+            Phase::Dagger => "dagger",
+            Phase::Verify => "verify",
+            Phase::Done => "done",
+        }
+    }
+}
+
+/// Settings of a pipeline run.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PipelineConfig {
+    /// REINFORCE warm-up (`env_steps` is the budget; 0 skips it, for a given initial policy).
+    pub reinforce: ReinforceConfig,
+    /// DAgger settings (the seed, limits, validation set and fit; diagnosis runs elsewhere).
+    pub dagger: DaggerConfig,
+    /// Verification rounds (`rounds` repairs at most) and the fit after each.
+    pub repair: RepairConfig,
+}
+
+/// What the node must do after an event.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Command {
+    /// Publish [`Learner::policy`] (it has a new version).
+    PublishPolicy,
+    /// Publish [`Learner::dataset`] for verification round [`Learner::round`].
+    PublishDataset,
+    /// The run is over: save the results and stop.
+    Finished,
+}
+
+/// Why an input was refused.
+#[derive(Debug, thiserror::Error)]
+pub enum PipelineError {
+    /// A setting is out of range.
+    #[error("invalid pipeline setting: {0}")]
+    Config(String),
+    /// A trajectory does not replay.
+    #[error(transparent)]
+    Trajectory(#[from] TrajectoryError),
+    /// A trajectory claims a different outcome than its replay gives.
+    #[error("trajectory {key} claims outcome {claimed:?} but replays to {replayed:?}")]
+    OutcomeMismatch {
+        /// The trajectory message.
+        key: MessageKey,
+        /// What the message says.
+        claimed: Outcome,
+        /// What the replay gives.
+        replayed: Outcome,
+    },
+    /// A verification report that cannot be part of the current round.
+    #[error("verification report from worker {worker} of {workers}: {reason}")]
+    Report {
+        /// Its worker index.
+        worker: u32,
+        /// Its worker count.
+        workers: u32,
+        /// What is wrong.
+        reason: String,
+    },
+    /// The game configuration is invalid.
+    #[error(transparent)]
+    Pong(#[from] PongError),
+    /// REINFORCE could not start.
+    #[error(transparent)]
+    Reinforce(#[from] ReinforceError),
+}
+
+/// A diagnoser's answer to one failure or genuine counterexample.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DiagnosisAnswer {
+    /// The diagnosed message (trajectory or counterexample).
+    pub failure: MessageKey,
+    /// The policy that failed.
+    pub policy_version: u64,
+    /// Rollout failure or counterexample.
+    pub source: LabelSource,
+    /// The labels (empty if unavoidable).
+    pub labels: Vec<ExpertLabel>,
+    /// Simulator ticks the search used.
+    pub sim_steps: u64,
+    /// Z3 checks the search made.
+    pub smt_checks: u64,
+}
+
+/// A diagnoser's answer to a benign counterexample: remove its pair from D.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Removal {
+    /// The counterexample message.
+    pub counterexample: MessageKey,
+    /// The verified policy.
+    pub policy_version: u64,
+    /// The expert state to remove.
+    pub state: PongState,
+}
+
+/// One verifier's share of a round.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ShareReport {
+    /// The verified policy.
+    pub policy_version: u64,
+    /// The round.
+    pub round: u32,
+    /// The worker, from 0.
+    pub worker: u32,
+    /// Workers in the round.
+    pub workers: u32,
+    /// The queries it answered.
+    pub query_indices: Vec<u32>,
+    /// Its counts.
+    pub summary: VerifySummary,
+}
+
+/// Figures of one DAgger iteration.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct IterationRecord {
+    /// 1-based iteration.
+    pub iteration: usize,
+    /// The policy version played.
+    pub policy_version: u64,
+    /// Serves of that version seen.
+    pub serves: u64,
+    /// Misses among them.
+    pub failures: usize,
+    /// Misses closed without a diagnosis (timeout).
+    pub undiagnosed: usize,
+    /// |D| after the iteration.
+    pub labels_total: usize,
+    /// Validation misses of the fitted policy.
+    pub validation_misses: u64,
+}
+
+/// Figures of one verification round.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct RoundRecord {
+    /// 1-based round.
+    pub round: u32,
+    /// The verified policy version.
+    pub policy_version: u64,
+    /// |D| verified.
+    pub queries: usize,
+    /// Counts over all shares.
+    pub summary: VerifySummary,
+    /// Verifiers that shared the round.
+    pub workers: u32,
+    /// Counterexample answers that never came (timeout).
+    pub unanswered: usize,
+    /// Labels added and removed by the repair after it (0 for the last round).
+    pub labels_added: usize,
+    /// Labels removed for benign counterexamples.
+    pub labels_removed: usize,
+}
+
+/// Everything a run measured, for the learner's report file.
+#[derive(Clone, Debug, Serialize)]
+pub struct PipelineReport {
+    /// The phase reached.
+    pub phase: Phase,
+    /// REINFORCE totals.
+    pub reinforce: UpdateStats,
+    /// Validation of the policy that entered DAgger.
+    pub initial_validation: Option<EvalReport>,
+    /// DAgger iterations.
+    pub iterations: Vec<IterationRecord>,
+    /// DAgger's simulator and label accounting.
+    pub dagger_totals: Totals,
+    /// Validation of the policy DAgger handed to verification.
+    pub dagger_validation: Option<EvalReport>,
+    /// Verification rounds.
+    pub rounds: Vec<RoundRecord>,
+    /// Validation of the final policy.
+    pub final_validation: Option<EvalReport>,
+    /// Whether the last round found no genuine counterexample.
+    pub verified: bool,
+    /// Duplicated messages dropped.
+    pub duplicates: u64,
+    /// Stale answers (about older versions) that only contributed labels.
+    pub late_answers: u64,
+}
+
+/// The learner's state.
+pub struct Learner {
+    pong: PongConfig,
+    config: PipelineConfig,
+    phase: Phase,
+    policy: Policy,
+    reinforce: reinforce::Learner,
+    dataset: Dataset,
+    rng: ChaCha8Rng,
+    trajectories: SequenceTracker,
+    answers: SequenceTracker,
+    // DAgger
+    iteration: usize,
+    serves_at_version: u64,
+    misses_at_version: BTreeSet<MessageKey>,
+    diagnosed: BTreeSet<MessageKey>,
+    best: Option<(Policy, EvalReport)>,
+    dagger_policy: Option<Policy>,
+    // Verification
+    round: u32,
+    shares: BTreeMap<u32, ShareReport>,
+    answered: BTreeMap<MessageKey, Vec<ExpertLabel>>,
+    removals: BTreeMap<MessageKey, PongState>,
+    report: PipelineReport,
+}
+
+impl Learner {
+    /// A learner starting from `init`: in REINFORCE if the warm-up budget is positive, else in
+    /// DAgger. Call [`Learner::start`] for the first commands.
+    pub fn new(
+        pong: PongConfig,
+        config: PipelineConfig,
+        init: Policy,
+    ) -> Result<Learner, PipelineError> {
+        let d = &config.dagger;
+        if d.failures_per_iteration == 0 || d.max_serves_per_iteration == 0 || d.max_labels == 0
+        {
+            return Err(PipelineError::Config(
+                "failures_per_iteration, serves_per_iteration and max_labels must be at least 1"
+                    .into(),
+            ));
+        }
+        if d.validation_serves == 0 {
+            return Err(PipelineError::Config("validation_serves must be at least 1".into()));
+        }
+        config.repair.verify.validate().map_err(|e| PipelineError::Config(e.to_string()))?;
+        let reinforce = reinforce::Learner::new(&init, &config.reinforce)?;
+        let rng = ChaCha8Rng::seed_from_u64(
+            SeedStream::new(config.dagger.seed, Purpose::Noise).serve_seed(1),
+        );
+        let phase = if config.reinforce.env_steps > 0 { Phase::Reinforce } else { Phase::Dagger };
+        Ok(Learner {
+            pong,
+            config,
+            phase,
+            policy: init,
+            reinforce,
+            dataset: Dataset::new(),
+            rng,
+            trajectories: SequenceTracker::new(),
+            answers: SequenceTracker::new(),
+            iteration: 1,
+            serves_at_version: 0,
+            misses_at_version: BTreeSet::new(),
+            diagnosed: BTreeSet::new(),
+            best: None,
+            dagger_policy: None,
+            round: 0,
+            shares: BTreeMap::new(),
+            answered: BTreeMap::new(),
+            removals: BTreeMap::new(),
+            report: PipelineReport {
+                phase,
+                reinforce: UpdateStats {
+                    update: 0,
+                    env_steps: 0,
+                    episodes: 0,
+                    batch_miss_rate: 0.0,
+                    loss: 0.0,
+                },
+                initial_validation: None,
+                iterations: Vec::new(),
+                dagger_totals: Totals::default(),
+                dagger_validation: None,
+                rounds: Vec::new(),
+                final_validation: None,
+                verified: false,
+                duplicates: 0,
+                late_answers: 0,
+            },
+        })
+    }
+
+    /// The commands to run before any message: publish the initial policy (validated first if
+    /// DAgger starts right away).
+    pub fn start(&mut self) -> Result<Vec<Command>, PipelineError> {
+        if self.phase == Phase::Dagger {
+            self.enter_dagger()?;
+        }
+        Ok(vec![Command::PublishPolicy])
+    }
+
+    /// The current phase.
+    pub fn phase(&self) -> Phase {
+        self.phase
+    }
+
+    /// The policy the pipeline currently plays (and, when done, its result).
+    pub fn policy(&self) -> &Policy {
+        &self.policy
+    }
+
+    /// The policy DAgger handed to verification, once there.
+    pub fn dagger_policy(&self) -> Option<&Policy> {
+        self.dagger_policy.as_ref()
+    }
+
+    /// D.
+    pub fn dataset(&self) -> &Dataset {
+        &self.dataset
+    }
+
+    /// The DAgger iteration or verification round under way.
+    pub fn iteration(&self) -> u32 {
+        match self.phase {
+            Phase::Verify | Phase::Done => self.round,
+            _ => self.iteration as u32,
+        }
+    }
+
+    /// The current verification round (0 before verification).
+    pub fn round(&self) -> u32 {
+        self.round
+    }
+
+    /// Serves and misses a simulator may play and report per policy version (0: no limit).
+    pub fn quotas(&self) -> (u64, u32) {
+        match self.phase {
+            Phase::Dagger => (
+                self.config.dagger.max_serves_per_iteration,
+                self.config.dagger.failures_per_iteration as u32,
+            ),
+            _ => (0, 0),
+        }
+    }
+
+    /// Environment ticks that reached the learner (REINFORCE and DAgger rollouts) plus those
+    /// diagnosis and validation used.
+    pub fn env_steps(&self) -> u64 {
+        self.report.reinforce.env_steps + self.report.dagger_totals.all_steps()
+    }
+
+    /// The latest validation miss rate.
+    pub fn validation_miss_rate(&self) -> Option<f64> {
+        self.report
+            .final_validation
+            .as_ref()
+            .or(self.best.as_ref().map(|b| &b.1))
+            .or(self.report.initial_validation.as_ref())
+            .map(|r| r.miss_rate)
+    }
+
+    /// Misses of the current version still waiting for a diagnosis, and verification shares
+    /// and counterexample answers still missing (for status lines and timeouts).
+    pub fn waiting_for(&self) -> String {
+        match self.phase {
+            Phase::Dagger => {
+                let pending =
+                    self.misses_at_version.iter().filter(|k| !self.diagnosed.contains(k)).count();
+                format!(
+                    "version {}: {} serves, {} misses, {pending} awaiting diagnosis",
+                    self.policy.version,
+                    self.serves_at_version,
+                    self.misses_at_version.len()
+                )
+            }
+            Phase::Verify => {
+                let needed: usize =
+                    self.shares.values().map(|s| s.summary.genuine + s.summary.benign).sum();
+                format!(
+                    "round {}: {} shares reported, {}/{needed} counterexample answers",
+                    self.round,
+                    self.shares.len(),
+                    self.answered.len() + self.removals.len()
+                )
+            }
+            _ => String::new(),
+        }
+    }
+
+    /// The run's figures so far.
+    pub fn report(&self) -> PipelineReport {
+        let mut r = self.report.clone();
+        r.phase = self.phase;
+        r.dagger_totals.labels = self.dataset.len();
+        r
+    }
+
+    /// A finished serve from a simulator (`claimed`: the outcome its message states).
+    pub fn on_trajectory(
+        &mut self,
+        key: &MessageKey,
+        trajectory: &Trajectory,
+        claimed: Outcome,
+    ) -> Result<Vec<Command>, PipelineError> {
+        if self.trajectories.accept(key) == Arrival::Duplicate {
+            self.report.duplicates += 1;
+            return Ok(Vec::new());
+        }
+        let replayed = trajectory.replay(&self.pong)?.outcome;
+        if replayed != claimed {
+            return Err(PipelineError::OutcomeMismatch { key: key.clone(), claimed, replayed });
+        }
+        match self.phase {
+            Phase::Reinforce => {
+                self.reinforce.push_trajectory(&self.pong, trajectory)?;
+                let mut commands = Vec::new();
+                if self.reinforce.maybe_update(&mut self.policy).is_some() {
+                    commands.push(Command::PublishPolicy);
+                }
+                self.report.reinforce = self.reinforce.stats().clone();
+                if self.reinforce.stats().env_steps >= self.config.reinforce.env_steps {
+                    self.policy.info.insert("trained_by".into(), "reinforce".into());
+                    self.policy
+                        .info
+                        .insert("env_steps".into(), self.reinforce.stats().env_steps.into());
+                    self.enter_dagger()?;
+                    commands = vec![Command::PublishPolicy];
+                }
+                Ok(commands)
+            }
+            Phase::Dagger => {
+                if trajectory.policy_version != self.policy.version {
+                    return Ok(Vec::new());
+                }
+                self.serves_at_version += 1;
+                self.report.dagger_totals.serves += 1;
+                self.report.dagger_totals.rollout_steps += trajectory.actions.len() as u64;
+                if replayed == Outcome::Missed {
+                    self.misses_at_version.insert(key.clone());
+                }
+                self.close_iteration_if_ready(false)
+            }
+            Phase::Verify | Phase::Done => Ok(Vec::new()),
+        }
+    }
+
+    /// A diagnosis (keyed by its own message id `key`).
+    pub fn on_diagnosis(
+        &mut self,
+        key: &MessageKey,
+        answer: DiagnosisAnswer,
+    ) -> Result<Vec<Command>, PipelineError> {
+        if self.answers.accept(key) == Arrival::Duplicate {
+            self.report.duplicates += 1;
+            return Ok(Vec::new());
+        }
+        let totals = &mut self.report.dagger_totals;
+        totals.diagnosis_steps += answer.sim_steps;
+        totals.smt_checks += answer.smt_checks;
+        match answer.source {
+            LabelSource::Rollout => {
+                totals.failures += 1;
+                totals.unavoidable += u64::from(answer.labels.is_empty());
+                if self.phase == Phase::Dagger {
+                    self.dataset.aggregate(&answer.labels, self.config.dagger.max_labels);
+                } else {
+                    self.report.late_answers += 1;
+                }
+                self.diagnosed.insert(answer.failure);
+                if self.phase == Phase::Dagger {
+                    return self.close_iteration_if_ready(false);
+                }
+                Ok(Vec::new())
+            }
+            LabelSource::Counterexample => {
+                if self.phase != Phase::Verify || answer.policy_version != self.policy.version {
+                    self.report.late_answers += 1;
+                    return Ok(Vec::new());
+                }
+                self.answered.insert(answer.failure, answer.labels);
+                self.close_round_if_ready(false)
+            }
+        }
+    }
+
+    /// A removal for a benign counterexample (keyed by its own message id `key`).
+    pub fn on_removal(
+        &mut self,
+        key: &MessageKey,
+        removal: Removal,
+    ) -> Result<Vec<Command>, PipelineError> {
+        if self.answers.accept(key) == Arrival::Duplicate {
+            self.report.duplicates += 1;
+            return Ok(Vec::new());
+        }
+        if self.phase != Phase::Verify || removal.policy_version != self.policy.version {
+            self.report.late_answers += 1;
+            return Ok(Vec::new());
+        }
+        self.removals.insert(removal.counterexample, removal.state);
+        self.close_round_if_ready(false)
+    }
+
+    /// A verifier's share of a round (keyed by its own message id `key`).
+    pub fn on_share_report(
+        &mut self,
+        key: &MessageKey,
+        share: ShareReport,
+    ) -> Result<Vec<Command>, PipelineError> {
+        if self.answers.accept(key) == Arrival::Duplicate {
+            self.report.duplicates += 1;
+            return Ok(Vec::new());
+        }
+        if self.phase != Phase::Verify
+            || share.policy_version != self.policy.version
+            || share.round != self.round
+        {
+            self.report.late_answers += 1;
+            return Ok(Vec::new());
+        }
+        let refuse = |reason: String| {
+            Err(PipelineError::Report { worker: share.worker, workers: share.workers, reason })
+        };
+        if share.workers == 0 || share.worker >= share.workers {
+            return refuse("the worker index must be below the worker count".into());
+        }
+        if let Some(other) = self.shares.values().find(|s| s.workers != share.workers) {
+            return refuse(format!(
+                "worker {} of the same round counts {} workers: give every verifier the same \
+                 `workers` parameter",
+                other.worker, other.workers
+            ));
+        }
+        let n = self.dataset.len() as u32;
+        if let Some(bad) = share
+            .query_indices
+            .iter()
+            .find(|&&i| i >= n || i % share.workers != share.worker)
+        {
+            return refuse(format!("query {bad} is not in this share of {n} queries"));
+        }
+        let expected = (0..n).filter(|i| i % share.workers == share.worker).count();
+        let distinct: BTreeSet<u32> = share.query_indices.iter().copied().collect();
+        if distinct.len() != share.query_indices.len() || distinct.len() != expected {
+            return refuse(format!(
+                "{} queries ({} distinct) where the share holds {expected}",
+                share.query_indices.len(),
+                distinct.len()
+            ));
+        }
+        self.shares.insert(share.worker, share);
+        self.close_round_if_ready(false)
+    }
+
+    /// Closes the waiting iteration or round without the answers that have not come (called by
+    /// the node after its timeout). Returns nothing if nothing was waiting.
+    pub fn give_up_waiting(&mut self) -> Result<Vec<Command>, PipelineError> {
+        match self.phase {
+            Phase::Dagger => self.close_iteration_if_ready(true),
+            Phase::Verify => self.close_round_if_ready(true),
+            _ => Ok(Vec::new()),
+        }
+    }
+
+    fn validate(&mut self, policy: &Policy) -> Result<EvalReport, PipelineError> {
+        let stream = SeedStream::new(self.config.dagger.seed, Purpose::Validation);
+        let report = evaluate(
+            &self.pong,
+            &mut PolicyController::new(policy),
+            stream,
+            self.config.dagger.validation_serves,
+        )?;
+        self.report.dagger_totals.validation_steps += report.steps;
+        Ok(report)
+    }
+
+    fn enter_dagger(&mut self) -> Result<(), PipelineError> {
+        let validation = self.validate(&self.policy.clone())?;
+        self.best = Some((self.policy.clone(), validation.clone()));
+        self.report.initial_validation = Some(validation);
+        self.phase = Phase::Dagger;
+        self.policy.version += 1;
+        Ok(())
+    }
+
+    fn close_iteration_if_ready(&mut self, forced: bool) -> Result<Vec<Command>, PipelineError> {
+        let quota_met = self.misses_at_version.len() >= self.config.dagger.failures_per_iteration
+            || self.serves_at_version >= self.config.dagger.max_serves_per_iteration;
+        if !quota_met {
+            return Ok(Vec::new());
+        }
+        if self.misses_at_version.is_empty() {
+            // A whole serve quota without a miss: Algorithm 1's stopping point.
+            return self.enter_verification(true);
+        }
+        let undiagnosed =
+            self.misses_at_version.iter().filter(|k| !self.diagnosed.contains(k)).count();
+        if undiagnosed > 0 && !forced {
+            return Ok(Vec::new());
+        }
+        let version = self.policy.version;
+        let fitted = fit(self.policy.clone(), &self.dataset, &self.config.dagger.fit, &mut self.rng);
+        let validation = self.validate(&fitted)?;
+        let is_best = self.best.as_ref().is_none_or(|b| validation.misses <= b.1.misses);
+        self.report.iterations.push(IterationRecord {
+            iteration: self.iteration,
+            policy_version: version,
+            serves: self.serves_at_version,
+            failures: self.misses_at_version.len(),
+            undiagnosed,
+            labels_total: self.dataset.len(),
+            validation_misses: validation.misses,
+        });
+        self.policy = fitted;
+        self.policy.version = version + 1;
+        if is_best {
+            self.best = Some((self.policy.clone(), validation));
+        }
+        self.iteration += 1;
+        self.serves_at_version = 0;
+        self.misses_at_version.clear();
+        let full = self.dataset.len() >= self.config.dagger.max_labels;
+        if self.iteration > self.config.dagger.max_iterations || full {
+            return self.enter_verification(false);
+        }
+        Ok(vec![Command::PublishPolicy])
+    }
+
+    /// `clean`: the current version just played its serve quota without a miss, which no
+    /// validation figure can beat; otherwise the best policy on validation goes on.
+    fn enter_verification(&mut self, clean: bool) -> Result<Vec<Command>, PipelineError> {
+        let version = self.policy.version;
+        if !clean {
+            if let Some((best, _)) = &self.best {
+                self.policy = best.clone();
+            }
+        }
+        let validation = self.validate(&self.policy.clone())?;
+        self.report.dagger_validation = Some(validation);
+        self.policy.version = version + 1;
+        self.policy.info.insert("trained_by".into(), "dagger".into());
+        self.policy.info.insert("expert_labels".into(), self.dataset.len().into());
+        self.dagger_policy = Some(self.policy.clone());
+        self.phase = Phase::Verify;
+        self.round = 1;
+        self.shares.clear();
+        Ok(vec![Command::PublishPolicy, Command::PublishDataset])
+    }
+
+    fn close_round_if_ready(&mut self, forced: bool) -> Result<Vec<Command>, PipelineError> {
+        let Some(workers) = self.shares.values().next().map(|s| s.workers) else {
+            return Ok(Vec::new());
+        };
+        if self.shares.len() < workers as usize {
+            return Ok(Vec::new());
+        }
+        let mut summary = VerifySummary::default();
+        for s in self.shares.values() {
+            let t = &s.summary;
+            summary.queries += t.queries;
+            summary.robust_by_bounds += t.robust_by_bounds;
+            summary.robust_by_smt += t.robust_by_smt;
+            summary.genuine += t.genuine;
+            summary.benign += t.benign;
+            summary.float_artifacts += t.float_artifacts;
+            summary.found_by_attack += t.found_by_attack;
+            summary.found_by_smt += t.found_by_smt;
+            summary.unknown += t.unknown;
+            summary.query_seconds += t.query_seconds;
+        }
+        let needed = summary.genuine + summary.benign;
+        let have = self.answered.len() + self.removals.len();
+        if have < needed && !forced {
+            return Ok(Vec::new());
+        }
+        let mut record = RoundRecord {
+            round: self.round,
+            policy_version: self.policy.version,
+            queries: self.dataset.len(),
+            summary: summary.clone(),
+            workers,
+            unanswered: needed.saturating_sub(have),
+            labels_added: 0,
+            labels_removed: 0,
+        };
+        let last = summary.genuine == 0 || self.round as usize > self.config.repair.rounds;
+        if last {
+            self.report.rounds.push(record);
+            self.report.verified = summary.genuine == 0;
+            let validation = self.validate(&self.policy.clone())?;
+            self.report.final_validation = Some(validation);
+            if self.round > 1 {
+                self.policy.info.insert("repaired_by".into(), "algorithm-3".into());
+            }
+            self.phase = Phase::Done;
+            return Ok(vec![Command::Finished]);
+        }
+        for state in std::mem::take(&mut self.removals).values() {
+            record.labels_removed += self.dataset.remove_state(state);
+        }
+        for labels in std::mem::take(&mut self.answered).values() {
+            record.labels_added +=
+                self.dataset.aggregate(labels, self.config.repair.max_labels).added;
+        }
+        self.report.rounds.push(record);
+        let version = self.policy.version;
+        self.policy = fit(self.policy.clone(), &self.dataset, &self.config.repair.fit, &mut self.rng);
+        self.policy.version = version + 1;
+        self.round += 1;
+        self.shares.clear();
+        Ok(vec![Command::PublishPolicy, Command::PublishDataset])
+    }
+}
+
+#[cfg(test)]
+mod tests;

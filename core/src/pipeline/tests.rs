@@ -1,0 +1,377 @@
+//! The learner's state machine driven by in-process stand-ins for the other nodes (the same
+//! core code the nodes run): a simulator that honours the quotas, two diagnosers and two
+//! verifiers, with every fifth message delivered twice.
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use super::*;
+use crate::delivery::owner;
+use crate::diagnosis::{Diagnoser, DiagnosisConfig};
+use crate::policy::ForwardScratch;
+use crate::pong::{advance, serve, Action};
+use crate::reinforce::sample_action;
+use crate::trajectory::record_serve;
+use crate::verify::repair::counterexample_failure;
+use crate::verify::{verify_share, CounterexampleClass, Share, Verdict, VerifyConfig};
+
+fn small_config() -> PipelineConfig {
+    PipelineConfig {
+        reinforce: ReinforceConfig { env_steps: 300_000, ..ReinforceConfig::default() },
+        dagger: DaggerConfig {
+            max_iterations: 6,
+            failures_per_iteration: 15,
+            max_serves_per_iteration: 3_000,
+            validation_serves: 1_000,
+            max_labels: 3_000,
+            ..DaggerConfig::default()
+        },
+        repair: RepairConfig {
+            rounds: 2,
+            verify: VerifyConfig { threads: 1, ..VerifyConfig::default() },
+            ..RepairConfig::default()
+        },
+    }
+}
+
+/// The network around the learner.
+struct World {
+    pong: PongConfig,
+    rng: ChaCha8Rng,
+    scratch: ForwardScratch,
+    next_serve: u64,
+    sequences: BTreeMap<&'static str, u64>,
+    sent: u64,
+    duplicates_sent: u64,
+    diagnosed_by: BTreeMap<MessageKey, u32>,
+    verified_queries: Vec<u32>,
+}
+
+impl World {
+    fn key(&mut self, producer: &'static str) -> MessageKey {
+        let s = self.sequences.entry(producer).or_default();
+        *s += 1;
+        MessageKey::new(producer, *s - 1)
+    }
+
+    /// Delivers through `f`, every fifth message twice.
+    fn deliver(
+        &mut self,
+        learner: &mut Learner,
+        f: impl Fn(&mut Learner) -> Result<Vec<Command>, PipelineError>,
+    ) -> Vec<Command> {
+        self.sent += 1;
+        let mut commands = f(learner).unwrap();
+        if self.sent % 5 == 0 {
+            self.duplicates_sent += 1;
+            assert!(f(learner).unwrap().is_empty(), "a duplicate must change nothing");
+        }
+        commands.dedup();
+        commands
+    }
+
+    fn play(&mut self, policy: &Policy, sample: bool) -> (Trajectory, Outcome) {
+        let seed = SeedStream::new(7, Purpose::Training).serve_seed(self.next_serve);
+        self.next_serve += 1;
+        if !sample {
+            return record_serve(&self.pong, policy, seed, self.next_serve);
+        }
+        let mut state = serve(&self.pong, seed);
+        let initial_state = state;
+        let mut actions: Vec<Action> = Vec::new();
+        loop {
+            let a = sample_action(policy, &state.observation(), &mut self.scratch, &mut self.rng);
+            actions.push(a);
+            if let Some(outcome) = advance(&self.pong, &mut state, a).outcome {
+                let t = Trajectory {
+                    id: self.next_serve,
+                    serve_seed: Some(seed),
+                    policy_version: policy.version,
+                    initial_state,
+                    actions,
+                };
+                return (t, outcome);
+            }
+        }
+    }
+}
+
+#[test]
+fn the_learner_runs_every_phase_to_a_verified_policy() {
+    let pong = PongConfig::default();
+    let init = Policy::new_random(&pong, &crate::policy::DEFAULT_HIDDEN, 3).unwrap();
+    let mut learner = Learner::new(pong.clone(), small_config(), init).unwrap();
+    let mut world = World {
+        pong: pong.clone(),
+        rng: ChaCha8Rng::seed_from_u64(5),
+        scratch: ForwardScratch::default(),
+        next_serve: 0,
+        sequences: BTreeMap::new(),
+        sent: 0,
+        duplicates_sent: 0,
+        diagnosed_by: BTreeMap::new(),
+        verified_queries: Vec::new(),
+    };
+    let mut diagnosers: Vec<Diagnoser> = (0..2)
+        .map(|_| Diagnoser::new(pong.clone(), DiagnosisConfig::default()).unwrap())
+        .collect();
+    let mut published: Vec<u64> = Vec::new();
+    let mut pending = learner.start().unwrap();
+    let mut played_at_version = (learner.policy().version, 0u64, 0u32);
+    for _ in 0..2_000_000 {
+        if pending.contains(&Command::Finished) {
+            break;
+        }
+        if pending.contains(&Command::PublishPolicy) {
+            let last = published.last().copied();
+            assert!(last.is_none_or(|v| learner.policy().version > v), "versions only grow");
+            published.push(learner.policy().version);
+        }
+        if pending.contains(&Command::PublishDataset) {
+            pending = run_round(&mut learner, &mut world, &mut diagnosers);
+            continue;
+        }
+        pending = Vec::new();
+        let phase = learner.phase();
+        let policy = learner.policy().clone();
+        if played_at_version.0 != policy.version {
+            played_at_version = (policy.version, 0, 0);
+        }
+        let (serves, failures) = learner.quotas();
+        if serves > 0 && (played_at_version.1 >= serves || played_at_version.2 >= failures) {
+            panic!("the learner waits although every miss was diagnosed: {}", learner.waiting_for());
+        }
+        let (trajectory, outcome) = world.play(&policy, phase == Phase::Reinforce);
+        played_at_version.1 += 1;
+        let key = world.key("/sim");
+        pending.extend(world.deliver(&mut learner, |l| l.on_trajectory(&key, &trajectory, outcome)));
+        if phase == Phase::Dagger && outcome == Outcome::Missed {
+            played_at_version.2 += 1;
+            let worker = owner(&key, 2);
+            assert!(world.diagnosed_by.insert(key.clone(), worker).is_none());
+            let d = diagnosers[worker as usize]
+                .diagnose(&policy, &trajectory, LabelSource::Rollout)
+                .unwrap();
+            let answer = DiagnosisAnswer {
+                failure: key,
+                policy_version: policy.version,
+                source: LabelSource::Rollout,
+                labels: d.labels,
+                sim_steps: d.cost.sim_steps,
+                smt_checks: d.cost.smt_checks,
+            };
+            let answer_key = world.key(if worker == 0 { "/diag0" } else { "/diag1" });
+            pending.extend(world.deliver(&mut learner, |l| l.on_diagnosis(&answer_key, answer.clone())));
+        }
+    }
+    assert_eq!(learner.phase(), Phase::Done, "{}", learner.waiting_for());
+    let report = learner.report();
+    assert_eq!(report.duplicates, world.duplicates_sent);
+    assert!(report.reinforce.env_steps >= 300_000);
+    assert!(!report.iterations.is_empty() && !report.rounds.is_empty());
+    let initial = report.initial_validation.as_ref().unwrap().misses;
+    let after_dagger = report.dagger_validation.as_ref().unwrap().misses;
+    assert!(after_dagger < initial / 2, "DAgger: {initial} -> {after_dagger} validation misses");
+    // Every query of every round was answered by exactly one verifier.
+    let total_queries: usize = report.rounds.iter().map(|r| r.queries).sum();
+    assert_eq!(world.verified_queries.len(), total_queries);
+    for r in &report.rounds {
+        assert_eq!(r.summary.queries, r.queries);
+        assert_eq!(r.unanswered, 0);
+    }
+    assert!(learner.dagger_policy().is_some());
+}
+
+/// One verification round by two verifiers; their counterexamples answered by the diagnoser
+/// that owns each, every answer before the reports.
+fn run_round(
+    learner: &mut Learner,
+    world: &mut World,
+    diagnosers: &mut [Diagnoser],
+) -> Vec<Command> {
+    let policy = learner.policy().clone();
+    let labels = learner.dataset().labels().to_vec();
+    let config = VerifyConfig { threads: 1, ..VerifyConfig::default() };
+    let mut commands = Vec::new();
+    let mut reports = Vec::new();
+    for worker in 0..2usize {
+        let share = Share { worker, workers: 2 };
+        let results = verify_share(&world.pong, &policy, &labels, share, &config, &|_| {}).unwrap();
+        for r in &results {
+            world.verified_queries.push(r.index as u32);
+            let Verdict::Counterexample { state, class, .. } = &r.verdict else { continue };
+            let cx_key = world.key(if worker == 0 { "/ver0" } else { "/ver1" });
+            let owner = owner(&cx_key, 2) as usize;
+            match class {
+                CounterexampleClass::Genuine => {
+                    let failure = counterexample_failure(
+                        &world.pong,
+                        &policy,
+                        state,
+                        r.index as u64,
+                        &mut world.scratch,
+                    );
+                    let d = diagnosers[owner]
+                        .diagnose(&policy, &failure, LabelSource::Counterexample)
+                        .unwrap();
+                    let answer = DiagnosisAnswer {
+                        failure: cx_key,
+                        policy_version: policy.version,
+                        source: LabelSource::Counterexample,
+                        labels: d.labels,
+                        sim_steps: d.cost.sim_steps,
+                        smt_checks: d.cost.smt_checks,
+                    };
+                    let k = world.key("/diag0");
+                    commands.extend(world.deliver(learner, |l| l.on_diagnosis(&k, answer.clone())));
+                }
+                CounterexampleClass::Benign => {
+                    let removal = Removal {
+                        counterexample: cx_key,
+                        policy_version: policy.version,
+                        state: r.state,
+                    };
+                    let k = world.key("/diag1");
+                    commands.extend(world.deliver(learner, |l| l.on_removal(&k, removal.clone())));
+                }
+                CounterexampleClass::FloatArtifact => {}
+            }
+        }
+        reports.push(ShareReport {
+            policy_version: policy.version,
+            round: learner.round(),
+            worker: worker as u32,
+            workers: 2,
+            query_indices: results.iter().map(|r| r.index as u32).collect(),
+            summary: VerifySummary::of(&results),
+        });
+    }
+    assert!(commands.is_empty(), "the round must wait for both shares");
+    for report in reports {
+        let k = world.key("/ver-reports");
+        commands.extend(world.deliver(learner, |l| l.on_share_report(&k, report.clone())));
+    }
+    commands
+}
+
+fn dagger_only() -> PipelineConfig {
+    let mut config = small_config();
+    config.reinforce.env_steps = 0;
+    config.dagger.failures_per_iteration = 2;
+    config
+}
+
+#[test]
+fn an_iteration_waits_for_its_diagnoses_unless_told_to_give_up() {
+    let pong = PongConfig::default();
+    let init = Policy::new_random(&pong, &crate::policy::DEFAULT_HIDDEN, 4).unwrap();
+    let mut learner = Learner::new(pong.clone(), dagger_only(), init).unwrap();
+    assert_eq!(learner.start().unwrap(), vec![Command::PublishPolicy]);
+    assert_eq!(learner.phase(), Phase::Dagger);
+    let version = learner.policy().version;
+    let mut misses = 0;
+    for seed in 0..10_000u64 {
+        let (t, outcome) = record_serve(&pong, learner.policy(), seed, seed);
+        let commands =
+            learner.on_trajectory(&MessageKey::new("/sim", seed), &t, outcome).unwrap();
+        assert!(commands.is_empty(), "no diagnosis has come yet");
+        misses += usize::from(outcome == Outcome::Missed);
+        if misses == 2 {
+            break;
+        }
+    }
+    assert_eq!(misses, 2, "a random policy misses");
+    assert!(learner.waiting_for().contains("2 awaiting diagnosis"), "{}", learner.waiting_for());
+    assert_eq!(learner.give_up_waiting().unwrap(), vec![Command::PublishPolicy]);
+    assert_eq!(learner.policy().version, version + 1);
+    assert_eq!(learner.report().iterations[0].undiagnosed, 2);
+}
+
+#[test]
+fn bad_inputs_are_refused_and_change_nothing() {
+    let pong = PongConfig::default();
+    let init = Policy::new_random(&pong, &crate::policy::DEFAULT_HIDDEN, 4).unwrap();
+    let mut learner = Learner::new(pong.clone(), dagger_only(), init).unwrap();
+    learner.start().unwrap();
+    let (t, outcome) = record_serve(&pong, learner.policy(), 11, 11);
+    let wrong = if outcome == Outcome::Missed { Outcome::Returned } else { Outcome::Missed };
+    let err = learner.on_trajectory(&MessageKey::new("/sim", 0), &t, wrong).unwrap_err();
+    assert!(matches!(err, PipelineError::OutcomeMismatch { .. }), "{err}");
+    // A report outside verification is a late answer, not a crash.
+    let report = ShareReport {
+        policy_version: learner.policy().version,
+        round: 1,
+        worker: 3,
+        workers: 2,
+        query_indices: vec![],
+        summary: VerifySummary::default(),
+    };
+    assert!(learner.on_share_report(&MessageKey::new("/v", 0), report).unwrap().is_empty());
+    assert_eq!(learner.report().late_answers, 1);
+    let mut config = dagger_only();
+    config.dagger.max_labels = 0;
+    assert!(matches!(
+        Learner::new(pong, config, learner.policy().clone()),
+        Err(PipelineError::Config(_))
+    ));
+}
+
+#[test]
+fn verification_shares_must_cover_d_exactly_once() {
+    let pong = PongConfig::default();
+    let init = Policy::new_random(&pong, &crate::policy::DEFAULT_HIDDEN, 4).unwrap();
+    let mut config = dagger_only();
+    config.dagger.max_serves_per_iteration = 1;
+    config.dagger.max_iterations = 1;
+    let mut learner = Learner::new(pong.clone(), config, init).unwrap();
+    learner.start().unwrap();
+    // One serve per iteration: play until a miss, diagnose it, and DAgger's single
+    // iteration closes into verification with some labels in D.
+    let mut diagnoser = Diagnoser::new(pong.clone(), DiagnosisConfig::default()).unwrap();
+    for seed in 0..1000u64 {
+        let policy = learner.policy().clone();
+        let (t, outcome) = record_serve(&pong, &policy, seed, seed);
+        let key = MessageKey::new("/sim", seed);
+        let mut commands = learner.on_trajectory(&key, &t, outcome).unwrap();
+        if outcome == Outcome::Missed {
+            let d = diagnoser.diagnose(&policy, &t, LabelSource::Rollout).unwrap();
+            let answer = DiagnosisAnswer {
+                failure: key,
+                policy_version: policy.version,
+                source: LabelSource::Rollout,
+                labels: d.labels,
+                sim_steps: 0,
+                smt_checks: 0,
+            };
+            commands = learner.on_diagnosis(&MessageKey::new("/d", seed), answer).unwrap();
+        }
+        if commands.contains(&Command::PublishDataset) {
+            break;
+        }
+    }
+    assert_eq!(learner.phase(), Phase::Verify);
+    let n = learner.dataset().len() as u32;
+    assert!(n >= 2, "D has {n} labels");
+    let version = learner.policy().version;
+    let share = |worker: u32, indices: Vec<u32>| ShareReport {
+        policy_version: version,
+        round: 1,
+        worker,
+        workers: 2,
+        query_indices: indices,
+        summary: VerifySummary::default(),
+    };
+    let evens: Vec<u32> = (0..n).filter(|i| i % 2 == 0).collect();
+    let odds: Vec<u32> = (0..n).filter(|i| i % 2 == 1).collect();
+    // Worker 1 claiming worker 0's queries, or answering only part of its share, is refused.
+    let mut stolen = odds.clone();
+    stolen[0] = 0;
+    assert!(learner.on_share_report(&MessageKey::new("/v1", 0), share(1, stolen)).is_err());
+    let partial = odds[1..].to_vec();
+    assert!(learner.on_share_report(&MessageKey::new("/v1", 1), share(1, partial)).is_err());
+    assert!(learner.on_share_report(&MessageKey::new("/v0", 0), share(0, evens)).unwrap().is_empty());
+    let done = learner.on_share_report(&MessageKey::new("/v1", 2), share(1, odds)).unwrap();
+    // No genuine counterexample was reported: the round ends the run.
+    assert_eq!(done, vec![Command::Finished]);
+    assert!(learner.report().verified);
+}
