@@ -11,6 +11,7 @@ echo "== cargo clippy -D warnings"
 cargo clippy --workspace --all-targets --locked -- -D warnings
 echo "== cargo build (every binary: the end-to-end tests start them as processes)"
 cargo build --workspace --bins --locked
+cargo build --workspace --examples --locked
 echo "== cargo test"
 cargo test --workspace --locked
 echo "== interop tests (pytest, pinned peers in .venv)"

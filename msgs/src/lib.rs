@@ -5,6 +5,7 @@
 //! (`tests/interop/test_msgs.py`).
 
 pub mod qos;
+pub mod view;
 
 use serde::{Deserialize, Serialize};
 

@@ -1,15 +1,22 @@
 """rclpy from the PyPI ROS 2 wheels (Fast DDS) sees fmrl's nodes as ordinary ROS 2 nodes: it
 lists them with their namespaces, lists their topics with the pong_msgs types, and gets and sets
 a parameter on each through the rcl_interfaces parameter services; a value of the wrong type is
-refused and the node keeps its old value and keeps running."""
+refused and the node keeps its old value and keeps running. The live view's standard types
+(visualization_msgs/MarkerArray and what it contains) match the ROS 2 Kilted .msg files of the
+PyPI wheels, and an rclpy subscriber decodes the view a Rust node publishes."""
+import json
 import os
 import pathlib
+import select
+import signal
 import subprocess
+import sys
 import time
 
+import numpy as np
 import pytest
 
-from conftest import fmrl_bin
+from conftest import ROOT, fmrl_bin
 
 
 @pytest.fixture
@@ -93,3 +100,118 @@ def test_rclpy_lists_nodes_topics_and_reaches_parameters(nodes):
         probe.destroy_node()
     finally:
         rclpy.shutdown()
+
+
+def view_publisher() -> str:
+    """The view_publisher example of fmrl-node, beside the fmrl binary (FMRL_BIN)."""
+    fmrl = pathlib.Path(os.environ.get("FMRL_BIN", str(ROOT / "target" / "debug" / "fmrl")))
+    path = fmrl.parent / "examples" / "view_publisher"
+    if not path.exists():
+        pytest.fail(f"{path} not found: run `cargo build --workspace --examples` (scripts/test.sh does)")
+    return str(path)
+
+
+def msg_type(t):
+    """A field type as the Rust schema writes it: primitives bare, nested types as pkg/Type."""
+    assert not t.is_upper_bound and (not t.is_array or t.array_size is None), "only unbounded arrays are used"
+    base = t.type if t.is_primitive_type() else f"{t.pkg_name}/{t.type}"
+    return base + ("[]" if t.is_array else "")
+
+
+def test_view_types_match_the_kilted_msg_files():
+    from rosidl_adapter.parser import parse_message_string
+
+    done = subprocess.run([view_publisher(), "--schema"], capture_output=True, text=True, timeout=30)
+    assert done.returncode == 0, done.stderr
+    rust = json.loads(done.stdout)
+    names = [f"{m['package']}/{m['name']}" for m in rust]
+    assert "visualization_msgs/MarkerArray" in names and "visualization_msgs/Marker" in names
+    for m in rust:
+        path = pathlib.Path(sys.prefix) / "share" / m["package"] / "msg" / f"{m['name']}.msg"
+        assert path.exists(), f"{path}: the wheel ros-{m['package'].replace('_', '-')} is not installed"
+        spec = parse_message_string(m["package"], m["name"], path.read_text())
+        assert [(f.name, msg_type(f.type)) for f in spec.fields] == \
+            [(f["name"], f["ros_type"]) for f in m["fields"]], m["name"]
+        assert [(c.name, c.type, str(c.value)) for c in spec.constants] == \
+            [(c["name"], c["ros_type"], c["value"]) for c in m["constants"]], m["name"]
+        # Every nested type is described too, so the whole MarkerArray tree is checked.
+        for f in spec.fields:
+            if not f.type.is_primitive_type():
+                assert f"{f.type.pkg_name}/{f.type.type}" in names, (m["name"], f.name)
+
+
+def test_rclpy_receives_the_marker_array_view(tmp_path, monkeypatch):
+    import rclpy
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from visualization_msgs.msg import Marker, MarkerArray
+
+    domain = 190 + os.getpid() % 10
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(domain))
+    monkeypatch.setenv("RMW_IMPLEMENTATION", os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp"))
+    log = tmp_path / "view_publisher.log"
+    with open(log, "w") as err:
+        # The root namespace, as RViz users run it: the topic must be /view (not //view).
+        proc = subprocess.Popen([view_publisher(), "--games", "3"],
+                                stdout=subprocess.PIPE, stderr=err, text=True, env=dict(os.environ))
+    try:
+        ready, _, _ = select.select([proc.stdout], [], [], 30)
+        assert ready, f"view_publisher printed no games: {log.read_text()}"
+        shown = json.loads(proc.stdout.readline())
+        states, width, height = shown["states"], shown["config"]["width"], shown["config"]["height"]
+        assert len(states) == 3
+
+        rclpy.init()
+        try:
+            node = rclpy.create_node("fmrl_view_probe")
+            # pong_msgs::qos::VIEW: best effort, volatile, keep last 1. A reliable reader would
+            # not match a best-effort writer.
+            view_qos = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE,
+                                  history=HistoryPolicy.KEEP_LAST, depth=1)
+            received = []
+            node.create_subscription(MarkerArray, "/view", received.append, view_qos)
+            deadline = time.time() + 30
+            while time.time() < deadline and not received:
+                rclpy.spin_once(node, timeout_sec=0.2)
+            assert received, f"no MarkerArray arrived on /view: {log.read_text()}"
+            topics = dict(node.get_topic_names_and_types())
+            assert topics.get("/view") == ["visualization_msgs/msg/MarkerArray"], topics
+            assert "//view" not in topics, topics
+            node.destroy_node()
+        finally:
+            rclpy.shutdown()
+    finally:
+        proc.send_signal(signal.SIGINT)
+        code = proc.wait(timeout=10)
+    assert code == 0, f"view_publisher must exit cleanly on SIGINT: {log.read_text()}"
+
+    markers = received[0].markers
+    assert len(markers) == 4 * len(states)
+    assert len({(m.ns, m.id) for m in markers}) == len(markers)
+    by_key = {(m.ns, m.id): m for m in markers}
+
+    def f32(v):
+        """The f32 the JSON text stands for (serde_json writes an f32's shortest digits)."""
+        return float(np.float32(v))
+
+    for i, s in enumerate(states):
+        x0 = i * f32(width) * 1.2
+        ball = by_key[("ball", 4 * i + 3)]
+        assert ball.type == Marker.SPHERE and ball.action == Marker.ADD
+        assert (ball.pose.position.x, ball.pose.position.y, ball.pose.position.z) == \
+            (x0 + f32(s["ball_x"]), f32(s["ball_y"]), 0.0)
+        assert ball.pose.position.y == f32(height), "a served ball starts at the opponent's line"
+        paddle = by_key[("paddle", 4 * i + 1)]
+        assert paddle.type == Marker.CUBE and paddle.pose.position.x == x0 + f32(s["paddle_x"])
+        opponent = by_key[("opponent", 4 * i + 2)]
+        assert opponent.type == Marker.CUBE and opponent.pose.position.x == x0 + f32(s["opponent_x"])
+        field = by_key[("field", 4 * i)]
+        assert field.type == Marker.LINE_STRIP and len(field.points) == 5 and field.scale.x > 0
+    # The fields after pose decode too: every marker is a plain visible shape with a lifetime.
+    for m in markers:
+        assert m.header.frame_id == shown["frame_id"] == "map"
+        assert abs(m.header.stamp.sec - time.time()) < 120
+        assert m.pose.orientation.w == 1.0 and m.color.a == 1.0
+        assert (m.lifetime.sec, m.lifetime.nanosec) == (1, 0)
+        assert not m.frame_locked and not m.mesh_use_embedded_materials
+        assert (m.texture_resource, m.texture.format, m.text, m.mesh_resource, m.mesh_file.filename) == ("",) * 5
+        assert len(m.colors) == 0 and len(m.uv_coordinates) == 0 and len(m.texture.data) == 0

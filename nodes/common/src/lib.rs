@@ -5,3 +5,4 @@
 pub mod convert;
 pub mod node;
 pub mod ros_args;
+pub mod view;

@@ -155,9 +155,22 @@ pub fn start(default_name: &str, params: &[Param]) -> Result<Started, StartError
 }
 
 impl Started {
-    /// A topic by its name relative to the node's namespace, after `-r` remaps.
+    /// A topic of a pong_msgs type by its name relative to the node's namespace, after `-r`
+    /// remaps.
     pub fn topic(
         &mut self,
+        name: &str,
+        type_name: &str,
+        qos: &QosProfile,
+    ) -> Result<rustdds::Topic, StartError> {
+        self.topic_of(pong_msgs::PACKAGE, name, type_name, qos)
+    }
+
+    /// A topic of the type `package/type_name` (e.g. `visualization_msgs`, `MarkerArray`) by its
+    /// name relative to the node's namespace, after `-r` remaps.
+    pub fn topic_of(
+        &mut self,
+        package: &str,
         name: &str,
         type_name: &str,
         qos: &QosProfile,
@@ -168,10 +181,18 @@ impl Started {
             .iter()
             .find(|(from, _)| from == name)
             .map_or(name, |(_, to)| to.as_str());
-        let parsed = Name::parse(remapped)
+        // ros2-client 0.12 joins the namespace and a relative name with '/', which in the root
+        // namespace gives `rt//view`, a topic ROS 2 tools list as `//view`: there a relative
+        // name is resolved to the absolute `/view` here.
+        let resolved = if !remapped.starts_with('/') && self.node.namespace() == "/" {
+            format!("/{remapped}")
+        } else {
+            remapped.to_string()
+        };
+        let parsed = Name::parse(&resolved)
             .map_err(|e| StartError::Name(remapped.into(), format!("{e:?}")))?;
         self.node
-            .create_topic(&parsed, MessageTypeName::new(pong_msgs::PACKAGE, type_name), qos)
+            .create_topic(&parsed, MessageTypeName::new(package, type_name), qos)
             .map_err(|e| StartError::Dds(format!("{e:?}")))
     }
 
