@@ -26,6 +26,9 @@
 
 use std::collections::{BTreeMap, BTreeSet};
 
+mod gate;
+pub use gate::{Directive, Gate};
+
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
@@ -58,6 +61,13 @@ pub enum Phase {
 }
 
 impl Phase {
+    /// The phase named `name` on the status topic.
+    pub fn from_name(name: &str) -> Option<Phase> {
+        [Phase::Reinforce, Phase::Dagger, Phase::Verify, Phase::Done]
+            .into_iter()
+            .find(|p| p.as_str() == name)
+    }
+
     /// The name used on the status topic (`PipelineStatus.phase`).
     pub fn as_str(self) -> &'static str {
         match self {
@@ -238,6 +248,21 @@ pub struct PipelineReport {
     pub duplicates: u64,
     /// Stale answers (about older versions) that only contributed labels.
     pub late_answers: u64,
+    /// Misses seen in trajectories of DAgger's policies (each one a failure to diagnose).
+    pub failures_seen: u64,
+    /// Answers about a failure or counterexample that had been answered already (work done
+    /// twice: must stay 0 when diagnosers share work correctly).
+    pub answered_twice: u64,
+    /// Answers (diagnoses, removals, share reports) per producer.
+    pub answers_by_producer: BTreeMap<String, u64>,
+}
+
+/// The answer topics, each with its own sequence numbers.
+#[derive(Clone, Copy)]
+enum Topic {
+    Diagnoses,
+    Removals,
+    Reports,
 }
 
 /// The learner's state.
@@ -249,8 +274,11 @@ pub struct Learner {
     reinforce: reinforce::Learner,
     dataset: Dataset,
     rng: ChaCha8Rng,
+    // Sequences are per producer and topic: one tracker per topic.
     trajectories: SequenceTracker,
-    answers: SequenceTracker,
+    diagnoses: SequenceTracker,
+    removals_seen: SequenceTracker,
+    reports: SequenceTracker,
     // DAgger
     iteration: usize,
     serves_at_version: u64,
@@ -263,6 +291,8 @@ pub struct Learner {
     shares: BTreeMap<u32, ShareReport>,
     answered: BTreeMap<MessageKey, Vec<ExpertLabel>>,
     removals: BTreeMap<MessageKey, PongState>,
+    first_dagger_version: Option<u64>,
+    everything_answered: BTreeSet<MessageKey>,
     report: PipelineReport,
 }
 
@@ -300,7 +330,9 @@ impl Learner {
             dataset: Dataset::new(),
             rng,
             trajectories: SequenceTracker::new(),
-            answers: SequenceTracker::new(),
+            diagnoses: SequenceTracker::new(),
+            removals_seen: SequenceTracker::new(),
+            reports: SequenceTracker::new(),
             iteration: 1,
             serves_at_version: 0,
             misses_at_version: BTreeSet::new(),
@@ -329,7 +361,12 @@ impl Learner {
                 verified: false,
                 duplicates: 0,
                 late_answers: 0,
+                failures_seen: 0,
+                answered_twice: 0,
+                answers_by_producer: BTreeMap::new(),
             },
+            first_dagger_version: None,
+            everything_answered: BTreeSet::new(),
         })
     }
 
@@ -453,6 +490,10 @@ impl Learner {
         if replayed != claimed {
             return Err(PipelineError::OutcomeMismatch { key: key.clone(), claimed, replayed });
         }
+        let from_dagger = self.first_dagger_version.is_some_and(|v| trajectory.policy_version >= v);
+        if from_dagger && replayed == Outcome::Missed {
+            self.report.failures_seen += 1;
+        }
         match self.phase {
             Phase::Reinforce => {
                 self.reinforce.push_trajectory(&self.pong, trajectory)?;
@@ -487,14 +528,38 @@ impl Learner {
         }
     }
 
+    /// Records an answer message; false for a duplicate delivery.
+    fn fresh_answer(
+        &mut self,
+        topic: Topic,
+        key: &MessageKey,
+        about: Option<&MessageKey>,
+    ) -> bool {
+        let tracker = match topic {
+            Topic::Diagnoses => &mut self.diagnoses,
+            Topic::Removals => &mut self.removals_seen,
+            Topic::Reports => &mut self.reports,
+        };
+        if tracker.accept(key) == Arrival::Duplicate {
+            self.report.duplicates += 1;
+            return false;
+        }
+        *self.report.answers_by_producer.entry(key.producer.clone()).or_default() += 1;
+        if let Some(about) = about {
+            if !self.everything_answered.insert(about.clone()) {
+                self.report.answered_twice += 1;
+            }
+        }
+        true
+    }
+
     /// A diagnosis (keyed by its own message id `key`).
     pub fn on_diagnosis(
         &mut self,
         key: &MessageKey,
         answer: DiagnosisAnswer,
     ) -> Result<Vec<Command>, PipelineError> {
-        if self.answers.accept(key) == Arrival::Duplicate {
-            self.report.duplicates += 1;
+        if !self.fresh_answer(Topic::Diagnoses, key, Some(&answer.failure)) {
             return Ok(Vec::new());
         }
         let totals = &mut self.report.dagger_totals;
@@ -532,8 +597,7 @@ impl Learner {
         key: &MessageKey,
         removal: Removal,
     ) -> Result<Vec<Command>, PipelineError> {
-        if self.answers.accept(key) == Arrival::Duplicate {
-            self.report.duplicates += 1;
+        if !self.fresh_answer(Topic::Removals, key, Some(&removal.counterexample)) {
             return Ok(Vec::new());
         }
         if self.phase != Phase::Verify || removal.policy_version != self.policy.version {
@@ -550,8 +614,7 @@ impl Learner {
         key: &MessageKey,
         share: ShareReport,
     ) -> Result<Vec<Command>, PipelineError> {
-        if self.answers.accept(key) == Arrival::Duplicate {
-            self.report.duplicates += 1;
+        if !self.fresh_answer(Topic::Reports, key, None) {
             return Ok(Vec::new());
         }
         if self.phase != Phase::Verify
@@ -623,6 +686,7 @@ impl Learner {
         self.report.initial_validation = Some(validation);
         self.phase = Phase::Dagger;
         self.policy.version += 1;
+        self.first_dagger_version = Some(self.policy.version);
         Ok(())
     }
 

@@ -62,7 +62,7 @@ impl World {
     ) -> Vec<Command> {
         self.sent += 1;
         let mut commands = f(learner).unwrap();
-        if self.sent % 5 == 0 {
+        if self.sent.is_multiple_of(5) {
             self.duplicates_sent += 1;
             assert!(f(learner).unwrap().is_empty(), "a duplicate must change nothing");
         }
@@ -167,6 +167,9 @@ fn the_learner_runs_every_phase_to_a_verified_policy() {
     assert_eq!(learner.phase(), Phase::Done, "{}", learner.waiting_for());
     let report = learner.report();
     assert_eq!(report.duplicates, world.duplicates_sent);
+    assert_eq!(report.answered_twice, 0);
+    assert_eq!(report.failures_seen, report.dagger_totals.failures);
+    assert!(report.answers_by_producer.contains_key("/diag1"));
     assert!(report.reinforce.env_steps >= 300_000);
     assert!(!report.iterations.is_empty() && !report.rounds.is_empty());
     let initial = report.initial_validation.as_ref().unwrap().misses;
@@ -179,6 +182,10 @@ fn the_learner_runs_every_phase_to_a_verified_policy() {
         assert_eq!(r.summary.queries, r.queries);
         assert_eq!(r.unanswered, 0);
     }
+    let benign_repaired: usize = report.rounds.iter().map(|r| r.labels_removed).sum();
+    let benign_found: usize =
+        report.rounds[..report.rounds.len() - 1].iter().map(|r| r.summary.benign).sum();
+    assert_eq!(benign_repaired > 0, benign_found > 0, "benign counterexamples remove their pairs");
     assert!(learner.dagger_policy().is_some());
 }
 
@@ -231,7 +238,9 @@ fn run_round(
                         policy_version: policy.version,
                         state: r.state,
                     };
-                    let k = world.key("/diag1");
+                    // The same producer as the labels above, with its own sequence on this topic.
+                    let k = world.key("/diag0-edits");
+                    let k = MessageKey::new("/diag0", k.sequence);
                     commands.extend(world.deliver(learner, |l| l.on_removal(&k, removal.clone())));
                 }
                 CounterexampleClass::FloatArtifact => {}

@@ -28,6 +28,9 @@ pub enum ConversionError {
     /// A state that is not a state of the game.
     #[error(transparent)]
     State(#[from] PongError),
+    /// Fields that contradict each other or an unknown code.
+    #[error("{0}")]
+    Inconsistent(String),
 }
 
 /// The core state of a message state.

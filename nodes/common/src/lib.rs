@@ -3,6 +3,8 @@
 //! parse arguments here, convert messages here, and call `fmrl-core` for every decision.
 
 pub mod convert;
+pub mod learning;
 pub mod node;
 pub mod ros_args;
 pub mod view;
+pub mod weights;

@@ -204,6 +204,27 @@ impl Started {
         }
     }
 
+    /// A double parameter.
+    pub fn double(&self, name: &str) -> f64 {
+        match self.params.get(name) {
+            Some(ParamValue::Double(d)) => *d,
+            _ => 0.0,
+        }
+    }
+
+    /// A boolean parameter.
+    pub fn boolean(&self, name: &str) -> bool {
+        matches!(self.params.get(name), Some(ParamValue::Bool(true)))
+    }
+
+    /// A non-negative integer parameter, or an error naming it.
+    pub fn count(&self, name: &str) -> Result<u64, StartError> {
+        u64::try_from(self.int(name)).map_err(|_| StartError::Parameter {
+            name: name.into(),
+            reason: format!("must be >= 0, got {}", self.int(name)),
+        })
+    }
+
     /// A string parameter.
     pub fn string(&self, name: &str) -> String {
         match self.params.get(name) {

@@ -3,7 +3,10 @@
 //! The policy comes from the `policy_file` parameter at start and from `policy_weights`
 //! (RELIABLE + TRANSIENT_LOCAL, so a late joiner gets the current one); a weights message with
 //! the wrong shape or a NaN is refused with a log line and the previous policy stays. Topics
-//! (relative to the namespace): `states` (in), `actions` (out), `policy_weights` (in).
+//! (relative to the namespace): `states` (in), `actions` (out), `policy_weights` (in),
+//! `pipeline_status` (in). `exploration` chooses how actions are picked: `greedy`, `sample`
+//! (from the policy's softmax, as REINFORCE needs) or `auto` (sample while the learner's
+//! phase is REINFORCE, greedy otherwise).
 
 use anyhow::Context as _;
 use fmrl_core::policy::{ForwardScratch, Policy};
@@ -12,14 +15,39 @@ use fmrl_node::convert;
 use fmrl_node::node::{start, Param};
 use fmrl_node::ros_args::ParamValue;
 use futures::StreamExt;
-use pong_msgs::{qos, ActionBatch, MessageId, PolicyWeights, StateBatch};
+use fmrl_core::pipeline::Phase;
+use fmrl_core::reinforce::sample_action;
+use fmrl_core::seeds::{Purpose, SeedStream};
+use fmrl_node::learning;
+use pong_msgs::{qos, ActionBatch, MessageId, PipelineStatus, PolicyWeights, StateBatch};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
 
 fn params() -> Vec<Param> {
-    vec![Param {
-        name: "policy_file",
-        default: ParamValue::String(String::new()),
-        description: "policy to act with until weights arrive on policy_weights",
-    }]
+    vec![
+        Param {
+            name: "policy_file",
+            default: ParamValue::String(String::new()),
+            description: "policy to act with until weights arrive on policy_weights",
+        },
+        Param {
+            name: "exploration",
+            default: ParamValue::String("auto".into()),
+            description: "greedy, sample, or auto (sample during the REINFORCE phase)",
+        },
+        Param {
+            name: "seed",
+            default: ParamValue::Integer(0),
+            description: "seed of the sampling noise",
+        },
+    ]
+}
+
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Exploration {
+    Greedy,
+    Sample,
+    Auto,
 }
 
 fn main() -> std::process::ExitCode {
@@ -37,11 +65,23 @@ async fn run() -> anyhow::Result<()> {
                 .with_context(|| format!("cannot load policy '{file}'"))?,
         )
     };
+    let exploration = match started.string("exploration").as_str() {
+        "greedy" => Exploration::Greedy,
+        "sample" => Exploration::Sample,
+        "auto" => Exploration::Auto,
+        other => anyhow::bail!("parameter exploration must be greedy, sample or auto, not '{other}'"),
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(
+        SeedStream::new(started.int("seed") as u64, Purpose::Noise).serve_seed(3),
+    );
+    let mut phase: Option<Phase> = None;
     let producer = started.node.fully_qualified_name();
     let states_topic = started.topic("states", "StateBatch", &qos::CONTROL_LOOP)?;
     let actions_topic = started.topic("actions", "ActionBatch", &qos::CONTROL_LOOP)?;
     let weights_topic = started.topic("policy_weights", "PolicyWeights", &qos::LATEST)?;
+    let status_topic = started.topic("pipeline_status", "PipelineStatus", &qos::LATEST)?;
     let node = &mut started.node;
+    let status = node.create_subscription::<PipelineStatus>(&status_topic, None)?;
     let states = node.create_subscription::<StateBatch>(&states_topic, None)?;
     let actions = node.create_publisher::<ActionBatch>(&actions_topic, None)?;
     let weights = node.create_subscription::<PolicyWeights>(&weights_topic, None)?;
@@ -51,9 +91,18 @@ async fn run() -> anyhow::Result<()> {
     let mut sequence = 0u64;
     let state_stream = states.async_stream().fuse();
     let weight_stream = weights.async_stream().fuse();
-    futures::pin_mut!(state_stream, weight_stream);
+    let status_stream = status.async_stream().fuse();
+    futures::pin_mut!(state_stream, weight_stream, status_stream);
     loop {
         futures::select! {
+            m = status_stream.next() => match m {
+                Some(Ok((m, _))) => match learning::directive(&m) {
+                    Ok(d) => phase = Some(d.phase),
+                    Err(e) => tracing::warn!(producer = %m.id.producer, "refusing a pipeline status: {e}"),
+                },
+                Some(Err(e)) => tracing::warn!("unreadable pipeline status: {e:?}"),
+                None => break,
+            },
             w = weight_stream.next() => match w {
                 Some(Ok((m, _))) => match convert::policy(&m) {
                     Ok(p) => {
@@ -75,11 +124,24 @@ async fn run() -> anyhow::Result<()> {
                         tracing::warn!(batch_step = batch.batch_step, "refusing a state batch whose env_ids and states differ in length");
                         continue;
                     }
+                    let sample = match exploration {
+                        Exploration::Greedy => false,
+                        Exploration::Sample => true,
+                        Exploration::Auto => phase == Some(Phase::Reinforce),
+                    };
                     let mut codes = Vec::with_capacity(batch.states.len());
                     let mut bad = None;
                     for s in &batch.states {
                         match convert::valid_state(s, &config) {
-                            Ok(state) => codes.push(convert::action_code(policy.act(&state.observation(), &mut scratch))),
+                            Ok(state) => {
+                                let obs = state.observation();
+                                let action = if sample {
+                                    sample_action(policy, &obs, &mut scratch, &mut rng)
+                                } else {
+                                    policy.act(&obs, &mut scratch)
+                                };
+                                codes.push(convert::action_code(action));
+                            }
                             Err(e) => bad = Some(e),
                         }
                     }

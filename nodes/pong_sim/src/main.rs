@@ -3,8 +3,13 @@
 //!
 //! Parameters: `envs` (games per batch), `seed` and `stream` (where serve seeds come from:
 //! `evaluation` or `training`), `serves` (stop after this many; 0 runs until shut down),
-//! `action_timeout_ms`. Topics (relative to the namespace): `states` (out), `actions` (in),
-//! `trajectories` and `failures` (out). On finishing it prints one JSON summary on stdout.
+//! `action_timeout_ms` (0: wait for ever), `view_hz` and `view_games` (the live view).
+//! Topics (relative to the namespace): `states` (out), `actions` (in), `trajectories` and
+//! `failures` (out), `pipeline_status` (in), `view` (out, visualization_msgs/MarkerArray).
+//! Following the learner's status (`fmrl_core::pipeline::Gate`), it plays freely in the
+//! REINFORCE phase, plays each DAgger policy version up to its serve and failure quotas and
+//! reports misses as failures only then, and waits during verification. Without a status it
+//! plays and reports every miss. On finishing it prints one JSON summary on stdout.
 
 use std::time::Duration;
 
@@ -15,7 +20,11 @@ use fmrl_core::trajectory::Trajectory;
 use fmrl_node::convert;
 use fmrl_node::node::{start, Param};
 use fmrl_node::ros_args::ParamValue;
-use pong_msgs::{qos, ActionBatch, FailureEvent, MessageId, StateBatch};
+use fmrl_core::pipeline::Gate;
+use fmrl_node::learning;
+use fmrl_node::view::game_markers;
+use pong_msgs::view::{MarkerArray, StdMessage, Time};
+use pong_msgs::{qos, ActionBatch, FailureEvent, MessageId, PipelineStatus, StateBatch};
 
 fn params() -> Vec<Param> {
     vec![
@@ -42,9 +51,26 @@ fn params() -> Vec<Param> {
         Param {
             name: "action_timeout_ms",
             default: ParamValue::Integer(10_000),
-            description: "longest wait for an action batch",
+            description: "longest wait for an action batch (0: no limit)",
+        },
+        Param {
+            name: "view_hz",
+            default: ParamValue::Double(10.0),
+            description: "frames per second of the MarkerArray view (0: off)",
+        },
+        Param {
+            name: "view_games",
+            default: ParamValue::Integer(4),
+            description: "games shown in the view",
         },
     ]
+}
+
+fn apply_status(gate: &mut Gate, m: &PipelineStatus) {
+    match learning::directive(m) {
+        Ok(d) => gate.apply(d),
+        Err(e) => tracing::warn!(producer = %m.id.producer, "refusing a pipeline status: {e}"),
+    }
 }
 
 fn main() -> std::process::ExitCode {
@@ -76,14 +102,26 @@ async fn run() -> anyhow::Result<()> {
         other => anyhow::bail!("parameter stream must be evaluation or training, not '{other}'"),
     };
     let stream = SeedStream::new(started.int("seed") as u64, purpose);
-    let timeout = Duration::from_millis(started.int("action_timeout_ms").max(1) as u64);
+    let timeout = match started.count("action_timeout_ms")? {
+        0 => Duration::MAX,
+        ms => Duration::from_millis(ms),
+    };
+    let view_period = match started.double("view_hz") {
+        hz if hz > 0.0 && hz.is_finite() => Some(Duration::from_secs_f64(1.0 / hz)),
+        _ => None,
+    };
+    let view_games = started.count("view_games")? as usize;
     let producer = started.node.fully_qualified_name();
 
     let states_topic = started.topic("states", "StateBatch", &qos::CONTROL_LOOP)?;
     let actions_topic = started.topic("actions", "ActionBatch", &qos::CONTROL_LOOP)?;
     let traj_topic = started.topic("trajectories", "Trajectory", &qos::LOSSLESS)?;
     let fail_topic = started.topic("failures", "FailureEvent", &qos::LOSSLESS)?;
+    let status_topic = started.topic("pipeline_status", "PipelineStatus", &qos::LATEST)?;
+    let view_topic = started.topic_of(MarkerArray::PACKAGE, "view", MarkerArray::NAME, &qos::VIEW)?;
     let node = &mut started.node;
+    let status = node.create_subscription::<PipelineStatus>(&status_topic, None)?;
+    let view = node.create_publisher::<MarkerArray>(&view_topic, None)?;
     let states = node.create_publisher::<StateBatch>(&states_topic, None)?;
     let actions = node.create_subscription::<ActionBatch>(&actions_topic, None)?;
     let trajectories = node.create_publisher::<pong_msgs::Trajectory>(&traj_topic, None)?;
@@ -113,7 +151,33 @@ async fn run() -> anyhow::Result<()> {
     let (mut sequence, mut traj_seq, mut fail_seq) = (0u64, 0u64, 0u64);
     let (mut played, mut misses, mut ticks) = (0u64, 0u64, 0u64);
     let mut batch_step = 0u64;
+    let mut gate = Gate::new();
+    let mut last_view: Option<std::time::Instant> = None;
     while games.iter().any(|g| g.active) {
+        // Follow the learner: take every status that arrived, and wait while told to.
+        loop {
+            while let Ok(Some((m, _))) = status.take() {
+                apply_status(&mut gate, &m);
+            }
+            if gate.may_play() {
+                break;
+            }
+            tracing::debug!(directive = ?gate.directive(), "paused by the learner's status");
+            match status.async_take().await {
+                Ok((m, _)) => apply_status(&mut gate, &m),
+                Err(e) => tracing::warn!("unreadable pipeline status: {e:?}"),
+            }
+        }
+        if let Some(period) = view_period {
+            if last_view.is_none_or(|t| t.elapsed() >= period) {
+                last_view = Some(std::time::Instant::now());
+                let shown = &batch.states()[..view_games.min(width)];
+                let markers = game_markers(shown, &config, "map", Time::now());
+                if let Err(e) = view.async_publish(markers).await {
+                    tracing::debug!("cannot publish the view: {e:?}");
+                }
+            }
+        }
         let env_ids: Vec<u32> = (0..width).filter(|&i| games[i].active).map(|i| i as u32).collect();
         let message = StateBatch {
             id: MessageId { producer: producer.clone(), sequence: 0 },
@@ -206,8 +270,8 @@ async fn run() -> anyhow::Result<()> {
                 .async_publish(msg.clone())
                 .await
                 .map_err(|e| anyhow::anyhow!("cannot publish a trajectory: {e:?}"))?;
-            if outcome == Outcome::Missed {
-                misses += 1;
+            gate.record(reply.policy_version, outcome == Outcome::Missed);
+            if outcome == Outcome::Missed && gate.reports_failures() {
                 let event = FailureEvent {
                     id: MessageId { producer: producer.clone(), sequence: fail_seq },
                     trajectory: msg,
@@ -218,6 +282,7 @@ async fn run() -> anyhow::Result<()> {
                     .await
                     .map_err(|e| anyhow::anyhow!("cannot publish a failure: {e:?}"))?;
             }
+            misses += u64::from(outcome == Outcome::Missed);
             if serves_limit == 0 || next_serve < serves_limit {
                 let seed = stream.serve_seed(next_serve);
                 batch.reset_env(i, seed);

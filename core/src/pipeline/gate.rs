@@ -1,0 +1,111 @@
+//! When a simulator plays: the rule that turns the learner's status (phase, policy version,
+//! per-version quotas) into "step the games" or "wait", and "publish failures" or not.
+//! Without any status (a simulator used on its own) it plays and reports every miss.
+
+use super::Phase;
+
+/// What a simulator knows of the learner's status.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Directive {
+    /// The learner's phase.
+    pub phase: Phase,
+    /// The policy version the quotas are for.
+    pub policy_version: u64,
+    /// Serves per version at most (0: no limit).
+    pub serves_per_version: u64,
+    /// Misses reported per version at most (0: no limit).
+    pub failures_per_version: u32,
+}
+
+/// A simulator's count of what it played under the current directive.
+#[derive(Clone, Debug, Default)]
+pub struct Gate {
+    directive: Option<Directive>,
+    serves: u64,
+    failures: u32,
+}
+
+impl Gate {
+    /// A gate with no directive yet.
+    pub fn new() -> Gate {
+        Gate::default()
+    }
+
+    /// Takes a new status; counts restart when the policy version changes.
+    pub fn apply(&mut self, directive: Directive) {
+        if self.directive.is_none_or(|d| d.policy_version != directive.policy_version) {
+            self.serves = 0;
+            self.failures = 0;
+        }
+        self.directive = Some(directive);
+    }
+
+    /// The current directive.
+    pub fn directive(&self) -> Option<Directive> {
+        self.directive
+    }
+
+    /// Whether to step the games now.
+    pub fn may_play(&self) -> bool {
+        let Some(d) = self.directive else { return true };
+        match d.phase {
+            Phase::Reinforce => true,
+            Phase::Dagger => {
+                (d.serves_per_version == 0 || self.serves < d.serves_per_version)
+                    && (d.failures_per_version == 0 || self.failures < d.failures_per_version)
+            }
+            Phase::Verify | Phase::Done => false,
+        }
+    }
+
+    /// Whether misses go out as failure events (diagnosis is wanted only in DAgger).
+    pub fn reports_failures(&self) -> bool {
+        self.directive.is_none_or(|d| d.phase == Phase::Dagger)
+    }
+
+    /// Counts a finished serve played with `policy_version`.
+    pub fn record(&mut self, policy_version: u64, missed: bool) {
+        if self.directive.is_some_and(|d| d.policy_version == policy_version) {
+            self.serves += 1;
+            self.failures += u32::from(missed);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn dagger(version: u64) -> Directive {
+        Directive {
+            phase: Phase::Dagger,
+            policy_version: version,
+            serves_per_version: 3,
+            failures_per_version: 2,
+        }
+    }
+
+    #[test]
+    fn quotas_pause_play_until_the_next_version() {
+        let mut g = Gate::new();
+        assert!(g.may_play() && g.reports_failures());
+        g.apply(Directive { phase: Phase::Reinforce, ..dagger(1) });
+        assert!(g.may_play() && !g.reports_failures());
+        g.apply(dagger(2));
+        g.record(1, true); // an older version's serve does not count
+        g.record(2, true);
+        assert!(g.may_play());
+        g.record(2, true);
+        assert!(!g.may_play(), "two misses reported");
+        g.apply(dagger(2));
+        assert!(!g.may_play(), "the same version keeps its counts");
+        g.apply(dagger(3));
+        for _ in 0..3 {
+            assert!(g.may_play());
+            g.record(3, false);
+        }
+        assert!(!g.may_play(), "three serves played");
+        g.apply(Directive { phase: Phase::Verify, ..dagger(4) });
+        assert!(!g.may_play() && !g.reports_failures());
+    }
+}

@@ -1,0 +1,270 @@
+//! diagnoser: Algorithm 2 as a node. It diagnoses the failed serves (`failures`) and the
+//! genuine counterexamples (`counterexamples`) assigned to it — with `workers` diagnosers,
+//! worker `worker_index` takes the items the shared rule `fmrl_core::delivery::owner` gives
+//! it, so each is diagnosed exactly once — and publishes their labels (`expert_labels`). A
+//! benign counterexample becomes a removal of its pair from D (`dataset_edits`). The policy
+//! diagnosed is the one that failed, from `policy_weights`; an item naming a version that has
+//! not arrived yet waits for it.
+
+use std::collections::VecDeque;
+
+use anyhow::Context as _;
+use fmrl_core::dataset::LabelSource;
+use fmrl_core::delivery::{owner, Arrival, SequenceTracker};
+use fmrl_core::diagnosis::{Diagnoser, DiagnosisConfig};
+use fmrl_core::policy::{ForwardScratch, Policy};
+use fmrl_core::pong::PongConfig;
+use fmrl_core::verify::repair::counterexample_failure;
+use fmrl_core::verify::CounterexampleClass;
+use fmrl_node::learning::{self, Diagnosed};
+use fmrl_node::node::{start, Param};
+use fmrl_node::ros_args::ParamValue;
+use fmrl_node::weights::{Lookup, PolicyBook};
+use fmrl_node::{convert, node};
+use futures::StreamExt;
+use pong_msgs::{qos, Counterexample, DatasetEdit, ExpertLabels, FailureEvent, PolicyWeights};
+
+fn params() -> Vec<Param> {
+    vec![
+        Param {
+            name: "worker_index",
+            default: ParamValue::Integer(0),
+            description: "this diagnoser's index among `workers`, from 0",
+        },
+        Param {
+            name: "workers",
+            default: ParamValue::Integer(1),
+            description: "diagnosers sharing the work",
+        },
+        Param {
+            name: "max_pending",
+            default: ParamValue::Integer(10_000),
+            description: "items held while waiting for their policy version",
+        },
+    ]
+}
+
+fn main() -> std::process::ExitCode {
+    node::main_with("diagnoser", run())
+}
+
+/// Work waiting for its policy.
+enum Item {
+    Failure(FailureEvent),
+    Counterexample(Counterexample),
+}
+
+impl Item {
+    fn version(&self) -> u64 {
+        match self {
+            Item::Failure(f) => f.trajectory.policy_version,
+            Item::Counterexample(c) => c.policy_version,
+        }
+    }
+}
+
+struct Worker {
+    pong: PongConfig,
+    diagnoser: Diagnoser,
+    scratch: ForwardScratch,
+    producer: String,
+    labels_seq: u64,
+    edits_seq: u64,
+    diagnosed: u64,
+}
+
+/// What diagnosing an item produced.
+enum Answer {
+    Labels(ExpertLabels),
+    Edit(DatasetEdit),
+    Nothing,
+}
+
+impl Worker {
+    fn handle(&mut self, item: &Item, policy: &Policy) -> anyhow::Result<Answer> {
+        match item {
+            Item::Failure(event) => {
+                let (trajectory, _) = convert::trajectory(&event.trajectory)?;
+                let d = self.diagnoser.diagnose(policy, &trajectory, LabelSource::Rollout)?;
+                let of = Diagnosed {
+                    failure: &event.trajectory.id,
+                    failure_id: trajectory.id,
+                    policy_version: event.trajectory.policy_version,
+                    source: LabelSource::Rollout,
+                };
+                Ok(Answer::Labels(self.labels(&of, &d)))
+            }
+            Item::Counterexample(cx) => {
+                let info = learning::counterexample(cx, &self.pong)?;
+                match info.class {
+                    CounterexampleClass::Genuine => {
+                        let failure = counterexample_failure(
+                            &self.pong,
+                            policy,
+                            &info.state,
+                            cx.query_index,
+                            &mut self.scratch,
+                        );
+                        let d = self.diagnoser.diagnose(
+                            policy,
+                            &failure,
+                            LabelSource::Counterexample,
+                        )?;
+                        let of = Diagnosed {
+                            failure: &cx.id,
+                            failure_id: cx.query_index,
+                            policy_version: cx.policy_version,
+                            source: LabelSource::Counterexample,
+                        };
+                        Ok(Answer::Labels(self.labels(&of, &d)))
+                    }
+                    CounterexampleClass::Benign => {
+                        let id = learning::message_id(&self.producer, self.edits_seq);
+                        self.edits_seq += 1;
+                        self.diagnosed += 1;
+                        Ok(Answer::Edit(learning::removal_msg(id, cx)))
+                    }
+                    CounterexampleClass::FloatArtifact => Ok(Answer::Nothing),
+                }
+            }
+        }
+    }
+
+    fn labels(&mut self, of: &Diagnosed<'_>, d: &fmrl_core::diagnosis::Diagnosis) -> ExpertLabels {
+        let id = learning::message_id(&self.producer, self.labels_seq);
+        self.labels_seq += 1;
+        self.diagnosed += 1;
+        learning::diagnosis_msg(id, of, d)
+    }
+}
+
+async fn run() -> anyhow::Result<()> {
+    let mut started = start("diagnoser", &params())?;
+    let workers = u32::try_from(started.int("workers"))
+        .ok()
+        .filter(|&n| n >= 1)
+        .context("parameter workers must be at least 1")?;
+    let index = u32::try_from(started.int("worker_index"))
+        .ok()
+        .filter(|&i| i < workers)
+        .with_context(|| format!("parameter worker_index must be in 0..{workers}"))?;
+    let max_pending = started.count("max_pending")? as usize;
+    let pong = PongConfig::default();
+    let producer = started.node.fully_qualified_name();
+    let failures_topic = started.topic("failures", "FailureEvent", &qos::LOSSLESS)?;
+    let cx_topic = started.topic("counterexamples", "Counterexample", &qos::LOSSLESS)?;
+    let weights_topic = started.topic("policy_weights", "PolicyWeights", &qos::LATEST)?;
+    let labels_topic = started.topic("expert_labels", "ExpertLabels", &qos::LOSSLESS)?;
+    let edits_topic = started.topic("dataset_edits", "DatasetEdit", &qos::LOSSLESS)?;
+    let node = &mut started.node;
+    let failures = node.create_subscription::<FailureEvent>(&failures_topic, None)?;
+    let counterexamples = node.create_subscription::<Counterexample>(&cx_topic, None)?;
+    let weights = node.create_subscription::<PolicyWeights>(&weights_topic, None)?;
+    let labels_out = node.create_publisher::<ExpertLabels>(&labels_topic, None)?;
+    let edits_out = node.create_publisher::<DatasetEdit>(&edits_topic, None)?;
+    tokio::spawn(node.spinner()?.spin());
+    tracing::info!(worker = index, workers, "diagnosing my share of failures and counterexamples");
+
+    let mut worker = Worker {
+        diagnoser: Diagnoser::new(pong.clone(), DiagnosisConfig::default())?,
+        pong,
+        scratch: ForwardScratch::default(),
+        producer,
+        labels_seq: 0,
+        edits_seq: 0,
+        diagnosed: 0,
+    };
+    let mut book = PolicyBook::default();
+    // Sequences are per producer and topic: one tracker per input topic.
+    let (mut failures_seen, mut cx_seen) = (SequenceTracker::new(), SequenceTracker::new());
+    let mut pending: VecDeque<Item> = VecDeque::new();
+    let failure_stream = failures.async_stream().fuse();
+    let cx_stream = counterexamples.async_stream().fuse();
+    let weight_stream = weights.async_stream().fuse();
+    futures::pin_mut!(failure_stream, cx_stream, weight_stream);
+    loop {
+        let item = futures::select! {
+            w = weight_stream.next() => {
+                match w {
+                    Some(Ok((m, _))) => match convert::policy(&m) {
+                        Ok(p) => {
+                            tracing::info!(version = p.version, "policy weights");
+                            book.insert(p);
+                        }
+                        Err(e) => tracing::warn!(version = m.version, producer = %m.id.producer, "refusing policy weights: {e}"),
+                    },
+                    Some(Err(e)) => tracing::warn!("unreadable policy weights: {e:?}"),
+                    None => break,
+                }
+                None
+            }
+            f = failure_stream.next() => match f {
+                Some(Ok((m, _))) => Some((learning::key(&m.trajectory.id), Item::Failure(m))),
+                Some(Err(e)) => { tracing::warn!("unreadable failure event: {e:?}"); None }
+                None => break,
+            },
+            c = cx_stream.next() => match c {
+                Some(Ok((m, _))) => Some((learning::key(&m.id), Item::Counterexample(m))),
+                Some(Err(e)) => { tracing::warn!("unreadable counterexample: {e:?}"); None }
+                None => break,
+            },
+        };
+        if let Some((key, item)) = item {
+            if owner(&key, workers) != index {
+                continue;
+            }
+            let seen = match item {
+                Item::Failure(_) => &mut failures_seen,
+                Item::Counterexample(_) => &mut cx_seen,
+            };
+            match seen.accept(&key) {
+                Arrival::Duplicate => {
+                    tracing::debug!(%key, "duplicate delivery dropped");
+                    continue;
+                }
+                Arrival::Fresh { missing: Some((from, to)) } => {
+                    tracing::debug!(producer = %key.producer, from, to, "sequence gap (may belong to other diagnosers or arrive later)");
+                }
+                Arrival::Fresh { missing: None } => {}
+            }
+            if pending.len() >= max_pending {
+                tracing::warn!(%key, max_pending, "too many items waiting for their policy: dropping the oldest");
+                pending.pop_front();
+            }
+            pending.push_back(item);
+        }
+        // Work through everything whose policy is here, in arrival order.
+        let mut waiting = VecDeque::new();
+        while let Some(item) = pending.pop_front() {
+            let policy = match book.lookup(item.version()) {
+                Lookup::Exact(p) => p,
+                Lookup::Latest(p) => {
+                    tracing::debug!(wanted = item.version(), using = p.version, "policy no longer kept: diagnosing with the latest");
+                    p
+                }
+                Lookup::NotYet => {
+                    waiting.push_back(item);
+                    continue;
+                }
+            };
+            match worker.handle(&item, policy) {
+                Ok(Answer::Labels(m)) => {
+                    tracing::debug!(failure = %learning::key(&m.failure), labels = m.labels.len(), unavoidable = m.unavoidable, "diagnosed");
+                    if let Err(e) = labels_out.async_publish(m).await {
+                        tracing::warn!("cannot publish expert labels: {e:?}");
+                    }
+                }
+                Ok(Answer::Edit(m)) => {
+                    if let Err(e) = edits_out.async_publish(m).await {
+                        tracing::warn!("cannot publish a dataset edit: {e:?}");
+                    }
+                }
+                Ok(Answer::Nothing) => {}
+                Err(e) => tracing::warn!("refusing an item to diagnose: {e:#}"),
+            }
+        }
+        pending = waiting;
+    }
+    tracing::info!(diagnosed = worker.diagnosed, "shutting down");
+    Ok(())
+}
