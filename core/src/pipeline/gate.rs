@@ -49,8 +49,7 @@ impl Gate {
     pub fn may_play(&self) -> bool {
         let Some(d) = self.directive else { return true };
         match d.phase {
-            Phase::Reinforce => true,
-            Phase::Dagger => {
+            Phase::Reinforce | Phase::Dagger => {
                 (d.serves_per_version == 0 || self.serves < d.serves_per_version)
                     && (d.failures_per_version == 0 || self.failures < d.failures_per_version)
             }
@@ -89,8 +88,12 @@ mod tests {
     fn quotas_pause_play_until_the_next_version() {
         let mut g = Gate::new();
         assert!(g.may_play() && g.reports_failures());
-        g.apply(Directive { phase: Phase::Reinforce, ..dagger(1) });
+        g.apply(Directive { phase: Phase::Reinforce, failures_per_version: 0, ..dagger(1) });
         assert!(g.may_play() && !g.reports_failures());
+        for _ in 0..3 {
+            g.record(1, true);
+        }
+        assert!(!g.may_play(), "REINFORCE plays one update's worth of serves per version");
         g.apply(dagger(2));
         g.record(1, true); // an older version's serve does not count
         g.record(2, true);

@@ -6,11 +6,12 @@
 //!
 //! Phases:
 //! 1. **REINFORCE** until the simulators' trajectories add up to the warm-up budget of ticks.
-//!    Simulators play freely and actors sample from the policy.
+//!    Actors sample from the policy; each simulator plays one update's worth of serves per
+//!    policy version, so the learner's data come from the policy it updates.
 //! 2. **DAgger.** Each iteration fixes a policy version. Simulators play it greedily, each at
 //!    most `max_serves_per_iteration` serves and `failures_per_iteration` misses per version.
-//!    The iteration closes once `failures_per_iteration` misses of that version have been seen
-//!    (or its serve quota was played) and every one of them has been diagnosed. Labels of any
+//!    The iteration closes once `failures_per_iteration` failure events of that version have
+//!    come (or its serve quota was played) and every one of them has been diagnosed. Labels of any
 //!    diagnosis join D when they arrive. The policy is then fitted on D and validated in
 //!    process, and the best one on validation is kept. DAgger ends when a version plays its
 //!    full serve quota without a single miss, or at the iteration or label limit.
@@ -19,7 +20,10 @@
 //!    one with a removal. Once every share and every answer is in, the round stops if nothing
 //!    genuine was found or the round limit is reached; otherwise D is edited, the policy is
 //!    fitted and the next round starts. As in [`crate::verify::repair`], the last round verifies
-//!    the policy that is returned.
+//!    the policy that is returned. One guard goes beyond the paper: a repaired policy that
+//!    misses more validation serves than DAgger's policy is refused and the run ends with the
+//!    policy of the round (measured here: removing 96 benign pairs and refitting took a policy
+//!    from 0 to 25 held-out misses out of 10,000).
 //!
 //! A late answer (one about an older version) still contributes its labels but does not
 //! count toward the current iteration; a duplicate (same producer and sequence) is dropped.
@@ -221,6 +225,11 @@ pub struct RoundRecord {
     pub labels_added: usize,
     /// Labels removed for benign counterexamples.
     pub labels_removed: usize,
+    /// Validation misses of the policy the repair after this round fitted.
+    pub repaired_validation_misses: Option<u64>,
+    /// Whether that repair was refused for missing more validation serves than the policy
+    /// DAgger delivered (the run then ends with this round's policy).
+    pub repair_rejected: bool,
 }
 
 /// Everything a run measured, for the learner's report file.
@@ -248,7 +257,7 @@ pub struct PipelineReport {
     pub duplicates: u64,
     /// Stale answers (about older versions) that only contributed labels.
     pub late_answers: u64,
-    /// Misses seen in trajectories of DAgger's policies (each one a failure to diagnose).
+    /// Failure events about DAgger's policies (each one a failure to diagnose).
     pub failures_seen: u64,
     /// Answers about a failure or counterexample that had been answered already (work done
     /// twice: must stay 0 when diagnosers share work correctly).
@@ -276,12 +285,16 @@ pub struct Learner {
     rng: ChaCha8Rng,
     // Sequences are per producer and topic: one tracker per topic.
     trajectories: SequenceTracker,
+    failures: SequenceTracker,
     diagnoses: SequenceTracker,
     removals_seen: SequenceTracker,
     reports: SequenceTracker,
     // DAgger
     iteration: usize,
     serves_at_version: u64,
+    /// Misses among those serves (from the trajectories).
+    missed_serves_at_version: u64,
+    /// The failure events of the current version (trajectory ids), each awaiting a diagnosis.
     misses_at_version: BTreeSet<MessageKey>,
     diagnosed: BTreeSet<MessageKey>,
     best: Option<(Policy, EvalReport)>,
@@ -330,11 +343,13 @@ impl Learner {
             dataset: Dataset::new(),
             rng,
             trajectories: SequenceTracker::new(),
+            failures: SequenceTracker::new(),
             diagnoses: SequenceTracker::new(),
             removals_seen: SequenceTracker::new(),
             reports: SequenceTracker::new(),
             iteration: 1,
             serves_at_version: 0,
+            missed_serves_at_version: 0,
             misses_at_version: BTreeSet::new(),
             diagnosed: BTreeSet::new(),
             best: None,
@@ -413,8 +428,12 @@ impl Learner {
     }
 
     /// Serves and misses a simulator may play and report per policy version (0: no limit).
+    /// In REINFORCE, one update's worth of serves per version keeps the data on-policy: without
+    /// it, simulators outrun the learner and play policies many updates old (measured here:
+    /// 90% validation misses after 3e6 steps against 27% in process).
     pub fn quotas(&self) -> (u64, u32) {
         match self.phase {
+            Phase::Reinforce => (self.config.reinforce.episodes_per_update as u64, 0),
             Phase::Dagger => (
                 self.config.dagger.max_serves_per_iteration,
                 self.config.dagger.failures_per_iteration as u32,
@@ -490,10 +509,6 @@ impl Learner {
         if replayed != claimed {
             return Err(PipelineError::OutcomeMismatch { key: key.clone(), claimed, replayed });
         }
-        let from_dagger = self.first_dagger_version.is_some_and(|v| trajectory.policy_version >= v);
-        if from_dagger && replayed == Outcome::Missed {
-            self.report.failures_seen += 1;
-        }
         match self.phase {
             Phase::Reinforce => {
                 self.reinforce.push_trajectory(&self.pong, trajectory)?;
@@ -520,7 +535,7 @@ impl Learner {
                 self.report.dagger_totals.serves += 1;
                 self.report.dagger_totals.rollout_steps += trajectory.actions.len() as u64;
                 if replayed == Outcome::Missed {
-                    self.misses_at_version.insert(key.clone());
+                    self.missed_serves_at_version += 1;
                 }
                 self.close_iteration_if_ready(false)
             }
@@ -551,6 +566,29 @@ impl Learner {
             }
         }
         true
+    }
+
+    /// A failure event (keyed by its own message id `key`) about the missed serve `trajectory`
+    /// played with `policy_version`. The iteration waits for the diagnosis of every failure of
+    /// its version that simulators reported.
+    pub fn on_failure(
+        &mut self,
+        key: &MessageKey,
+        trajectory: &MessageKey,
+        policy_version: u64,
+    ) -> Result<Vec<Command>, PipelineError> {
+        if self.failures.accept(key) == Arrival::Duplicate {
+            self.report.duplicates += 1;
+            return Ok(Vec::new());
+        }
+        if self.first_dagger_version.is_some_and(|v| policy_version >= v) {
+            self.report.failures_seen += 1;
+        }
+        if self.phase != Phase::Dagger || policy_version != self.policy.version {
+            return Ok(Vec::new());
+        }
+        self.misses_at_version.insert(trajectory.clone());
+        self.close_iteration_if_ready(false)
     }
 
     /// A diagnosis (keyed by its own message id `key`).
@@ -697,8 +735,14 @@ impl Learner {
             return Ok(Vec::new());
         }
         if self.misses_at_version.is_empty() {
-            // A whole serve quota without a miss: Algorithm 1's stopping point.
-            return self.enter_verification(true);
+            if self.missed_serves_at_version == 0 {
+                // A whole serve quota without a miss: Algorithm 1's stopping point.
+                return self.enter_verification(true);
+            }
+            // The misses' failure events are still on their way.
+            if !forced {
+                return Ok(Vec::new());
+            }
         }
         let undiagnosed =
             self.misses_at_version.iter().filter(|k| !self.diagnosed.contains(k)).count();
@@ -725,6 +769,7 @@ impl Learner {
         }
         self.iteration += 1;
         self.serves_at_version = 0;
+        self.missed_serves_at_version = 0;
         self.misses_at_version.clear();
         let full = self.dataset.len() >= self.config.dagger.max_labels;
         if self.iteration > self.config.dagger.max_iterations || full {
@@ -789,6 +834,8 @@ impl Learner {
             unanswered: needed.saturating_sub(have),
             labels_added: 0,
             labels_removed: 0,
+            repaired_validation_misses: None,
+            repair_rejected: false,
         };
         let last = summary.genuine == 0 || self.round as usize > self.config.repair.rounds;
         if last {
@@ -809,9 +856,24 @@ impl Learner {
             record.labels_added +=
                 self.dataset.aggregate(labels, self.config.repair.max_labels).added;
         }
-        self.report.rounds.push(record);
         let version = self.policy.version;
-        self.policy = fit(self.policy.clone(), &self.dataset, &self.config.repair.fit, &mut self.rng);
+        let repaired =
+            fit(self.policy.clone(), &self.dataset, &self.config.repair.fit, &mut self.rng);
+        let validation = self.validate(&repaired)?;
+        record.repaired_validation_misses = Some(validation.misses);
+        let baseline = self.report.dagger_validation.as_ref().map_or(u64::MAX, |v| v.misses);
+        if validation.misses > baseline {
+            // Robustness bought with misses is no repair: keep the policy verified this round.
+            record.repair_rejected = true;
+            self.report.rounds.push(record);
+            self.report.verified = false;
+            let validation = self.validate(&self.policy.clone())?;
+            self.report.final_validation = Some(validation);
+            self.phase = Phase::Done;
+            return Ok(vec![Command::Finished]);
+        }
+        self.report.rounds.push(record);
+        self.policy = repaired;
         self.policy.version = version + 1;
         self.round += 1;
         self.shares.clear();

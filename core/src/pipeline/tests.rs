@@ -138,8 +138,14 @@ fn the_learner_runs_every_phase_to_a_verified_policy() {
             played_at_version = (policy.version, 0, 0);
         }
         let (serves, failures) = learner.quotas();
-        if serves > 0 && (played_at_version.1 >= serves || played_at_version.2 >= failures) {
-            panic!("the learner waits although every miss was diagnosed: {}", learner.waiting_for());
+        let over = |n: u64, quota: u64| quota > 0 && n >= quota;
+        if over(played_at_version.1, serves) || over(u64::from(played_at_version.2), u64::from(failures)) {
+            panic!(
+                "the learner waits in {:?} at {:?} although everything was answered: {}",
+                learner.phase(),
+                played_at_version,
+                learner.waiting_for()
+            );
         }
         let (trajectory, outcome) = world.play(&policy, phase == Phase::Reinforce);
         played_at_version.1 += 1;
@@ -147,6 +153,8 @@ fn the_learner_runs_every_phase_to_a_verified_policy() {
         pending.extend(world.deliver(&mut learner, |l| l.on_trajectory(&key, &trajectory, outcome)));
         if phase == Phase::Dagger && outcome == Outcome::Missed {
             played_at_version.2 += 1;
+            let event = world.key("/sim-failures");
+            pending.extend(world.deliver(&mut learner, |l| l.on_failure(&event, &key, policy.version)));
             let worker = owner(&key, 2);
             assert!(world.diagnosed_by.insert(key.clone(), worker).is_none());
             let d = diagnosers[worker as usize]
@@ -182,10 +190,19 @@ fn the_learner_runs_every_phase_to_a_verified_policy() {
         assert_eq!(r.summary.queries, r.queries);
         assert_eq!(r.unanswered, 0);
     }
-    let benign_repaired: usize = report.rounds.iter().map(|r| r.labels_removed).sum();
-    let benign_found: usize =
-        report.rounds[..report.rounds.len() - 1].iter().map(|r| r.summary.benign).sum();
-    assert_eq!(benign_repaired > 0, benign_found > 0, "benign counterexamples remove their pairs");
+    for r in report.rounds.iter().filter(|r| r.repaired_validation_misses.is_some()) {
+        assert_eq!(r.labels_removed > 0, r.summary.benign > 0, "benign pairs are removed: {r:?}");
+    }
+    // A refused repair ends the run; an accepted one never misses more than DAgger's policy.
+    let baseline = report.dagger_validation.as_ref().unwrap().misses;
+    for (i, r) in report.rounds.iter().enumerate() {
+        if r.repair_rejected {
+            assert_eq!(i, report.rounds.len() - 1);
+            assert!(r.repaired_validation_misses.unwrap() > baseline);
+        } else if let Some(m) = r.repaired_validation_misses {
+            assert!(m <= baseline);
+        }
+    }
     assert!(learner.dagger_policy().is_some());
 }
 
@@ -284,7 +301,12 @@ fn an_iteration_waits_for_its_diagnoses_unless_told_to_give_up() {
         let commands =
             learner.on_trajectory(&MessageKey::new("/sim", seed), &t, outcome).unwrap();
         assert!(commands.is_empty(), "no diagnosis has come yet");
-        misses += usize::from(outcome == Outcome::Missed);
+        if outcome == Outcome::Missed {
+            let event = MessageKey::new("/sim-failures", misses as u64);
+            let key = MessageKey::new("/sim", seed);
+            assert!(learner.on_failure(&event, &key, version).unwrap().is_empty());
+            misses += 1;
+        }
         if misses == 2 {
             break;
         }
@@ -343,6 +365,8 @@ fn verification_shares_must_cover_d_exactly_once() {
         let key = MessageKey::new("/sim", seed);
         let mut commands = learner.on_trajectory(&key, &t, outcome).unwrap();
         if outcome == Outcome::Missed {
+            let event = MessageKey::new("/sim-failures", seed);
+            commands.extend(learner.on_failure(&event, &key, policy.version).unwrap());
             let d = diagnoser.diagnose(&policy, &t, LabelSource::Rollout).unwrap();
             let answer = DiagnosisAnswer {
                 failure: key,

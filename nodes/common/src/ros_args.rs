@@ -239,7 +239,9 @@ fn from_yaml(name: &str, v: &serde_yaml::Value) -> Result<ParamValue, RosArgsErr
 }
 
 /// The parameters a ROS 2 YAML parameters file gives the node `name` in `namespace`: entries
-/// under `/**`, under `name`, and under its fully qualified name, in that order.
+/// under wildcard keys that match its fully qualified name (`/**`, `/fmrl/diagnoser_*`; `*`
+/// stands for any characters but `/`, `**` for any), then under `name`, then under its fully
+/// qualified name, each in file order; later entries override earlier ones.
 pub fn read_params_file(
     path: &Path,
     name: &str,
@@ -256,7 +258,12 @@ pub fn read_params_file(
     let ns = namespace.unwrap_or("").trim_end_matches('/');
     let fqn = format!("{ns}/{name}");
     let mut out = BTreeMap::new();
-    for key in ["/**", name, fqn.as_str(), fqn.trim_start_matches('/')] {
+    let wildcards = map
+        .keys()
+        .filter_map(|k| k.as_str())
+        .filter(|k| k.contains('*') && glob_matches(k.trim_start_matches('/'), fqn.trim_start_matches('/')));
+    let exact = [name, fqn.as_str(), fqn.trim_start_matches('/')];
+    for key in wildcards.chain(exact) {
         let Some(section) = map.get(key) else { continue };
         let params = section
             .get("ros__parameters")
@@ -265,6 +272,38 @@ pub fn read_params_file(
         flatten(params, "", &mut out).map_err(|e| err(e.to_string()))?;
     }
     Ok(out)
+}
+
+/// Whether `text` matches the ROS 2 node-name pattern `pattern` (`*`: any characters but `/`,
+/// `**`: any characters).
+fn glob_matches(pattern: &str, text: &str) -> bool {
+    glob_bytes(pattern.as_bytes(), text.as_bytes())
+}
+
+fn glob_bytes(p: &[u8], t: &[u8]) -> bool {
+    if let Some(rest) = p.strip_prefix(b"**") {
+        // `**/x` also matches `x` itself.
+        if rest.strip_prefix(b"/").is_some_and(|after| glob_bytes(after, t)) {
+            return true;
+        }
+        return (0..=t.len()).any(|i| glob_bytes(rest, &t[i..]));
+    }
+    if let Some(rest) = p.strip_prefix(b"*") {
+        for i in 0..=t.len() {
+            if glob_bytes(rest, &t[i..]) {
+                return true;
+            }
+            if t.get(i) == Some(&b'/') {
+                return false;
+            }
+        }
+        return false;
+    }
+    match (p.first(), t.first()) {
+        (None, None) => true,
+        (Some(a), Some(b)) if a == b => glob_bytes(&p[1..], &t[1..]),
+        _ => false,
+    }
 }
 
 /// Nested maps become dotted names, as in ROS 2.
@@ -341,6 +380,30 @@ mod tests {
         assert_eq!(ros.params["envs"], ParamValue::Integer(32));
         assert_eq!(ros.params["seed"], ParamValue::Integer(5));
         assert_eq!(ros.params["physics.speed"], ParamValue::Double(0.02));
+    }
+
+    #[test]
+    fn node_name_wildcards_match_as_in_ros2() {
+        assert!(glob_matches("**", "fmrl/diagnoser_0"));
+        assert!(glob_matches("fmrl/diagnoser_*", "fmrl/diagnoser_1"));
+        assert!(!glob_matches("fmrl/diagnoser_*", "fmrl/verifier_1"));
+        assert!(!glob_matches("*", "fmrl/learner"), "* stops at /");
+        assert!(glob_matches("**/pong_sim", "fmrl/pair_0/pong_sim"));
+        assert!(glob_matches("**/pong_sim", "pong_sim"));
+        assert!(!glob_matches("**/pong_sim", "fmrl/pong_simulator"));
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("p.yaml");
+        std::fs::write(
+            &path,
+            "/**:\n  ros__parameters:\n    a: 1\n/fmrl/diagnoser_*:\n  ros__parameters:\n    a: 2\n    b: 3\ndiagnoser_1:\n  ros__parameters:\n    b: 4\n",
+        )
+        .unwrap();
+        let p = read_params_file(&path, "diagnoser_1", Some("/fmrl")).unwrap();
+        assert_eq!(p["a"], ParamValue::Integer(2));
+        assert_eq!(p["b"], ParamValue::Integer(4));
+        let q = read_params_file(&path, "learner", Some("/fmrl")).unwrap();
+        assert_eq!(q["a"], ParamValue::Integer(1));
+        assert!(!q.contains_key("b"));
     }
 
     #[test]

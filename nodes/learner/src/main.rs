@@ -1,6 +1,6 @@
 //! learner: runs the pipeline's phases — REINFORCE warm-up, DAgger (Algorithm 1), verification
 //! and repair (Algorithm 3) — with the state machine of `fmrl_core::pipeline`, fed by the
-//! simulators' `trajectories`, the diagnosers' `expert_labels` and `dataset_edits` and the
+//! simulators' `trajectories` and `failures`, the diagnosers' `expert_labels` and `dataset_edits` and the
 //! verifiers' `verification_reports`. It publishes versioned `policy_weights` and, per
 //! verification round, the `dataset` D (both RELIABLE + TRANSIENT_LOCAL, so late joiners
 //! catch up), and its phase on `pipeline_status`. When done it writes the final and the DAgger
@@ -23,7 +23,7 @@ use fmrl_node::ros_args::ParamValue;
 use fmrl_node::{convert, node};
 use futures::{FutureExt, StreamExt};
 use pong_msgs::{
-    qos, Dataset, DatasetEdit, ExpertLabels, PipelineStatus, PolicyWeights, Trajectory,
+    qos, Dataset, DatasetEdit, ExpertLabels, FailureEvent, PipelineStatus, PolicyWeights, Trajectory,
     VerificationReport,
 };
 
@@ -120,6 +120,7 @@ async fn run() -> anyhow::Result<()> {
 
     let producer = started.node.fully_qualified_name();
     let traj_topic = started.topic("trajectories", "Trajectory", &qos::LOSSLESS)?;
+    let failures_topic = started.topic("failures", "FailureEvent", &qos::LOSSLESS)?;
     let labels_topic = started.topic("expert_labels", "ExpertLabels", &qos::LOSSLESS)?;
     let edits_topic = started.topic("dataset_edits", "DatasetEdit", &qos::LOSSLESS)?;
     let reports_topic = started.topic("verification_reports", "VerificationReport", &qos::LOSSLESS)?;
@@ -128,6 +129,7 @@ async fn run() -> anyhow::Result<()> {
     let dataset_topic = started.topic("dataset", "Dataset", &qos::LATEST)?;
     let node = &mut started.node;
     let trajectories = node.create_subscription::<Trajectory>(&traj_topic, None)?;
+    let failures = node.create_subscription::<FailureEvent>(&failures_topic, None)?;
     let labels = node.create_subscription::<ExpertLabels>(&labels_topic, None)?;
     let edits = node.create_subscription::<DatasetEdit>(&edits_topic, None)?;
     let reports = node.create_subscription::<VerificationReport>(&reports_topic, None)?;
@@ -176,10 +178,11 @@ async fn run() -> anyhow::Result<()> {
     publish(&learner, &commands).await?;
     tracing::info!(phase = learner.phase().as_str(), "learner running");
     let traj_stream = trajectories.async_stream().fuse();
+    let failure_stream = failures.async_stream().fuse();
     let labels_stream = labels.async_stream().fuse();
     let edits_stream = edits.async_stream().fuse();
     let reports_stream = reports.async_stream().fuse();
-    futures::pin_mut!(traj_stream, labels_stream, edits_stream, reports_stream);
+    futures::pin_mut!(traj_stream, failure_stream, labels_stream, edits_stream, reports_stream);
     let mut ticker = tokio::time::interval(Duration::from_secs(2));
     let mut last_progress = Instant::now();
     let mut last_phase = (learner.phase(), learner.iteration());
@@ -191,6 +194,11 @@ async fn run() -> anyhow::Result<()> {
                     Err(e) => { tracing::warn!(producer = %m.id.producer, sequence = m.id.sequence, "refusing a trajectory: {e}"); continue }
                 },
                 Some(Err(e)) => { tracing::warn!("unreadable trajectory: {e:?}"); continue }
+                None => break,
+            },
+            m = failure_stream.next() => match m {
+                Some(Ok((m, _))) => learner.on_failure(&learning::key(&m.id), &learning::key(&m.trajectory.id), m.trajectory.policy_version),
+                Some(Err(e)) => { tracing::warn!("unreadable failure event: {e:?}"); continue }
                 None => break,
             },
             m = labels_stream.next() => match m {

@@ -6,9 +6,9 @@
 //! `action_timeout_ms` (0: wait for ever), `view_hz` and `view_games` (the live view).
 //! Topics (relative to the namespace): `states` (out), `actions` (in), `trajectories` and
 //! `failures` (out), `pipeline_status` (in), `view` (out, visualization_msgs/MarkerArray).
-//! Following the learner's status (`fmrl_core::pipeline::Gate`), it plays freely in the
-//! REINFORCE phase, plays each DAgger policy version up to its serve and failure quotas and
-//! reports misses as failures only then, and waits during verification. Without a status it
+//! Following the learner's status (`fmrl_core::pipeline::Gate`), it plays each policy version
+//! up to the serve (and, in DAgger, failure) quotas the status gives, reports misses as
+//! failures only in DAgger, and waits during verification. Without a status it
 //! plays and reports every miss. On finishing it prints one JSON summary on stdout.
 
 use std::time::Duration;
