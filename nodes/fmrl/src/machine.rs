@@ -41,6 +41,15 @@ pub fn commit() -> String {
         .map_or_else(|| "unknown".into(), |o| String::from_utf8_lossy(&o.stdout).trim().to_string())
 }
 
+/// Current UTC time as `YYYYMMDDTHHMMSSZ`, for directory names.
+pub fn utc_stamp() -> String {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    let date = now_utc().replace('-', "");
+    format!("{}T{:02}{:02}{:02}Z", &date[..8], secs % 86_400 / 3600, secs % 3600 / 60, secs % 60)
+}
+
 /// Current UTC time as `YYYY-MM-DD HH:MM UTC`.
 pub fn now_utc() -> String {
     let secs = std::time::SystemTime::now()

@@ -50,6 +50,8 @@ enum Command {
     /// Draw charts from experiment results.
     #[command(subcommand)]
     Plot(commands::plot::PlotCommand),
+    /// The whole pipeline as separate node processes over DDS, restarting nodes that die.
+    Launch(commands::launch::LaunchArgs),
 }
 
 fn main() -> ExitCode {

@@ -190,7 +190,10 @@ async fn run() -> anyhow::Result<()> {
         let result = futures::select! {
             m = traj_stream.next() => match m {
                 Some(Ok((m, _))) => match convert::trajectory(&m) {
-                    Ok((t, outcome)) => learner.on_trajectory(&learning::key(&m.id), &t, outcome),
+                    Ok((t, outcome)) => {
+                        tracing::trace!(current = learner.policy().version, played = t.policy_version, ticks = t.actions.len(), ?outcome, "trajectory");
+                        learner.on_trajectory(&learning::key(&m.id), &t, outcome)
+                    }
                     Err(e) => { tracing::warn!(producer = %m.id.producer, sequence = m.id.sequence, "refusing a trajectory: {e}"); continue }
                 },
                 Some(Err(e)) => { tracing::warn!("unreadable trajectory: {e:?}"); continue }

@@ -5,6 +5,7 @@ pub mod eval;
 pub mod experiment;
 pub mod export;
 pub mod interfaces;
+pub mod launch;
 pub mod plot;
 pub mod train;
 pub mod verification;
@@ -31,6 +32,7 @@ pub fn wants_json(command: &Command) -> bool {
         Command::Interfaces(args) => args.json,
         Command::Verify(args) => args.options.json,
         Command::Repair(args) => args.options.json,
+        Command::Launch(args) => args.json,
     }
 }
 
@@ -47,6 +49,7 @@ pub fn run(command: Command, output: &Output) -> anyhow::Result<()> {
         Command::Interfaces(args) => interfaces::run(args),
         Command::Verify(args) => verify::run_verify(args, output),
         Command::Repair(args) => verify::run_repair(args, output),
+        Command::Launch(args) => launch::run(args),
     }
 }
 

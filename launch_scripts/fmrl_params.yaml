@@ -1,0 +1,45 @@
+# ROS 2 parameters of the fmrl pipeline (used by `fmrl launch`, launch_scripts/pipeline.sh and
+# launch_scripts/fmrl.launch.py). Node names: the launcher starts /fmrl/learner,
+# /fmrl/diagnoser_<k>, /fmrl/verifier_<k> and, per simulator/actor pair,
+# /fmrl/pair_<i>/pong_sim and /fmrl/pair_<i>/policy_actor. Each node documents its parameters
+# in the README (and `ros2 param describe`).
+/**:
+  ros__parameters: {}
+
+/fmrl/learner:
+  ros__parameters:
+    seed: 0
+    reinforce_steps: 3000000      # the warm-up that yields the paper's "poor policy"
+    max_labels: 5000
+    max_iterations: 40
+    failures_per_iteration: 40
+    serves_per_iteration: 100000  # a version that plays these without a miss ends DAgger
+    validation_serves: 10000
+    repair_rounds: 5
+    eta: 0.01
+    answer_timeout_s: 120.0
+
+/**/pong_sim:
+  ros__parameters:
+    # Games per simulator. Keep it at or below the learner's 128 serves per REINFORCE update:
+    # with 256 games, REINFORCE over DDS collapsed to one action (89.7% validation misses after
+    # 3e6 steps, against 29.8% with 64 games and 26.5% in process).
+    envs: 64
+    stream: training
+    action_timeout_ms: 0          # wait for the actor as long as it takes
+    view_hz: 10.0
+    view_games: 4
+
+/**/policy_actor:
+  ros__parameters:
+    exploration: auto             # sample during REINFORCE, greedy afterwards
+
+/fmrl/diagnoser_*:
+  ros__parameters:
+    max_pending: 10000
+
+/fmrl/verifier_*:
+  ros__parameters:
+    eta: 0.01
+    timeout_ms: 20000
+    threads: 1

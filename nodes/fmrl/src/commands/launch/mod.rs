@@ -1,0 +1,269 @@
+//! `fmrl launch`: the whole pipeline as separate node processes, without ROS. Every node reads
+//! the ROS 2 parameters file; logs go to `<out>/logs/`; a node that dies is restarted (up to
+//! `--max-restarts` times); the run ends when the learner finishes, and the launcher then
+//! stops the other nodes (SIGTERM), evaluates the final policy on the held-out serves and
+//! prints a summary. SIGINT or SIGTERM to the launcher stops every node cleanly.
+
+mod plan;
+
+use std::path::{Path, PathBuf};
+use std::process::Stdio;
+use std::time::{Duration, Instant};
+
+use anyhow::Context as _;
+use clap::Args;
+use fmrl_core::eval::held_out;
+use fmrl_core::pong::PongConfig;
+use nix::sys::signal::{kill, Signal};
+use nix::unistd::Pid;
+use tokio::process::{Child, Command};
+
+use plan::{parse_override, plan, Layout, ProcessSpec, NODE_BINARIES};
+
+use super::{load_policy, positive_usize, print_json};
+
+/// Arguments of `fmrl launch`.
+#[derive(Args)]
+pub struct LaunchArgs {
+    /// ROS 2 parameters file every node reads.
+    #[arg(long, alias = "config", default_value = "launch_scripts/fmrl_params.yaml")]
+    params_file: PathBuf,
+    /// Namespace of the pipeline.
+    #[arg(long, default_value = "/fmrl")]
+    namespace: String,
+    /// Simulator/actor pairs (namespaces pair_0, pair_1, ...).
+    #[arg(long, default_value_t = 1, value_parser = positive_usize)]
+    pairs: usize,
+    /// Diagnosers sharing the failures.
+    #[arg(long, default_value_t = 2, value_parser = positive_usize)]
+    diagnosers: usize,
+    /// Verifiers sharing the queries.
+    #[arg(long, default_value_t = 2, value_parser = positive_usize)]
+    verifiers: usize,
+    /// Parameter override for every node of a kind, after the file: NODE:NAME=VALUE
+    /// (e.g. learner:reinforce_steps=1000000). May be repeated.
+    #[arg(long = "set", value_name = "NODE:NAME=VALUE")]
+    overrides: Vec<String>,
+    /// Where results and logs go (default bags/run-<UTC time>).
+    #[arg(long, alias = "bag-dir")]
+    out: Option<PathBuf>,
+    /// DDS domain (default: ROS_DOMAIN_ID, else 0).
+    #[arg(long)]
+    domain_id: Option<u16>,
+    /// Restarts per node before the launch gives up.
+    #[arg(long, default_value_t = 3)]
+    max_restarts: u32,
+    /// Stop everything if the learner has not finished after this many seconds.
+    #[arg(long)]
+    time_limit_s: Option<f64>,
+    /// Held-out serves for the final evaluation.
+    #[arg(long, default_value_t = 10_000, value_parser = super::positive_u64)]
+    held_out_serves: u64,
+    /// Print one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+struct Running {
+    spec: ProcessSpec,
+    child: Child,
+    restarts: u32,
+}
+
+/// Where the node binaries are: beside this executable (cargo puts every workspace binary in
+/// one directory).
+fn node_dir() -> anyhow::Result<PathBuf> {
+    let exe = std::env::current_exe().context("cannot locate the fmrl executable")?;
+    let dir = exe.parent().context("the fmrl executable has no directory")?.to_path_buf();
+    let missing: Vec<&str> =
+        NODE_BINARIES.iter().copied().filter(|b| !dir.join(b).exists()).collect();
+    if !missing.is_empty() {
+        anyhow::bail!(
+            "node binaries {missing:?} are missing beside {}: build them with `cargo build --release --workspace --bins`",
+            exe.display()
+        );
+    }
+    Ok(dir)
+}
+
+fn spawn(spec: &ProcessSpec, bin_dir: &Path, logs: &Path, domain: u16) -> anyhow::Result<Child> {
+    let open = |ext: &str| -> anyhow::Result<std::fs::File> {
+        let path = logs.join(format!("{}.{ext}", spec.log_name()));
+        std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&path)
+            .with_context(|| format!("cannot open {}", path.display()))
+    };
+    Command::new(bin_dir.join(spec.binary))
+        .args(&spec.args)
+        .env("ROS_DOMAIN_ID", domain.to_string())
+        .stdin(Stdio::null())
+        .stdout(open("out")?)
+        .stderr(open("log")?)
+        .kill_on_drop(true)
+        .spawn()
+        .with_context(|| format!("cannot start {}", spec.node))
+}
+
+fn terminate(child: &Child) {
+    if let Some(pid) = child.id().and_then(|p| i32::try_from(p).ok()) {
+        let _ = kill(Pid::from_raw(pid), Signal::SIGTERM);
+    }
+}
+
+/// Runs the launch.
+pub fn run(args: LaunchArgs) -> anyhow::Result<()> {
+    let overrides =
+        args.overrides.iter().map(|o| parse_override(o)).collect::<Result<Vec<_>, _>>()?;
+    if !args.params_file.is_file() {
+        anyhow::bail!(
+            "parameters file '{}' does not exist (the default is launch_scripts/fmrl_params.yaml, relative to the repository)",
+            args.params_file.display()
+        );
+    }
+    let domain = match args.domain_id {
+        Some(d) if d <= 232 => d,
+        Some(d) => anyhow::bail!("--domain-id {d} is not a ROS domain (0 to 232)"),
+        None => match std::env::var("ROS_DOMAIN_ID") {
+            Ok(v) if !v.trim().is_empty() => v
+                .trim()
+                .parse::<u16>()
+                .ok()
+                .filter(|&d| d <= 232)
+                .with_context(|| format!("ROS_DOMAIN_ID '{v}' is not a number from 0 to 232"))?,
+            _ => 0,
+        },
+    };
+    let out = args.out.clone().unwrap_or_else(|| {
+        PathBuf::from(format!("bags/run-{}", crate::machine::utc_stamp()))
+    });
+    let logs = out.join("logs");
+    std::fs::create_dir_all(&logs).with_context(|| format!("cannot create {}", logs.display()))?;
+    let layout = Layout {
+        namespace: args.namespace.clone(),
+        pairs: args.pairs,
+        diagnosers: args.diagnosers,
+        verifiers: args.verifiers,
+    };
+    let learner_out = out.join("learner");
+    let specs = plan(&layout, &args.params_file, &learner_out, &overrides)?;
+    let bin_dir = node_dir()?;
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .context("cannot start the runtime")?;
+    let started = Instant::now();
+    let learner_summary = runtime.block_on(supervise(&args, specs, &bin_dir, &logs, domain))?;
+    let wall = started.elapsed().as_secs_f64();
+    let final_policy = learner_out.join("final.fmrlpol");
+    let policy = load_policy(&final_policy)?;
+    let held = held_out(&PongConfig::default(), &policy, args.held_out_serves)?;
+    let summary = serde_json::json!({
+        "out": out,
+        "domain_id": domain,
+        "wall_seconds": wall,
+        "learner": learner_summary,
+        "held_out": { "serves": held.serves, "misses": held.misses, "miss_rate": held.miss_rate },
+    });
+    if args.json {
+        print_json(&summary)?;
+    } else {
+        println!("pipeline finished in {wall:.0} s; results in {}", out.display());
+        println!("learner: {learner_summary}");
+        println!(
+            "final policy {}: {} misses on {} held-out serves ({:.4}%)",
+            final_policy.display(),
+            held.misses,
+            held.serves,
+            100.0 * held.miss_rate
+        );
+    }
+    Ok(())
+}
+
+/// Starts every process, restarts those that die, and returns the learner's JSON summary.
+async fn supervise(
+    args: &LaunchArgs,
+    specs: Vec<ProcessSpec>,
+    bin_dir: &Path,
+    logs: &Path,
+    domain: u16,
+) -> anyhow::Result<serde_json::Value> {
+    let mut running = Vec::new();
+    for spec in specs {
+        let child = spawn(&spec, bin_dir, logs, domain)?;
+        tracing::info!(node = %spec.node, pid = child.id(), "started");
+        running.push(Running { spec, child, restarts: 0 });
+    }
+    tracing::info!(nodes = running.len(), domain, logs = %logs.display(), "pipeline running");
+    let deadline = args.time_limit_s.map(|s| Instant::now() + Duration::from_secs_f64(s.max(0.0)));
+    let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+        .context("cannot watch SIGTERM")?;
+    let mut tick = tokio::time::interval(Duration::from_millis(200));
+    let outcome: anyhow::Result<()> = loop {
+        tokio::select! {
+            _ = tokio::signal::ctrl_c() => break Err(anyhow::anyhow!("interrupted (SIGINT): nodes stopped")),
+            _ = term.recv() => break Err(anyhow::anyhow!("terminated (SIGTERM): nodes stopped")),
+            _ = tick.tick() => {}
+        }
+        if deadline.is_some_and(|d| Instant::now() > d) {
+            break Err(anyhow::anyhow!(
+                "the learner did not finish within --time-limit-s; logs in {}",
+                logs.display()
+            ));
+        }
+        let mut failed = None;
+        let mut learner_done = false;
+        for r in running.iter_mut() {
+            let Some(status) = r.child.try_wait().context("cannot poll a node")? else { continue };
+            let learner = r.spec.binary == "learner";
+            if status.success() {
+                if learner {
+                    learner_done = true;
+                } else {
+                    tracing::info!(node = %r.spec.node, "exited");
+                }
+                continue;
+            }
+            if r.restarts >= args.max_restarts {
+                failed = Some(format!(
+                    "{} failed {} times (last: {status}); see {}",
+                    r.spec.node,
+                    r.restarts + 1,
+                    logs.join(format!("{}.log", r.spec.log_name())).display()
+                ));
+                break;
+            }
+            r.restarts += 1;
+            tracing::warn!(node = %r.spec.node, %status, restart = r.restarts, "node died: restarting it");
+            r.child = spawn(&r.spec, bin_dir, logs, domain)?;
+        }
+        if let Some(f) = failed {
+            break Err(anyhow::anyhow!(f));
+        }
+        if learner_done {
+            break Ok(());
+        }
+    };
+    // Stop everything that still runs: SIGTERM, then SIGKILL after a grace period.
+    for r in &running {
+        terminate(&r.child);
+    }
+    let grace = Instant::now() + Duration::from_secs(5);
+    for r in running.iter_mut() {
+        let left = grace.saturating_duration_since(Instant::now());
+        if tokio::time::timeout(left, r.child.wait()).await.is_err() {
+            tracing::warn!(node = %r.spec.node, "did not stop on SIGTERM: killing it");
+            let _ = r.child.kill().await;
+        }
+    }
+    outcome?;
+    let learner = running.iter().find(|r| r.spec.binary == "learner").context("no learner")?;
+    let path = logs.join(format!("{}.out", learner.spec.log_name()));
+    let text = std::fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?;
+    let last = text.lines().rev().find(|l| l.trim_start().starts_with('{')).with_context(|| {
+        format!("the learner printed no summary; see {}", path.display())
+    })?;
+    serde_json::from_str(last).with_context(|| format!("the learner's summary in {} is not JSON", path.display()))
+}

@@ -1,0 +1,200 @@
+//! Which processes make up the pipeline and with which `--ros-args`: pure, so the layout of
+//! names, namespaces, remaps and work shares is tested without starting anything.
+
+use std::path::{Path, PathBuf};
+
+/// The node binaries the pipeline is made of.
+pub const NODE_BINARIES: [&str; 5] = ["learner", "pong_sim", "policy_actor", "diagnoser", "verifier"];
+
+/// Topics every simulator/actor pair shares with the rest of the pipeline (a pair's own
+/// `states`, `actions` and `view` stay in its namespace).
+const SHARED_PAIR_TOPICS: [&str; 4] = ["trajectories", "failures", "pipeline_status", "policy_weights"];
+
+/// How many of each node.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Layout {
+    /// Namespace of the pipeline, e.g. `/fmrl`.
+    pub namespace: String,
+    /// Simulator/actor pairs.
+    pub pairs: usize,
+    /// Diagnosers sharing the failures.
+    pub diagnosers: usize,
+    /// Verifiers sharing the queries.
+    pub verifiers: usize,
+}
+
+/// One process to run.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct ProcessSpec {
+    /// Fully qualified node name, e.g. `/fmrl/diagnoser_1`.
+    pub node: String,
+    /// The binary, e.g. `diagnoser`.
+    pub binary: &'static str,
+    /// Its command line.
+    pub args: Vec<String>,
+}
+
+impl ProcessSpec {
+    /// A file-name-safe form of the node name, for log files.
+    pub fn log_name(&self) -> String {
+        self.node.trim_start_matches('/').replace('/', ".")
+    }
+}
+
+/// Why a layout or an override was refused.
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+pub enum PlanError {
+    /// The namespace is not an absolute ROS name.
+    #[error("namespace '{0}' must be absolute and made of letters, digits and '_' (e.g. /fmrl)")]
+    Namespace(String),
+    /// A count of zero.
+    #[error("at least one {0} is needed")]
+    Zero(&'static str),
+    /// A `--set` that is not `NODE:NAME=VALUE`.
+    #[error("'{0}' is not NODE:NAME=VALUE with NODE one of learner, pong_sim, policy_actor, diagnoser, verifier")]
+    Override(String),
+}
+
+/// A parameter override for every node of one binary (`learner:reinforce_steps=1000000`).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Override {
+    /// The binary.
+    pub binary: String,
+    /// `name:=value` as `-p` takes it.
+    pub assignment: String,
+}
+
+/// Parses `NODE:NAME=VALUE`.
+pub fn parse_override(text: &str) -> Result<Override, PlanError> {
+    let bad = || PlanError::Override(text.into());
+    let (binary, rest) = text.split_once(':').ok_or_else(bad)?;
+    let (name, value) = rest.split_once('=').ok_or_else(bad)?;
+    if !NODE_BINARIES.contains(&binary) || name.is_empty() || value.is_empty() {
+        return Err(bad());
+    }
+    Ok(Override { binary: binary.into(), assignment: format!("{name}:={value}") })
+}
+
+fn valid_namespace(ns: &str) -> bool {
+    ns.starts_with('/')
+        && ns.len() > 1
+        && !ns.ends_with('/')
+        && ns[1..].split('/').all(|part| {
+            !part.is_empty()
+                && !part.starts_with(|c: char| c.is_ascii_digit())
+                && part.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
+        })
+}
+
+/// The processes of `layout`, each reading `params_file` and then `overrides`; `output_dir` is
+/// where the learner writes its results. The learner comes first.
+pub fn plan(
+    layout: &Layout,
+    params_file: &Path,
+    output_dir: &Path,
+    overrides: &[Override],
+) -> Result<Vec<ProcessSpec>, PlanError> {
+    if !valid_namespace(&layout.namespace) {
+        return Err(PlanError::Namespace(layout.namespace.clone()));
+    }
+    for (n, what) in [
+        (layout.pairs, "simulator/actor pair"),
+        (layout.diagnosers, "diagnoser"),
+        (layout.verifiers, "verifier"),
+    ] {
+        if n == 0 {
+            return Err(PlanError::Zero(what));
+        }
+    }
+    let ns = layout.namespace.as_str();
+    let spec = |binary: &'static str, namespace: &str, name: &str, extra: Vec<String>| {
+        let mut args = vec![
+            "--ros-args".to_string(),
+            "-r".into(),
+            format!("__ns:={namespace}"),
+            "-r".into(),
+            format!("__node:={name}"),
+            "--params-file".into(),
+            params_file.display().to_string(),
+        ];
+        args.extend(extra);
+        for o in overrides.iter().filter(|o| o.binary == binary) {
+            args.push("-p".into());
+            args.push(o.assignment.clone());
+        }
+        ProcessSpec { node: format!("{namespace}/{name}"), binary, args }
+    };
+    let p = |assignment: String| vec!["-p".to_string(), assignment];
+    let mut out = vec![spec(
+        "learner",
+        ns,
+        "learner",
+        p(format!("output_dir:={}", PathBuf::from(output_dir).display())),
+    )];
+    for i in 0..layout.pairs {
+        let pair_ns = format!("{ns}/pair_{i}");
+        let mut shared = Vec::new();
+        for topic in SHARED_PAIR_TOPICS {
+            shared.push("-r".to_string());
+            shared.push(format!("{topic}:={ns}/{topic}"));
+        }
+        // Each pair plays its own serves and draws its own exploration noise.
+        let mut sim = shared.clone();
+        sim.extend(p(format!("seed:={}", 1000 + i)));
+        out.push(spec("pong_sim", &pair_ns, "pong_sim", sim));
+        let mut actor = shared;
+        actor.extend(p(format!("seed:={i}")));
+        out.push(spec("policy_actor", &pair_ns, "policy_actor", actor));
+    }
+    for (binary, count) in [("diagnoser", layout.diagnosers), ("verifier", layout.verifiers)] {
+        for k in 0..count {
+            let mut share = p(format!("worker_index:={k}"));
+            share.extend(p(format!("workers:={count}")));
+            out.push(spec(binary, ns, &format!("{binary}_{k}"), share));
+        }
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn layout() -> Layout {
+        Layout { namespace: "/fmrl".into(), pairs: 2, diagnosers: 2, verifiers: 3 }
+    }
+
+    #[test]
+    fn every_node_gets_a_unique_name_and_its_share() {
+        let o = vec![parse_override("verifier:eta=0.02").unwrap()];
+        let specs = plan(&layout(), Path::new("p.yaml"), Path::new("out"), &o).unwrap();
+        assert_eq!(specs.len(), 1 + 2 * 2 + 2 + 3);
+        assert_eq!(specs[0].binary, "learner");
+        let mut names: Vec<&str> = specs.iter().map(|s| s.node.as_str()).collect();
+        names.sort();
+        names.dedup();
+        assert_eq!(names.len(), specs.len(), "node names are unique");
+        let v2 = specs.iter().find(|s| s.node == "/fmrl/verifier_2").unwrap();
+        let joined = v2.args.join(" ");
+        assert!(joined.contains("-p worker_index:=2 -p workers:=3"), "{joined}");
+        assert!(joined.ends_with("-p eta:=0.02"), "overrides come last: {joined}");
+        let sim1 = specs.iter().find(|s| s.node == "/fmrl/pair_1/pong_sim").unwrap();
+        let joined = sim1.args.join(" ");
+        assert!(joined.contains("-r failures:=/fmrl/failures"), "{joined}");
+        assert!(!joined.contains("states:="), "a pair's control loop stays private: {joined}");
+        assert!(!joined.contains("eta"), "verifier overrides only reach verifiers");
+        assert_eq!(sim1.log_name(), "fmrl.pair_1.pong_sim");
+    }
+
+    #[test]
+    fn bad_layouts_and_overrides_are_refused() {
+        let bad_ns = Layout { namespace: "fmrl".into(), ..layout() };
+        assert!(matches!(plan(&bad_ns, Path::new("p"), Path::new("o"), &[]), Err(PlanError::Namespace(_))));
+        let none = Layout { diagnosers: 0, ..layout() };
+        assert_eq!(plan(&none, Path::new("p"), Path::new("o"), &[]), Err(PlanError::Zero("diagnoser")));
+        for text in ["learner", "learner:x", "nobody:x=1", "learner:=1", "learner:x="] {
+            assert!(parse_override(text).is_err(), "{text}");
+        }
+        assert_eq!(parse_override("learner:a=b=c").unwrap().assignment, "a:=b=c");
+    }
+}
