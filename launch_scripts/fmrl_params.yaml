@@ -21,10 +21,11 @@
 
 /**/pong_sim:
   ros__parameters:
-    # Games per simulator. Keep it at or below the learner's 128 serves per REINFORCE update:
-    # with 256 games, REINFORCE over DDS collapsed to one action (89.7% validation misses after
-    # 3e6 steps, against 29.8% with 64 games and 26.5% in process).
-    envs: 64
+    envs: 256
+    # Games stepped while the learner runs REINFORCE. Keep it at or below its 128 serves per
+    # update: with 256 games, REINFORCE over DDS collapsed to one action (89.7% validation
+    # misses after 3e6 steps, against 29.8% with 64 games and 26.5% in process).
+    reinforce_envs: 64
     stream: training
     action_timeout_ms: 0          # wait for the actor as long as it takes
     view_hz: 10.0

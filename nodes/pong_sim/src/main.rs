@@ -3,7 +3,8 @@
 //!
 //! Parameters: `envs` (games per batch), `seed` and `stream` (where serve seeds come from:
 //! `evaluation` or `training`), `serves` (stop after this many; 0 runs until shut down),
-//! `action_timeout_ms` (0: wait for ever), `view_hz` and `view_games` (the live view).
+//! `action_timeout_ms` (0: wait for ever), `reinforce_envs` (games stepped during REINFORCE),
+//! `view_hz` and `view_games` (the live view).
 //! Topics (relative to the namespace): `states` (out), `actions` (in), `trajectories` and
 //! `failures` (out), `pipeline_status` (in), `view` (out, visualization_msgs/MarkerArray).
 //! Following the learner's status (`fmrl_core::pipeline::Gate`), it plays each policy version
@@ -20,7 +21,7 @@ use fmrl_core::trajectory::Trajectory;
 use fmrl_node::convert;
 use fmrl_node::node::{start, Param};
 use fmrl_node::ros_args::ParamValue;
-use fmrl_core::pipeline::Gate;
+use fmrl_core::pipeline::{Gate, Phase};
 use fmrl_node::learning;
 use fmrl_node::view::game_markers;
 use pong_msgs::view::{MarkerArray, StdMessage, Time};
@@ -52,6 +53,11 @@ fn params() -> Vec<Param> {
             name: "action_timeout_ms",
             default: ParamValue::Integer(10_000),
             description: "longest wait for an action batch (0: no limit)",
+        },
+        Param {
+            name: "reinforce_envs",
+            default: ParamValue::Integer(64),
+            description: "games stepped during the REINFORCE phase (at most envs)",
         },
         Param {
             name: "view_hz",
@@ -111,6 +117,7 @@ async fn run() -> anyhow::Result<()> {
         _ => None,
     };
     let view_games = started.count("view_games")? as usize;
+    let reinforce_envs = (started.count("reinforce_envs")? as usize).max(1);
     let producer = started.node.fully_qualified_name();
 
     let states_topic = started.topic("states", "StateBatch", &qos::CONTROL_LOOP)?;
@@ -178,7 +185,12 @@ async fn run() -> anyhow::Result<()> {
                 }
             }
         }
-        let env_ids: Vec<u32> = (0..width).filter(|&i| games[i].active).map(|i| i as u32).collect();
+        // REINFORCE learns from one update's worth of serves per policy version; more games in
+        // flight than that collapsed it (launch_scripts/fmrl_params.yaml has the figures).
+        let in_reinforce = gate.directive().is_some_and(|d| d.phase == Phase::Reinforce);
+        let stepped = if in_reinforce { reinforce_envs.min(width) } else { width };
+        let env_ids: Vec<u32> =
+            (0..stepped).filter(|&i| games[i].active).map(|i| i as u32).collect();
         let message = StateBatch {
             id: MessageId { producer: producer.clone(), sequence: 0 },
             batch_step,

@@ -159,12 +159,20 @@ pub fn run(args: LaunchArgs) -> anyhow::Result<()> {
     let final_policy = learner_out.join("final.fmrlpol");
     let policy = load_policy(&final_policy)?;
     let held = held_out(&PongConfig::default(), &policy, args.held_out_serves)?;
+    let dagger_path = learner_out.join("dagger.fmrlpol");
+    let dagger_held = match dagger_path.is_file() {
+        true => Some(held_out(&PongConfig::default(), &load_policy(&dagger_path)?, args.held_out_serves)?),
+        false => None,
+    };
     let summary = serde_json::json!({
         "out": out,
         "domain_id": domain,
         "wall_seconds": wall,
         "learner": learner_summary,
         "held_out": { "serves": held.serves, "misses": held.misses, "miss_rate": held.miss_rate },
+        "dagger_held_out": dagger_held.as_ref().map(|h| serde_json::json!({
+            "serves": h.serves, "misses": h.misses, "miss_rate": h.miss_rate
+        })),
     });
     if args.json {
         print_json(&summary)?;
@@ -178,6 +186,9 @@ pub fn run(args: LaunchArgs) -> anyhow::Result<()> {
             held.serves,
             100.0 * held.miss_rate
         );
+        if let Some(h) = &dagger_held {
+            println!("DAgger's policy {}: {} misses on {} held-out serves", dagger_path.display(), h.misses, h.serves);
+        }
     }
     Ok(())
 }

@@ -1,0 +1,131 @@
+//! The whole pipeline as separate processes over DDS, started by `fmrl launch` on a private
+//! domain with the repository's parameters file: a simulator/actor pair, the learner, two
+//! diagnosers and two verifiers. It must end with a policy that misses none of the 10,000
+//! held-out serves and a verification report, with every failure and every verification query
+//! handled exactly once (none twice, none lost). A second run kills a diagnoser mid-run and
+//! the launcher must restart it and still finish.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use fmrl_e2e::{binary, private_domain};
+
+fn params_file() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../launch_scripts/fmrl_params.yaml")
+}
+
+fn launch(out: &Path, domain: u16, extra: &[&str]) -> Command {
+    let mut c = Command::new(binary("fmrl"));
+    c.arg("launch")
+        .arg("--params-file")
+        .arg(params_file())
+        .arg("--out")
+        .arg(out)
+        .args(["--domain-id", &domain.to_string(), "--json", "--time-limit-s", "600"])
+        .args(extra);
+    c
+}
+
+#[test]
+fn the_pipeline_reaches_a_policy_without_held_out_misses_and_shares_work_exactly_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let started = Instant::now();
+    let run = launch(dir.path(), private_domain(1), &["--diagnosers", "2", "--verifiers", "2"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(run.status.success(), "fmrl launch failed:\n{stderr}");
+    println!("pipeline took {:?}", started.elapsed());
+    assert!(!stderr.contains("restarting"), "no node may die in a healthy run:\n{stderr}");
+    let summary: serde_json::Value = serde_json::from_slice(&run.stdout).unwrap();
+    println!("{summary}");
+    assert_eq!(summary["held_out"]["serves"], 10_000);
+    assert_eq!(summary["held_out"]["misses"], 0, "the final policy misses held-out serves");
+    let learner = &summary["learner"];
+    assert_eq!(learner["phase"], "done");
+
+    let report: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("learner/report.json")).unwrap(),
+    )
+    .unwrap();
+    // Every failure the simulator reported was diagnosed once, none twice.
+    assert!(report["failures_seen"].as_u64().unwrap() > 0);
+    assert_eq!(report["failures_seen"], report["dagger_totals"]["failures"]);
+    assert_eq!(report["answered_twice"], 0);
+    assert_eq!(report["duplicates"], 0);
+    for it in report["iterations"].as_array().unwrap() {
+        assert_eq!(it["undiagnosed"], 0, "{it}");
+    }
+    // Both diagnosers and both verifiers did part of the work.
+    let by = report["answers_by_producer"].as_object().unwrap();
+    for node in ["/fmrl/diagnoser_0", "/fmrl/diagnoser_1", "/fmrl/verifier_0", "/fmrl/verifier_1"] {
+        assert!(by.get(node).and_then(|n| n.as_u64()).unwrap_or(0) > 0, "{node} did nothing: {by:?}");
+    }
+    // A verification report: every query of every round answered by exactly one verifier
+    // (the learner refuses shares that overlap or miss queries) and every counterexample
+    // answered.
+    let rounds = report["rounds"].as_array().unwrap();
+    assert!(!rounds.is_empty());
+    for r in rounds {
+        assert_eq!(r["workers"], 2);
+        assert_eq!(r["summary"]["queries"], r["queries"], "{r}");
+        assert_eq!(r["unanswered"], 0, "{r}");
+        assert!(r["queries"].as_u64().unwrap() > 0);
+    }
+    for file in ["final.fmrlpol", "dagger.fmrlpol", "dataset.jsonl"] {
+        assert!(dir.path().join("learner").join(file).is_file(), "{file} missing");
+    }
+}
+
+#[test]
+fn the_launcher_restarts_a_node_that_dies() {
+    let dir = tempfile::tempdir().unwrap();
+    let small = [
+        "--set",
+        "learner:reinforce_steps=200000",
+        "--set",
+        "learner:max_iterations=3",
+        "--set",
+        "learner:serves_per_iteration=3000",
+        "--set",
+        "learner:validation_serves=1000",
+        "--set",
+        "learner:repair_rounds=0",
+        "--set",
+        "learner:answer_timeout_s=15.0",
+        "--held-out-serves",
+        "1000",
+    ];
+    let mut child = launch(dir.path(), private_domain(0) + 50, &small)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stderr = child.stderr.take().unwrap();
+    let mut victim = None;
+    let mut restarted = false;
+    let mut killed_at = None;
+    for line in BufReader::new(stderr).lines() {
+        let line = line.unwrap();
+        if line.contains("started node=/fmrl/diagnoser_1") {
+            victim = line.split("pid=").nth(1).map(|p| p.trim().to_string());
+        }
+        if line.contains("pipeline running") {
+            let pid = victim.clone().expect("the launcher logs each node's pid");
+            std::thread::sleep(Duration::from_secs(2));
+            assert!(Command::new("kill").args(["-9", &pid]).status().unwrap().success());
+            killed_at = Some(Instant::now());
+        }
+        if line.contains("node died: restarting it") && line.contains("diagnoser_1") {
+            restarted = true;
+        }
+    }
+    let out = child.wait_with_output().unwrap();
+    assert!(killed_at.is_some(), "the launcher never reported the pipeline running");
+    assert!(restarted, "the killed diagnoser was not restarted");
+    assert!(out.status.success(), "the pipeline must finish after the restart");
+    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(summary["learner"]["phase"], "done");
+}
