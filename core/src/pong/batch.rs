@@ -77,11 +77,24 @@ impl PongBatch {
     /// Advances every unfinished game by one tick with its action; finished games are left
     /// as they are and report an idle result (not done, reward 0) until reset.
     pub fn step(&mut self, actions: &[Action]) -> &[StepResult] {
+        let all: Vec<usize> = (0..self.len()).collect();
+        self.step_selected(&all, actions)
+    }
+
+    /// Like [`PongBatch::step`] for the games in `selected` only; the others keep their state
+    /// (a simulator playing part of its batch) and report an idle result.
+    pub fn step_selected(&mut self, selected: &[usize], actions: &[Action]) -> &[StepResult] {
         assert_eq!(actions.len(), self.len(), "one action per game");
+        let mut chosen = vec![false; self.len()];
+        for &i in selected {
+            if let Some(c) = chosen.get_mut(i) {
+                *c = true;
+            }
+        }
         let idle = StepResult { reward: 0.0, terminated: false, truncated: false, outcome: None };
         let games = self.states.iter_mut().zip(&mut self.done).zip(&mut self.results);
-        for (((state, done), result), &action) in games.zip(actions) {
-            *result = if *done {
+        for ((((state, done), result), &action), selected) in games.zip(actions).zip(chosen) {
+            *result = if *done || !selected {
                 idle
             } else {
                 let step = advance(&self.config, state, action);

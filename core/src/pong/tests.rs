@@ -184,3 +184,20 @@ fn prediction_matches_the_simulation() {
         assert_eq!(last.step, ticks);
     }
 }
+
+#[test]
+fn a_batch_steps_only_the_selected_games() {
+    let config = PongConfig::default();
+    let mut batch = PongBatch::new(config.clone(), &[1, 2, 3]).unwrap();
+    let before = batch.states().to_vec();
+    let mut single = crate::pong::Pong::new(config).unwrap();
+    single.reset(2);
+    for _ in 0..200 {
+        let r = batch.step_selected(&[1], &[Action::Left; 3]).to_vec();
+        single.step(Action::Left);
+        assert!(r[0].outcome.is_none() && r[2].outcome.is_none());
+    }
+    assert_eq!(batch.states()[0], before[0], "unselected games keep their state");
+    assert_eq!(batch.states()[2], before[2]);
+    assert_eq!(batch.states()[1], *single.state(), "the selected game plays as on its own");
+}

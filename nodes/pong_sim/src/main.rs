@@ -256,7 +256,8 @@ async fn run() -> anyhow::Result<()> {
             tracing::warn!("refusing action batch {batch_step}: {e}; the step is requested again");
             continue;
         }
-        let results = batch.step(&chosen).to_vec();
+        let selected: Vec<usize> = env_ids.iter().map(|&i| i as usize).collect();
+        let results = batch.step_selected(&selected, &chosen).to_vec();
         batch_step += 1;
         for &i in &env_ids {
             let i = i as usize;
