@@ -20,7 +20,7 @@ from conftest import ROOT, fmrl_bin
 
 
 @pytest.fixture
-def nodes(trained):
+def nodes(trained, tmp_path):
     domain = 200 + os.getpid() % 30
     os.environ["ROS_DOMAIN_ID"] = str(domain)
     os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
@@ -29,12 +29,12 @@ def nodes(trained):
     procs = [
         # No actor answers on this namespace's actions topic, so the simulator waits: it stays up.
         subprocess.Popen([str(binaries / "pong_sim"), "--ros-args", "-r", "__ns:=/ros", "-p", "serves:=10"],
-                         env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL),
+                         env=env, stdout=subprocess.DEVNULL, stderr=open(tmp_path / "pong_sim.log", "w")),
         subprocess.Popen([str(binaries / "policy_actor"), "--ros-args", "-r", "__ns:=/ros", "-r", "states:=/nowhere/states",
                           "-p", f"policy_file:={trained / 'reinforce.fmrlpol'}"],
                          env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL),
     ]
-    yield
+    yield tmp_path / "pong_sim.log"
     for p in procs:
         p.terminate()
         assert p.wait(timeout=10) == 0, "a node must exit cleanly on SIGTERM"
@@ -95,8 +95,15 @@ def test_rclpy_lists_nodes_topics_and_reaches_parameters(nodes):
         refused = call(SetParameters, "/ros/pong_sim/set_parameters",
                        SetParameters.Request(parameters=[Parameter(name="envs", value=wrong)]))
         assert not refused.results[0].successful and "type" in refused.results[0].reason.lower(), refused
+        # So is a value of the right type outside the parameter's range, with a log line.
+        negative = ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=-5)
+        refused = call(SetParameters, "/ros/pong_sim/set_parameters",
+                       SetParameters.Request(parameters=[Parameter(name="envs", value=negative)]))
+        assert not refused.results[0].successful and ">= 1" in refused.results[0].reason, refused
         still = call(GetParameters, "/ros/pong_sim/get_parameters", GetParameters.Request(names=["envs"])).values[0]
         assert still.type == ParameterType.PARAMETER_INTEGER and still.integer_value == 64
+        log = nodes.read_text()
+        assert log.count("refusing a parameter value") == 2 and 'parameter="envs"' in log, log
         probe.destroy_node()
     finally:
         rclpy.shutdown()

@@ -37,7 +37,7 @@ pub enum StartError {
     Dds(String),
 }
 
-/// A declared parameter: name, default and description.
+/// A declared parameter: name, default, description and the values it accepts.
 pub struct Param {
     /// Parameter name.
     pub name: &'static str,
@@ -45,6 +45,89 @@ pub struct Param {
     pub default: ParamValue,
     /// What it does.
     pub description: &'static str,
+    /// Values accepted beyond the type.
+    pub check: Check,
+}
+
+/// The values a parameter accepts (its type is always checked).
+#[derive(Clone, Copy, Debug)]
+pub enum Check {
+    /// Any value of the type.
+    Any,
+    /// An integer >= 0.
+    NonNegative,
+    /// An integer >= 1.
+    Positive,
+    /// A finite double > 0.
+    PositiveReal,
+    /// A finite double >= 0.
+    NonNegativeReal,
+    /// One of these strings.
+    OneOf(&'static [&'static str]),
+}
+
+impl Check {
+    /// Why `value` is not accepted, if it is not.
+    pub fn refuse(&self, value: &ParamValue) -> Option<String> {
+        match (self, value) {
+            (Check::Any, _) => None,
+            (Check::NonNegative, ParamValue::Integer(i)) if *i >= 0 => None,
+            (Check::NonNegative, v) => Some(format!("must be an integer >= 0, got {v:?}")),
+            (Check::Positive, ParamValue::Integer(i)) if *i >= 1 => None,
+            (Check::Positive, v) => Some(format!("must be an integer >= 1, got {v:?}")),
+            (Check::PositiveReal, ParamValue::Double(d)) if d.is_finite() && *d > 0.0 => None,
+            (Check::PositiveReal, v) => Some(format!("must be a finite number > 0, got {v:?}")),
+            (Check::NonNegativeReal, ParamValue::Double(d)) if d.is_finite() && *d >= 0.0 => None,
+            (Check::NonNegativeReal, v) => Some(format!("must be a finite number >= 0, got {v:?}")),
+            (Check::OneOf(options), ParamValue::String(s)) if options.contains(&s.as_str()) => None,
+            (Check::OneOf(options), v) => Some(format!("must be one of {options:?}, got {v:?}")),
+        }
+    }
+}
+
+/// Whether `value` may become the value of `param`: the coerced value, or why not.
+pub fn accept(param: &Param, value: ParamValue) -> Result<ParamValue, String> {
+    let coerced = coerce(&param.default, value.clone())
+        .ok_or_else(|| format!("wrong type: expected a value like {:?}, got {value:?}", param.default))?;
+    match param.check.refuse(&coerced) {
+        Some(reason) => Err(reason),
+        None => Ok(coerced),
+    }
+}
+
+fn from_ros(v: &ParameterValue) -> Option<ParamValue> {
+    Some(match v {
+        ParameterValue::Boolean(b) => ParamValue::Bool(*b),
+        ParameterValue::Integer(i) => ParamValue::Integer(*i),
+        ParameterValue::Double(d) => ParamValue::Double(*d),
+        ParameterValue::String(s) => ParamValue::String(s.clone()),
+        ParameterValue::BooleanArray(a) => ParamValue::BoolArray(a.clone()),
+        ParameterValue::IntegerArray(a) => ParamValue::IntegerArray(a.clone()),
+        ParameterValue::DoubleArray(a) => ParamValue::DoubleArray(a.clone()),
+        ParameterValue::StringArray(a) => ParamValue::StringArray(a.clone()),
+        _ => return None,
+    })
+}
+
+/// The check ros2-client runs on every parameter change (the parameter services included):
+/// an undeclared name, a wrong type or a value out of range is refused with a log line, and
+/// the node keeps its value.
+fn validator(params: Vec<(String, ParamValue, Check)>) -> impl Fn(&str, &ParameterValue) -> Result<(), String> + Send + Sync {
+    move |name: &str, value: &ParameterValue| {
+        let Some((_, default, check)) = params.iter().find(|(n, _, _)| n == name) else {
+            let reason = format!("'{name}' is not a parameter of this node");
+            tracing::warn!(parameter = name, ?value, "refusing a parameter value: {reason}");
+            return Err(reason);
+        };
+        let param = Param { name: "", default: default.clone(), description: "", check: *check };
+        let verdict = from_ros(value)
+            .ok_or_else(|| format!("{value:?} is not a parameter value"))
+            .and_then(|v| accept(&param, v).map(|_| ()));
+        if let Err(reason) = &verdict {
+            tracing::warn!(parameter = name, ?value, "refusing a parameter value: {reason}");
+        }
+        verdict
+    }
 }
 
 /// A started node with its resolved settings.
@@ -131,11 +214,9 @@ pub fn start(default_name: &str, params: &[Param]) -> Result<Started, StartError
             tracing::warn!(parameter = %name, "ignoring a parameter this node does not declare");
             continue;
         };
-        let coerced = coerce(&p.default, value.clone()).ok_or_else(|| StartError::Parameter {
-            name: name.clone(),
-            reason: format!("expected a value like {:?}, got {value:?}", p.default),
-        })?;
-        values.insert(name.clone(), coerced);
+        let accepted = accept(p, value.clone())
+            .map_err(|reason| StartError::Parameter { name: name.clone(), reason })?;
+        values.insert(name.clone(), accepted);
     }
     let domain_id = domain_id()?;
     let context = Context::with_options(ContextOptions::new().domain_id(domain_id))
@@ -144,7 +225,20 @@ pub fn start(default_name: &str, params: &[Param]) -> Result<Started, StartError
     let name = ros.node_name.clone().unwrap_or_else(|| default_name.to_string());
     let node_name = NodeName::new(&namespace, &name)
         .map_err(|e| StartError::Name(format!("{namespace}/{name}"), format!("{e:?}")))?;
-    let mut options = NodeOptions::new().enable_rosout(true);
+    for p in params {
+        if let Some(reason) = p.check.refuse(&values[p.name]) {
+            return Err(StartError::Parameter { name: p.name.into(), reason });
+        }
+    }
+    let checks = params.iter().map(|p| (p.name.to_string(), p.default.clone(), p.check)).collect();
+    let mut options =
+        NodeOptions::new()
+            .enable_rosout(true)
+            // ros2-client refuses undeclared names and type changes before any validator runs,
+            // without a log line; letting them through to `validator` refuses them the same
+            // way, with one.
+            .allow_undeclared_parameters(true)
+            .parameter_validator(Box::new(validator(checks)));
     for (k, v) in &values {
         options = options.declare_parameter(k, to_ros(v));
     }

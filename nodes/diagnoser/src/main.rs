@@ -17,7 +17,7 @@ use fmrl_core::pong::PongConfig;
 use fmrl_core::verify::repair::counterexample_failure;
 use fmrl_core::verify::CounterexampleClass;
 use fmrl_node::learning::{self, Diagnosed};
-use fmrl_node::node::{start, Param};
+use fmrl_node::node::{start, Check, Param};
 use fmrl_node::ros_args::ParamValue;
 use fmrl_node::weights::{Lookup, PolicyBook};
 use fmrl_node::{convert, node};
@@ -30,16 +30,19 @@ fn params() -> Vec<Param> {
             name: "worker_index",
             default: ParamValue::Integer(0),
             description: "this diagnoser's index among `workers`, from 0",
+            check: Check::NonNegative,
         },
         Param {
             name: "workers",
             default: ParamValue::Integer(1),
             description: "diagnosers sharing the work",
+            check: Check::Positive,
         },
         Param {
             name: "max_pending",
             default: ParamValue::Integer(10_000),
             description: "items held while waiting for their policy version",
+            check: Check::Positive,
         },
     ]
 }

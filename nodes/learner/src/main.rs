@@ -18,7 +18,7 @@ use fmrl_core::reinforce::ReinforceConfig;
 use fmrl_core::verify::repair::RepairConfig;
 use fmrl_core::verify::VerifyConfig;
 use fmrl_node::learning;
-use fmrl_node::node::{start, Param, Started};
+use fmrl_node::node::{start, Check, Param, Started};
 use fmrl_node::ros_args::ParamValue;
 use fmrl_node::{convert, node};
 use futures::{FutureExt, StreamExt};
@@ -27,8 +27,9 @@ use pong_msgs::{
     VerificationReport,
 };
 
+/// A count parameter (>= 0; the learner refuses zeros where it needs at least 1).
 fn int(name: &'static str, default: i64, description: &'static str) -> Param {
-    Param { name, default: ParamValue::Integer(default), description }
+    Param { name, default: ParamValue::Integer(default), description, check: Check::NonNegative }
 }
 
 fn params() -> Vec<Param> {
@@ -40,6 +41,7 @@ fn params() -> Vec<Param> {
             name: "init_policy",
             default: ParamValue::String(String::new()),
             description: "start from this policy file instead of fresh weights",
+            check: Check::Any,
         },
         int("reinforce_steps", 3_000_000, "REINFORCE warm-up budget in environment ticks (0 skips it)"),
         int("max_labels", d.max_labels as i64, "largest |D|"),
@@ -52,21 +54,25 @@ fn params() -> Vec<Param> {
             name: "eta",
             default: ParamValue::Double(f64::from(VerifyConfig::default().eta)),
             description: "radius the verifiers use (for the report; set the same on every verifier)",
+            check: Check::PositiveReal,
         },
         Param {
             name: "answer_timeout_s",
             default: ParamValue::Double(120.0),
             description: "longest wait for missing diagnoses or verification shares before going on without them",
+            check: Check::PositiveReal,
         },
         Param {
             name: "output_dir",
             default: ParamValue::String("bags/learner".into()),
             description: "where the policies, D and report.json go",
+            check: Check::Any,
         },
         Param {
             name: "exit_when_done",
             default: ParamValue::Bool(true),
             description: "exit after writing the results (else keep publishing the final policy)",
+            check: Check::Any,
         },
     ]
 }

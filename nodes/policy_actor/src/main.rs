@@ -12,7 +12,7 @@ use anyhow::Context as _;
 use fmrl_core::policy::{ForwardScratch, Policy};
 use fmrl_core::pong::PongConfig;
 use fmrl_node::convert;
-use fmrl_node::node::{start, Param};
+use fmrl_node::node::{start, Check, Param};
 use fmrl_node::ros_args::ParamValue;
 use futures::StreamExt;
 use fmrl_core::pipeline::Phase;
@@ -29,16 +29,19 @@ fn params() -> Vec<Param> {
             name: "policy_file",
             default: ParamValue::String(String::new()),
             description: "policy to act with until weights arrive on policy_weights",
+            check: Check::Any,
         },
         Param {
             name: "exploration",
             default: ParamValue::String("auto".into()),
             description: "greedy, sample, or auto (sample during the REINFORCE phase)",
+            check: Check::OneOf(&["greedy", "sample", "auto"]),
         },
         Param {
             name: "seed",
             default: ParamValue::Integer(0),
             description: "seed of the sampling noise",
+            check: Check::NonNegative,
         },
     ]
 }

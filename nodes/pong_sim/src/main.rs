@@ -19,7 +19,7 @@ use fmrl_core::pong::{Action, Outcome, PongBatch, PongConfig, PongState};
 use fmrl_core::seeds::{Purpose, SeedStream};
 use fmrl_core::trajectory::Trajectory;
 use fmrl_node::convert;
-use fmrl_node::node::{start, Param};
+use fmrl_node::node::{start, Check, Param};
 use fmrl_node::ros_args::ParamValue;
 use fmrl_core::pipeline::{Gate, Phase};
 use fmrl_node::learning;
@@ -33,41 +33,49 @@ fn params() -> Vec<Param> {
             name: "envs",
             default: ParamValue::Integer(64),
             description: "games stepped per batch",
+            check: Check::Positive,
         },
         Param {
             name: "seed",
             default: ParamValue::Integer(1),
             description: "seed of the serve stream",
+            check: Check::NonNegative,
         },
         Param {
             name: "stream",
             default: ParamValue::String("evaluation".into()),
             description: "serve stream: evaluation or training",
+            check: Check::OneOf(&["evaluation", "training"]),
         },
         Param {
             name: "serves",
             default: ParamValue::Integer(0),
             description: "serves to play, 0 for no limit",
+            check: Check::NonNegative,
         },
         Param {
             name: "action_timeout_ms",
             default: ParamValue::Integer(10_000),
             description: "longest wait for an action batch (0: no limit)",
+            check: Check::NonNegative,
         },
         Param {
             name: "reinforce_envs",
             default: ParamValue::Integer(64),
             description: "games stepped during the REINFORCE phase (at most envs)",
+            check: Check::Positive,
         },
         Param {
             name: "view_hz",
             default: ParamValue::Double(10.0),
             description: "frames per second of the MarkerArray view (0: off)",
+            check: Check::NonNegativeReal,
         },
         Param {
             name: "view_games",
             default: ParamValue::Integer(4),
             description: "games shown in the view",
+            check: Check::NonNegative,
         },
     ]
 }

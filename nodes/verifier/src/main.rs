@@ -11,7 +11,7 @@ use anyhow::Context as _;
 use fmrl_core::pong::PongConfig;
 use fmrl_core::verify::{verify_share, Share, VerifyConfig};
 use fmrl_node::learning::{self, ShareFigures};
-use fmrl_node::node::{start, Param};
+use fmrl_node::node::{start, Check, Param};
 use fmrl_node::ros_args::ParamValue;
 use fmrl_node::weights::{Lookup, PolicyBook};
 use fmrl_node::{convert, node};
@@ -24,26 +24,31 @@ fn params() -> Vec<Param> {
             name: "worker_index",
             default: ParamValue::Integer(0),
             description: "this verifier's index among `workers`, from 0",
+            check: Check::NonNegative,
         },
         Param {
             name: "workers",
             default: ParamValue::Integer(1),
             description: "verifiers sharing each round",
+            check: Check::Positive,
         },
         Param {
             name: "eta",
             default: ParamValue::Double(f64::from(VerifyConfig::default().eta)),
             description: "radius of the perturbation box (field units)",
+            check: Check::PositiveReal,
         },
         Param {
             name: "timeout_ms",
             default: ParamValue::Integer(i64::from(VerifyConfig::default().timeout_ms)),
             description: "Z3 time limit per query",
+            check: Check::Positive,
         },
         Param {
             name: "threads",
             default: ParamValue::Integer(1),
             description: "worker threads for this verifier's share",
+            check: Check::Positive,
         },
     ]
 }
