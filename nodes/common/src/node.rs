@@ -373,3 +373,31 @@ pub fn main_with(
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn param(default: ParamValue, check: Check) -> Param {
+        Param { name: "p", default, description: "", check }
+    }
+
+    #[test]
+    fn values_are_coerced_and_checked() {
+        let envs = param(ParamValue::Integer(64), Check::Positive);
+        assert_eq!(accept(&envs, ParamValue::Integer(3)), Ok(ParamValue::Integer(3)));
+        assert!(accept(&envs, ParamValue::Integer(0)).unwrap_err().contains(">= 1"));
+        assert!(accept(&envs, ParamValue::String("x".into())).unwrap_err().contains("wrong type"));
+        let eta = param(ParamValue::Double(0.01), Check::PositiveReal);
+        assert_eq!(accept(&eta, ParamValue::Integer(1)), Ok(ParamValue::Double(1.0)));
+        assert!(accept(&eta, ParamValue::Double(f64::NAN)).is_err());
+        let mode = param(ParamValue::String("auto".into()), Check::OneOf(&["auto", "greedy"]));
+        assert!(accept(&mode, ParamValue::String("greedy".into())).is_ok());
+        assert!(accept(&mode, ParamValue::String("fast".into())).unwrap_err().contains("one of"));
+        let check = validator(vec![("envs".into(), ParamValue::Integer(64), Check::Positive)]);
+        assert!(check("envs", &ParameterValue::Integer(2)).is_ok());
+        assert!(check("envs", &ParameterValue::Integer(-2)).is_err());
+        assert!(check("envs", &ParameterValue::Double(2.0)).is_err());
+        assert!(check("nothing", &ParameterValue::Integer(2)).is_err());
+    }
+}
