@@ -12,6 +12,9 @@ use std::time::{Duration, Instant};
 
 use fmrl_e2e::{binary, private_domain};
 
+/// The pipelines of these tests each need both cores: one at a time.
+static ONE_PIPELINE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 fn params_file() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../launch_scripts/fmrl_params.yaml")
 }
@@ -30,6 +33,7 @@ fn launch(out: &Path, domain: u16, extra: &[&str]) -> Command {
 
 #[test]
 fn the_pipeline_reaches_a_policy_without_held_out_misses_and_shares_work_exactly_once() {
+    let _one = ONE_PIPELINE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let dir = tempfile::tempdir().unwrap();
     let started = Instant::now();
     let run = launch(dir.path(), private_domain(1), &["--diagnosers", "2", "--verifiers", "2"])
@@ -81,6 +85,7 @@ fn the_pipeline_reaches_a_policy_without_held_out_misses_and_shares_work_exactly
 
 #[test]
 fn the_launcher_restarts_a_node_that_dies() {
+    let _one = ONE_PIPELINE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let dir = tempfile::tempdir().unwrap();
     let small = [
         "--set",
@@ -98,7 +103,7 @@ fn the_launcher_restarts_a_node_that_dies() {
         "--held-out-serves",
         "1000",
     ];
-    let mut child = launch(dir.path(), private_domain(0) + 50, &small)
+    let mut child = launch(dir.path(), private_domain(0), &small)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -107,8 +112,11 @@ fn the_launcher_restarts_a_node_that_dies() {
     let mut victim = None;
     let mut restarted = false;
     let mut killed_at = None;
+    let mut log = String::new();
     for line in BufReader::new(stderr).lines() {
         let line = line.unwrap();
+        log.push_str(&line);
+        log.push('\n');
         if line.contains("started node=/fmrl/diagnoser_1") {
             victim = line.split("pid=").nth(1).map(|p| p.trim().to_string());
         }
@@ -123,9 +131,9 @@ fn the_launcher_restarts_a_node_that_dies() {
         }
     }
     let out = child.wait_with_output().unwrap();
-    assert!(killed_at.is_some(), "the launcher never reported the pipeline running");
-    assert!(restarted, "the killed diagnoser was not restarted");
-    assert!(out.status.success(), "the pipeline must finish after the restart");
+    assert!(killed_at.is_some(), "the launcher never reported the pipeline running:\n{log}");
+    assert!(restarted, "the killed diagnoser was not restarted:\n{log}");
+    assert!(out.status.success(), "the pipeline must finish after the restart:\n{log}");
     let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(summary["learner"]["phase"], "done");
 }
