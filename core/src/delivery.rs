@@ -132,7 +132,10 @@ mod tests {
     fn memory_stays_bounded_for_in_order_streams() {
         let mut t = SequenceTracker::new();
         for s in 0..10_000 {
-            assert!(matches!(t.accept(&MessageKey::new("/p", s)), Arrival::Fresh { missing: None }));
+            assert!(matches!(
+                t.accept(&MessageKey::new("/p", s)),
+                Arrival::Fresh { missing: None }
+            ));
         }
         assert!(t.producers["/p"].ahead.is_empty());
         assert_eq!(t.producers["/p"].contiguous, 10_000);

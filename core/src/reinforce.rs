@@ -180,8 +180,7 @@ impl Learner {
         }
         self.stats.update += 1;
         self.stats.batch_miss_rate = self.buffer.misses as f64 / self.buffer.episodes as f64;
-        self.stats.loss =
-            self.buffer.apply(policy, &mut self.optimiser, self.config.entropy_bonus);
+        self.stats.loss = self.buffer.apply(policy, &mut self.optimiser, self.config.entropy_bonus);
         policy.version += 1;
         Some(&self.stats)
     }

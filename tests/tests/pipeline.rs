@@ -65,7 +65,10 @@ fn the_pipeline_reaches_a_policy_without_held_out_misses_and_shares_work_exactly
     // Both diagnosers and both verifiers did part of the work.
     let by = report["answers_by_producer"].as_object().unwrap();
     for node in ["/fmrl/diagnoser_0", "/fmrl/diagnoser_1", "/fmrl/verifier_0", "/fmrl/verifier_1"] {
-        assert!(by.get(node).and_then(|n| n.as_u64()).unwrap_or(0) > 0, "{node} did nothing: {by:?}");
+        assert!(
+            by.get(node).and_then(|n| n.as_u64()).unwrap_or(0) > 0,
+            "{node} did nothing: {by:?}"
+        );
     }
     // A verification report: every query of every round answered by exactly one verifier
     // (the learner refuses shares that overlap or miss queries) and every counterexample

@@ -318,8 +318,7 @@ impl Learner {
         init: Policy,
     ) -> Result<Learner, PipelineError> {
         let d = &config.dagger;
-        if d.failures_per_iteration == 0 || d.max_serves_per_iteration == 0 || d.max_labels == 0
-        {
+        if d.failures_per_iteration == 0 || d.max_serves_per_iteration == 0 || d.max_labels == 0 {
             return Err(PipelineError::Config(
                 "failures_per_iteration, serves_per_iteration and max_labels must be at least 1"
                     .into(),
@@ -544,12 +543,7 @@ impl Learner {
     }
 
     /// Records an answer message; false for a duplicate delivery.
-    fn fresh_answer(
-        &mut self,
-        topic: Topic,
-        key: &MessageKey,
-        about: Option<&MessageKey>,
-    ) -> bool {
+    fn fresh_answer(&mut self, topic: Topic, key: &MessageKey, about: Option<&MessageKey>) -> bool {
         let tracker = match topic {
             Topic::Diagnoses => &mut self.diagnoses,
             Topic::Removals => &mut self.removals_seen,
@@ -676,10 +670,8 @@ impl Learner {
             ));
         }
         let n = self.dataset.len() as u32;
-        if let Some(bad) = share
-            .query_indices
-            .iter()
-            .find(|&&i| i >= n || i % share.workers != share.worker)
+        if let Some(bad) =
+            share.query_indices.iter().find(|&&i| i >= n || i % share.workers != share.worker)
         {
             return refuse(format!("query {bad} is not in this share of {n} queries"));
         }
@@ -750,7 +742,8 @@ impl Learner {
             return Ok(Vec::new());
         }
         let version = self.policy.version;
-        let fitted = fit(self.policy.clone(), &self.dataset, &self.config.dagger.fit, &mut self.rng);
+        let fitted =
+            fit(self.policy.clone(), &self.dataset, &self.config.dagger.fit, &mut self.rng);
         let validation = self.validate(&fitted)?;
         let is_best = self.best.as_ref().is_none_or(|b| validation.misses <= b.1.misses);
         self.report.iterations.push(IterationRecord {

@@ -112,9 +112,8 @@ fn the_learner_runs_every_phase_to_a_verified_policy() {
         diagnosed_by: BTreeMap::new(),
         verified_queries: Vec::new(),
     };
-    let mut diagnosers: Vec<Diagnoser> = (0..2)
-        .map(|_| Diagnoser::new(pong.clone(), DiagnosisConfig::default()).unwrap())
-        .collect();
+    let mut diagnosers: Vec<Diagnoser> =
+        (0..2).map(|_| Diagnoser::new(pong.clone(), DiagnosisConfig::default()).unwrap()).collect();
     let mut published: Vec<u64> = Vec::new();
     let mut pending = learner.start().unwrap();
     let mut played_at_version = (learner.policy().version, 0u64, 0u32);
@@ -139,7 +138,9 @@ fn the_learner_runs_every_phase_to_a_verified_policy() {
         }
         let (serves, failures) = learner.quotas();
         let over = |n: u64, quota: u64| quota > 0 && n >= quota;
-        if over(played_at_version.1, serves) || over(u64::from(played_at_version.2), u64::from(failures)) {
+        if over(played_at_version.1, serves)
+            || over(u64::from(played_at_version.2), u64::from(failures))
+        {
             panic!(
                 "the learner waits in {:?} at {:?} although everything was answered: {}",
                 learner.phase(),
@@ -150,11 +151,14 @@ fn the_learner_runs_every_phase_to_a_verified_policy() {
         let (trajectory, outcome) = world.play(&policy, phase == Phase::Reinforce);
         played_at_version.1 += 1;
         let key = world.key("/sim");
-        pending.extend(world.deliver(&mut learner, |l| l.on_trajectory(&key, &trajectory, outcome)));
+        pending
+            .extend(world.deliver(&mut learner, |l| l.on_trajectory(&key, &trajectory, outcome)));
         if phase == Phase::Dagger && outcome == Outcome::Missed {
             played_at_version.2 += 1;
             let event = world.key("/sim-failures");
-            pending.extend(world.deliver(&mut learner, |l| l.on_failure(&event, &key, policy.version)));
+            pending.extend(
+                world.deliver(&mut learner, |l| l.on_failure(&event, &key, policy.version)),
+            );
             let worker = owner(&key, 2);
             assert!(world.diagnosed_by.insert(key.clone(), worker).is_none());
             let d = diagnosers[worker as usize]
@@ -169,7 +173,9 @@ fn the_learner_runs_every_phase_to_a_verified_policy() {
                 smt_checks: d.cost.smt_checks,
             };
             let answer_key = world.key(if worker == 0 { "/diag0" } else { "/diag1" });
-            pending.extend(world.deliver(&mut learner, |l| l.on_diagnosis(&answer_key, answer.clone())));
+            pending.extend(
+                world.deliver(&mut learner, |l| l.on_diagnosis(&answer_key, answer.clone())),
+            );
         }
     }
     assert_eq!(learner.phase(), Phase::Done, "{}", learner.waiting_for());
@@ -298,8 +304,7 @@ fn an_iteration_waits_for_its_diagnoses_unless_told_to_give_up() {
     let mut misses = 0;
     for seed in 0..10_000u64 {
         let (t, outcome) = record_serve(&pong, learner.policy(), seed, seed);
-        let commands =
-            learner.on_trajectory(&MessageKey::new("/sim", seed), &t, outcome).unwrap();
+        let commands = learner.on_trajectory(&MessageKey::new("/sim", seed), &t, outcome).unwrap();
         assert!(commands.is_empty(), "no diagnosis has come yet");
         if outcome == Outcome::Missed {
             let event = MessageKey::new("/sim-failures", misses as u64);
@@ -402,7 +407,10 @@ fn verification_shares_must_cover_d_exactly_once() {
     assert!(learner.on_share_report(&MessageKey::new("/v1", 0), share(1, stolen)).is_err());
     let partial = odds[1..].to_vec();
     assert!(learner.on_share_report(&MessageKey::new("/v1", 1), share(1, partial)).is_err());
-    assert!(learner.on_share_report(&MessageKey::new("/v0", 0), share(0, evens)).unwrap().is_empty());
+    assert!(learner
+        .on_share_report(&MessageKey::new("/v0", 0), share(0, evens))
+        .unwrap()
+        .is_empty());
     let done = learner.on_share_report(&MessageKey::new("/v1", 2), share(1, odds)).unwrap();
     // No genuine counterexample was reported: the round ends the run.
     assert_eq!(done, vec![Command::Finished]);

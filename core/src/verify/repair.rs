@@ -151,13 +151,8 @@ pub fn repair(
                 CounterexampleClass::Benign => removed += dataset.remove_state(&r.state),
                 CounterexampleClass::FloatArtifact => {}
                 CounterexampleClass::Genuine => {
-                    let failure = counterexample_failure(
-                        pong,
-                        &policy,
-                        state,
-                        r.index as u64,
-                        &mut scratch,
-                    );
+                    let failure =
+                        counterexample_failure(pong, &policy, state, r.index as u64, &mut scratch);
                     let d = diagnoser.diagnose(&policy, &failure, LabelSource::Counterexample)?;
                     if d.unavoidable() {
                         unavoidable += 1;

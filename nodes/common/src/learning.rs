@@ -5,12 +5,14 @@
 use fmrl_core::dataset::{ExpertLabel, LabelSource};
 use fmrl_core::delivery::MessageKey;
 use fmrl_core::diagnosis::Diagnosis;
-use fmrl_core::pipeline::{Directive, DiagnosisAnswer, Learner, Phase, Removal, ShareReport};
+use fmrl_core::pipeline::{DiagnosisAnswer, Directive, Learner, Phase, Removal, ShareReport};
 use fmrl_core::pong::{Action, PongConfig, PongState};
 use fmrl_core::verify::{CounterexampleClass, Finder, QueryResult, Verdict, VerifySummary};
 use pong_msgs as msg;
 
-use crate::convert::{action, action_code, game_state, label, label_msg, valid_state, ConversionError};
+use crate::convert::{
+    action, action_code, game_state, label, label_msg, valid_state, ConversionError,
+};
 
 /// The core identity of a message id.
 pub fn key(id: &msg::MessageId) -> MessageKey {
@@ -373,10 +375,7 @@ mod tests {
     #[test]
     fn diagnoses_and_edits_are_checked() {
         let config = PongConfig::default();
-        let m = msg::ExpertLabels {
-            source: 7,
-            ..msg::ExpertLabels::default()
-        };
+        let m = msg::ExpertLabels { source: 7, ..msg::ExpertLabels::default() };
         assert!(diagnosis_answer(&m, &config).is_err());
         let m = msg::ExpertLabels {
             unavoidable: false,

@@ -87,8 +87,9 @@ impl Check {
 
 /// Whether `value` may become the value of `param`: the coerced value, or why not.
 pub fn accept(param: &Param, value: ParamValue) -> Result<ParamValue, String> {
-    let coerced = coerce(&param.default, value.clone())
-        .ok_or_else(|| format!("wrong type: expected a value like {:?}, got {value:?}", param.default))?;
+    let coerced = coerce(&param.default, value.clone()).ok_or_else(|| {
+        format!("wrong type: expected a value like {:?}, got {value:?}", param.default)
+    })?;
     match param.check.refuse(&coerced) {
         Some(reason) => Err(reason),
         None => Ok(coerced),
@@ -112,7 +113,9 @@ fn from_ros(v: &ParameterValue) -> Option<ParamValue> {
 /// The check ros2-client runs on every parameter change (the parameter services included):
 /// an undeclared name, a wrong type or a value out of range is refused with a log line, and
 /// the node keeps its value.
-fn validator(params: Vec<(String, ParamValue, Check)>) -> impl Fn(&str, &ParameterValue) -> Result<(), String> + Send + Sync {
+fn validator(
+    params: Vec<(String, ParamValue, Check)>,
+) -> impl Fn(&str, &ParameterValue) -> Result<(), String> + Send + Sync {
     move |name: &str, value: &ParameterValue| {
         let Some((_, default, check)) = params.iter().find(|(n, _, _)| n == name) else {
             let reason = format!("'{name}' is not a parameter of this node");
@@ -231,14 +234,13 @@ pub fn start(default_name: &str, params: &[Param]) -> Result<Started, StartError
         }
     }
     let checks = params.iter().map(|p| (p.name.to_string(), p.default.clone(), p.check)).collect();
-    let mut options =
-        NodeOptions::new()
-            .enable_rosout(true)
-            // ros2-client refuses undeclared names and type changes before any validator runs,
-            // without a log line; letting them through to `validator` refuses them the same
-            // way, with one.
-            .allow_undeclared_parameters(true)
-            .parameter_validator(Box::new(validator(checks)));
+    let mut options = NodeOptions::new()
+        .enable_rosout(true)
+        // ros2-client refuses undeclared names and type changes before any validator runs,
+        // without a log line; letting them through to `validator` refuses them the same
+        // way, with one.
+        .allow_undeclared_parameters(true)
+        .parameter_validator(Box::new(validator(checks)));
     for (k, v) in &values {
         options = options.declare_parameter(k, to_ros(v));
     }

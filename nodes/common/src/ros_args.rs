@@ -258,10 +258,9 @@ pub fn read_params_file(
     let ns = namespace.unwrap_or("").trim_end_matches('/');
     let fqn = format!("{ns}/{name}");
     let mut out = BTreeMap::new();
-    let wildcards = map
-        .keys()
-        .filter_map(|k| k.as_str())
-        .filter(|k| k.contains('*') && glob_matches(k.trim_start_matches('/'), fqn.trim_start_matches('/')));
+    let wildcards = map.keys().filter_map(|k| k.as_str()).filter(|k| {
+        k.contains('*') && glob_matches(k.trim_start_matches('/'), fqn.trim_start_matches('/'))
+    });
     let exact = [name, fqn.as_str(), fqn.trim_start_matches('/')];
     for key in wildcards.chain(exact) {
         let Some(section) = map.get(key) else { continue };

@@ -242,7 +242,11 @@ async fn run() -> anyhow::Result<()> {
             let policy = match book.lookup(item.version()) {
                 Lookup::Exact(p) => p,
                 Lookup::Latest(p) => {
-                    tracing::debug!(wanted = item.version(), using = p.version, "policy no longer kept: diagnosing with the latest");
+                    tracing::debug!(
+                        wanted = item.version(),
+                        using = p.version,
+                        "policy no longer kept: diagnosing with the latest"
+                    );
                     p
                 }
                 Lookup::NotYet => {

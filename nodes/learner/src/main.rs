@@ -23,8 +23,8 @@ use fmrl_node::ros_args::ParamValue;
 use fmrl_node::{convert, node};
 use futures::{FutureExt, StreamExt};
 use pong_msgs::{
-    qos, Dataset, DatasetEdit, ExpertLabels, FailureEvent, PipelineStatus, PolicyWeights, Trajectory,
-    VerificationReport,
+    qos, Dataset, DatasetEdit, ExpertLabels, FailureEvent, PipelineStatus, PolicyWeights,
+    Trajectory, VerificationReport,
 };
 
 /// A count parameter (>= 0; the learner refuses zeros where it needs at least 1).
@@ -129,7 +129,8 @@ async fn run() -> anyhow::Result<()> {
     let failures_topic = started.topic("failures", "FailureEvent", &qos::LOSSLESS)?;
     let labels_topic = started.topic("expert_labels", "ExpertLabels", &qos::LOSSLESS)?;
     let edits_topic = started.topic("dataset_edits", "DatasetEdit", &qos::LOSSLESS)?;
-    let reports_topic = started.topic("verification_reports", "VerificationReport", &qos::LOSSLESS)?;
+    let reports_topic =
+        started.topic("verification_reports", "VerificationReport", &qos::LOSSLESS)?;
     let weights_topic = started.topic("policy_weights", "PolicyWeights", &qos::LATEST)?;
     let status_topic = started.topic("pipeline_status", "PipelineStatus", &qos::LATEST)?;
     let dataset_topic = started.topic("dataset", "Dataset", &qos::LATEST)?;
@@ -155,15 +156,29 @@ async fn run() -> anyhow::Result<()> {
             match c {
                 Command::PublishPolicy => {
                     let policy = learner.policy();
-                    tracing::info!(version = policy.version, phase = learner.phase().as_str(), "publishing policy weights");
+                    tracing::info!(
+                        version = policy.version,
+                        phase = learner.phase().as_str(),
+                        "publishing policy weights"
+                    );
                     weights_out
                         .async_publish(convert::weights(policy, next(0)))
                         .await
                         .map_err(|e| anyhow::anyhow!("cannot publish weights: {e:?}"))?;
                 }
                 Command::PublishDataset => {
-                    let m = learning::dataset_msg(next(1), learner.policy().version, learner.round(), learner.dataset().labels());
-                    tracing::info!(round = m.round, queries = m.labels.len(), version = m.policy_version, "verification round");
+                    let m = learning::dataset_msg(
+                        next(1),
+                        learner.policy().version,
+                        learner.round(),
+                        learner.dataset().labels(),
+                    );
+                    tracing::info!(
+                        round = m.round,
+                        queries = m.labels.len(),
+                        version = m.policy_version,
+                        "verification round"
+                    );
                     dataset_out
                         .async_publish(m)
                         .await
@@ -256,7 +271,13 @@ async fn run() -> anyhow::Result<()> {
         let phase = (learner.phase(), learner.iteration());
         if phase != last_phase {
             last_progress = Instant::now();
-            tracing::info!(phase = phase.0.as_str(), iteration = phase.1, labels = learner.dataset().len(), validation_miss_rate = learner.validation_miss_rate().unwrap_or(f64::NAN), "progress");
+            tracing::info!(
+                phase = phase.0.as_str(),
+                iteration = phase.1,
+                labels = learner.dataset().len(),
+                validation_miss_rate = learner.validation_miss_rate().unwrap_or(f64::NAN),
+                "progress"
+            );
             last_phase = phase;
         }
         if commands.is_empty() {
@@ -284,13 +305,19 @@ async fn run() -> anyhow::Result<()> {
 fn save(learner: &Learner, dir: &std::path::Path) -> anyhow::Result<serde_json::Value> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let final_policy = dir.join("final.fmrlpol");
-    learner.policy().save(&final_policy).with_context(|| format!("cannot write {}", final_policy.display()))?;
+    learner
+        .policy()
+        .save(&final_policy)
+        .with_context(|| format!("cannot write {}", final_policy.display()))?;
     if let Some(p) = learner.dagger_policy() {
         let path = dir.join("dagger.fmrlpol");
         p.save(&path).with_context(|| format!("cannot write {}", path.display()))?;
     }
     let dataset = dir.join("dataset.jsonl");
-    learner.dataset().save(&dataset).with_context(|| format!("cannot write {}", dataset.display()))?;
+    learner
+        .dataset()
+        .save(&dataset)
+        .with_context(|| format!("cannot write {}", dataset.display()))?;
     let report = learner.report();
     let text = serde_json::to_string_pretty(&report)?;
     let report_path = dir.join("report.json");

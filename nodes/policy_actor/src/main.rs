@@ -9,16 +9,16 @@
 //! phase is REINFORCE, greedy otherwise).
 
 use anyhow::Context as _;
+use fmrl_core::pipeline::Phase;
 use fmrl_core::policy::{ForwardScratch, Policy};
 use fmrl_core::pong::PongConfig;
+use fmrl_core::reinforce::sample_action;
+use fmrl_core::seeds::{Purpose, SeedStream};
 use fmrl_node::convert;
+use fmrl_node::learning;
 use fmrl_node::node::{start, Check, Param};
 use fmrl_node::ros_args::ParamValue;
 use futures::StreamExt;
-use fmrl_core::pipeline::Phase;
-use fmrl_core::reinforce::sample_action;
-use fmrl_core::seeds::{Purpose, SeedStream};
-use fmrl_node::learning;
 use pong_msgs::{qos, ActionBatch, MessageId, PipelineStatus, PolicyWeights, StateBatch};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -72,7 +72,9 @@ async fn run() -> anyhow::Result<()> {
         "greedy" => Exploration::Greedy,
         "sample" => Exploration::Sample,
         "auto" => Exploration::Auto,
-        other => anyhow::bail!("parameter exploration must be greedy, sample or auto, not '{other}'"),
+        other => {
+            anyhow::bail!("parameter exploration must be greedy, sample or auto, not '{other}'")
+        }
     };
     let mut rng = ChaCha8Rng::seed_from_u64(
         SeedStream::new(started.int("seed") as u64, Purpose::Noise).serve_seed(3),

@@ -15,14 +15,14 @@
 use std::time::Duration;
 
 use anyhow::Context as _;
+use fmrl_core::pipeline::{Gate, Phase};
 use fmrl_core::pong::{Action, Outcome, PongBatch, PongConfig, PongState};
 use fmrl_core::seeds::{Purpose, SeedStream};
 use fmrl_core::trajectory::Trajectory;
 use fmrl_node::convert;
+use fmrl_node::learning;
 use fmrl_node::node::{start, Check, Param};
 use fmrl_node::ros_args::ParamValue;
-use fmrl_core::pipeline::{Gate, Phase};
-use fmrl_node::learning;
 use fmrl_node::view::game_markers;
 use pong_msgs::view::{MarkerArray, StdMessage, Time};
 use pong_msgs::{qos, ActionBatch, FailureEvent, MessageId, PipelineStatus, StateBatch};
@@ -133,7 +133,8 @@ async fn run() -> anyhow::Result<()> {
     let traj_topic = started.topic("trajectories", "Trajectory", &qos::LOSSLESS)?;
     let fail_topic = started.topic("failures", "FailureEvent", &qos::LOSSLESS)?;
     let status_topic = started.topic("pipeline_status", "PipelineStatus", &qos::LATEST)?;
-    let view_topic = started.topic_of(MarkerArray::PACKAGE, "view", MarkerArray::NAME, &qos::VIEW)?;
+    let view_topic =
+        started.topic_of(MarkerArray::PACKAGE, "view", MarkerArray::NAME, &qos::VIEW)?;
     let node = &mut started.node;
     let status = node.create_subscription::<PipelineStatus>(&status_topic, None)?;
     let view = node.create_publisher::<MarkerArray>(&view_topic, None)?;

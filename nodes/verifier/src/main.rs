@@ -81,7 +81,8 @@ async fn run() -> anyhow::Result<()> {
     let dataset_topic = started.topic("dataset", "Dataset", &qos::LATEST)?;
     let weights_topic = started.topic("policy_weights", "PolicyWeights", &qos::LATEST)?;
     let cx_topic = started.topic("counterexamples", "Counterexample", &qos::LOSSLESS)?;
-    let reports_topic = started.topic("verification_reports", "VerificationReport", &qos::LOSSLESS)?;
+    let reports_topic =
+        started.topic("verification_reports", "VerificationReport", &qos::LOSSLESS)?;
     let node = &mut started.node;
     let datasets = node.create_subscription::<Dataset>(&dataset_topic, None)?;
     let weights = node.create_subscription::<PolicyWeights>(&weights_topic, None)?;
@@ -162,9 +163,19 @@ async fn run() -> anyhow::Result<()> {
             results: &results,
             wall_seconds,
         };
-        let report = learning::share_report_msg(learning::message_id(&producer, report_seq), &figures);
+        let report =
+            learning::share_report_msg(learning::message_id(&producer, report_seq), &figures);
         report_seq += 1;
-        tracing::info!(version = id.0, round = id.1, queries = report.queries, genuine = report.genuine, benign = report.benign, unknown = report.unknown, wall_seconds, "share verified");
+        tracing::info!(
+            version = id.0,
+            round = id.1,
+            queries = report.queries,
+            genuine = report.genuine,
+            benign = report.benign,
+            unknown = report.unknown,
+            wall_seconds,
+            "share verified"
+        );
         if let Err(e) = reports_out.async_publish(report).await {
             tracing::warn!("cannot publish the verification report: {e:?}");
         }

@@ -135,9 +135,10 @@ pub fn run(args: LaunchArgs) -> anyhow::Result<()> {
             _ => 0,
         },
     };
-    let out = args.out.clone().unwrap_or_else(|| {
-        PathBuf::from(format!("bags/run-{}", crate::machine::utc_stamp()))
-    });
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("bags/run-{}", crate::machine::utc_stamp())));
     let logs = out.join("logs");
     std::fs::create_dir_all(&logs).with_context(|| format!("cannot create {}", logs.display()))?;
     let layout = Layout {
@@ -161,7 +162,11 @@ pub fn run(args: LaunchArgs) -> anyhow::Result<()> {
     let held = held_out(&PongConfig::default(), &policy, args.held_out_serves)?;
     let dagger_path = learner_out.join("dagger.fmrlpol");
     let dagger_held = match dagger_path.is_file() {
-        true => Some(held_out(&PongConfig::default(), &load_policy(&dagger_path)?, args.held_out_serves)?),
+        true => Some(held_out(
+            &PongConfig::default(),
+            &load_policy(&dagger_path)?,
+            args.held_out_serves,
+        )?),
         false => None,
     };
     let summary = serde_json::json!({
@@ -187,7 +192,12 @@ pub fn run(args: LaunchArgs) -> anyhow::Result<()> {
             100.0 * held.miss_rate
         );
         if let Some(h) = &dagger_held {
-            println!("DAgger's policy {}: {} misses on {} held-out serves", dagger_path.display(), h.misses, h.serves);
+            println!(
+                "DAgger's policy {}: {} misses on {} held-out serves",
+                dagger_path.display(),
+                h.misses,
+                h.serves
+            );
         }
     }
     Ok(())
@@ -272,9 +282,13 @@ async fn supervise(
     outcome?;
     let learner = running.iter().find(|r| r.spec.binary == "learner").context("no learner")?;
     let path = logs.join(format!("{}.out", learner.spec.log_name()));
-    let text = std::fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?;
-    let last = text.lines().rev().find(|l| l.trim_start().starts_with('{')).with_context(|| {
-        format!("the learner printed no summary; see {}", path.display())
-    })?;
-    serde_json::from_str(last).with_context(|| format!("the learner's summary in {} is not JSON", path.display()))
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("cannot read {}", path.display()))?;
+    let last = text
+        .lines()
+        .rev()
+        .find(|l| l.trim_start().starts_with('{'))
+        .with_context(|| format!("the learner printed no summary; see {}", path.display()))?;
+    serde_json::from_str(last)
+        .with_context(|| format!("the learner's summary in {} is not JSON", path.display()))
 }

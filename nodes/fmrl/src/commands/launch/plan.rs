@@ -4,11 +4,13 @@
 use std::path::{Path, PathBuf};
 
 /// The node binaries the pipeline is made of.
-pub const NODE_BINARIES: [&str; 5] = ["learner", "pong_sim", "policy_actor", "diagnoser", "verifier"];
+pub const NODE_BINARIES: [&str; 5] =
+    ["learner", "pong_sim", "policy_actor", "diagnoser", "verifier"];
 
 /// Topics every simulator/actor pair shares with the rest of the pipeline (a pair's own
 /// `states`, `actions` and `view` stay in its namespace).
-const SHARED_PAIR_TOPICS: [&str; 4] = ["trajectories", "failures", "pipeline_status", "policy_weights"];
+const SHARED_PAIR_TOPICS: [&str; 4] =
+    ["trajectories", "failures", "pipeline_status", "policy_weights"];
 
 /// How many of each node.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -189,9 +191,15 @@ mod tests {
     #[test]
     fn bad_layouts_and_overrides_are_refused() {
         let bad_ns = Layout { namespace: "fmrl".into(), ..layout() };
-        assert!(matches!(plan(&bad_ns, Path::new("p"), Path::new("o"), &[]), Err(PlanError::Namespace(_))));
+        assert!(matches!(
+            plan(&bad_ns, Path::new("p"), Path::new("o"), &[]),
+            Err(PlanError::Namespace(_))
+        ));
         let none = Layout { diagnosers: 0, ..layout() };
-        assert_eq!(plan(&none, Path::new("p"), Path::new("o"), &[]), Err(PlanError::Zero("diagnoser")));
+        assert_eq!(
+            plan(&none, Path::new("p"), Path::new("o"), &[]),
+            Err(PlanError::Zero("diagnoser"))
+        );
         for text in ["learner", "learner:x", "nobody:x=1", "learner:=1", "learner:x="] {
             assert!(parse_override(text).is_err(), "{text}");
         }
