@@ -59,6 +59,9 @@ fn the_pipeline_reaches_a_policy_without_held_out_misses_and_shares_work_exactly
     assert_eq!(report["failures_seen"], report["dagger_totals"]["failures"]);
     assert_eq!(report["answered_twice"], 0);
     assert_eq!(report["duplicates"], 0);
+    for (topic, missing) in report["missing_sequences"].as_object().unwrap() {
+        assert_eq!(missing, 0, "messages lost on {topic}");
+    }
     for it in report["iterations"].as_array().unwrap() {
         assert_eq!(it["undiagnosed"], 0, "{it}");
     }

@@ -264,6 +264,9 @@ pub struct PipelineReport {
     pub answered_twice: u64,
     /// Answers (diagnoses, removals, share reports) per producer.
     pub answers_by_producer: BTreeMap<String, u64>,
+    /// Per input topic, sequence numbers skipped over and not (yet) arrived: messages lost,
+    /// unless still in flight.
+    pub missing_sequences: BTreeMap<String, u64>,
 }
 
 /// The answer topics, each with its own sequence numbers.
@@ -378,6 +381,7 @@ impl Learner {
                 failures_seen: 0,
                 answered_twice: 0,
                 answers_by_producer: BTreeMap::new(),
+                missing_sequences: BTreeMap::new(),
             },
             first_dagger_version: None,
             everything_answered: BTreeSet::new(),
@@ -489,6 +493,16 @@ impl Learner {
     pub fn report(&self) -> PipelineReport {
         let mut r = self.report.clone();
         r.phase = self.phase;
+        for (topic, tracker) in [
+            ("trajectories", &self.trajectories),
+            ("failures", &self.failures),
+            ("expert_labels", &self.diagnoses),
+            ("dataset_edits", &self.removals_seen),
+            ("verification_reports", &self.reports),
+        ] {
+            let missing: u64 = tracker.producers().map(|p| tracker.missing(p)).sum();
+            r.missing_sequences.insert(topic.into(), missing);
+        }
         r.dagger_totals.labels = self.dataset.len();
         r
     }

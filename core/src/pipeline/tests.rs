@@ -182,6 +182,7 @@ fn the_learner_runs_every_phase_to_a_verified_policy() {
     let report = learner.report();
     assert_eq!(report.duplicates, world.duplicates_sent);
     assert_eq!(report.answered_twice, 0);
+    assert!(report.missing_sequences.values().all(|&m| m == 0), "{:?}", report.missing_sequences);
     assert_eq!(report.failures_seen, report.dagger_totals.failures);
     assert!(report.answers_by_producer.contains_key("/diag1"));
     assert!(report.reinforce.env_steps >= 300_000);
@@ -321,6 +322,12 @@ fn an_iteration_waits_for_its_diagnoses_unless_told_to_give_up() {
     assert_eq!(learner.give_up_waiting().unwrap(), vec![Command::PublishPolicy]);
     assert_eq!(learner.policy().version, version + 1);
     assert_eq!(learner.report().iterations[0].undiagnosed, 2);
+    // Failure event 1 of the simulator is skipped: it shows as missing.
+    let stale = learner.policy().version - 1;
+    learner
+        .on_failure(&MessageKey::new("/sim-failures", 3), &MessageKey::new("/sim", 99), stale)
+        .unwrap();
+    assert_eq!(learner.report().missing_sequences["failures"], 1);
 }
 
 #[test]
