@@ -4,6 +4,7 @@
 //! test can compare it with the official parser's reading of the `.msg` files
 //! (`tests/interop/test_msgs.py`).
 
+pub mod definitions;
 pub mod qos;
 pub mod view;
 
