@@ -1,6 +1,7 @@
 //! fmrl-core: every algorithm of fmrl, pure and testable without a network.
 //!
 //! * [`pong`]: the deterministic Pong simulator, single and batched.
+//! * [`bag`]: recording messages to MCAP in the rosbag2 layout, and reading bags back.
 //! * [`controllers`]: reference controllers (`oracle`, `chase`, `random`) and the neural policy.
 //! * [`policy`]: the ReLU network, backpropagation, Adam and the policy file format.
 //! * [`reinforce`]: the policy-gradient baseline of the paper's section 6.
@@ -17,6 +18,7 @@
 //! * [`experiment`]: the sample-efficiency comparison of REINFORCE and DAgger.
 //! * [`seeds`]: where every serve's seed comes from, keeping training and held-out serves apart.
 
+pub mod bag;
 pub mod controllers;
 pub mod dagger;
 pub mod dataset;

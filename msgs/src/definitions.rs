@@ -47,7 +47,8 @@ pub fn definition(full_name: &str) -> Option<String> {
     let s = view::schema().into_iter().find(|s| s.package == package && s.name == name)?;
     let mut text = String::new();
     for c in &s.constants {
-        let value = if c.ros_type == "string" { format!("\"{}\"", c.value) } else { c.value.clone() };
+        let value =
+            if c.ros_type == "string" { format!("\"{}\"", c.value) } else { c.value.clone() };
         text.push_str(&format!("{} {}={}\n", c.ros_type, c.name, value));
     }
     for f in &s.fields {
@@ -86,7 +87,11 @@ fn dependencies(text: &str, package: &str) -> BTreeSet<String> {
         if PRIMITIVES.contains(&base) {
             continue;
         }
-        let full = if base.contains('/') { base.replace("/msg/", "/") } else { format!("{package}/{base}") };
+        let full = if base.contains('/') {
+            base.replace("/msg/", "/")
+        } else {
+            format!("{package}/{base}")
+        };
         out.insert(full);
     }
     out
@@ -98,7 +103,12 @@ pub fn ros2msg_schema(full_name: &str) -> Option<String> {
     let root = definition(&format!("{package}/{name}"))?;
     let mut text = root.clone();
     let mut seen = BTreeSet::new();
-    fn visit(text: &mut String, seen: &mut BTreeSet<String>, def: &str, package: &str) -> Option<()> {
+    fn visit(
+        text: &mut String,
+        seen: &mut BTreeSet<String>,
+        def: &str,
+        package: &str,
+    ) -> Option<()> {
         for dep in dependencies(def, package) {
             if !seen.insert(dep.clone()) {
                 continue;
@@ -128,7 +138,12 @@ mod tests {
             assert_eq!(s.matches(&format!("MSG: {dep}\n")).count(), 1, "{dep} in\n{s}");
         }
         let m = ros2msg_schema("visualization_msgs/msg/MarkerArray").unwrap();
-        for dep in ["visualization_msgs/Marker", "std_msgs/Header", "builtin_interfaces/Time", "geometry_msgs/Pose"] {
+        for dep in [
+            "visualization_msgs/Marker",
+            "std_msgs/Header",
+            "builtin_interfaces/Time",
+            "geometry_msgs/Pose",
+        ] {
             assert_eq!(m.matches(&format!("MSG: {dep}\n")).count(), 1, "{dep} in\n{m}");
         }
         assert!(ros2msg_schema("pong_msgs/msg/Nothing").is_none());

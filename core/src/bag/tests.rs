@@ -1,0 +1,99 @@
+//! Writing and reading bags: round trip, splitting, metadata, and what survives damage.
+
+use super::*;
+
+fn topic(name: &str) -> TopicSpec {
+    TopicSpec {
+        name: name.into(),
+        type_name: "pong_msgs/msg/MessageId".into(),
+        schema: "string producer\nuint64 sequence\n".into(),
+        qos: RecordedQos { depth: Some(10), reliable: true, transient_local: false },
+    }
+}
+
+fn payload(i: u64) -> Vec<u8> {
+    let mut v = vec![0, 1, 0, 0];
+    v.extend_from_slice(&i.to_le_bytes());
+    v.resize(64, i as u8);
+    v
+}
+
+fn write_bag(dir: &std::path::Path, n: u64, options: WriterOptions) -> std::path::PathBuf {
+    let mut w = BagWriter::create(dir, options).unwrap();
+    let a = w.add_topic(topic("/a"));
+    let b = w.add_topic(topic("/b"));
+    for i in 0..n {
+        w.write(
+            if i % 3 == 0 { b } else { a },
+            1_000_000_000 + i * 1_000_000,
+            999 + i,
+            &payload(i),
+        )
+        .unwrap();
+    }
+    w.finish().unwrap()
+}
+
+#[test]
+fn messages_round_trip_and_metadata_counts_them() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = write_bag(&tmp.path().join("run"), 300, WriterOptions::default());
+    let read = read_bag(&dir).unwrap();
+    assert_eq!(read.messages.len(), 300);
+    assert!(read.files.iter().all(|f| f.indexed && f.problem.is_none()));
+    for (i, m) in read.messages.iter().enumerate() {
+        assert_eq!(m.data, payload(i as u64));
+        assert_eq!(m.topic, if i % 3 == 0 { "/b" } else { "/a" });
+        assert_eq!(m.type_name, "pong_msgs/msg/MessageId");
+    }
+    let meta = std::fs::read_to_string(dir.join("metadata.yaml")).unwrap();
+    assert!(meta.contains("message_count: 300") && meta.contains("- run_0.mcap"), "{meta}");
+    assert!(meta.contains("message_count: 100\n") && meta.contains("message_count: 200\n"));
+    assert!(
+        BagWriter::create(&dir, WriterOptions::default()).is_err(),
+        "an existing bag is never overwritten"
+    );
+}
+
+#[test]
+fn files_split_by_size_and_read_in_order() {
+    let tmp = tempfile::tempdir().unwrap();
+    let options = WriterOptions { split_bytes: 64 * 50, ..WriterOptions::default() };
+    let dir = write_bag(&tmp.path().join("split"), 1_200, options);
+    let read = read_bag(&dir).unwrap();
+    assert!(read.files.len() >= 12, "{} files", read.files.len());
+    assert_eq!(read.messages.len(), 1_200);
+    assert!(read.messages.windows(2).all(|w| w[0].log_time < w[1].log_time), "split order kept");
+}
+
+#[test]
+fn a_truncated_file_keeps_a_growing_readable_prefix() {
+    let tmp = tempfile::tempdir().unwrap();
+    let options = WriterOptions {
+        flush_interval: std::time::Duration::from_millis(50),
+        ..WriterOptions::default()
+    };
+    let dir = write_bag(&tmp.path().join("t"), 2_000, options);
+    let file = dir.join("t_0.mcap");
+    let bytes = std::fs::read(&file).unwrap();
+    let mut previous = 0;
+    for tenth in 1..10 {
+        let cut = tmp.path().join(format!("cut{tenth}.mcap"));
+        std::fs::write(&cut, &bytes[..bytes.len() * tenth / 10]).unwrap();
+        let read = read_bag(&cut).unwrap();
+        let n = read.messages.len();
+        println!("{tenth}/10 of the file: {n} of 2000 messages readable");
+        assert!(n >= previous, "the readable prefix only grows");
+        assert!(read.files[0].problem.is_some(), "the damage is reported");
+        for (i, m) in read.messages.iter().enumerate() {
+            assert_eq!(m.data, payload(i as u64), "a prefix, in order");
+        }
+        previous = n;
+    }
+    assert!(previous > 1_500, "flushes every 50 ms of recorded time bound the loss");
+    let garbage = tmp.path().join("garbage.mcap");
+    std::fs::write(&garbage, b"not an mcap file at all").unwrap();
+    let read = read_bag(&garbage).unwrap();
+    assert!(read.messages.is_empty() && read.files[0].problem.is_some());
+    assert!(read_bag(&tmp.path().join("missing")).is_err());
+}
