@@ -6,5 +6,6 @@ pub mod convert;
 pub mod learning;
 pub mod node;
 pub mod ros_args;
+pub mod topics;
 pub mod view;
 pub mod weights;

@@ -353,6 +353,21 @@ pub fn main_with(
     name: &str,
     run: impl std::future::Future<Output = anyhow::Result<()>>,
 ) -> std::process::ExitCode {
+    let until_signal = async {
+        tokio::select! {
+            result = run => result,
+            () = shutdown_signal() => Ok(()),
+        }
+    };
+    main_handling_signals(name, until_signal)
+}
+
+/// Like [`main_with`] for a node that handles SIGINT and SIGTERM itself (to finish files
+/// before it exits): `run` is not interrupted.
+pub fn main_handling_signals(
+    name: &str,
+    run: impl std::future::Future<Output = anyhow::Result<()>>,
+) -> std::process::ExitCode {
     let runtime = match tokio::runtime::Builder::new_current_thread().enable_all().build() {
         Ok(r) => r,
         Err(e) => {
@@ -360,13 +375,7 @@ pub fn main_with(
             return std::process::ExitCode::FAILURE;
         }
     };
-    let until_signal = async {
-        tokio::select! {
-            result = run => result,
-            () = shutdown_signal() => Ok(()),
-        }
-    };
-    match runtime.block_on(until_signal) {
+    match runtime.block_on(run) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
             tracing::error!("{e:#}");

@@ -1,8 +1,10 @@
 //! `fmrl launch`: the whole pipeline as separate node processes, without ROS. Every node reads
 //! the ROS 2 parameters file; logs go to `<out>/logs/`; a node that dies is restarted (up to
 //! `--max-restarts` times); the run ends when the learner finishes, and the launcher then
-//! stops the other nodes (SIGTERM), evaluates the final policy on the held-out serves and
-//! prints a summary. SIGINT or SIGTERM to the launcher stops every node cleanly.
+//! stops the other nodes (SIGTERM; the recorder last, which then indexes the bag), evaluates the
+//! final policy on the held-out serves and prints a summary. SIGINT or SIGTERM to the launcher
+//! stops every node cleanly. Unless `--no-record`, a recorder writes every pipeline topic to
+//! `<out>/bag` (a rosbag2 directory of MCAP files).
 
 mod plan;
 
@@ -44,7 +46,10 @@ pub struct LaunchArgs {
     /// (e.g. learner:reinforce_steps=1000000). May be repeated.
     #[arg(long = "set", value_name = "NODE:NAME=VALUE")]
     overrides: Vec<String>,
-    /// Where results and logs go (default bags/run-<UTC time>).
+    /// Record nothing (by default the recorder writes every pipeline topic to <out>/bag).
+    #[arg(long)]
+    no_record: bool,
+    /// Where results, logs and the bag go (default bags/run-<UTC time>).
     #[arg(long, alias = "bag-dir")]
     out: Option<PathBuf>,
     /// DDS domain (default: ROS_DOMAIN_ID, else 0).
@@ -146,6 +151,7 @@ pub fn run(args: LaunchArgs) -> anyhow::Result<()> {
         pairs: args.pairs,
         diagnosers: args.diagnosers,
         verifiers: args.verifiers,
+        bag: (!args.no_record).then(|| out.join("bag")),
     };
     let learner_out = out.join("learner");
     let specs = plan(&layout, &args.params_file, &learner_out, &overrides)?;
@@ -171,6 +177,7 @@ pub fn run(args: LaunchArgs) -> anyhow::Result<()> {
     };
     let summary = serde_json::json!({
         "out": out,
+        "bag": (!args.no_record).then(|| out.join("bag")),
         "domain_id": domain,
         "wall_seconds": wall,
         "learner": learner_summary,
@@ -211,6 +218,11 @@ async fn supervise(
     logs: &Path,
     domain: u16,
 ) -> anyhow::Result<serde_json::Value> {
+    // Signal handlers first, for the whole run: a signal never finds the launcher unprepared
+    // (which would orphan the nodes) or between two watchers.
+    use tokio::signal::unix::{signal, SignalKind};
+    let mut interrupt = signal(SignalKind::interrupt()).context("cannot watch SIGINT")?;
+    let mut term = signal(SignalKind::terminate()).context("cannot watch SIGTERM")?;
     let mut running = Vec::new();
     for spec in specs {
         let child = spawn(&spec, bin_dir, logs, domain)?;
@@ -219,12 +231,11 @@ async fn supervise(
     }
     tracing::info!(nodes = running.len(), domain, logs = %logs.display(), "pipeline running");
     let deadline = args.time_limit_s.map(|s| Instant::now() + Duration::from_secs_f64(s.max(0.0)));
-    let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
-        .context("cannot watch SIGTERM")?;
+
     let mut tick = tokio::time::interval(Duration::from_millis(200));
     let outcome: anyhow::Result<()> = loop {
         tokio::select! {
-            _ = tokio::signal::ctrl_c() => break Err(anyhow::anyhow!("interrupted (SIGINT): nodes stopped")),
+            _ = interrupt.recv() => break Err(anyhow::anyhow!("interrupted (SIGINT): nodes stopped")),
             _ = term.recv() => break Err(anyhow::anyhow!("terminated (SIGTERM): nodes stopped")),
             _ = tick.tick() => {}
         }
@@ -267,8 +278,13 @@ async fn supervise(
             break Ok(());
         }
     };
-    // Stop everything that still runs: SIGTERM, then SIGKILL after a grace period.
-    for r in &running {
+    // Stop everything that still runs: SIGTERM, then SIGKILL after a grace period. The
+    // recorder goes last, so it records the others' final messages and then indexes the bag.
+    for r in running.iter().filter(|r| r.spec.binary != "recorder") {
+        terminate(&r.child);
+    }
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    for r in running.iter().filter(|r| r.spec.binary == "recorder") {
         terminate(&r.child);
     }
     let grace = Instant::now() + Duration::from_secs(5);

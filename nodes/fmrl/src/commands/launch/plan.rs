@@ -23,6 +23,8 @@ pub struct Layout {
     pub diagnosers: usize,
     /// Verifiers sharing the queries.
     pub verifiers: usize,
+    /// Where the recorder writes the bag (None: no recorder).
+    pub bag: Option<PathBuf>,
 }
 
 /// One process to run.
@@ -53,7 +55,7 @@ pub enum PlanError {
     #[error("at least one {0} is needed")]
     Zero(&'static str),
     /// A `--set` that is not `NODE:NAME=VALUE`.
-    #[error("'{0}' is not NODE:NAME=VALUE with NODE one of learner, pong_sim, policy_actor, diagnoser, verifier")]
+    #[error("'{0}' is not NODE:NAME=VALUE with NODE one of learner, pong_sim, policy_actor, diagnoser, verifier, recorder")]
     Override(String),
 }
 
@@ -89,7 +91,8 @@ fn valid_namespace(ns: &str) -> bool {
 }
 
 /// The processes of `layout`, each reading `params_file` and then `overrides`; `output_dir` is
-/// where the learner writes its results. The learner comes first.
+/// where the learner writes its results. The recorder, if any, comes first (so it is up before
+/// the data flows), then the learner.
 pub fn plan(
     layout: &Layout,
     params_file: &Path,
@@ -127,12 +130,19 @@ pub fn plan(
         ProcessSpec { node: format!("{namespace}/{name}"), binary, args }
     };
     let p = |assignment: String| vec!["-p".to_string(), assignment];
-    let mut out = vec![spec(
+    let mut out = Vec::new();
+    if let Some(bag) = &layout.bag {
+        let mut args = p(format!("output:={}", bag.display()));
+        args.extend(p(format!("pipeline_namespace:={ns}")));
+        args.extend(p(format!("pairs:={}", layout.pairs)));
+        out.push(spec("recorder", ns, "recorder", args));
+    }
+    out.push(spec(
         "learner",
         ns,
         "learner",
         p(format!("output_dir:={}", PathBuf::from(output_dir).display())),
-    )];
+    ));
     for i in 0..layout.pairs {
         let pair_ns = format!("{ns}/pair_{i}");
         let mut shared = Vec::new();
@@ -163,7 +173,7 @@ mod tests {
     use super::*;
 
     fn layout() -> Layout {
-        Layout { namespace: "/fmrl".into(), pairs: 2, diagnosers: 2, verifiers: 3 }
+        Layout { namespace: "/fmrl".into(), pairs: 2, diagnosers: 2, verifiers: 3, bag: None }
     }
 
     #[test]
@@ -172,6 +182,13 @@ mod tests {
         let specs = plan(&layout(), Path::new("p.yaml"), Path::new("out"), &o).unwrap();
         assert_eq!(specs.len(), 1 + 2 * 2 + 2 + 3);
         assert_eq!(specs[0].binary, "learner");
+        let recorded = Layout { bag: Some("out/bag".into()), ..layout() };
+        let with_bag = plan(&recorded, Path::new("p.yaml"), Path::new("out"), &o).unwrap();
+        assert_eq!(with_bag[0].binary, "recorder");
+        assert!(with_bag[0]
+            .args
+            .join(" ")
+            .contains("-p output:=out/bag -p pipeline_namespace:=/fmrl -p pairs:=2"));
         let mut names: Vec<&str> = specs.iter().map(|s| s.node.as_str()).collect();
         names.sort();
         names.dedup();

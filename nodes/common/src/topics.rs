@@ -1,0 +1,165 @@
+//! The pipeline's topics in one table: name (relative to the pipeline or pair namespace),
+//! ROS type and QoS, for the recorder, the player and `fmrl launch`. Also CDR encoding as on
+//! the wire (little-endian, with the 4-byte encapsulation header), used to record and replay.
+
+use pong_msgs::qos;
+use ros2_client::QosProfile;
+use serde::{de::DeserializeOwned, Serialize};
+
+/// Where a topic lives.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Scope {
+    /// Shared by the pipeline (`/fmrl/<name>`).
+    Pipeline,
+    /// One per simulator/actor pair (`/fmrl/pair_<i>/<name>`).
+    Pair,
+}
+
+/// One topic of the pipeline.
+#[derive(Clone, Debug)]
+pub struct PipelineTopic {
+    /// Name relative to its namespace.
+    pub name: &'static str,
+    /// Package of the type.
+    pub package: &'static str,
+    /// Type name in the package.
+    pub type_name: &'static str,
+    /// Where it lives.
+    pub scope: Scope,
+    /// Its QoS profile.
+    pub qos: QosProfile,
+    /// Recorded by default (the control loop is not: it is large, and trajectories hold
+    /// everything needed to re-simulate).
+    pub recorded_by_default: bool,
+}
+
+impl PipelineTopic {
+    /// The ROS type, e.g. `pong_msgs/msg/Trajectory`.
+    pub fn ros_type(&self) -> String {
+        format!("{}/msg/{}", self.package, self.type_name)
+    }
+}
+
+const fn t(
+    name: &'static str,
+    type_name: &'static str,
+    scope: Scope,
+    qos: QosProfile,
+    recorded_by_default: bool,
+) -> PipelineTopic {
+    PipelineTopic { name, package: pong_msgs::PACKAGE, type_name, scope, qos, recorded_by_default }
+}
+
+/// Every topic of the pipeline.
+pub const PIPELINE_TOPICS: [PipelineTopic; 12] = [
+    t("trajectories", "Trajectory", Scope::Pipeline, qos::LOSSLESS, true),
+    t("failures", "FailureEvent", Scope::Pipeline, qos::LOSSLESS, true),
+    t("expert_labels", "ExpertLabels", Scope::Pipeline, qos::LOSSLESS, true),
+    t("dataset_edits", "DatasetEdit", Scope::Pipeline, qos::LOSSLESS, true),
+    t("counterexamples", "Counterexample", Scope::Pipeline, qos::LOSSLESS, true),
+    t("verification_reports", "VerificationReport", Scope::Pipeline, qos::LOSSLESS, true),
+    t("policy_weights", "PolicyWeights", Scope::Pipeline, qos::LATEST, true),
+    t("pipeline_status", "PipelineStatus", Scope::Pipeline, qos::LATEST, true),
+    t("dataset", "Dataset", Scope::Pipeline, qos::LATEST, true),
+    t("states", "StateBatch", Scope::Pair, qos::CONTROL_LOOP, false),
+    t("actions", "ActionBatch", Scope::Pair, qos::CONTROL_LOOP, false),
+    PipelineTopic {
+        name: "view",
+        package: "visualization_msgs",
+        type_name: "MarkerArray",
+        scope: Scope::Pair,
+        qos: qos::VIEW,
+        recorded_by_default: true,
+    },
+];
+
+/// The topic whose last name component is `name`'s (`/fmrl/pair_0/view` -> `view`).
+pub fn by_full_name(full: &str) -> Option<&'static PipelineTopic> {
+    let last = full.rsplit('/').next()?;
+    PIPELINE_TOPICS.iter().find(|t| t.name == last)
+}
+
+/// The full names of the topics recorded by default for a pipeline in `namespace` with
+/// `pairs` simulator/actor pairs.
+pub fn default_recorded(namespace: &str, pairs: usize) -> Vec<String> {
+    let mut out = Vec::new();
+    for t in PIPELINE_TOPICS.iter().filter(|t| t.recorded_by_default) {
+        match t.scope {
+            Scope::Pipeline => out.push(format!("{namespace}/{}", t.name)),
+            Scope::Pair => {
+                (0..pairs).for_each(|i| out.push(format!("{namespace}/pair_{i}/{}", t.name)))
+            }
+        }
+    }
+    out
+}
+
+/// The bag's QoS record of a profile.
+pub fn recorded_qos(profile: &QosProfile) -> fmrl_core::bag::RecordedQos {
+    use rustdds::policy::{Durability, History, Reliability};
+    let p = rustdds::QosPolicies::from(profile);
+    fmrl_core::bag::RecordedQos {
+        depth: match p.history() {
+            Some(History::KeepAll) => None,
+            Some(History::KeepLast { depth }) => Some(depth.max(0) as usize),
+            None => Some(1),
+        },
+        reliable: matches!(p.reliability(), Some(Reliability::Reliable { .. })),
+        transient_local: matches!(p.durability(), Some(Durability::TransientLocal)),
+    }
+}
+
+/// Why CDR bytes could not be decoded.
+#[derive(Debug, thiserror::Error)]
+pub enum CdrError {
+    /// Too short for the header, or not little-endian plain CDR.
+    #[error("not little-endian CDR (encapsulation header {0:02x?})")]
+    Header(Vec<u8>),
+    /// The body does not decode as the type.
+    #[error("CDR body does not decode: {0}")]
+    Body(String),
+}
+
+/// A message as CDR bytes on the wire (encapsulation header `00 01 00 00`, little-endian).
+pub fn to_cdr<M: Serialize>(message: &M) -> Vec<u8> {
+    let mut bytes = vec![0, 1, 0, 0];
+    match cdr_encoding::to_vec::<M, byteorder::LittleEndian>(message) {
+        Ok(body) => bytes.extend(body),
+        Err(e) => tracing::error!("cannot encode a message as CDR: {e}"),
+    }
+    bytes
+}
+
+/// Decodes CDR bytes with their encapsulation header.
+pub fn from_cdr<M: DeserializeOwned>(bytes: &[u8]) -> Result<M, CdrError> {
+    if bytes.len() < 4 || bytes[0] != 0 || bytes[1] != 1 {
+        return Err(CdrError::Header(bytes.iter().take(4).copied().collect()));
+    }
+    cdr_encoding::from_bytes::<M, byteorder::LittleEndian>(&bytes[4..])
+        .map(|(m, _)| m)
+        .map_err(|e| CdrError::Body(e.to_string()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn topics_resolve_and_messages_round_trip_through_cdr() {
+        assert_eq!(by_full_name("/fmrl/pair_3/view").unwrap().type_name, "MarkerArray");
+        assert!(by_full_name("/fmrl/unknown").is_none());
+        let names = default_recorded("/fmrl", 2);
+        assert!(names.contains(&"/fmrl/pair_1/view".to_string()));
+        assert!(!names.iter().any(|n| n.ends_with("/states")));
+        let m = pong_msgs::MessageId { producer: "/fmrl/x".into(), sequence: 7 };
+        let bytes = to_cdr(&m);
+        assert_eq!(&bytes[..4], &[0, 1, 0, 0]);
+        assert_eq!(from_cdr::<pong_msgs::MessageId>(&bytes).unwrap(), m);
+        assert!(from_cdr::<pong_msgs::MessageId>(&[1, 2]).is_err());
+        assert!(from_cdr::<pong_msgs::MessageId>(&bytes[..7]).is_err());
+        let lossless = recorded_qos(&pong_msgs::qos::LOSSLESS);
+        assert!(lossless.reliable && !lossless.transient_local);
+        assert_eq!(lossless.depth, Some(pong_msgs::qos::LOSSLESS_DEPTH));
+        assert!(recorded_qos(&pong_msgs::qos::LATEST).transient_local);
+    }
+}

@@ -1,0 +1,201 @@
+//! recorder: records pipeline topics to a rosbag2 bag (MCAP, ros2 profile; see
+//! `fmrl_core::bag`). `topics` names them in full (empty: every topic recorded by default for
+//! `pipeline_namespace` and `pairs`); each is subscribed with the QoS its publishers offer and
+//! written as the CDR bytes of the wire format. The bag is flushed every `flush_interval_ms`
+//! (what a crash can lose), split every `split_mb`, and finished — fully indexed, with
+//! `metadata.yaml` — on SIGINT or SIGTERM. Prints the per-topic counts as JSON at the end.
+
+use std::time::{Duration, SystemTime};
+
+use anyhow::Context as _;
+use fmrl_core::bag::{BagWriter, TopicSpec, WriterOptions};
+use fmrl_node::node::{self, start, Check, Param, Started};
+use fmrl_node::ros_args::ParamValue;
+use fmrl_node::topics::{self, PipelineTopic};
+use futures::StreamExt;
+use pong_msgs::definitions::ros2msg_schema;
+use ros2_client::Subscription;
+use serde::{de::DeserializeOwned, Serialize};
+use tokio::sync::mpsc;
+
+fn params() -> Vec<Param> {
+    vec![
+        Param {
+            name: "output",
+            default: ParamValue::String(String::new()),
+            description: "bag directory to create (empty: bags/recording-<UTC time>)",
+            check: Check::Any,
+        },
+        Param {
+            name: "topics",
+            default: ParamValue::StringArray(Vec::new()),
+            description: "full names of the topics to record (empty: the pipeline's defaults)",
+            check: Check::Any,
+        },
+        Param {
+            name: "pipeline_namespace",
+            default: ParamValue::String("/fmrl".into()),
+            description: "namespace of the pipeline whose default topics are recorded",
+            check: Check::Any,
+        },
+        Param {
+            name: "pairs",
+            default: ParamValue::Integer(1),
+            description: "simulator/actor pairs whose view is recorded by default",
+            check: Check::Positive,
+        },
+        Param {
+            name: "flush_interval_ms",
+            default: ParamValue::Integer(1000),
+            description: "longest time between flushes: what a crash can lose",
+            check: Check::Positive,
+        },
+        Param {
+            name: "split_mb",
+            default: ParamValue::Integer(256),
+            description: "start a new file after this many MB of messages (0: never)",
+            check: Check::NonNegative,
+        },
+    ]
+}
+
+fn main() -> std::process::ExitCode {
+    node::main_handling_signals("recorder", run())
+}
+
+/// One received message, encoded.
+struct Sample {
+    topic: usize,
+    publish_time: Option<u64>,
+    data: Vec<u8>,
+}
+
+fn now_ns() -> u64 {
+    SystemTime::now().duration_since(SystemTime::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64)
+}
+
+async fn forward<M>(subscription: Subscription<M>, topic: usize, out: mpsc::UnboundedSender<Sample>)
+where
+    M: DeserializeOwned + Serialize + 'static,
+{
+    let stream = subscription.async_stream();
+    futures::pin_mut!(stream);
+    while let Some(received) = stream.next().await {
+        match received {
+            Ok((message, info)) => {
+                let publish_time =
+                    info.source_timestamp().and_then(|t| u64::try_from(t.to_nanos()).ok());
+                let sample = Sample { topic, publish_time, data: topics::to_cdr(&message) };
+                if out.send(sample).is_err() {
+                    break;
+                }
+            }
+            Err(e) => tracing::warn!(topic, "unreadable message: {e:?}"),
+        }
+    }
+}
+
+/// Subscribes to `full_name` (of the kind `topic`) with a task forwarding into `out`.
+fn subscribe(
+    started: &mut Started,
+    index: usize,
+    full_name: &str,
+    topic: &PipelineTopic,
+    out: mpsc::UnboundedSender<Sample>,
+) -> anyhow::Result<()> {
+    let dds_topic = started.topic_of(topic.package, full_name, topic.type_name, &topic.qos)?;
+    let node = &mut started.node;
+    macro_rules! spawn_for {
+        ($($name:literal => $ty:ty),* $(,)?) => {
+            match topic.type_name {
+                $($name => {
+                    let s = node.create_subscription::<$ty>(&dds_topic, None)?;
+                    tokio::spawn(forward(s, index, out));
+                })*
+                other => anyhow::bail!("no recorder for type {other}"),
+            }
+        };
+    }
+    spawn_for!(
+        "Trajectory" => pong_msgs::Trajectory,
+        "FailureEvent" => pong_msgs::FailureEvent,
+        "ExpertLabels" => pong_msgs::ExpertLabels,
+        "DatasetEdit" => pong_msgs::DatasetEdit,
+        "Counterexample" => pong_msgs::Counterexample,
+        "VerificationReport" => pong_msgs::VerificationReport,
+        "PolicyWeights" => pong_msgs::PolicyWeights,
+        "PipelineStatus" => pong_msgs::PipelineStatus,
+        "Dataset" => pong_msgs::Dataset,
+        "StateBatch" => pong_msgs::StateBatch,
+        "ActionBatch" => pong_msgs::ActionBatch,
+        "MarkerArray" => pong_msgs::view::MarkerArray,
+    );
+    Ok(())
+}
+
+async fn run() -> anyhow::Result<()> {
+    let mut started = start("recorder", &params())?;
+    let mut names: Vec<String> = match started.params.get("topics") {
+        Some(ParamValue::StringArray(t)) => t.clone(),
+        _ => Vec::new(),
+    };
+    if names.is_empty() {
+        names = topics::default_recorded(
+            &started.string("pipeline_namespace"),
+            started.count("pairs")? as usize,
+        );
+    }
+    let output = match started.string("output") {
+        o if o.is_empty() => format!("bags/recording-{}", now_ns() / 1_000_000_000),
+        o => o,
+    };
+    let options = WriterOptions {
+        flush_interval: Duration::from_millis(started.count("flush_interval_ms")?),
+        split_bytes: started.count("split_mb")? << 20,
+        ..WriterOptions::default()
+    };
+    let mut bag = BagWriter::create(std::path::Path::new(&output), options)
+        .with_context(|| format!("cannot create the bag {output}"))?;
+    let (tx, mut rx) = mpsc::unbounded_channel();
+    for name in &names {
+        let topic = topics::by_full_name(name).with_context(|| {
+            format!("'{name}' is not a pipeline topic: its type is unknown to the recorder")
+        })?;
+        let schema = ros2msg_schema(&topic.ros_type())
+            .with_context(|| format!("no definition of {}", topic.ros_type()))?;
+        let index = bag.add_topic(TopicSpec {
+            name: name.clone(),
+            type_name: topic.ros_type(),
+            schema,
+            qos: topics::recorded_qos(&topic.qos),
+        });
+        subscribe(&mut started, index, name, topic, tx.clone())?;
+    }
+    drop(tx);
+    tokio::spawn(started.node.spinner()?.spin());
+    tracing::info!(bag = %output, topics = names.len(), "recording");
+    let mut flush = tokio::time::interval(bag_flush_period(&started));
+    let shutdown = node::shutdown_signal();
+    futures::pin_mut!(shutdown);
+    loop {
+        tokio::select! {
+            () = &mut shutdown => break,
+            _ = flush.tick() => bag.flush(now_ns()).context("cannot flush the bag")?,
+            sample = rx.recv() => {
+                let Some(s) = sample else { break };
+                let now = now_ns();
+                bag.write(s.topic, now, s.publish_time.unwrap_or(now), &s.data).context("cannot write to the bag")?;
+            }
+        }
+    }
+    let counts: serde_json::Map<String, serde_json::Value> =
+        bag.counts().map(|(t, n)| (t.name.clone(), n.into())).collect();
+    let dir = bag.finish().context("cannot finish the bag")?;
+    tracing::info!(bag = %dir.display(), "bag finished and indexed");
+    println!("{}", serde_json::json!({ "bag": dir, "messages": counts }));
+    Ok(())
+}
+
+fn bag_flush_period(started: &Started) -> Duration {
+    Duration::from_millis(started.int("flush_interval_ms").max(1) as u64)
+}

@@ -1,0 +1,58 @@
+"""Bags the pipeline records are ordinary rosbag2 bags: two independent readers — PyPI `mcap`
+with `mcap-ros2-support`, and `rosbags` — decode every message of a bag recorded by
+`fmrl launch` (a small pipeline run), with the types from the schemas in the bag itself, and
+count exactly what the recorder says it wrote; the decoded content is the pipeline's."""
+import collections
+import json
+import os
+import pathlib
+import subprocess
+
+from conftest import fmrl_bin
+
+SMALL = ["--set", "learner:reinforce_steps=200000", "--set", "learner:max_iterations=3",
+         "--set", "learner:serves_per_iteration=3000", "--set", "learner:validation_serves=1000",
+         "--set", "learner:repair_rounds=1", "--set", "verifier:eta=0.05", "--set", "learner:eta=0.05",
+         "--held-out-serves", "1000"]
+
+
+def test_independent_readers_decode_every_recorded_message(tmp_path):
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    from rosbags.highlevel import AnyReader
+
+    out = tmp_path / "run"
+    domain = 140 + os.getpid() % 10
+    done = subprocess.run([fmrl_bin(), "launch", "--out", str(out), "--domain-id", str(domain), "--json",
+                           "--time-limit-s", "300", *SMALL], capture_output=True, text=True, timeout=400)
+    assert done.returncode == 0, done.stderr
+    bag = pathlib.Path(json.loads(done.stdout)["bag"])
+    recorded = json.loads((out / "logs" / "fmrl.recorder.out").read_text().splitlines()[-1])["messages"]
+    assert recorded["/fmrl/trajectories"] > 0 and recorded["/fmrl/counterexamples"] > 0, recorded
+    assert "metadata.yaml" in os.listdir(bag)
+
+    by_mcap = collections.Counter()
+    phases = []
+    for path in sorted(bag.glob("*.mcap")):
+        with open(path, "rb") as f:
+            reader = make_reader(f, decoder_factories=[DecoderFactory()])
+            assert reader.get_header().profile == "ros2"
+            for schema, channel, message, decoded in reader.iter_decoded_messages():
+                assert channel.message_encoding == "cdr" and schema.encoding == "ros2msg"
+                assert "offered_qos_profiles" in channel.metadata
+                by_mcap[channel.topic] += 1
+                if channel.topic == "/fmrl/trajectories":
+                    assert decoded.outcome in (0, 1, 2) and len(decoded.actions) > 0
+                if channel.topic == "/fmrl/pipeline_status":
+                    phases.append(decoded.phase)
+    assert dict(by_mcap) == recorded
+    assert phases[-1] == "done" and "dagger" in phases, phases
+
+    by_rosbags = collections.Counter()
+    with AnyReader([bag]) as reader:
+        for connection, timestamp, raw in reader.messages():
+            message = reader.deserialize(raw, connection.msgtype)
+            by_rosbags[connection.topic] += 1
+            if connection.msgtype == "pong_msgs/msg/VerificationReport":
+                assert message.worker < message.workers and len(message.query_indices) == message.queries
+    assert dict(by_rosbags) == recorded
