@@ -73,6 +73,39 @@ pub struct Replay {
     pub outcome: Outcome,
 }
 
+/// What re-simulating a recorded serve found.
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize)]
+pub struct Resimulation {
+    /// Ticks of the serve.
+    pub ticks: usize,
+    /// The outcome of the replay.
+    pub outcome: Outcome,
+    /// Whether it is the recorded outcome.
+    pub outcome_matches: bool,
+    /// With a recorded seed: the first tick whose state differs from the serve dealt from the
+    /// seed (`None` inside: identical, bit for bit). Without a seed: `None`.
+    pub from_seed: Option<Option<usize>>,
+}
+
+impl Resimulation {
+    /// Whether everything matched.
+    pub fn identical(&self) -> bool {
+        self.outcome_matches && !matches!(self.from_seed, Some(Some(_)))
+    }
+}
+
+fn state_bits(s: &PongState) -> [u32; 7] {
+    [
+        s.ball_x.to_bits(),
+        s.ball_y.to_bits(),
+        s.ball_vx.to_bits(),
+        s.ball_vy.to_bits(),
+        s.paddle_x.to_bits(),
+        s.opponent_x.to_bits(),
+        s.step,
+    ]
+}
+
 impl Trajectory {
     /// Replays the actions; the serve must end exactly at the last action.
     pub fn replay(&self, config: &PongConfig) -> Result<Replay, TrajectoryError> {
@@ -94,6 +127,37 @@ impl Trajectory {
             }
         }
         Err(TrajectoryError::Unfinished(self.actions.len()))
+    }
+
+    /// Re-simulates the serve and checks it bit for bit: the replay from the recorded initial
+    /// state must end with `recorded` outcome, and, if the serve seed was recorded, the serve
+    /// dealt from that seed followed by the recorded actions must visit exactly the same states.
+    pub fn resimulate(
+        &self,
+        config: &PongConfig,
+        recorded: Outcome,
+    ) -> Result<Resimulation, TrajectoryError> {
+        let replay = self.replay(config)?;
+        let from_seed = self.serve_seed.map(|seed| {
+            let mut state = crate::pong::serve(config, seed);
+            let mut first_difference = None;
+            for (t, expected) in replay.states.iter().enumerate() {
+                if state_bits(&state) != state_bits(expected) {
+                    first_difference = Some(t);
+                    break;
+                }
+                if let Some(&action) = self.actions.get(t) {
+                    advance(config, &mut state, action);
+                }
+            }
+            first_difference
+        });
+        Ok(Resimulation {
+            ticks: self.actions.len(),
+            outcome_matches: replay.outcome == recorded,
+            outcome: replay.outcome,
+            from_seed,
+        })
     }
 
     /// Replays and insists on a miss at the end: the input diagnosis accepts.
@@ -216,5 +280,30 @@ mod action_letters {
                 }
             })
             .collect()
+    }
+}
+
+#[cfg(test)]
+mod resimulation_tests {
+    use super::*;
+    use crate::policy::DEFAULT_HIDDEN;
+
+    #[test]
+    fn recorded_serves_resimulate_bit_for_bit_and_tampering_shows() {
+        let config = PongConfig::default();
+        let policy = Policy::new_random(&config, &DEFAULT_HIDDEN, 2).unwrap();
+        let (t, outcome) = record_serve(&config, &policy, 77, 0);
+        let r = t.resimulate(&config, outcome).unwrap();
+        assert!(r.identical() && r.from_seed == Some(None) && r.ticks == t.actions.len());
+        let wrong = if outcome == Outcome::Missed { Outcome::Returned } else { Outcome::Missed };
+        assert!(!t.resimulate(&config, wrong).unwrap().identical());
+        let mut nudged = t.clone();
+        nudged.initial_state.ball_x = f32::from_bits(nudged.initial_state.ball_x.to_bits() + 1);
+        // One ulp off: the replay may still end the same way, but not from the same serve.
+        if let Ok(r) = nudged.resimulate(&config, outcome) {
+            assert_eq!(r.from_seed, Some(Some(0)));
+        }
+        let unseeded = Trajectory { serve_seed: None, ..t };
+        assert_eq!(unseeded.resimulate(&config, outcome).unwrap().from_seed, None);
     }
 }

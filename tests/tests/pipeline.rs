@@ -87,6 +87,35 @@ fn the_pipeline_reaches_a_policy_without_held_out_misses_and_shares_work_exactly
     for file in ["final.fmrlpol", "dagger.fmrlpol", "dataset.jsonl"] {
         assert!(dir.path().join("learner").join(file).is_file(), "{file} missing");
     }
+    check_the_recorded_bag(&dir.path().join("bag"));
+}
+
+/// The run's bag: every recorded serve re-simulates bit for bit, and a copy cut short still
+/// lists what it holds up to the cut, with the damage named.
+fn check_the_recorded_bag(bag: &Path) {
+    let fmrl = |args: &[&str]| Command::new(binary("fmrl")).args(args).output().unwrap();
+    let bag_arg = bag.to_str().unwrap();
+    let resim = fmrl(&["bag", "resimulate", bag_arg, "--json"]);
+    assert!(resim.status.success(), "{}", String::from_utf8_lossy(&resim.stderr));
+    let r: serde_json::Value = serde_json::from_slice(&resim.stdout).unwrap();
+    println!("re-simulation: {r}");
+    assert!(r["episodes"].as_u64().unwrap() > 1000, "{r}");
+    assert_eq!(r["identical"], r["episodes"]);
+    assert_eq!(r["checked_against_seed"], r["episodes"], "every serve has its seed");
+    let info = fmrl(&["bag", "info", bag_arg, "--json"]);
+    assert!(info.status.success());
+    let full: serde_json::Value = serde_json::from_slice(&info.stdout).unwrap();
+    let file = bag.join("bag_0.mcap");
+    let bytes = std::fs::read(&file).unwrap();
+    let cut = bag.parent().unwrap().join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    let damaged = fmrl(&["bag", "info", cut.to_str().unwrap(), "--json"]);
+    assert!(damaged.status.success(), "a damaged bag is still listed");
+    let d: serde_json::Value = serde_json::from_slice(&damaged.stdout).unwrap();
+    let kept = d["messages"].as_u64().unwrap();
+    println!("half the file keeps {kept} of {} messages", full["messages"]);
+    assert!(kept > 0 && kept < full["messages"].as_u64().unwrap());
+    assert!(d["files"][0]["problem"].as_str().unwrap().contains("damaged"), "{d}");
 }
 
 #[test]

@@ -102,11 +102,14 @@ pub fn read_bag(path: &Path) -> Result<BagRead, BagError> {
                             });
                             report.messages += 1;
                         }
+                        Err(mcap::McapError::BadMagic) if report.messages == 0 => {
+                            report.problem = Some("not an MCAP file (bad magic number)".into());
+                            break;
+                        }
                         Err(e) => {
                             report.problem = Some(format!(
-                                "damaged after {} messages ({} of {} bytes readable in whole chunks): {e}",
+                                "damaged after {} messages (file of {} bytes, cut short or corrupt): {e}",
                                 report.messages,
-                                if indexed { bytes.len() } else { 0 },
                                 bytes.len()
                             ));
                             break;

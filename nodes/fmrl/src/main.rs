@@ -52,6 +52,9 @@ enum Command {
     Plot(commands::plot::PlotCommand),
     /// The whole pipeline as separate node processes over DDS, restarting nodes that die.
     Launch(commands::launch::LaunchArgs),
+    /// Inspect recorded bags: summary, episodes, bit-for-bit re-simulation.
+    #[command(subcommand)]
+    Bag(commands::bag::BagCommand),
 }
 
 fn main() -> ExitCode {

@@ -1,5 +1,6 @@
 //! The subcommands.
 
+pub mod bag;
 pub mod diagnose;
 pub mod eval;
 pub mod experiment;
@@ -33,6 +34,7 @@ pub fn wants_json(command: &Command) -> bool {
         Command::Verify(args) => args.options.json,
         Command::Repair(args) => args.options.json,
         Command::Launch(args) => args.json,
+        Command::Bag(b) => b.json(),
     }
 }
 
@@ -50,6 +52,7 @@ pub fn run(command: Command, output: &Output) -> anyhow::Result<()> {
         Command::Verify(args) => verify::run_verify(args, output),
         Command::Repair(args) => verify::run_repair(args, output),
         Command::Launch(args) => launch::run(args),
+        Command::Bag(b) => bag::run(b),
     }
 }
 

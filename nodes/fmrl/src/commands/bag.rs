@@ -1,0 +1,263 @@
+//! `fmrl bag info | episodes | resimulate`: what a recorded bag holds, its episodes, and a
+//! bit-for-bit re-simulation of every recorded serve. A damaged bag is read up to the damage,
+//! which is reported; the commands then still list what was recovered.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+use anyhow::Context as _;
+use clap::{Args, Subcommand};
+use fmrl_core::bag::{read_bag, BagRead};
+use fmrl_core::pong::{Outcome, PongConfig};
+use fmrl_node::convert;
+use fmrl_node::topics::from_cdr;
+use serde::Serialize;
+
+use super::print_json;
+
+/// `fmrl bag` subcommands.
+#[derive(Subcommand)]
+pub enum BagCommand {
+    /// Files, topics, types, message counts and time span of a bag.
+    Info(BagArgs),
+    /// The recorded serves: outcome, length, policy version, seed.
+    Episodes(EpisodesArgs),
+    /// Re-simulates every recorded serve and compares it bit for bit.
+    Resimulate(BagArgs),
+}
+
+impl BagCommand {
+    /// Whether the command prints JSON.
+    pub fn json(&self) -> bool {
+        match self {
+            BagCommand::Info(a) | BagCommand::Resimulate(a) => a.json,
+            BagCommand::Episodes(a) => a.bag.json,
+        }
+    }
+}
+
+/// A bag argument.
+#[derive(Args)]
+pub struct BagArgs {
+    /// Bag directory (rosbag2) or a single .mcap file.
+    pub bag: PathBuf,
+    /// Print one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Arguments of `fmrl bag episodes`.
+#[derive(Args)]
+pub struct EpisodesArgs {
+    #[command(flatten)]
+    bag: BagArgs,
+    /// Only the missed serves.
+    #[arg(long)]
+    missed: bool,
+}
+
+#[derive(Serialize)]
+struct FileSummary {
+    path: PathBuf,
+    messages: u64,
+    indexed: bool,
+    problem: Option<String>,
+}
+
+#[derive(Serialize)]
+struct TopicSummary {
+    topic: String,
+    type_name: String,
+    messages: u64,
+}
+
+#[derive(Serialize)]
+struct Episode {
+    producer: String,
+    sequence: u64,
+    trajectory_id: u64,
+    serve_seed: Option<u64>,
+    policy_version: u64,
+    ticks: usize,
+    outcome: Outcome,
+}
+
+fn read(path: &std::path::Path) -> anyhow::Result<BagRead> {
+    read_bag(path).with_context(|| format!("cannot read the bag {}", path.display()))
+}
+
+fn warn_damage(bag: &BagRead) {
+    for f in &bag.files {
+        if let Some(p) = &f.problem {
+            tracing::warn!(file = %f.path.display(), messages = f.messages, "{p}");
+        }
+    }
+}
+
+/// The recorded trajectories (every topic of type Trajectory), decoded; undecodable ones are
+/// counted and reported.
+fn episodes(bag: &BagRead) -> (Vec<(Episode, fmrl_core::trajectory::Trajectory)>, u64) {
+    let mut out = Vec::new();
+    let mut bad = 0;
+    for m in bag.messages.iter().filter(|m| m.type_name == "pong_msgs/msg/Trajectory") {
+        let decoded = from_cdr::<pong_msgs::Trajectory>(&m.data)
+            .map_err(|e| e.to_string())
+            .and_then(|t| convert::trajectory(&t).map(|c| (t, c)).map_err(|e| e.to_string()));
+        match decoded {
+            Ok((msg, (trajectory, outcome))) => out.push((
+                Episode {
+                    producer: msg.id.producer.clone(),
+                    sequence: msg.id.sequence,
+                    trajectory_id: msg.trajectory_id,
+                    serve_seed: trajectory.serve_seed,
+                    policy_version: msg.policy_version,
+                    ticks: trajectory.actions.len(),
+                    outcome,
+                },
+                trajectory,
+            )),
+            Err(e) => {
+                bad += 1;
+                tracing::warn!(topic = %m.topic, "undecodable trajectory: {e}");
+            }
+        }
+    }
+    (out, bad)
+}
+
+/// Runs `fmrl bag ...`.
+pub fn run(command: BagCommand) -> anyhow::Result<()> {
+    match command {
+        BagCommand::Info(args) => info(args),
+        BagCommand::Episodes(args) => list_episodes(args),
+        BagCommand::Resimulate(args) => resimulate(args),
+    }
+}
+
+fn info(args: BagArgs) -> anyhow::Result<()> {
+    let bag = read(&args.bag)?;
+    warn_damage(&bag);
+    let mut topics: BTreeMap<String, TopicSummary> = BTreeMap::new();
+    for m in &bag.messages {
+        topics
+            .entry(m.topic.clone())
+            .or_insert_with(|| TopicSummary {
+                topic: m.topic.clone(),
+                type_name: m.type_name.clone(),
+                messages: 0,
+            })
+            .messages += 1;
+    }
+    let first = bag.messages.iter().map(|m| m.log_time).min();
+    let last = bag.messages.iter().map(|m| m.log_time).max();
+    let files: Vec<FileSummary> = bag
+        .files
+        .iter()
+        .map(|f| FileSummary {
+            path: f.path.clone(),
+            messages: f.messages,
+            indexed: f.indexed,
+            problem: f.problem.clone(),
+        })
+        .collect();
+    let duration_s = match (first, last) {
+        (Some(a), Some(b)) => (b - a) as f64 / 1e9,
+        _ => 0.0,
+    };
+    if args.json {
+        return print_json(&serde_json::json!({
+            "bag": args.bag,
+            "messages": bag.messages.len(),
+            "start_ns": first,
+            "duration_s": duration_s,
+            "files": files,
+            "topics": topics.values().collect::<Vec<_>>(),
+        }));
+    }
+    println!("bag {}: {} messages over {duration_s:.1} s", args.bag.display(), bag.messages.len());
+    for f in &files {
+        let state = match &f.problem {
+            None => "indexed".to_string(),
+            Some(p) => p.clone(),
+        };
+        println!("  {} — {} messages, {state}", f.path.display(), f.messages);
+    }
+    for t in topics.values() {
+        println!("  {:<40} {:<36} {:>8}", t.topic, t.type_name, t.messages);
+    }
+    Ok(())
+}
+
+fn list_episodes(args: EpisodesArgs) -> anyhow::Result<()> {
+    let bag = read(&args.bag.bag)?;
+    warn_damage(&bag);
+    let (all, undecodable) = episodes(&bag);
+    let shown: Vec<&Episode> = all
+        .iter()
+        .map(|(e, _)| e)
+        .filter(|e| !args.missed || e.outcome == Outcome::Missed)
+        .collect();
+    if args.bag.json {
+        return print_json(&serde_json::json!({ "episodes": shown, "undecodable": undecodable }));
+    }
+    println!(
+        "{:<28} {:>8} {:>8} {:>8} {:>6}  outcome",
+        "producer", "sequence", "serve", "policy", "ticks"
+    );
+    for e in &shown {
+        println!(
+            "{:<28} {:>8} {:>8} {:>8} {:>6}  {:?}",
+            e.producer, e.sequence, e.trajectory_id, e.policy_version, e.ticks, e.outcome
+        );
+    }
+    println!("{} episodes shown, {undecodable} undecodable", shown.len());
+    Ok(())
+}
+
+fn resimulate(args: BagArgs) -> anyhow::Result<()> {
+    let bag = read(&args.bag)?;
+    warn_damage(&bag);
+    let config = PongConfig::default();
+    let (all, undecodable) = episodes(&bag);
+    let (mut identical, mut differing, mut unreplayable) = (0u64, Vec::new(), 0u64);
+    let mut from_seed = 0u64;
+    for (episode, trajectory) in &all {
+        match trajectory.resimulate(&config, episode.outcome) {
+            Ok(r) if r.identical() => {
+                identical += 1;
+                from_seed += u64::from(r.from_seed.is_some());
+            }
+            Ok(r) => differing.push(serde_json::json!({
+                "producer": episode.producer, "sequence": episode.sequence, "resimulation": r
+            })),
+            Err(e) => {
+                unreplayable += 1;
+                tracing::warn!(producer = %episode.producer, sequence = episode.sequence, "does not replay: {e}");
+            }
+        }
+    }
+    let summary = serde_json::json!({
+        "episodes": all.len(),
+        "identical": identical,
+        "checked_against_seed": from_seed,
+        "differing": differing,
+        "unreplayable": unreplayable,
+        "undecodable": undecodable,
+    });
+    if args.json {
+        print_json(&summary)?;
+    } else {
+        println!(
+            "{} episodes: {identical} re-simulate bit for bit ({from_seed} from their serve seed), {} differ, {unreplayable} do not replay, {undecodable} undecodable",
+            all.len(),
+            differing.len()
+        );
+    }
+    if !differing.is_empty() || unreplayable > 0 {
+        anyhow::bail!(
+            "{} episodes do not re-simulate as recorded",
+            differing.len() as u64 + unreplayable
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,76 @@
+//! `fmrl bag` on bags written with the recorder's writer and the wire encoding: it lists what
+//! they hold, re-simulates every recorded serve bit for bit, catches a tampered serve, and reads
+//! a damaged file up to the damage instead of failing.
+
+mod common;
+
+use common::{error_line, fmrl, json};
+use fmrl_core::bag::{BagWriter, RecordedQos, TopicSpec, WriterOptions};
+use fmrl_core::policy::{Policy, DEFAULT_HIDDEN};
+use fmrl_core::pong::PongConfig;
+use fmrl_core::trajectory::record_serve;
+use fmrl_node::convert::trajectory_msg;
+use fmrl_node::topics::to_cdr;
+
+/// A bag of `serves` recorded serves; `tamper` moves serve 3's recorded initial ball a little
+/// away from where its seed serves it (the actions still replay).
+fn write_bag(dir: &std::path::Path, serves: u64, tamper: bool) -> std::path::PathBuf {
+    let config = PongConfig::default();
+    let policy = Policy::new_random(&config, &DEFAULT_HIDDEN, 5).unwrap();
+    let mut bag = BagWriter::create(dir, WriterOptions::default()).unwrap();
+    let topic = bag.add_topic(TopicSpec {
+        name: "/fmrl/trajectories".into(),
+        type_name: "pong_msgs/msg/Trajectory".into(),
+        schema: pong_msgs::definitions::ros2msg_schema("pong_msgs/msg/Trajectory").unwrap(),
+        qos: RecordedQos { depth: Some(10), reliable: true, transient_local: false },
+    });
+    for i in 0..serves {
+        let (mut t, outcome) = record_serve(&config, &policy, 1000 + i, i);
+        if tamper && i == 3 {
+            t.initial_state.paddle_x += 1e-4;
+        }
+        let id = pong_msgs::MessageId { producer: "/fmrl/pair_0/pong_sim".into(), sequence: i };
+        let msg = trajectory_msg(&t, outcome, id);
+        bag.write(topic, 1_000_000_000 * (i + 1), 0, &to_cdr(&msg)).unwrap();
+    }
+    bag.finish().unwrap()
+}
+
+#[test]
+fn a_bag_is_listed_and_every_serve_resimulates_bit_for_bit() {
+    let tmp = tempfile::tempdir().unwrap();
+    let bag = write_bag(&tmp.path().join("b"), 40, false);
+    let path = bag.to_str().unwrap();
+    let info = json(&fmrl(&["bag", "info", path, "--json"]));
+    assert_eq!(info["messages"], 40);
+    assert_eq!(info["topics"][0]["type_name"], "pong_msgs/msg/Trajectory");
+    assert_eq!(info["files"][0]["indexed"], true);
+    let episodes = json(&fmrl(&["bag", "episodes", path, "--json"]));
+    assert_eq!(episodes["episodes"].as_array().unwrap().len(), 40);
+    let r = json(&fmrl(&["bag", "resimulate", path, "--json"]));
+    assert_eq!((r["episodes"].clone(), r["identical"].clone()), (40.into(), 40.into()));
+    assert_eq!(r["checked_against_seed"], 40);
+}
+
+#[test]
+fn a_tampered_serve_is_caught_and_a_damaged_file_still_lists_its_prefix() {
+    let tmp = tempfile::tempdir().unwrap();
+    let bag = write_bag(&tmp.path().join("t"), 40, true);
+    let out = fmrl(&["bag", "resimulate", bag.to_str().unwrap(), "--json"]);
+    let line = error_line(&out);
+    assert!(line.contains("do not re-simulate"), "{line}");
+    let bytes = std::fs::read(bag.join("t_0.mcap")).unwrap();
+    let cut = tmp.path().join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 3 / 4]).unwrap();
+    let info = json(&fmrl(&["bag", "info", cut.to_str().unwrap(), "--json"]));
+    // Cut in the summary: every message is kept and the missing index is named.
+    assert_eq!(info["files"][0]["indexed"], false);
+    assert!(info["files"][0]["problem"].as_str().unwrap().contains("no summary"), "{info}");
+    let garbage = tmp.path().join("garbage.mcap");
+    std::fs::write(&garbage, b"definitely not MCAP").unwrap();
+    let g = json(&fmrl(&["bag", "info", garbage.to_str().unwrap(), "--json"]));
+    assert_eq!(g["messages"], 0);
+    assert!(g["files"][0]["problem"].as_str().unwrap().contains("not an MCAP file"), "{g}");
+    let missing = fmrl(&["bag", "info", tmp.path().join("nothing").to_str().unwrap()]);
+    assert!(error_line(&missing).contains("neither a bag directory nor an .mcap file"));
+}
