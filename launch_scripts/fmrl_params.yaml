@@ -14,7 +14,10 @@
     max_iterations: 40
     failures_per_iteration: 40
     serves_per_iteration: 100000  # a version that plays these without a miss ends DAgger
-    validation_serves: 10000
+    # Validation picks the policy DAgger hands on, so it must tell a 1e-5 miss rate from a
+    # 1e-4 one: 50,000 serves (in process, about a second per check). With 10,000, a run
+    # ended with a policy that missed 1 of the 10,000 held-out serves.
+    validation_serves: 50000
     repair_rounds: 5
     eta: 0.01
     answer_timeout_s: 120.0

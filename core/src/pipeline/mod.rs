@@ -785,16 +785,22 @@ impl Learner {
         Ok(vec![Command::PublishPolicy])
     }
 
-    /// `clean`: the current version just played its serve quota without a miss, which no
-    /// validation figure can beat; otherwise the best policy on validation goes on.
+    /// `clean`: the current version just played its serve quota without a miss; it goes on
+    /// unless the best policy on validation did better there. Otherwise the best goes on.
     fn enter_verification(&mut self, clean: bool) -> Result<Vec<Command>, PipelineError> {
         let version = self.policy.version;
-        if !clean {
-            if let Some((best, _)) = &self.best {
+        let current = self.validate(&self.policy.clone())?;
+        // The version that played its quota clean goes on unless the best policy on
+        // validation misses fewer validation serves (a clean quota is evidence too, but of a
+        // different set of serves: the validation set decides between them).
+        let keep_current = clean && self.best.as_ref().is_none_or(|b| current.misses <= b.1.misses);
+        let validation = match (&self.best, keep_current) {
+            (Some((best, report)), false) => {
                 self.policy = best.clone();
+                report.clone()
             }
-        }
-        let validation = self.validate(&self.policy.clone())?;
+            _ => current,
+        };
         self.report.dagger_validation = Some(validation);
         self.policy.version = version + 1;
         self.policy.info.insert("trained_by".into(), "dagger".into());
