@@ -28,7 +28,8 @@ from test_cyclone import idl_types
 NS = "/fmrl"
 # The layout `fmrl launch --diagnosers 2 --verifiers 2` starts (nodes/fmrl/src/commands/launch/plan.rs).
 NODES = {("learner", NS), ("pong_sim", f"{NS}/pair_0"), ("policy_actor", f"{NS}/pair_0"),
-         ("diagnoser_0", NS), ("diagnoser_1", NS), ("verifier_0", NS), ("verifier_1", NS)}
+         ("diagnoser_0", NS), ("diagnoser_1", NS), ("verifier_0", NS), ("verifier_1", NS),
+         ("recorder", NS)}
 TOPICS = {  # name -> pong_msgs type
     f"{NS}/trajectories": "Trajectory",
     f"{NS}/failures": "FailureEvent",
@@ -389,6 +390,7 @@ PARAMETERS = {
     f"{NS}/diagnoser_1": ("max_pending", 10000, 4000),
     f"{NS}/verifier_0": ("threads", 1, 2),
     f"{NS}/verifier_1": ("threads", 1, 3),
+    f"{NS}/recorder": ("flush_interval_ms", 1000, 500),
 }
 
 
