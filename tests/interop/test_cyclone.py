@@ -129,3 +129,56 @@ def weights_message(T, policy_path, nan=False):
     return T["PolicyWeights"](id=T["MessageId"](producer="/cyclone_test", sequence=1 if nan else 2),
                               version=header["version"] + 1000, layer_sizes=sizes, input_offset=offset,
                               input_scale=scale, parameters=params, info_json="{}")
+
+
+def test_bad_action_batches_are_refused_and_the_simulator_plays_on(trained, tmp_path):
+    """Action batches from another DDS implementation that answer a step not asked, name games
+    that do not exist or hold an action code that is no action are refused with a log line;
+    the simulator then plays its serves to the end with a real actor, losing nothing."""
+    T = idl_types()
+    domain = 190 + os.getpid() % 10
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
+    dp = DomainParticipant(domain)
+    reliable = Qos(Policy.Reliability.Reliable(duration(seconds=2)), Policy.History.KeepLast(64))
+    states = DataReader(dp, Topic(dp, "rt/bad/states", T["StateBatch"], qos=reliable), qos=reliable)
+    actions = DataWriter(dp, Topic(dp, "rt/bad/actions", T["ActionBatch"], qos=reliable), qos=reliable)
+    sim_log = tmp_path / "sim.log"
+    with open(sim_log, "w") as log:
+        sim = subprocess.Popen([node_bin("pong_sim"), "--ros-args", "-r", "__ns:=/bad", "-p", "serves:=20",
+                                "-p", "envs:=4", "-p", "action_timeout_ms:=0"],
+                               env=env, stdout=subprocess.PIPE, stderr=log, text=True)
+    actor = None
+    try:
+        batch, deadline = None, time.time() + 20
+        while batch is None and time.time() < deadline:
+            got = states.take(10)
+            batch = got[-1] if got else None
+            time.sleep(0.05)
+        assert batch is not None, "no state batch reached Cyclone"
+        step, envs = batch.batch_step, list(batch.env_ids)
+
+        def answer(batch_step, env_ids, codes, sequence):
+            actions.write(T["ActionBatch"](id=T["MessageId"](producer="/cyclone_bad", sequence=sequence),
+                                           batch_step=batch_step, policy_version=0, env_ids=env_ids,
+                                           actions=codes))
+        answer(step + 5, envs, [1] * len(envs), 0)            # a step not asked
+        answer(step, [99] + envs[1:], [1] * len(envs), 1)     # a game that does not exist
+        answer(step, envs, [7] + [1] * (len(envs) - 1), 2)    # not an action
+        deadline = time.time() + 10
+        while time.time() < deadline and sim_log.read_text().count("refusing") < 3:
+            time.sleep(0.1)
+        assert sim.poll() is None, "the simulator must keep running"
+        actor = subprocess.Popen([node_bin("policy_actor"), "--ros-args", "-r", "__ns:=/bad", "-p",
+                                  f"policy_file:={trained / 'dagger.fmrlpol'}"],
+                                 env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        out, _ = sim.communicate(timeout=60)
+    finally:
+        for p in (sim, actor):
+            if p is not None and p.poll() is None:
+                p.terminate()
+                p.wait(timeout=10)
+    assert sim.returncode == 0, sim_log.read_text()[-3000:]
+    assert json.loads(out)["serves"] == 20, "every serve is played to its end"
+    log = sim_log.read_text()
+    assert log.count("refusing an action batch that does not answer the current step") >= 2, log[-3000:]
+    assert "action code 7" in log, log[-3000:]
