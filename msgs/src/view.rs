@@ -375,6 +375,16 @@ std_message! {
     }
 }
 
+std_message! {
+    /// `rosgraph_msgs/Clock`: simulated time, published on `/clock` by the player.
+    #[derive(Copy, Default, Eq)]
+    "rosgraph_msgs" / Clock {
+        consts {}
+        /// The current time.
+        clock: Time,
+    }
+}
+
 /// Every type of this module, nested types before the types that contain them.
 pub fn schema() -> Vec<StdSchema> {
     vec![
@@ -391,6 +401,7 @@ pub fn schema() -> Vec<StdSchema> {
         MeshFile::schema(),
         Marker::schema(),
         MarkerArray::schema(),
+        Clock::schema(),
     ]
 }
 

@@ -1,0 +1,198 @@
+//! player: republishes a recorded bag onto its topics with the recorded timing, scaled by
+//! `rate`, from `start_offset` seconds in, optionally in a `loop`, for the `topics` chosen
+//! (empty: all), and publishes the recorded time on `/clock` (rosgraph_msgs/Clock) for nodes
+//! with `use_sim_time`. Each topic is published with the QoS its recording says was offered
+//! (the pipeline's named profiles). Messages that do not decode as their type are skipped
+//! with a log line. Prints a JSON summary when done.
+
+use std::collections::BTreeMap;
+use std::time::{Duration, Instant};
+
+use anyhow::Context as _;
+use fmrl_core::bag::{read_bag, RecordedMessage};
+use fmrl_node::node::{self, start, Check, Param, Started};
+use fmrl_node::ros_args::ParamValue;
+use fmrl_node::topics::{self, from_cdr, PipelineTopic};
+use pong_msgs::view::{Clock, StdMessage, Time};
+use ros2_client::Publisher;
+use serde::{de::DeserializeOwned, Serialize};
+
+fn params() -> Vec<Param> {
+    vec![
+        Param {
+            name: "bag",
+            default: ParamValue::String(String::new()),
+            description: "bag directory or .mcap file to play",
+            check: Check::Any,
+        },
+        Param {
+            name: "rate",
+            default: ParamValue::Double(1.0),
+            description: "playback speed (2.0: twice as fast)",
+            check: Check::PositiveReal,
+        },
+        Param {
+            name: "loop",
+            default: ParamValue::Bool(false),
+            description: "play again from the start when done",
+            check: Check::Any,
+        },
+        Param {
+            name: "topics",
+            default: ParamValue::StringArray(Vec::new()),
+            description: "topics to play (empty: all)",
+            check: Check::Any,
+        },
+        Param {
+            name: "start_offset",
+            default: ParamValue::Double(0.0),
+            description: "seconds into the bag to start at",
+            check: Check::NonNegativeReal,
+        },
+        Param {
+            name: "clock",
+            default: ParamValue::Bool(true),
+            description: "publish the recorded time on /clock",
+            check: Check::Any,
+        },
+        Param {
+            name: "wait_for_subscribers_s",
+            default: ParamValue::Double(0.0),
+            description: "before playing, wait up to this long for a subscriber on every topic",
+            check: Check::NonNegativeReal,
+        },
+    ]
+}
+
+fn main() -> std::process::ExitCode {
+    node::main_with("player", run())
+}
+
+/// A typed publisher that takes CDR bytes.
+trait RawPublisher {
+    /// Decodes and publishes; false if the bytes do not decode.
+    fn publish_cdr(&self, bytes: &[u8]) -> Result<(), String>;
+    /// Whether a subscriber has matched.
+    fn matched(&self, node: &ros2_client::Node) -> bool;
+}
+
+struct Typed<M: Serialize> {
+    publisher: Publisher<M>,
+}
+
+impl<M: Serialize + DeserializeOwned + std::fmt::Debug> RawPublisher for Typed<M> {
+    fn publish_cdr(&self, bytes: &[u8]) -> Result<(), String> {
+        let message: M = from_cdr(bytes).map_err(|e| e.to_string())?;
+        self.publisher.publish(message).map_err(|e| format!("{e:?}"))
+    }
+
+    fn matched(&self, node: &ros2_client::Node) -> bool {
+        self.publisher.get_subscription_count(node) > 0
+    }
+}
+
+fn publisher_for(
+    started: &mut Started,
+    full_name: &str,
+    topic: &PipelineTopic,
+) -> anyhow::Result<Box<dyn RawPublisher>> {
+    let dds_topic = started.topic_of(topic.package, full_name, topic.type_name, &topic.qos)?;
+    let node = &mut started.node;
+    macro_rules! typed {
+        ($($name:literal => $ty:ty),* $(,)?) => {
+            match topic.type_name {
+                $($name => Box::new(Typed::<$ty> { publisher: node.create_publisher(&dds_topic, None)? }) as Box<dyn RawPublisher>,)*
+                other => anyhow::bail!("no player for type {other}"),
+            }
+        };
+    }
+    Ok(typed!(
+        "Trajectory" => pong_msgs::Trajectory,
+        "FailureEvent" => pong_msgs::FailureEvent,
+        "ExpertLabels" => pong_msgs::ExpertLabels,
+        "DatasetEdit" => pong_msgs::DatasetEdit,
+        "Counterexample" => pong_msgs::Counterexample,
+        "VerificationReport" => pong_msgs::VerificationReport,
+        "PolicyWeights" => pong_msgs::PolicyWeights,
+        "PipelineStatus" => pong_msgs::PipelineStatus,
+        "Dataset" => pong_msgs::Dataset,
+        "StateBatch" => pong_msgs::StateBatch,
+        "ActionBatch" => pong_msgs::ActionBatch,
+        "MarkerArray" => pong_msgs::view::MarkerArray,
+    ))
+}
+
+async fn run() -> anyhow::Result<()> {
+    let mut started = start("player", &params())?;
+    let bag_path = started.string("bag");
+    anyhow::ensure!(!bag_path.is_empty(), "parameter bag is required: -p bag:=DIR");
+    let bag = read_bag(std::path::Path::new(&bag_path))
+        .with_context(|| format!("cannot read {bag_path}"))?;
+    for f in bag.files.iter().filter(|f| f.problem.is_some()) {
+        tracing::warn!(file = %f.path.display(), messages = f.messages, "{}", f.problem.as_deref().unwrap_or(""));
+    }
+    let chosen: Vec<String> = match started.params.get("topics") {
+        Some(ParamValue::StringArray(t)) => t.clone(),
+        _ => Vec::new(),
+    };
+    let messages: Vec<&RecordedMessage> =
+        bag.messages.iter().filter(|m| chosen.is_empty() || chosen.contains(&m.topic)).collect();
+    anyhow::ensure!(
+        !messages.is_empty(),
+        "nothing to play: the bag holds no message on the chosen topics"
+    );
+    let mut publishers: BTreeMap<String, Box<dyn RawPublisher>> = BTreeMap::new();
+    for m in &messages {
+        if publishers.contains_key(&m.topic) {
+            continue;
+        }
+        let Some(topic) = topics::by_full_name(&m.topic).filter(|t| t.ros_type() == m.type_name)
+        else {
+            tracing::warn!(topic = %m.topic, type_name = %m.type_name, "not a pipeline topic: not played");
+            continue;
+        };
+        publishers.insert(m.topic.clone(), publisher_for(&mut started, &m.topic, topic)?);
+    }
+    let clock_topic =
+        started.topic_of(Clock::PACKAGE, "/clock", Clock::NAME, &pong_msgs::qos::VIEW)?;
+    let clock = started.node.create_publisher::<Clock>(&clock_topic, None)?;
+    tokio::spawn(started.node.spinner()?.spin());
+    let rate = started.double("rate");
+    let publish_clock = started.boolean("clock");
+    let wait = Duration::from_secs_f64(started.double("wait_for_subscribers_s"));
+    let deadline = Instant::now() + wait;
+    while Instant::now() < deadline && !publishers.values().all(|p| p.matched(&started.node)) {
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    let first = messages.iter().map(|m| m.log_time).min().unwrap_or(0);
+    let offset = (started.double("start_offset") * 1e9) as u64;
+    let (mut played, mut skipped, mut rounds) = (0u64, 0u64, 0u64);
+    loop {
+        rounds += 1;
+        let begun = Instant::now();
+        for m in messages.iter().filter(|m| m.log_time >= first + offset) {
+            let Some(publisher) = publishers.get(&m.topic) else { continue };
+            let at = Duration::from_nanos(((m.log_time - first - offset) as f64 / rate) as u64);
+            tokio::time::sleep_until((begun + at).into()).await;
+            if publish_clock {
+                let time = Time::from_since_epoch(Duration::from_nanos(m.log_time));
+                let _ = clock.publish(Clock { clock: time });
+            }
+            match publisher.publish_cdr(&m.data) {
+                Ok(()) => played += 1,
+                Err(e) => {
+                    skipped += 1;
+                    tracing::warn!(topic = %m.topic, "message not played: {e}");
+                }
+            }
+        }
+        if !started.boolean("loop") {
+            break;
+        }
+    }
+    tracing::info!(played, skipped, rounds, "bag played");
+    println!("{}", serde_json::json!({ "played": played, "skipped": skipped, "rounds": rounds }));
+    // Let reliable writers deliver the last messages.
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    Ok(())
+}
