@@ -1,8 +1,9 @@
 //! The player republishes a bag onto DDS with its recorded timing: a recorder (a real DDS
 //! subscriber in its own process) records what the player plays, and the recording must hold
 //! the same messages, byte for byte and in order, with the gaps between them within 25 ms of
-//! the recorded ones at rate 1.0 (the tolerance the README states). Then a bag that does not
-//! exist is refused with a clear error.
+//! the recorded ones at rate 1.0 (the tolerance the README states); the recorder stopped with
+//! SIGINT leaves a fully indexed bag. Then a bag that does not exist is refused with a clear
+//! error.
 
 use std::process::{Command, Stdio};
 use std::time::Duration;
@@ -67,14 +68,20 @@ fn played_messages_arrive_with_the_recorded_gaps() {
         .output()
         .unwrap();
     std::thread::sleep(Duration::from_millis(500));
-    let _ = Command::new("kill").arg(recorder.id().to_string()).status();
-    assert!(recorder.wait().unwrap().success(), "the recorder finishes its bag on SIGTERM");
+    let _ = Command::new("kill").args(["-INT", &recorder.id().to_string()]).status();
+    assert!(recorder.wait().unwrap().success(), "the recorder finishes its bag on SIGINT");
     assert!(played.status.success(), "{}", String::from_utf8_lossy(&played.stderr));
     let summary: serde_json::Value = serde_json::from_slice(&played.stdout).unwrap();
     assert_eq!(summary["played"], n);
 
     let original = read_bag(&source).unwrap().messages;
-    let recorded = read_bag(&copy).unwrap().messages;
+    let copy_read = read_bag(&copy).unwrap();
+    assert!(
+        copy_read.files.iter().all(|f| f.indexed && f.problem.is_none()),
+        "SIGINT leaves a fully indexed bag"
+    );
+    assert!(copy.join("metadata.yaml").is_file());
+    let recorded = copy_read.messages;
     assert_eq!(recorded.len(), original.len(), "every played message arrives");
     let mut worst = 0i64;
     for (i, (a, b)) in original.iter().zip(&recorded).enumerate() {

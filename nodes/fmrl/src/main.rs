@@ -5,6 +5,7 @@ mod commands;
 mod logging;
 mod machine;
 mod plot;
+mod render;
 
 use std::process::ExitCode;
 

@@ -15,7 +15,8 @@ const FONT_CANDIDATES: [&str; 3] = [
     "/usr/share/fonts/TTF/DejaVuSans.ttf",
 ];
 
-fn ensure_font() -> anyhow::Result<()> {
+/// Registers the chart font once; an error says which package provides it.
+pub fn ensure_font() -> anyhow::Result<()> {
     static LOADED: OnceLock<Result<(), String>> = OnceLock::new();
     LOADED
         .get_or_init(|| {

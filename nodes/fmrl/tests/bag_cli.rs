@@ -74,3 +74,41 @@ fn a_tampered_serve_is_caught_and_a_damaged_file_still_lists_its_prefix() {
     let missing = fmrl(&["bag", "info", tmp.path().join("nothing").to_str().unwrap()]);
     assert!(error_line(&missing).contains("neither a bag directory nor an .mcap file"));
 }
+
+#[test]
+fn a_recorded_serve_renders_to_png_svg_and_gif() {
+    let tmp = tempfile::tempdir().unwrap();
+    let bag = write_bag(&tmp.path().join("r"), 10, false);
+    let path = bag.to_str().unwrap();
+    for (name, magic) in [("e.png", &b"\x89PNG"[..]), ("e.gif", b"GIF8"), ("e.svg", b"<svg")] {
+        let out = tmp.path().join(name);
+        let done = fmrl(&["bag", "render", path, "--episode", "2", "--out", out.to_str().unwrap()]);
+        assert!(done.status.success(), "{}", String::from_utf8_lossy(&done.stderr));
+        let bytes = std::fs::read(&out).unwrap();
+        assert!(bytes.len() > 500, "{name}: {} bytes", bytes.len());
+        let head = String::from_utf8_lossy(&bytes[..bytes.len().min(200)]).to_string();
+        assert!(bytes.starts_with(magic) || head.contains("<svg"), "{name}");
+    }
+    let bad = fmrl(&["bag", "render", path, "--out", tmp.path().join("e.bmp").to_str().unwrap()]);
+    assert!(error_line(&bad).contains(".png, .svg or .gif"));
+    let none = fmrl(&[
+        "bag",
+        "render",
+        path,
+        "--episode",
+        "99",
+        "--out",
+        tmp.path().join("x.png").to_str().unwrap(),
+    ]);
+    assert!(error_line(&none).contains("no recorded trajectory has sequence 99"));
+    let nocx = fmrl(&[
+        "bag",
+        "render",
+        path,
+        "--counterexample",
+        "0",
+        "--out",
+        tmp.path().join("x.png").to_str().unwrap(),
+    ]);
+    assert!(error_line(&nocx).contains("holds 0 counterexamples"));
+}

@@ -24,6 +24,27 @@ pub enum BagCommand {
     Episodes(EpisodesArgs),
     /// Re-simulates every recorded serve and compares it bit for bit.
     Resimulate(BagArgs),
+    /// Draws a recorded serve, or the serve from a recorded counterexample, to PNG, SVG or an
+    /// animated GIF.
+    Render(RenderArgs),
+}
+
+/// Arguments of `fmrl bag render`.
+#[derive(Args)]
+pub struct RenderArgs {
+    /// Bag directory (rosbag2) or a single .mcap file.
+    pub bag: PathBuf,
+    /// The trajectory with this sequence number (see `fmrl bag episodes`); default: the first
+    /// missed serve.
+    #[arg(long, conflicts_with = "counterexample")]
+    pub episode: Option<u64>,
+    /// The counterexample with this index among the recorded ones: the policy of its version
+    /// (from the bag's policy weights) is played from the perturbed state.
+    #[arg(long)]
+    pub counterexample: Option<usize>,
+    /// Picture to write: .png, .svg or .gif.
+    #[arg(long)]
+    pub out: PathBuf,
 }
 
 impl BagCommand {
@@ -32,6 +53,7 @@ impl BagCommand {
         match self {
             BagCommand::Info(a) | BagCommand::Resimulate(a) => a.json,
             BagCommand::Episodes(a) => a.bag.json,
+            BagCommand::Render(_) => false,
         }
     }
 }
@@ -131,6 +153,7 @@ pub fn run(command: BagCommand) -> anyhow::Result<()> {
         BagCommand::Info(args) => info(args),
         BagCommand::Episodes(args) => list_episodes(args),
         BagCommand::Resimulate(args) => resimulate(args),
+        BagCommand::Render(args) => render(args),
     }
 }
 
@@ -260,4 +283,82 @@ fn resimulate(args: BagArgs) -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+fn render(args: RenderArgs) -> anyhow::Result<()> {
+    let bag = read(&args.bag)?;
+    warn_damage(&bag);
+    let config = PongConfig::default();
+    let (states, caption) = match args.counterexample {
+        Some(k) => counterexample_serve(&bag, &config, k)?,
+        None => {
+            let (all, _) = episodes(&bag);
+            let (episode, trajectory) = match args.episode {
+                Some(seq) => all.iter().find(|(e, _)| e.sequence == seq).with_context(|| {
+                    format!("no recorded trajectory has sequence {seq} (see `fmrl bag episodes`)")
+                })?,
+                None => all
+                    .iter()
+                    .find(|(e, _)| e.outcome == Outcome::Missed)
+                    .context("the bag holds no missed serve: choose one with --episode")?,
+            };
+            let replay =
+                trajectory.replay(&config).context("the recorded serve does not replay")?;
+            let caption = format!(
+                "{} #{}: serve {}, policy v{}, {:?}",
+                episode.producer,
+                episode.sequence,
+                episode.trajectory_id,
+                episode.policy_version,
+                episode.outcome
+            );
+            (replay.states, caption)
+        }
+    };
+    crate::render::render(&config, &states, &caption, &args.out)?;
+    println!("{}", args.out.display());
+    Ok(())
+}
+
+/// The serve the policy plays from the `k`-th recorded counterexample's perturbed state.
+fn counterexample_serve(
+    bag: &BagRead,
+    config: &PongConfig,
+    k: usize,
+) -> anyhow::Result<(Vec<fmrl_core::pong::PongState>, String)> {
+    let cxs: Vec<pong_msgs::Counterexample> = bag
+        .messages
+        .iter()
+        .filter(|m| m.type_name == "pong_msgs/msg/Counterexample")
+        .filter_map(|m| from_cdr(&m.data).ok())
+        .collect();
+    let cx = cxs.get(k).with_context(|| {
+        format!("the bag holds {} counterexamples; --counterexample {k} is not one", cxs.len())
+    })?;
+    let policy = bag
+        .messages
+        .iter()
+        .filter(|m| m.type_name == "pong_msgs/msg/PolicyWeights")
+        .filter_map(|m| from_cdr::<pong_msgs::PolicyWeights>(&m.data).ok())
+        .find(|w| w.version == cx.policy_version)
+        .with_context(|| {
+            format!("the bag holds no policy weights of version {}", cx.policy_version)
+        })?;
+    let policy = convert::policy(&policy).context("the recorded weights are not a policy")?;
+    let info = fmrl_node::learning::counterexample(cx, config)
+        .context("the recorded counterexample is not valid")?;
+    let mut scratch = fmrl_core::policy::ForwardScratch::default();
+    let t = fmrl_core::verify::repair::counterexample_failure(
+        config,
+        &policy,
+        &info.state,
+        cx.query_index,
+        &mut scratch,
+    );
+    let replay = t.replay(config).context("the counterexample's serve does not replay")?;
+    let caption = format!(
+        "counterexample {k} ({:?}) near query {}, policy v{}",
+        info.class, cx.query_index, cx.policy_version
+    );
+    Ok((replay.states, caption))
 }
