@@ -57,13 +57,9 @@ fn played_messages_arrive_with_the_recorded_gaps() {
         .spawn()
         .unwrap();
     let played = Command::new(binary("player"))
-        .args([
-            "--ros-args",
-            "-p",
-            &format!("bag:={}", source.display()),
-            "-p",
-            "wait_for_subscribers_s:=20.0",
-        ])
+        .arg(&source)
+        .args(["--rate", "1.0", "--topics", "/fmrl/trajectories"])
+        .args(["--ros-args", "-p", "wait_for_subscribers_s:=20.0"])
         .env("ROS_DOMAIN_ID", &domain)
         .output()
         .unwrap();
@@ -106,6 +102,9 @@ fn played_messages_arrive_with_the_recorded_gaps() {
         err.contains("neither a bag directory nor an .mcap file") && !err.contains("panicked"),
         "{err}"
     );
+    let bad_rate = Command::new(binary("player")).args(["x", "--rate", "fast"]).output().unwrap();
+    assert!(!bad_rate.status.success());
+    assert!(String::from_utf8_lossy(&bad_rate.stderr).contains("--rate takes a number"));
 }
 
 /// Crash safety: a recorder killed with SIGKILL mid-recording leaves a bag readable up to its

@@ -97,3 +97,24 @@ fn a_truncated_file_keeps_a_growing_readable_prefix() {
     assert!(read.messages.is_empty() && read.files[0].problem.is_some());
     assert!(read_bag(&tmp.path().join("missing")).is_err());
 }
+
+#[test]
+fn files_split_by_recorded_duration() {
+    let tmp = tempfile::tempdir().unwrap();
+    // 300 messages 1 ms apart, split every 50 ms of recorded time.
+    let options = WriterOptions {
+        split_duration: Some(std::time::Duration::from_millis(50)),
+        ..WriterOptions::default()
+    };
+    let dir = write_bag(&tmp.path().join("timed"), 300, options);
+    let read = read_bag(&dir).unwrap();
+    assert_eq!(
+        read.files.len(),
+        6,
+        "{:?}",
+        read.files.iter().map(|f| f.messages).collect::<Vec<_>>()
+    );
+    assert_eq!(read.messages.len(), 300);
+    let meta = std::fs::read_to_string(dir.join("metadata.yaml")).unwrap();
+    assert!(meta.contains("- timed_5.mcap"), "{meta}");
+}

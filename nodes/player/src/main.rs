@@ -1,7 +1,9 @@
 //! player: republishes a recorded bag onto its topics with the recorded timing, scaled by
 //! `rate`, from `start_offset` seconds in, optionally in a `loop`, for the `topics` chosen
 //! (empty: all), and publishes the recorded time on `/clock` (rosgraph_msgs/Clock) for nodes
-//! with `use_sim_time`. Each topic is published with the QoS its recording says was offered
+//! with `use_sim_time`. The `ros2 bag play` flags work too, before `--ros-args`:
+//! `player BAG --rate 2 --loop --topics /fmrl/trajectories /fmrl/failures --start-offset 3`.
+//! Each topic is published with the QoS its recording says was offered
 //! (the pipeline's named profiles). Messages that do not decode as their type are skipped
 //! with a log line. Prints a JSON summary when done.
 
@@ -122,10 +124,63 @@ fn publisher_for(
     ))
 }
 
+/// Applies `ros2 bag play`-style flags (`BAG`, `--rate R`, `--loop`, `--topics T...`,
+/// `--start-offset S`, `--no-clock`) over the parameters.
+fn apply_flags(started: &mut Started) -> anyhow::Result<()> {
+    let args = std::mem::take(&mut started.own_args);
+    let mut i = 0;
+    let number = |flag: &str, v: Option<&String>| -> anyhow::Result<f64> {
+        let v = v.with_context(|| format!("{flag} needs a value"))?;
+        let x: f64 = v.parse().with_context(|| format!("{flag} takes a number, not '{v}'"))?;
+        anyhow::ensure!(x.is_finite() && x >= 0.0, "{flag} must be a finite number >= 0, not {v}");
+        Ok(x)
+    };
+    while i < args.len() {
+        let a = args[i].as_str();
+        match a {
+            "--rate" | "-r" => {
+                let r = number(a, args.get(i + 1))?;
+                anyhow::ensure!(r > 0.0, "--rate must be > 0");
+                started.params.insert("rate".into(), ParamValue::Double(r));
+                i += 2;
+            }
+            "--start-offset" => {
+                let s = number(a, args.get(i + 1))?;
+                started.params.insert("start_offset".into(), ParamValue::Double(s));
+                i += 2;
+            }
+            "--loop" | "-l" => {
+                started.params.insert("loop".into(), ParamValue::Bool(true));
+                i += 1;
+            }
+            "--no-clock" => {
+                started.params.insert("clock".into(), ParamValue::Bool(false));
+                i += 1;
+            }
+            "--topics" => {
+                let topics: Vec<String> =
+                    args[i + 1..].iter().take_while(|t| !t.starts_with("--")).cloned().collect();
+                anyhow::ensure!(!topics.is_empty(), "--topics needs at least one topic");
+                i += 1 + topics.len();
+                started.params.insert("topics".into(), ParamValue::StringArray(topics));
+            }
+            flag if flag.starts_with('-') => anyhow::bail!(
+                "unknown option '{flag}' (use --rate, --loop, --topics, --start-offset, --no-clock)"
+            ),
+            bag => {
+                started.params.insert("bag".into(), ParamValue::String(bag.into()));
+                i += 1;
+            }
+        }
+    }
+    Ok(())
+}
+
 async fn run() -> anyhow::Result<()> {
     let mut started = start("player", &params())?;
+    apply_flags(&mut started)?;
     let bag_path = started.string("bag");
-    anyhow::ensure!(!bag_path.is_empty(), "parameter bag is required: -p bag:=DIR");
+    anyhow::ensure!(!bag_path.is_empty(), "no bag given: player BAG or --ros-args -p bag:=BAG");
     let bag = read_bag(std::path::Path::new(&bag_path))
         .with_context(|| format!("cannot read {bag_path}"))?;
     for f in bag.files.iter().filter(|f| f.problem.is_some()) {

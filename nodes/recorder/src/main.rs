@@ -2,7 +2,7 @@
 //! `fmrl_core::bag`). `topics` names them in full (empty: every topic recorded by default for
 //! `pipeline_namespace` and `pairs`); each is subscribed with the QoS its publishers offer and
 //! written as the CDR bytes of the wire format. The bag is flushed every `flush_interval_ms`
-//! (what a crash can lose), split every `split_mb`, and finished — fully indexed, with
+//! (what a crash can lose), split every `split_mb` or `split_s`, and finished — fully indexed, with
 //! `metadata.yaml` — on SIGINT or SIGTERM. Prints the per-topic counts as JSON at the end.
 
 use std::time::{Duration, SystemTime};
@@ -49,6 +49,12 @@ fn params() -> Vec<Param> {
             default: ParamValue::Integer(1000),
             description: "longest time between flushes: what a crash can lose",
             check: Check::Positive,
+        },
+        Param {
+            name: "split_s",
+            default: ParamValue::Integer(0),
+            description: "start a new file after this many seconds of recording (0: never)",
+            check: Check::NonNegative,
         },
         Param {
             name: "split_mb",
@@ -152,6 +158,10 @@ async fn run() -> anyhow::Result<()> {
     let options = WriterOptions {
         flush_interval: Duration::from_millis(started.count("flush_interval_ms")?),
         split_bytes: started.count("split_mb")? << 20,
+        split_duration: match started.count("split_s")? {
+            0 => None,
+            s => Some(Duration::from_secs(s)),
+        },
         ..WriterOptions::default()
     };
     let mut bag = BagWriter::create(std::path::Path::new(&output), options)
