@@ -73,6 +73,70 @@ pub const PIPELINE_TOPICS: [PipelineTopic; 12] = [
     },
 ];
 
+#[doc(hidden)]
+pub use ::pong_msgs as msgs_for_dispatch;
+
+/// Runs `$body` with the type alias `$T` set to the Rust type of the pipeline message named
+/// `$type_name` (`"Trajectory"`, `"MarkerArray"`, ...), or `$fallback` with `$other` bound to
+/// an unknown name: the one list of the types the recorder and player handle.
+#[macro_export]
+macro_rules! with_pipeline_type {
+    ($type_name:expr, $T:ident => $body:expr, $other:ident => $fallback:expr) => {{
+        use $crate::topics::msgs_for_dispatch as m;
+        match $type_name {
+            "Trajectory" => {
+                type $T = m::Trajectory;
+                $body
+            }
+            "FailureEvent" => {
+                type $T = m::FailureEvent;
+                $body
+            }
+            "ExpertLabels" => {
+                type $T = m::ExpertLabels;
+                $body
+            }
+            "DatasetEdit" => {
+                type $T = m::DatasetEdit;
+                $body
+            }
+            "Counterexample" => {
+                type $T = m::Counterexample;
+                $body
+            }
+            "VerificationReport" => {
+                type $T = m::VerificationReport;
+                $body
+            }
+            "PolicyWeights" => {
+                type $T = m::PolicyWeights;
+                $body
+            }
+            "PipelineStatus" => {
+                type $T = m::PipelineStatus;
+                $body
+            }
+            "Dataset" => {
+                type $T = m::Dataset;
+                $body
+            }
+            "StateBatch" => {
+                type $T = m::StateBatch;
+                $body
+            }
+            "ActionBatch" => {
+                type $T = m::ActionBatch;
+                $body
+            }
+            "MarkerArray" => {
+                type $T = m::view::MarkerArray;
+                $body
+            }
+            $other => $fallback,
+        }
+    }};
+}
+
 /// The topic whose last name component is `name`'s (`/fmrl/pair_0/view` -> `view`).
 pub fn by_full_name(full: &str) -> Option<&'static PipelineTopic> {
     let last = full.rsplit('/').next()?;
@@ -161,5 +225,10 @@ mod tests {
         assert!(lossless.reliable && !lossless.transient_local);
         assert_eq!(lossless.depth, Some(pong_msgs::qos::LOSSLESS_DEPTH));
         assert!(recorded_qos(&pong_msgs::qos::LATEST).transient_local);
+        // Every pipeline type has a Rust type the recorder and player dispatch to.
+        for t in &PIPELINE_TOPICS {
+            let known = crate::with_pipeline_type!(t.type_name, T => std::mem::size_of::<T>() > 0, _other => false);
+            assert!(known, "{} has no dispatch", t.type_name);
+        }
     }
 }

@@ -100,28 +100,10 @@ fn publisher_for(
 ) -> anyhow::Result<Box<dyn RawPublisher>> {
     let dds_topic = started.topic_of(topic.package, full_name, topic.type_name, &topic.qos)?;
     let node = &mut started.node;
-    macro_rules! typed {
-        ($($name:literal => $ty:ty),* $(,)?) => {
-            match topic.type_name {
-                $($name => Box::new(Typed::<$ty> { publisher: node.create_publisher(&dds_topic, None)? }) as Box<dyn RawPublisher>,)*
-                other => anyhow::bail!("no player for type {other}"),
-            }
-        };
-    }
-    Ok(typed!(
-        "Trajectory" => pong_msgs::Trajectory,
-        "FailureEvent" => pong_msgs::FailureEvent,
-        "ExpertLabels" => pong_msgs::ExpertLabels,
-        "DatasetEdit" => pong_msgs::DatasetEdit,
-        "Counterexample" => pong_msgs::Counterexample,
-        "VerificationReport" => pong_msgs::VerificationReport,
-        "PolicyWeights" => pong_msgs::PolicyWeights,
-        "PipelineStatus" => pong_msgs::PipelineStatus,
-        "Dataset" => pong_msgs::Dataset,
-        "StateBatch" => pong_msgs::StateBatch,
-        "ActionBatch" => pong_msgs::ActionBatch,
-        "MarkerArray" => pong_msgs::view::MarkerArray,
-    ))
+    let publisher: Box<dyn RawPublisher> = fmrl_node::with_pipeline_type!(topic.type_name, T => {
+        Box::new(Typed::<T> { publisher: node.create_publisher(&dds_topic, None)? })
+    }, other => anyhow::bail!("no player for type {other}"));
+    Ok(publisher)
 }
 
 /// Applies `ros2 bag play`-style flags (`BAG`, `--rate R`, `--loop`, `--topics T...`,

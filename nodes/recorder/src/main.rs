@@ -111,31 +111,10 @@ fn subscribe(
 ) -> anyhow::Result<()> {
     let dds_topic = started.topic_of(topic.package, full_name, topic.type_name, &topic.qos)?;
     let node = &mut started.node;
-    macro_rules! spawn_for {
-        ($($name:literal => $ty:ty),* $(,)?) => {
-            match topic.type_name {
-                $($name => {
-                    let s = node.create_subscription::<$ty>(&dds_topic, None)?;
-                    tokio::spawn(forward(s, index, out));
-                })*
-                other => anyhow::bail!("no recorder for type {other}"),
-            }
-        };
-    }
-    spawn_for!(
-        "Trajectory" => pong_msgs::Trajectory,
-        "FailureEvent" => pong_msgs::FailureEvent,
-        "ExpertLabels" => pong_msgs::ExpertLabels,
-        "DatasetEdit" => pong_msgs::DatasetEdit,
-        "Counterexample" => pong_msgs::Counterexample,
-        "VerificationReport" => pong_msgs::VerificationReport,
-        "PolicyWeights" => pong_msgs::PolicyWeights,
-        "PipelineStatus" => pong_msgs::PipelineStatus,
-        "Dataset" => pong_msgs::Dataset,
-        "StateBatch" => pong_msgs::StateBatch,
-        "ActionBatch" => pong_msgs::ActionBatch,
-        "MarkerArray" => pong_msgs::view::MarkerArray,
-    );
+    fmrl_node::with_pipeline_type!(topic.type_name, T => {
+        let s = node.create_subscription::<T>(&dds_topic, None)?;
+        tokio::spawn(forward(s, index, out));
+    }, other => anyhow::bail!("no recorder for type {other}"));
     Ok(())
 }
 
