@@ -17,13 +17,12 @@ use fmrl_e2e::{binary, private_domain};
 /// Recorded gaps, in milliseconds: steady, then bursts and pauses.
 const GAPS_MS: [u64; 8] = [20, 20, 20, 150, 5, 5, 400, 60];
 
-#[test]
-fn played_messages_arrive_with_the_recorded_gaps() {
-    let tmp = tempfile::tempdir().unwrap();
-    let source = tmp.path().join("source");
+/// Writes `n` recorded serves on `/fmrl/trajectories` into a new bag at `dir`, message `i`
+/// received `gap_ns(i)` after message `i - 1`.
+fn write_source_bag(dir: &std::path::Path, n: u64, gap_ns: impl Fn(u64) -> u64) {
     let config = PongConfig::default();
     let policy = Policy::new_random(&config, &DEFAULT_HIDDEN, 9).unwrap();
-    let mut bag = BagWriter::create(&source, WriterOptions::default()).unwrap();
+    let mut bag = BagWriter::create(dir, WriterOptions::default()).unwrap();
     let topic = bag.add_topic(TopicSpec {
         name: "/fmrl/trajectories".into(),
         type_name: "pong_msgs/msg/Trajectory".into(),
@@ -31,19 +30,19 @@ fn played_messages_arrive_with_the_recorded_gaps() {
         qos: RecordedQos { depth: Some(10_000), reliable: true, transient_local: false },
     });
     let mut t = 1_700_000_000_000_000_000u64;
-    let n = 48u64;
     for i in 0..n {
         let (trajectory, outcome) = record_serve(&config, &policy, 50 + i, i);
         let id = pong_msgs::MessageId { producer: "/fmrl/pair_0/pong_sim".into(), sequence: i };
         let msg = fmrl_node::convert::trajectory_msg(&trajectory, outcome, id);
         bag.write(topic, t, t, &fmrl_node::topics::to_cdr(&msg)).unwrap();
-        t += GAPS_MS[i as usize % GAPS_MS.len()] * 1_000_000;
+        t += gap_ns(i);
     }
     bag.finish().unwrap();
+}
 
-    let domain = private_domain(1).to_string();
-    let copy = tmp.path().join("copy");
-    let mut recorder = Command::new(binary("recorder"))
+/// A recorder of `/fmrl/trajectories` into `copy`, with `extra` `--ros-args`.
+fn start_recorder(copy: &std::path::Path, domain: &str, extra: &[&str]) -> std::process::Child {
+    Command::new(binary("recorder"))
         .args([
             "--ros-args",
             "-p",
@@ -51,11 +50,24 @@ fn played_messages_arrive_with_the_recorded_gaps() {
             "-p",
             "topics:=[/fmrl/trajectories]",
         ])
-        .env("ROS_DOMAIN_ID", &domain)
+        .args(extra)
+        .env("ROS_DOMAIN_ID", domain)
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
-        .unwrap();
+        .unwrap()
+}
+
+#[test]
+fn played_messages_arrive_with_the_recorded_gaps() {
+    let tmp = tempfile::tempdir().unwrap();
+    let source = tmp.path().join("source");
+    let n = 48u64;
+    write_source_bag(&source, n, |i| GAPS_MS[i as usize % GAPS_MS.len()] * 1_000_000);
+
+    let domain = private_domain(1).to_string();
+    let copy = tmp.path().join("copy");
+    let mut recorder = start_recorder(&copy, &domain, &[]);
     let played = Command::new(binary("player"))
         .arg(&source)
         .args(["--rate", "1.0", "--topics", "/fmrl/trajectories"])
@@ -113,40 +125,10 @@ fn played_messages_arrive_with_the_recorded_gaps() {
 fn a_killed_recorder_loses_no_more_than_its_flush_interval() {
     let tmp = tempfile::tempdir().unwrap();
     let source = tmp.path().join("source");
-    let config = PongConfig::default();
-    let policy = Policy::new_random(&config, &DEFAULT_HIDDEN, 9).unwrap();
-    let mut bag = BagWriter::create(&source, WriterOptions::default()).unwrap();
-    let topic = bag.add_topic(TopicSpec {
-        name: "/fmrl/trajectories".into(),
-        type_name: "pong_msgs/msg/Trajectory".into(),
-        schema: pong_msgs::definitions::ros2msg_schema("pong_msgs/msg/Trajectory").unwrap(),
-        qos: RecordedQos { depth: Some(10_000), reliable: true, transient_local: false },
-    });
-    for i in 0..400u64 {
-        let (trajectory, outcome) = record_serve(&config, &policy, 50 + i, i);
-        let id = pong_msgs::MessageId { producer: "/fmrl/pair_0/pong_sim".into(), sequence: i };
-        let msg = fmrl_node::convert::trajectory_msg(&trajectory, outcome, id);
-        let t = 1_700_000_000_000_000_000u64 + i * 10_000_000; // 100 messages a second
-        bag.write(topic, t, t, &fmrl_node::topics::to_cdr(&msg)).unwrap();
-    }
-    bag.finish().unwrap();
+    write_source_bag(&source, 400, |_| 10_000_000); // 100 messages a second
     let domain = private_domain(0).to_string();
     let copy = tmp.path().join("copy");
-    let mut recorder = Command::new(binary("recorder"))
-        .args([
-            "--ros-args",
-            "-p",
-            &format!("output:={}", copy.display()),
-            "-p",
-            "topics:=[/fmrl/trajectories]",
-            "-p",
-            "flush_interval_ms:=200",
-        ])
-        .env("ROS_DOMAIN_ID", &domain)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut recorder = start_recorder(&copy, &domain, &["-p", "flush_interval_ms:=200"]);
     let mut player = Command::new(binary("player"))
         .args([
             "--ros-args",
