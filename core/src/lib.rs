@@ -28,6 +28,7 @@ pub mod eval;
 pub mod experiment;
 pub mod export;
 pub mod files;
+pub mod histogram;
 pub mod pipeline;
 pub mod policy;
 pub mod pong;

@@ -207,6 +207,8 @@ async fn run() -> anyhow::Result<()> {
     let mut ticker = tokio::time::interval(Duration::from_secs(2));
     let mut last_progress = Instant::now();
     let mut last_phase = (learner.phase(), learner.iteration());
+    // When each phase began (Unix seconds), for the launcher's CPU-by-phase accounting.
+    let mut phase_starts = vec![(learner.phase(), unix_seconds())];
     loop {
         let result = futures::select! {
             m = traj_stream.next() => match m {
@@ -278,6 +280,9 @@ async fn run() -> anyhow::Result<()> {
                 validation_miss_rate = learner.validation_miss_rate().unwrap_or(f64::NAN),
                 "progress"
             );
+            if phase.0 != last_phase.0 {
+                phase_starts.push((phase.0, unix_seconds()));
+            }
             last_phase = phase;
         }
         if commands.is_empty() {
@@ -291,7 +296,11 @@ async fn run() -> anyhow::Result<()> {
     if learner.phase() != Phase::Done {
         return Ok(());
     }
-    let summary = save(&learner, &output_dir)?;
+    let mut summary = save(&learner, &output_dir)?;
+    summary["phase_starts"] = phase_starts
+        .iter()
+        .map(|(p, t)| serde_json::json!({ "phase": p.as_str(), "unix_s": t }))
+        .collect();
     println!("{summary}");
     if !exit_when_done {
         node::shutdown_signal().await;
@@ -299,6 +308,12 @@ async fn run() -> anyhow::Result<()> {
     // Give reliable writers a moment to deliver the final status before the participant goes.
     tokio::time::sleep(Duration::from_millis(500)).await;
     Ok(())
+}
+
+fn unix_seconds() -> f64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0.0, |d| d.as_secs_f64())
 }
 
 /// Writes the results and returns the JSON summary.

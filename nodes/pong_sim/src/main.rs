@@ -15,6 +15,7 @@
 use std::time::Duration;
 
 use anyhow::Context as _;
+use fmrl_core::histogram::Histogram;
 use fmrl_core::pipeline::{Gate, Phase};
 use fmrl_core::pong::{Action, Outcome, PongBatch, PongConfig, PongState};
 use fmrl_core::seeds::{Purpose, SeedStream};
@@ -169,6 +170,9 @@ async fn run() -> anyhow::Result<()> {
     let mut batch_step = 0u64;
     let mut gate = Gate::new();
     let mut last_view: Option<std::time::Instant> = None;
+    // Send to accepted answer (resends included): the round trip `fmrl bench` reports.
+    let mut round_trips = Histogram::default();
+    let play_started = std::time::Instant::now();
     while games.iter().any(|g| g.active) {
         // Follow the learner: take every status that arrived, and wait while told to.
         loop {
@@ -253,6 +257,7 @@ async fn run() -> anyhow::Result<()> {
                 }
             }
         };
+        round_trips.record(asked.elapsed().as_micros() as u64);
         let mut chosen = vec![Action::Stay; width];
         let mut refused = None;
         for (&i, &code) in env_ids.iter().zip(&reply.actions) {
@@ -321,8 +326,14 @@ async fn run() -> anyhow::Result<()> {
             }
         }
     }
-    tracing::info!(serves = played, misses, ticks, "all serves played");
-    let summary = serde_json::json!({ "serves": played, "misses": misses, "ticks": ticks, "batch_steps": batch_step });
+    let play_seconds = play_started.elapsed().as_secs_f64();
+    tracing::info!(serves = played, misses, ticks, play_seconds, "all serves played");
+    let summary = serde_json::json!({
+        "serves": played, "misses": misses, "ticks": ticks, "batch_steps": batch_step,
+        "envs": width, "play_seconds": play_seconds,
+        "ticks_per_second": ticks as f64 / play_seconds.max(1e-9),
+        "round_trip_us": round_trips.quantiles(),
+    });
     println!("{summary}");
     // Give reliable writers a moment to deliver the last samples before the participant goes.
     tokio::time::sleep(Duration::from_millis(500)).await;

@@ -6,6 +6,7 @@
 //! stops every node cleanly. Unless `--no-record`, a recorder writes every pipeline topic to
 //! `<out>/bag` (a rosbag2 directory of MCAP files).
 
+mod cpu;
 mod plan;
 
 use std::path::{Path, PathBuf};
@@ -73,6 +74,23 @@ struct Running {
     spec: ProcessSpec,
     child: Child,
     restarts: u32,
+    /// CPU seconds of earlier incarnations (restarts), and of the current one when last seen.
+    cpu_before: f64,
+    cpu_now: f64,
+}
+
+impl Running {
+    fn sample_cpu(&mut self) {
+        if let Some(s) = self.child.id().and_then(cpu::process_cpu_seconds) {
+            self.cpu_now = s;
+        }
+    }
+}
+
+fn unix_seconds() -> f64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0.0, |d| d.as_secs_f64())
 }
 
 /// Where the node binaries are: beside this executable (cargo puts every workspace binary in
@@ -161,7 +179,7 @@ pub fn run(args: LaunchArgs) -> anyhow::Result<()> {
         .build()
         .context("cannot start the runtime")?;
     let started = Instant::now();
-    let learner_summary = runtime.block_on(supervise(&args, specs, &bin_dir, &logs, domain))?;
+    let (learner_summary, phases) = runtime.block_on(supervise(&args, specs, &bin_dir, &logs, domain))?;
     let wall = started.elapsed().as_secs_f64();
     let final_policy = learner_out.join("final.fmrlpol");
     let policy = load_policy(&final_policy)?;
@@ -181,6 +199,7 @@ pub fn run(args: LaunchArgs) -> anyhow::Result<()> {
         "domain_id": domain,
         "wall_seconds": wall,
         "learner": learner_summary,
+        "phases": phases,
         "held_out": { "serves": held.serves, "misses": held.misses, "miss_rate": held.miss_rate },
         "dagger_held_out": dagger_held.as_ref().map(|h| serde_json::json!({
             "serves": h.serves, "misses": h.misses, "miss_rate": h.miss_rate
@@ -191,6 +210,15 @@ pub fn run(args: LaunchArgs) -> anyhow::Result<()> {
     } else {
         println!("pipeline finished in {wall:.0} s; results in {}", out.display());
         println!("learner: {learner_summary}");
+        for p in &phases {
+            println!(
+                "phase {}: {:.1} s wall, {:.1} s CPU ({})",
+                p.phase,
+                p.wall_seconds,
+                p.cpu_seconds,
+                p.cpu_by_node.iter().map(|(k, v)| format!("{k} {v:.1}")).collect::<Vec<_>>().join(", ")
+            );
+        }
         println!(
             "final policy {}: {} misses on {} held-out serves ({:.4}%)",
             final_policy.display(),
@@ -210,14 +238,15 @@ pub fn run(args: LaunchArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Starts every process, restarts those that die, and returns the learner's JSON summary.
+/// Starts every process, restarts those that die, and returns the learner's JSON summary and
+/// the CPU each phase took.
 async fn supervise(
     args: &LaunchArgs,
     specs: Vec<ProcessSpec>,
     bin_dir: &Path,
     logs: &Path,
     domain: u16,
-) -> anyhow::Result<serde_json::Value> {
+) -> anyhow::Result<(serde_json::Value, Vec<cpu::PhaseCpu>)> {
     // Signal handlers first, for the whole run: a signal never finds the launcher unprepared
     // (which would orphan the nodes) or between two watchers.
     use tokio::signal::unix::{signal, SignalKind};
@@ -227,12 +256,13 @@ async fn supervise(
     for spec in specs {
         let child = spawn(&spec, bin_dir, logs, domain)?;
         tracing::info!(node = %spec.node, pid = child.id(), "started");
-        running.push(Running { spec, child, restarts: 0 });
+        running.push(Running { spec, child, restarts: 0, cpu_before: 0.0, cpu_now: 0.0 });
     }
     tracing::info!(nodes = running.len(), domain, logs = %logs.display(), "pipeline running");
     let deadline = args.time_limit_s.map(|s| Instant::now() + Duration::from_secs_f64(s.max(0.0)));
 
     let mut tick = tokio::time::interval(Duration::from_millis(200));
+    let mut timeline = cpu::CpuTimeline::default();
     let outcome: anyhow::Result<()> = loop {
         tokio::select! {
             _ = interrupt.recv() => break Err(anyhow::anyhow!("interrupted (SIGINT): nodes stopped")),
@@ -245,6 +275,12 @@ async fn supervise(
                 logs.display()
             ));
         }
+        let mut cumulative = std::collections::BTreeMap::new();
+        for r in running.iter_mut() {
+            r.sample_cpu();
+            *cumulative.entry(r.spec.binary.to_string()).or_insert(0.0) += r.cpu_before + r.cpu_now;
+        }
+        timeline.record(unix_seconds(), cumulative);
         let mut failed = None;
         let mut learner_done = false;
         for r in running.iter_mut() {
@@ -268,6 +304,7 @@ async fn supervise(
                 break;
             }
             r.restarts += 1;
+            r.cpu_before += std::mem::take(&mut r.cpu_now);
             tracing::warn!(node = %r.spec.node, %status, restart = r.restarts, "node died: restarting it");
             r.child = spawn(&r.spec, bin_dir, logs, domain)?;
         }
@@ -278,6 +315,7 @@ async fn supervise(
             break Ok(());
         }
     };
+    let ended = unix_seconds();
     // Stop everything that still runs: SIGTERM, then SIGKILL after a grace period. The
     // recorder goes last, so it records the others' final messages and then indexes the bag.
     for r in running.iter().filter(|r| r.spec.binary != "recorder") {
@@ -305,6 +343,15 @@ async fn supervise(
         .rev()
         .find(|l| l.trim_start().starts_with('{'))
         .with_context(|| format!("the learner printed no summary; see {}", path.display()))?;
-    serde_json::from_str(last)
-        .with_context(|| format!("the learner's summary in {} is not JSON", path.display()))
+    let summary: serde_json::Value = serde_json::from_str(last)
+        .with_context(|| format!("the learner's summary in {} is not JSON", path.display()))?;
+    let starts: Vec<(String, f64)> = summary["phase_starts"]
+        .as_array()
+        .map(|a| {
+            a.iter()
+                .filter_map(|p| Some((p["phase"].as_str()?.to_string(), p["unix_s"].as_f64()?)))
+                .collect()
+        })
+        .unwrap_or_default();
+    Ok((summary, timeline.by_phase(&starts, ended)))
 }
