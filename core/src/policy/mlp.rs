@@ -26,6 +26,13 @@ pub struct Mlp {
     transposed: Vec<Vec<f32>>,
 }
 
+/// Reusable buffers of [`Mlp::forward_rows`].
+#[derive(Default)]
+pub struct BatchScratch {
+    a: Vec<f32>,
+    b: Vec<f32>,
+}
+
 /// Parameter gradients, shaped like the network's layers.
 #[derive(Clone, Debug)]
 pub struct Gradients {
@@ -237,7 +244,48 @@ impl Mlp {
 
     /// Logits for a batch, one input per row.
     pub fn forward_batch(&self, x: ArrayView2<f32>) -> Array2<f32> {
-        self.forward_batch_trace(x).pop().unwrap_or_default()
+        let rows = x.nrows();
+        let flat: Vec<f32> = x.iter().copied().collect();
+        let mut out = vec![0.0; rows * self.output_dim()];
+        self.forward_rows(&flat, &mut BatchScratch::default(), &mut out);
+        Array2::from_shape_vec((rows, self.output_dim()), out).unwrap_or_default()
+    }
+
+    /// Logits for `x.len() / input_dim` inputs laid out row after row, written the same way to
+    /// `out`: the batched hot path (see `kernel`), allocation-free once `scratch` has grown.
+    pub fn forward_rows(&self, x: &[f32], scratch: &mut BatchScratch, out: &mut [f32]) {
+        let inputs = self.input_dim();
+        let rows = x.len() / inputs;
+        assert_eq!(x.len(), rows * inputs, "input length");
+        assert_eq!(out.len(), rows * self.output_dim(), "output length");
+        let (a, b) = (&mut scratch.a, &mut scratch.b);
+        a.resize(x.len(), 0.0);
+        let (offset, scale) = (self.input_offset.as_slice(), self.input_scale.as_slice());
+        let (offset, scale) = (offset.unwrap_or(&[]), scale.unwrap_or(&[]));
+        for (row, normalised) in x.chunks_exact(inputs).zip(a.chunks_exact_mut(inputs)) {
+            for i in 0..inputs {
+                normalised[i] = (row[i] - offset[i]) * scale[i];
+            }
+        }
+        let last = self.layers.len() - 1;
+        for (i, (layer, wt)) in self.layers.iter().zip(&self.transposed).enumerate() {
+            let width = layer.bias.len();
+            let target: &mut [f32] = if i == last {
+                out
+            } else {
+                b.resize(rows * width, 0.0);
+                b
+            };
+            let weights = super::kernel::LayerWeights {
+                w: layer.weights.as_slice().expect("standard layout weights"),
+                wt,
+                bias: layer.bias.as_slice().expect("contiguous bias"),
+            };
+            super::kernel::dense_rows(a, layer.weights.ncols(), weights, i < last, target);
+            if i < last {
+                std::mem::swap(a, b);
+            }
+        }
     }
 
     /// The normalised input followed by the pre-activation of every layer (the last entry is

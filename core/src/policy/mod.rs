@@ -7,11 +7,12 @@
 
 mod adam;
 mod file;
+pub mod kernel;
 mod mlp;
 
 pub use adam::Adam;
 pub use file::{FORMAT_VERSION, MAGIC};
-pub use mlp::{argmax, Dense, ForwardScratch, Gradients, Mlp, MAX_LAYER_WIDTH};
+pub use mlp::{argmax, BatchScratch, Dense, ForwardScratch, Gradients, Mlp, MAX_LAYER_WIDTH};
 
 use std::collections::BTreeMap;
 

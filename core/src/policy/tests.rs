@@ -36,6 +36,23 @@ fn batched_forward_equals_single_forward() {
 }
 
 #[test]
+fn batched_forward_of_the_pong_network_equals_single_forward() {
+    // 5-32-32-3: the widths the batched kernel blocks in registers, 37 rows (not a multiple
+    // of its block of four).
+    let config = crate::pong::PongConfig::default();
+    let policy =
+        crate::policy::Policy::new_random(&config, &crate::policy::DEFAULT_HIDDEN, 5).unwrap();
+    let x = random_batch(37, 5, 6);
+    let batched = policy.net.forward_batch(x.view());
+    for (row, out) in x.rows().into_iter().zip(batched.rows()) {
+        let single = policy.net.forward(row.as_slice().unwrap());
+        for (a, b) in single.iter().zip(out.iter()) {
+            assert!((a - b).abs() <= 1e-5 * (1.0 + a.abs()), "{a} vs {b}");
+        }
+    }
+}
+
+#[test]
 fn gradient_matches_finite_differences() {
     let net = small_net(3);
     let x = random_batch(16, 4, 4);

@@ -56,6 +56,8 @@ enum Command {
     /// Inspect recorded bags: summary, episodes, bit-for-bit re-simulation.
     #[command(subcommand)]
     Bag(commands::bag::BagCommand),
+    /// Measure every hot path beside its reference and write BENCHMARKS.md.
+    Bench(commands::bench::BenchArgs),
 }
 
 fn main() -> ExitCode {

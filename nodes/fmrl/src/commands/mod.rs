@@ -1,6 +1,7 @@
 //! The subcommands.
 
 pub mod bag;
+pub mod bench;
 pub mod diagnose;
 pub mod eval;
 pub mod experiment;
@@ -35,6 +36,7 @@ pub fn wants_json(command: &Command) -> bool {
         Command::Repair(args) => args.options.json,
         Command::Launch(args) => args.json,
         Command::Bag(b) => b.json(),
+        Command::Bench(args) => args.json,
     }
 }
 
@@ -53,6 +55,7 @@ pub fn run(command: Command, output: &Output) -> anyhow::Result<()> {
         Command::Repair(args) => verify::run_repair(args, output),
         Command::Launch(args) => launch::run(args),
         Command::Bag(b) => bag::run(b),
+        Command::Bench(args) => bench::run(args),
     }
 }
 

@@ -57,11 +57,48 @@ pub struct VerificationArgs {
     pub json: bool,
 }
 
+/// One configuration's verdicts and times on the timing sample.
 #[derive(Serialize)]
-struct Sampled {
-    config: &'static str,
-    summary: VerifySummary,
-    timing: Timing,
+pub struct Sampled {
+    /// Which configuration.
+    pub config: &'static str,
+    /// Verdict counts.
+    pub summary: VerifySummary,
+    /// Time per query.
+    pub timing: Timing,
+}
+
+/// Verifies `n` evenly spaced pairs of `dataset` with Z3 with and without bound tightening (no
+/// attack), each query limited to `timeout_ms`.
+pub fn timing_sample(
+    pong: &PongConfig,
+    policy: &fmrl_core::policy::Policy,
+    dataset: &Dataset,
+    config: &VerifyConfig,
+    n: usize,
+    timeout_ms: u32,
+) -> anyhow::Result<Vec<Sampled>> {
+    let step = (dataset.len() / n.max(1)).max(1);
+    let mut sample = Dataset::new();
+    let picked: Vec<_> = dataset.labels().iter().step_by(step).take(n).cloned().collect();
+    for label in &picked {
+        sample.aggregate(std::slice::from_ref(label), usize::MAX);
+    }
+    let mut sampled = Vec::new();
+    for (name, use_bounds) in [
+        ("bounds + Z3 (tightened encoding)", true),
+        ("plain Z3 (the paper's encoding as written)", false),
+    ] {
+        tracing::info!(config = name, queries = sample.len(), "timing sample");
+        let c = VerifyConfig { use_bounds, use_attack: false, timeout_ms, ..config.clone() };
+        let results = verify_dataset(pong, policy, &sample, &c, &|_| {})?;
+        sampled.push(Sampled {
+            config: name,
+            summary: VerifySummary::of(&results),
+            timing: timing(&results),
+        });
+    }
+    Ok(sampled)
 }
 
 #[derive(Serialize)]
@@ -109,33 +146,14 @@ pub fn run(args: VerificationArgs, output: &Output) -> anyhow::Result<()> {
     bar.finish_and_clear();
     let full_wall_seconds = started.elapsed().as_secs_f64();
 
-    // Timing sample: evenly spaced pairs, Z3 with and without tightening, no attack.
-    let step = (dataset.len() / args.timing_sample).max(1);
-    let mut sample = Dataset::new();
-    let picked: Vec<_> =
-        dataset.labels().iter().step_by(step).take(args.timing_sample).cloned().collect();
-    for label in &picked {
-        sample.aggregate(std::slice::from_ref(label), usize::MAX);
-    }
-    let mut sampled = Vec::new();
-    for (name, use_bounds) in [
-        ("bounds + Z3 (tightened encoding)", true),
-        ("plain Z3 (the paper's encoding as written)", false),
-    ] {
-        tracing::info!(config = name, queries = sample.len(), "timing sample");
-        let c = VerifyConfig {
-            use_bounds,
-            use_attack: false,
-            timeout_ms: args.sample_timeout_ms,
-            ..config.clone()
-        };
-        let results = verify_dataset(&pong, &policy, &sample, &c, &|_| {})?;
-        sampled.push(Sampled {
-            config: name,
-            summary: VerifySummary::of(&results),
-            timing: timing(&results),
-        });
-    }
+    let sampled = timing_sample(
+        &pong,
+        &policy,
+        &dataset,
+        &config,
+        args.timing_sample,
+        args.sample_timeout_ms,
+    )?;
 
     // Random testing of the same policy on fresh serves.
     let random_stream = SeedStream::new(args.seed ^ 0x5eed, Purpose::Evaluation);

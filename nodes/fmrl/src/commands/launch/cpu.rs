@@ -102,7 +102,8 @@ mod tests {
         t.record(11.0, m(1.0, 0.5));
         t.record(12.0, m(1.5, 2.5));
         t.record(13.0, m(4.0, 2.5));
-        let starts = vec![("reinforce".into(), 10.0), ("dagger".into(), 11.0), ("done".into(), 13.0)];
+        let starts =
+            vec![("reinforce".into(), 10.0), ("dagger".into(), 11.0), ("done".into(), 13.0)];
         let rows = t.by_phase(&starts, 13.0);
         assert_eq!(rows.len(), 2);
         assert_eq!(rows[0].phase, "reinforce");

@@ -6,7 +6,7 @@
 //! stops every node cleanly. Unless `--no-record`, a recorder writes every pipeline topic to
 //! `<out>/bag` (a rosbag2 directory of MCAP files).
 
-mod cpu;
+pub(crate) mod cpu;
 mod plan;
 
 use std::path::{Path, PathBuf};
@@ -95,7 +95,7 @@ fn unix_seconds() -> f64 {
 
 /// Where the node binaries are: beside this executable (cargo puts every workspace binary in
 /// one directory).
-fn node_dir() -> anyhow::Result<PathBuf> {
+pub(crate) fn node_dir() -> anyhow::Result<PathBuf> {
     let exe = std::env::current_exe().context("cannot locate the fmrl executable")?;
     let dir = exe.parent().context("the fmrl executable has no directory")?.to_path_buf();
     let missing: Vec<&str> =
@@ -179,7 +179,8 @@ pub fn run(args: LaunchArgs) -> anyhow::Result<()> {
         .build()
         .context("cannot start the runtime")?;
     let started = Instant::now();
-    let (learner_summary, phases) = runtime.block_on(supervise(&args, specs, &bin_dir, &logs, domain))?;
+    let (learner_summary, phases) =
+        runtime.block_on(supervise(&args, specs, &bin_dir, &logs, domain))?;
     let wall = started.elapsed().as_secs_f64();
     let final_policy = learner_out.join("final.fmrlpol");
     let policy = load_policy(&final_policy)?;
@@ -216,7 +217,11 @@ pub fn run(args: LaunchArgs) -> anyhow::Result<()> {
                 p.phase,
                 p.wall_seconds,
                 p.cpu_seconds,
-                p.cpu_by_node.iter().map(|(k, v)| format!("{k} {v:.1}")).collect::<Vec<_>>().join(", ")
+                p.cpu_by_node
+                    .iter()
+                    .map(|(k, v)| format!("{k} {v:.1}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
             );
         }
         println!(

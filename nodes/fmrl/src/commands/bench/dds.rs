@@ -1,0 +1,304 @@
+//! DDS: the simulator-to-actor round trip and environment steps/s through two node processes
+//! at several batch sizes, beside the same work in one process, and Cyclone DDS's `ddsperf`
+//! ping/pong on the same machine as the reference for raw DDS latency.
+
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::Context as _;
+use fmrl_core::histogram::Quantiles;
+use fmrl_core::policy::{ForwardScratch, Policy};
+use fmrl_core::pong::{Action, PongBatch, PongConfig};
+use fmrl_core::seeds::{Purpose, SeedStream};
+use serde::Serialize;
+
+use super::compute::median_rate;
+use crate::commands::launch::cpu::process_cpu_seconds;
+
+/// One batch size through DDS and in one process.
+#[derive(Serialize)]
+pub struct BatchRun {
+    /// Games per state batch.
+    pub envs: usize,
+    /// Game ticks played through DDS.
+    pub ticks: u64,
+    /// Environment steps/s through pong_sim and policy_actor over DDS.
+    pub dds_steps_per_s: f64,
+    /// The same work (step the batch, one greedy forward pass per game) in one process.
+    pub in_process_steps_per_s: f64,
+    /// DDS over in-process.
+    pub ratio: f64,
+    /// Send of a state batch to acceptance of its answer, microseconds (pong_sim's count).
+    pub round_trip_us: Quantiles,
+    /// CPU seconds per thousand steps, simulator and actor processes together.
+    pub cpu_ms_per_1000_steps: f64,
+}
+
+/// Cyclone DDS ping/pong at one payload size.
+#[derive(Serialize)]
+pub struct DdsPerf {
+    /// Payload bytes (the size of a state batch of `envs` games).
+    pub bytes: usize,
+    /// The batch size whose message size this matches.
+    pub envs: usize,
+    /// Median of the per-second round-trip medians, microseconds.
+    pub p50_us: f64,
+    /// Median of the per-second 99th percentiles, microseconds.
+    pub p99_us: f64,
+    /// Round trips measured.
+    pub round_trips: u64,
+}
+
+/// The DDS figures.
+#[derive(Serialize)]
+pub struct Dds {
+    /// Per batch size.
+    pub runs: Vec<BatchRun>,
+    /// ddsperf at the sizes of the smallest and largest batch, or why it could not run.
+    pub ddsperf: Result<Vec<DdsPerf>, String>,
+}
+
+/// The in-process reference: the loop pong_sim and policy_actor run between them, without DDS.
+fn in_process_rate(policy: &Policy, envs: usize, quick: bool) -> anyhow::Result<f64> {
+    let config = PongConfig::default();
+    let stream = SeedStream::new(1, Purpose::Evaluation);
+    let mut next = 0u64;
+    let seeds: Vec<u64> = (0..envs as u64).map(|i| stream.serve_seed(i)).collect();
+    next += envs as u64;
+    let mut batch = PongBatch::new(config, &seeds)?;
+    let mut scratch = ForwardScratch::default();
+    let mut actions = vec![Action::Stay; envs];
+    let all: Vec<usize> = (0..envs).collect();
+    const STEPS: u64 = 64;
+    Ok(median_rate(STEPS * envs as u64, quick, || {
+        for _ in 0..STEPS {
+            for (a, s) in actions.iter_mut().zip(batch.states()) {
+                *a = policy.act(&s.observation(), &mut scratch);
+            }
+            batch.step_selected(&all, &actions);
+            for i in 0..envs {
+                if batch.is_done(i) {
+                    batch.reset_env(i, stream.serve_seed(next));
+                    next += 1;
+                }
+            }
+        }
+    }))
+}
+
+struct Stop(Child);
+
+impl Drop for Stop {
+    fn drop(&mut self) {
+        let _ = nix::sys::signal::kill(
+            nix::unistd::Pid::from_raw(self.0.id() as i32),
+            nix::sys::signal::Signal::SIGTERM,
+        );
+        let _ = self.0.wait();
+    }
+}
+
+/// Runs pong_sim and policy_actor for `serves` serves of `envs` games and returns pong_sim's
+/// summary and the two processes' CPU seconds.
+fn through_dds(
+    bin: &Path,
+    policy_file: &Path,
+    envs: usize,
+    serves: u64,
+    domain: u16,
+    logs: &Path,
+) -> anyhow::Result<(serde_json::Value, f64)> {
+    let log = |name: &str| -> anyhow::Result<std::fs::File> {
+        let p = logs.join(format!("{name}-{envs}.log"));
+        std::fs::File::create(&p).with_context(|| format!("cannot create {}", p.display()))
+    };
+    let actor = Stop(
+        Command::new(bin.join("policy_actor"))
+            .args(["--ros-args", "-r", "__ns:=/bench", "-p"])
+            .arg(format!("policy_file:={}", policy_file.display()))
+            .args(["-p", "exploration:=greedy", "--log-level", "warn"])
+            .env("ROS_DOMAIN_ID", domain.to_string())
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(log("policy_actor")?)
+            .spawn()
+            .context("cannot start policy_actor")?,
+    );
+    let sim = Command::new(bin.join("pong_sim"))
+        .args(["--ros-args", "-r", "__ns:=/bench", "-p"])
+        .arg(format!("envs:={envs}"))
+        .arg("-p")
+        .arg(format!("serves:={serves}"))
+        .args(["-p", "view_hz:=0.0", "-p", "action_timeout_ms:=30000", "--log-level", "warn"])
+        .env("ROS_DOMAIN_ID", domain.to_string())
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(log("pong_sim")?)
+        .spawn()
+        .context("cannot start pong_sim")?;
+    let sim_pid = sim.id();
+    let watcher = std::thread::spawn(move || {
+        // The simulator's CPU, read just before it exits (it sleeps 0.5 s after printing).
+        let mut last = 0.0;
+        while let Some(s) = process_cpu_seconds(sim_pid) {
+            last = s;
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        last
+    });
+    let output = sim.wait_with_output().context("pong_sim did not finish")?;
+    let actor_cpu = process_cpu_seconds(actor.0.id()).unwrap_or(0.0);
+    drop(actor);
+    let sim_cpu = watcher.join().unwrap_or(0.0);
+    if !output.status.success() {
+        anyhow::bail!("pong_sim failed ({}); see {}", output.status, logs.display());
+    }
+    let text = String::from_utf8_lossy(&output.stdout);
+    let summary =
+        text.lines().rev().find(|l| l.starts_with('{')).context("pong_sim printed no summary")?;
+    Ok((serde_json::from_str(summary)?, sim_cpu + actor_cpu))
+}
+
+/// Serialized size of a state batch of `envs` games, as on the wire.
+fn state_batch_bytes(envs: usize) -> usize {
+    let m = pong_msgs::StateBatch {
+        id: pong_msgs::MessageId { producer: "/bench/pong_sim".into(), sequence: 0 },
+        batch_step: 0,
+        policy_version: 0,
+        env_ids: vec![0; envs],
+        states: vec![pong_msgs::GameState::default(); envs],
+    };
+    fmrl_node::topics::to_cdr(&m).len()
+}
+
+/// `ddsperf ping` against `ddsperf pong` for `seconds` at `bytes` payload.
+fn ddsperf(bytes: usize, envs: usize, seconds: u64, domain: u16) -> Result<DdsPerf, String> {
+    let run = |args: &[String]| {
+        Command::new("ddsperf")
+            .args(["-i", &domain.to_string(), "-D", &(seconds + 2).to_string()])
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+    };
+    let pong = run(&["pong".into()]).map_err(|e| {
+        format!("cannot run ddsperf ({e}): install it with scripts/setup-bench.sh (Debian cyclonedds-tools)")
+    })?;
+    let _pong = Stop(pong);
+    std::thread::sleep(Duration::from_millis(300));
+    let ping = run(&["ping".into(), "size".into(), bytes.to_string()])
+        .map_err(|e| format!("cannot run ddsperf ping: {e}"))?;
+    let text = ping.wait_with_output().map_err(|e| format!("ddsperf ping: {e}"))?.stdout;
+    parse_ddsperf(&String::from_utf8_lossy(&text), bytes, envs)
+}
+
+/// The per-second lines of `ddsperf ping`: `... 50% 29.4us 90% 36.6us 99% 79.4us ... cnt 20180`.
+pub fn parse_ddsperf(text: &str, bytes: usize, envs: usize) -> Result<DdsPerf, String> {
+    let field = |words: &[&str], key: &str| -> Option<f64> {
+        let i = words.iter().position(|w| *w == key)?;
+        words.get(i + 1)?.trim_end_matches("us").parse().ok()
+    };
+    let mut p50 = Vec::new();
+    let mut p99 = Vec::new();
+    let mut count = 0u64;
+    for line in text.lines().filter(|l| l.contains(" 50% ")) {
+        let words: Vec<&str> = line.split_whitespace().collect();
+        if let (Some(a), Some(b), Some(n)) =
+            (field(&words, "50%"), field(&words, "99%"), field(&words, "cnt"))
+        {
+            p50.push(a);
+            p99.push(b);
+            count += n as u64;
+        }
+    }
+    if p50.is_empty() {
+        return Err("ddsperf printed no round-trip statistics (did ping and pong match?)".into());
+    }
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    Ok(DdsPerf {
+        bytes,
+        envs,
+        p50_us: median(&mut p50),
+        p99_us: median(&mut p99),
+        round_trips: count,
+    })
+}
+
+/// Runs the DDS measurements at each of `batch_sizes`.
+pub fn run(
+    bin: &Path,
+    policy: &Policy,
+    policy_file: &Path,
+    batch_sizes: &[usize],
+    quick: bool,
+    domain: u16,
+    logs: &Path,
+) -> anyhow::Result<Dds> {
+    let mut runs = Vec::new();
+    for &envs in batch_sizes {
+        // About two seconds of play at each size (less with --quick).
+        let serves = match envs {
+            1 => 300,
+            e => 40 * e as u64,
+        } / if quick { 4 } else { 1 };
+        tracing::info!(envs, serves, "DDS: pong_sim and policy_actor");
+        let started = Instant::now();
+        let (summary, cpu) = through_dds(bin, policy_file, envs, serves.max(1), domain, logs)?;
+        tracing::debug!(seconds = started.elapsed().as_secs_f64(), "DDS run done");
+        let ticks = summary["ticks"].as_u64().context("pong_sim summary without ticks")?;
+        let dds_rate = summary["ticks_per_second"].as_f64().context("no ticks_per_second")?;
+        let round_trip_us: Quantiles = Quantiles {
+            samples: summary["round_trip_us"]["samples"].as_u64().unwrap_or(0),
+            p50: summary["round_trip_us"]["p50"].as_u64().unwrap_or(0),
+            p99: summary["round_trip_us"]["p99"].as_u64().unwrap_or(0),
+            max: summary["round_trip_us"]["max"].as_u64().unwrap_or(0),
+        };
+        let in_process = in_process_rate(policy, envs, quick)?;
+        runs.push(BatchRun {
+            envs,
+            ticks,
+            dds_steps_per_s: dds_rate,
+            in_process_steps_per_s: in_process,
+            ratio: dds_rate / in_process,
+            round_trip_us,
+            cpu_ms_per_1000_steps: 1e6 * cpu / ticks.max(1) as f64,
+        });
+    }
+    let seconds = if quick { 2 } else { 5 };
+    let sizes = [batch_sizes.first(), batch_sizes.last()];
+    let mut perf = Vec::new();
+    let mut failed = None;
+    for envs in sizes.into_iter().flatten().copied().collect::<std::collections::BTreeSet<_>>() {
+        tracing::info!(envs, "ddsperf ping/pong");
+        match ddsperf(state_batch_bytes(envs), envs, seconds, domain) {
+            Ok(p) => perf.push(p),
+            Err(e) => {
+                failed = Some(e);
+                break;
+            }
+        }
+    }
+    Ok(Dds { runs, ddsperf: failed.map_or(Ok(perf), Err) })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ddsperf_lines_are_parsed() {
+        let text = "[1] participant vm:1: new\n\
+            [1] 2.000  vm:2 size 12 mean 24.6us min 4.3us 50% 29.4us 90% 36.6us 99% 79.4us max 1862.0us cnt 20180\n\
+            [1] 2.000  rss:7.6MB vcsw:15929\n\
+            [1] 3.000  vm:2 size 12 mean 34.2us min 4.3us 50% 34.2us 90% 40.1us 99% 108.8us max 2126.4us cnt 14570\n\
+            [1] 4.000  vm:2 size 12 mean 35.7us min 4.3us 50% 33.7us 90% 40.4us 99% 114.0us max 2877.1us cnt 13943\n";
+        let p = parse_ddsperf(text, 12, 1).unwrap();
+        assert_eq!((p.p50_us, p.p99_us, p.round_trips), (33.7, 108.8, 48693));
+        assert!(parse_ddsperf("nothing matched", 12, 1).is_err());
+    }
+}

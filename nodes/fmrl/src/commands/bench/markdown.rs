@@ -1,0 +1,205 @@
+//! BENCHMARKS.md from a bench report: every figure comes from the run, nothing typed by hand.
+
+use std::fmt::Write as _;
+
+use super::Report;
+
+fn rate(v: f64) -> String {
+    if v >= 1e6 {
+        format!("{:.2} M/s", v / 1e6)
+    } else if v >= 1e3 {
+        format!("{:.1} k/s", v / 1e3)
+    } else {
+        format!("{v:.0} /s")
+    }
+}
+
+/// The report as Markdown.
+pub fn render(r: &Report) -> String {
+    let mut md = String::new();
+    let w = &mut md;
+    let _ = writeln!(w, "# Benchmarks\n");
+    let _ = writeln!(
+        w,
+        "Written by `{}` on {}; do not edit by hand. Re-run with `scripts/bench.sh` (installs \
+         ddsperf, builds the release binaries, runs `fmrl bench`). The machine is shared and \
+         noisy: compare the ratios, which are measured side by side in one run.{}\n",
+        r.command,
+        r.measured_at,
+        if r.quick { " **Quick run (--quick): smoke figures, not for quoting.**" } else { "" }
+    );
+    let _ = writeln!(w, "- Machine: {}", r.machine);
+    let versions: Vec<String> = r.versions.iter().map(|(k, v)| format!("{k} {v}")).collect();
+    let _ = writeln!(w, "- Versions: {}\n", versions.join(", "));
+
+    let _ = writeln!(w, "## Targets\n\n| what | goal | this run | |\n|---|---|---|---|");
+    for t in &r.targets {
+        let _ = writeln!(
+            w,
+            "| {} | {} | {} | {} |",
+            t.what,
+            t.goal,
+            t.measured,
+            if t.met { "met" } else { "**missed**" }
+        );
+    }
+    let _ = writeln!(
+        w,
+        "\nWhere a target is missed, docs/PERFORMANCE.md has the profile and what lies where.\n"
+    );
+
+    if let Some(c) = &r.compute {
+        let _ = writeln!(w, "## Compute (one core)\n");
+        let _ = writeln!(w, "| path | rate | reference |\n|---|---:|---|");
+        let _ = writeln!(
+            w,
+            "| FMA peak ({}; 256 independent accumulators) | {:.1} GFLOP/s | the machine's limit |",
+            c.isa, c.peak_gflops
+        );
+        let _ = writeln!(w, "| simulator, one game | {} ticks | |", rate(c.sim_single_ticks_per_s));
+        let _ = writeln!(
+            w,
+            "| simulator, batch of 256 | {} ticks | {:.2}x one game |",
+            rate(c.sim_batch_ticks_per_s),
+            c.sim_batch_ticks_per_s / c.sim_single_ticks_per_s
+        );
+        let _ = writeln!(
+            w,
+            "| forward pass, single input (the actor's path) | {} passes | {:.1} GFLOP/s, {:.0}% of peak |",
+            rate(c.forward_single_per_s),
+            c.forward_single_per_s * c.forward_flops as f64 / 1e9,
+            100.0 * c.forward_single_per_s * c.forward_flops as f64 / 1e9 / c.peak_gflops
+        );
+        let _ = writeln!(
+            w,
+            "| forward pass, batch of 256 | {} passes | {:.1} GFLOP/s, {:.0}% of peak |",
+            rate(c.forward_batch_per_s),
+            c.forward_batch_gflops,
+            100.0 * c.forward_batch_of_peak
+        );
+        let _ = writeln!(
+            w,
+            "\nA forward pass of the 5-32-32-3 network is {} FLOPs (two per weight).\n",
+            c.forward_flops
+        );
+    }
+
+    if let Some(d) = &r.dds {
+        let _ = writeln!(w, "## DDS: pong_sim and policy_actor as two processes\n");
+        let _ = writeln!(
+            w,
+            "| games per batch | steps/s over DDS | same work in one process | ratio | round trip p50 | p99 | CPU ms per 1000 steps |\n|---:|---:|---:|---:|---:|---:|---:|"
+        );
+        for x in &d.runs {
+            let _ = writeln!(
+                w,
+                "| {} | {} | {} | {:.1}% | {} us | {} us | {:.1} |",
+                x.envs,
+                rate(x.dds_steps_per_s),
+                rate(x.in_process_steps_per_s),
+                100.0 * x.ratio,
+                x.round_trip_us.p50,
+                x.round_trip_us.p99,
+                x.cpu_ms_per_1000_steps
+            );
+        }
+        let _ = writeln!(w, "\nThe round trip is pong_sim's: from publishing a state batch to accepting its action batch ({} batches at the largest size). \"Same work in one process\" steps the same batch and runs the actor's greedy forward pass per game, without DDS.\n", d.runs.last().map_or(0, |x| x.round_trip_us.samples));
+        match &d.ddsperf {
+            Ok(perf) => {
+                let _ = writeln!(w, "Reference, Cyclone DDS `ddsperf ping` / `ddsperf pong` (two processes, reliable, same machine, same run):\n");
+                let _ = writeln!(w, "| payload | as a batch of | round trip p50 | p99 | round trips |\n|---:|---:|---:|---:|---:|");
+                for p in perf {
+                    let _ = writeln!(
+                        w,
+                        "| {} B | {} | {:.1} us | {:.1} us | {} |",
+                        p.bytes, p.envs, p.p50_us, p.p99_us, p.round_trips
+                    );
+                }
+                let _ = writeln!(w);
+            }
+            Err(e) => {
+                let _ = writeln!(w, "Reference ddsperf: **not measured**: {e}\n");
+            }
+        }
+    }
+
+    if let Some(v) = &r.verifier {
+        let _ = writeln!(w, "## Verifier\n");
+        let _ = writeln!(w, "The trained policy and its D of {} pairs, box radius {}; the full verifier on {} threads.\n", v.queries, v.eta, v.threads);
+        let _ = writeln!(w, "| configuration | queries | robust | genuine | benign | float artefacts | unknown | median | p95 |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|");
+        let row = |w: &mut String,
+                   name: &str,
+                   s: &fmrl_core::verify::VerifySummary,
+                   t: &crate::commands::verify::Timing| {
+            let _ = writeln!(
+                w,
+                "| {name} | {} | {} | {} | {} | {} | {} | {:.3} ms | {:.3} ms |",
+                s.queries,
+                s.robust_by_bounds + s.robust_by_smt,
+                s.genuine,
+                s.benign,
+                s.float_artifacts,
+                s.unknown,
+                1e3 * t.median_seconds,
+                1e3 * t.p95_seconds
+            );
+        };
+        row(w, "full verifier (bounds, attack, tightened Z3), all of D", &v.full, &v.full_timing);
+        for s in &v.sample {
+            row(w, &format!("{}, sample", s.config), &s.summary, &s.timing);
+        }
+        let _ = writeln!(w, "\nAll of D took {:.1} s wall. The sample is {} evenly spaced pairs, Z3 limited to {} ms a query.\n", v.full_wall_seconds, v.sample.first().map_or(0, |s| s.summary.queries), v.sample_timeout_ms);
+    }
+
+    if let Some(rec) = &r.recorder {
+        let _ = writeln!(w, "## Recorder\n");
+        let _ = writeln!(w, "pong_sim and policy_actor with {} games per batch (the pipeline's full rate) while a recorder process writes every trajectory (zstd chunks).\n", rec.envs);
+        let _ = writeln!(w, "| writer | messages/s | MB/s | CPU, share of one core | dropped |\n|---|---:|---:|---:|---:|");
+        let _ = writeln!(
+            w,
+            "| recorder node (DDS in, MCAP out) | {:.0} | {:.2} | {:.1}% | {} of {} |",
+            rec.messages_per_s,
+            rec.mb_per_s,
+            100.0 * rec.cpu_of_one_core,
+            rec.dropped,
+            rec.published
+        );
+        let _ = writeln!(w, "| `mcap` crate alone, same messages, flat out | {:.0} | {:.2} | {:.1}% at the recorder's rate | |", rec.raw_mcap_messages_per_s, rec.raw_mcap_mb_per_s, 100.0 * rec.raw_mcap_cpu_of_one_core);
+        let _ = writeln!(
+            w,
+            "\nThe bag: {:.2} MB on disk for {} messages.\n",
+            rec.bag_bytes as f64 / 1e6,
+            rec.recorded
+        );
+    }
+
+    if let Some(p) = &r.pipeline {
+        let _ = writeln!(w, "## The whole pipeline\n");
+        let _ = writeln!(
+            w,
+            "`{}`: {:.0} s wall, {} misses of the final policy on the held-out serves.\n",
+            p.command, p.wall_seconds, p.held_out_misses
+        );
+        let _ = writeln!(w, "| phase | wall | CPU, all nodes | learner | pong_sim | policy_actor | diagnosers | verifiers | recorder |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|");
+        for ph in p.phases.as_array().into_iter().flatten() {
+            let cpu = |k: &str| {
+                ph["cpu_by_node"][k].as_f64().map_or("–".into(), |v| format!("{v:.1} s"))
+            };
+            let _ = writeln!(
+                w,
+                "| {} | {:.1} s | {:.1} s | {} | {} | {} | {} | {} | {} |",
+                ph["phase"].as_str().unwrap_or("?"),
+                ph["wall_seconds"].as_f64().unwrap_or(f64::NAN),
+                ph["cpu_seconds"].as_f64().unwrap_or(f64::NAN),
+                cpu("learner"),
+                cpu("pong_sim"),
+                cpu("policy_actor"),
+                cpu("diagnoser"),
+                cpu("verifier"),
+                cpu("recorder")
+            );
+        }
+        let _ = writeln!(w, "\nCPU is sampled from /proc every 200 ms by the launcher and split at the learner's phase changes; 2 cores give at most 2 CPU seconds per wall second.\n");
+    }
+    md
+}

@@ -1,0 +1,300 @@
+//! `fmrl bench`: every hot path measured beside its reference in the same run — simulator and
+//! forward pass against the core's FMA peak, the DDS loop against the same work in one process
+//! and against Cyclone DDS's ddsperf, the verifier's configurations, the recorder against raw
+//! MCAP writes, and the whole pipeline by phase — written to BENCHMARKS.md and, with `--json`,
+//! printed as one JSON object. Each issue-7 target is checked and reported as met or missed.
+
+mod compute;
+mod dds;
+mod markdown;
+mod pipeline;
+mod recorder;
+mod verifier;
+
+use std::path::PathBuf;
+
+use anyhow::Context as _;
+use clap::{Args, ValueEnum};
+use serde::Serialize;
+
+use super::{load_policy, positive_usize, print_json};
+
+/// The parts of the benchmark.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Section {
+    /// Simulator steps/s and forward passes/s against the FMA peak.
+    Compute,
+    /// Round trips and steps/s through DDS, in-process and ddsperf references.
+    Dds,
+    /// Plain Z3, bounds + Z3 and the full verifier on a trained policy's D.
+    Verifier,
+    /// The recorder at the pipeline's full rate against raw MCAP writes.
+    Recorder,
+    /// `fmrl launch`: wall time and CPU by phase.
+    Pipeline,
+}
+
+/// Arguments of `fmrl bench`.
+#[derive(Args)]
+pub struct BenchArgs {
+    /// Parts to run, comma-separated (default: all).
+    #[arg(long, value_delimiter = ',', default_values = ["compute", "dds", "verifier", "recorder", "pipeline"])]
+    sections: Vec<Section>,
+    /// Shorter timing windows and fewer serves: a smoke run, not figures to quote.
+    #[arg(long)]
+    quick: bool,
+    /// Trained policy to benchmark (the forward pass, the actor, the verifier).
+    #[arg(long, default_value = "docs/verification/dagger.fmrlpol")]
+    policy: PathBuf,
+    /// Its D, for the verifier.
+    #[arg(long, default_value = "docs/verification/dataset.jsonl")]
+    dataset: PathBuf,
+    /// Batch sizes through DDS.
+    #[arg(long, value_delimiter = ',', default_values_t = [1usize, 16, 256], value_parser = positive_usize)]
+    batch_sizes: Vec<usize>,
+    /// Pairs of D in the plain-Z3 timing sample.
+    #[arg(long, default_value_t = 20, value_parser = positive_usize)]
+    verifier_sample: usize,
+    /// Z3's limit per sampled query, milliseconds.
+    #[arg(long, default_value_t = 5_000)]
+    sample_timeout_ms: u32,
+    /// Where to write the report ("-" for nowhere).
+    #[arg(long, default_value = "BENCHMARKS.md")]
+    out: PathBuf,
+    /// Where the processes' logs, bags and the pipeline's outputs go (default: a temporary
+    /// directory, removed afterwards).
+    #[arg(long)]
+    work_dir: Option<PathBuf>,
+    /// DDS domain for the node processes (default: one derived from the process id, so
+    /// concurrent runs do not meet).
+    #[arg(long)]
+    domain_id: Option<u16>,
+    /// Extra arguments for the pipeline's `fmrl launch` (e.g. "--no-record").
+    #[arg(long = "launch-arg", allow_hyphen_values = true)]
+    launch_args: Vec<String>,
+    /// Print one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// One target of issue 7, checked against this run's figures.
+#[derive(Serialize)]
+pub struct Target {
+    /// What is measured.
+    pub what: &'static str,
+    /// The goal, in words.
+    pub goal: &'static str,
+    /// This run's figure, in words.
+    pub measured: String,
+    /// Whether it was met.
+    pub met: bool,
+}
+
+/// The whole report.
+#[derive(Serialize)]
+pub struct Report {
+    /// Machine, versions, commit.
+    pub machine: String,
+    /// Versions of the dependencies measured.
+    pub versions: Vec<(String, String)>,
+    /// UTC time of the run.
+    pub measured_at: String,
+    /// The command that produced it.
+    pub command: String,
+    /// Whether the short smoke settings were used.
+    pub quick: bool,
+    /// Compute figures.
+    pub compute: Option<compute::Compute>,
+    /// DDS figures.
+    pub dds: Option<dds::Dds>,
+    /// Verifier figures.
+    pub verifier: Option<verifier::Verifier>,
+    /// Recorder figures.
+    pub recorder: Option<recorder::Recorder>,
+    /// Pipeline figures.
+    pub pipeline: Option<pipeline::Pipeline>,
+    /// The targets.
+    pub targets: Vec<Target>,
+}
+
+fn targets(r: &Report) -> Vec<Target> {
+    let mut t = Vec::new();
+    if let Some(d) = &r.dds {
+        if let Some(run) = d.runs.iter().find(|x| x.envs == 256) {
+            t.push(Target {
+                what: "DDS pipeline at batch 256",
+                goal: "at least half of the in-process steps/s",
+                measured: format!("{:.1}% of in-process", 100.0 * run.ratio),
+                met: run.ratio >= 0.5,
+            });
+        }
+        let single = d.runs.iter().find(|x| x.envs == 1);
+        let reference = d.ddsperf.as_ref().ok().and_then(|p| p.iter().find(|p| p.envs == 1));
+        if let (Some(s), Some(p)) = (single, reference) {
+            let ratio = s.round_trip_us.p50 as f64 / p.p50_us;
+            t.push(Target {
+                what: "simulator-actor round trip p50 (batch 1)",
+                goal: "within 2x of ddsperf's",
+                measured: format!(
+                    "{} us, {ratio:.1}x ddsperf's {:.0} us",
+                    s.round_trip_us.p50, p.p50_us
+                ),
+                met: ratio <= 2.0,
+            });
+        }
+    }
+    if let Some(c) = &r.compute {
+        t.push(Target {
+            what: "forward pass at batch 256",
+            goal: "at least half of the measured peak",
+            measured: format!(
+                "{:.1} of {:.1} GFLOP/s ({:.0}%)",
+                c.forward_batch_gflops,
+                c.peak_gflops,
+                100.0 * c.forward_batch_of_peak
+            ),
+            met: c.forward_batch_of_peak >= 0.5,
+        });
+    }
+    if let Some(v) = &r.verifier {
+        t.push(Target {
+            what: "verification of all of D",
+            goal: "under 60 s on 2 cores, no query unknown",
+            measured: format!(
+                "{:.1} s for {} queries, {} unknown",
+                v.full_wall_seconds, v.queries, v.full.unknown
+            ),
+            met: v.full_wall_seconds < 60.0 && v.full.unknown == 0,
+        });
+    }
+    if let Some(rec) = &r.recorder {
+        t.push(Target {
+            what: "recorder at the pipeline's full rate",
+            goal: "under 5% of one core, none dropped",
+            measured: format!(
+                "{:.1}% of one core at {:.0} messages/s, {} dropped",
+                100.0 * rec.cpu_of_one_core,
+                rec.messages_per_s,
+                rec.dropped
+            ),
+            met: rec.cpu_of_one_core < 0.05 && rec.dropped == 0,
+        });
+    }
+    t
+}
+
+/// Versions of the measured dependencies, from Cargo.lock and dpkg.
+fn versions() -> Vec<(String, String)> {
+    let lock = std::fs::read_to_string("Cargo.lock").unwrap_or_default();
+    let mut out = vec![("rustc".to_string(), crate::machine::rustc_version())];
+    for name in ["rustdds", "ros2-client", "z3", "z3-sys", "mcap", "ndarray", "multiversion"] {
+        let needle = format!("name = \"{name}\"\nversion = \"");
+        if let Some(i) = lock.find(&needle) {
+            let rest = &lock[i + needle.len()..];
+            out.push((name.into(), rest[..rest.find('"').unwrap_or(0)].to_string()));
+        }
+    }
+    for package in ["libz3-4", "cyclonedds-tools"] {
+        let v = std::process::Command::new("dpkg-query")
+            .args(["-W", "-f", "${Version}", package])
+            .output()
+            .ok()
+            .filter(|o| o.status.success())
+            .map(|o| String::from_utf8_lossy(&o.stdout).to_string());
+        out.push((format!("{package} (Debian)"), v.unwrap_or_else(|| "not installed".into())));
+    }
+    out
+}
+
+/// Runs `fmrl bench`.
+pub fn run(args: BenchArgs) -> anyhow::Result<()> {
+    let policy = load_policy(&args.policy)?;
+    let wants = |s: Section| args.sections.contains(&s);
+    let temp = tempfile_dir()?;
+    let work = args.work_dir.clone().unwrap_or_else(|| temp.clone());
+    std::fs::create_dir_all(&work).with_context(|| format!("cannot create {}", work.display()))?;
+    let domain = match args.domain_id {
+        Some(d) if d <= 232 => d,
+        Some(d) => anyhow::bail!("--domain-id {d} is not a ROS domain (0 to 232)"),
+        None => 100 + (std::process::id() % 100) as u16,
+    };
+    let needs_nodes = wants(Section::Dds) || wants(Section::Recorder);
+    let bin = if needs_nodes { Some(super::launch::node_dir()?) } else { None };
+    let command: Vec<String> = std::env::args().skip(1).collect();
+    let mut report = Report {
+        machine: crate::machine::describe(),
+        versions: versions(),
+        measured_at: crate::machine::now_utc(),
+        command: format!("fmrl {}", command.join(" ")),
+        quick: args.quick,
+        compute: None,
+        dds: None,
+        verifier: None,
+        recorder: None,
+        pipeline: None,
+        targets: Vec::new(),
+    };
+    if wants(Section::Compute) {
+        tracing::info!("compute: simulator, forward pass, FMA peak");
+        report.compute = Some(compute::run(&policy, args.quick)?);
+    }
+    if let (true, Some(bin)) = (wants(Section::Dds), &bin) {
+        let policy_file = std::fs::canonicalize(&args.policy)?;
+        report.dds = Some(dds::run(
+            bin,
+            &policy,
+            &policy_file,
+            &args.batch_sizes,
+            args.quick,
+            domain,
+            &work,
+        )?);
+    }
+    if wants(Section::Verifier) {
+        let dataset = fmrl_core::dataset::Dataset::load(
+            &args.dataset,
+            &fmrl_core::pong::PongConfig::default(),
+        )
+        .with_context(|| format!("cannot load dataset '{}'", args.dataset.display()))?;
+        report.verifier =
+            Some(verifier::run(&policy, &dataset, args.verifier_sample, args.sample_timeout_ms)?);
+    }
+    if let (true, Some(bin)) = (wants(Section::Recorder), &bin) {
+        let policy_file = std::fs::canonicalize(&args.policy)?;
+        tracing::info!("recorder at the pipeline's full rate");
+        report.recorder = Some(recorder::run(bin, &policy_file, args.quick, domain, &work)?);
+    }
+    if wants(Section::Pipeline) {
+        report.pipeline = Some(pipeline::run(&work.join("pipeline"), domain, &args.launch_args)?);
+    }
+    report.targets = targets(&report);
+    if args.work_dir.is_none() {
+        let _ = std::fs::remove_dir_all(&temp);
+    }
+    if args.out.as_os_str() != "-" {
+        std::fs::write(&args.out, markdown::render(&report))
+            .with_context(|| format!("cannot write {}", args.out.display()))?;
+        tracing::info!(out = %args.out.display(), "report written");
+    }
+    if args.json {
+        return print_json(&report);
+    }
+    for t in &report.targets {
+        println!(
+            "{} {}: {} (goal: {})",
+            if t.met { "met   " } else { "MISSED" },
+            t.what,
+            t.measured,
+            t.goal
+        );
+    }
+    Ok(())
+}
+
+/// A fresh directory under the system's temporary directory.
+fn tempfile_dir() -> anyhow::Result<PathBuf> {
+    let dir = std::env::temp_dir().join(format!("fmrl-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    Ok(dir)
+}

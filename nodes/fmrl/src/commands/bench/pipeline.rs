@@ -1,0 +1,56 @@
+//! The whole pipeline: `fmrl launch` with its defaults (recording on), its wall time and the
+//! CPU of every node kind in each of the learner's phases.
+
+use std::path::Path;
+use std::process::{Command, Stdio};
+
+use anyhow::Context as _;
+use serde::Serialize;
+
+/// The pipeline figures.
+#[derive(Serialize)]
+pub struct Pipeline {
+    /// The launch's arguments after `fmrl launch`.
+    pub command: String,
+    /// Wall seconds of the launch, discovery and final evaluation included.
+    pub wall_seconds: f64,
+    /// Misses of the final policy on the held-out serves.
+    pub held_out_misses: u64,
+    /// Per phase: wall seconds, CPU seconds, CPU per node kind (from the launcher).
+    pub phases: serde_json::Value,
+}
+
+/// Runs `fmrl launch` into `out` on `domain`, with `extra` arguments.
+pub fn run(out: &Path, domain: u16, extra: &[String]) -> anyhow::Result<Pipeline> {
+    let exe = std::env::current_exe().context("cannot locate the fmrl executable")?;
+    let mut args: Vec<String> = vec![
+        "--out".into(),
+        out.display().to_string(),
+        "--domain-id".into(),
+        domain.to_string(),
+        "--json".into(),
+    ];
+    args.extend(extra.iter().cloned());
+    tracing::info!(?args, "pipeline: fmrl launch (about five minutes)");
+    let output = Command::new(exe)
+        .arg("launch")
+        .args(&args)
+        .stdin(Stdio::null())
+        .stderr(Stdio::null())
+        .output()
+        .context("cannot run fmrl launch")?;
+    anyhow::ensure!(
+        output.status.success(),
+        "fmrl launch failed ({}); logs in {}",
+        output.status,
+        out.join("logs").display()
+    );
+    let report: serde_json::Value =
+        serde_json::from_slice(&output.stdout).context("fmrl launch printed no JSON summary")?;
+    Ok(Pipeline {
+        command: format!("fmrl launch {}", args.join(" ")),
+        wall_seconds: report["wall_seconds"].as_f64().unwrap_or(f64::NAN),
+        held_out_misses: report["held_out"]["misses"].as_u64().unwrap_or(u64::MAX),
+        phases: report["phases"].clone(),
+    })
+}
