@@ -155,35 +155,13 @@ impl Mlp {
     }
 
     /// Logits for one input, written to `out` (length `output_dim`). `scratch` is reused
-    /// between calls to avoid allocating on the hot path.
+    /// between calls to avoid allocating on the hot path. The same kernel as
+    /// [`Mlp::forward_rows`], so one input and a batch give bit-identical logits (an actor may
+    /// batch its games and still act exactly like an in-process evaluation).
     pub fn forward_into(&self, x: &[f32], scratch: &mut ForwardScratch, out: &mut [f32]) {
         assert_eq!(x.len(), self.input_dim(), "input length");
         assert_eq!(out.len(), self.output_dim(), "output length");
-        let (a, b) = (&mut scratch.a, &mut scratch.b);
-        a.clear();
-        a.extend(
-            x.iter().zip(&self.input_offset).zip(&self.input_scale).map(|((x, o), s)| (x - o) * s),
-        );
-        let last = self.layers.len() - 1;
-        for (i, (layer, wt)) in self.layers.iter().zip(&self.transposed).enumerate() {
-            let outputs = layer.bias.len();
-            b.clear();
-            b.extend(layer.bias.iter());
-            // Accumulate input by input over contiguous columns of W: independent lanes that
-            // vectorise, and inactive ReLUs (zero inputs) cost nothing.
-            for (&xk, column) in a.iter().zip(wt.chunks_exact(outputs)) {
-                if xk != 0.0 {
-                    for (bj, &w) in b.iter_mut().zip(column) {
-                        *bj += w * xk;
-                    }
-                }
-            }
-            if i < last {
-                b.iter_mut().for_each(|v| *v = v.max(0.0));
-            }
-            std::mem::swap(a, b);
-        }
-        out.copy_from_slice(a);
+        self.forward_buffers(x, &mut scratch.a, &mut scratch.b, out);
     }
 
     /// Logits for one input and the gradient of `sum_k c_k * logit_k` with respect to the
@@ -198,14 +176,16 @@ impl Mlp {
             .zip(&self.input_scale)
             .map(|((x, o), s)| (x - o) * s)
             .collect();
-        for (i, layer) in self.layers.iter().enumerate() {
-            let z: Vec<f32> = layer
-                .weights
-                .rows()
-                .into_iter()
-                .zip(&layer.bias)
-                .map(|(row, b)| row.iter().zip(&h).map(|(w, v)| w * v).sum::<f32>() + b)
-                .collect();
+        for (i, (layer, wt)) in self.layers.iter().zip(&self.transposed).enumerate() {
+            // The forward kernel, so the logits are exactly `forward`'s.
+            let mut z = vec![0.0; layer.bias.len()];
+            let standard = layer.weights.as_standard_layout();
+            let weights = super::kernel::LayerWeights {
+                w: standard.as_slice().unwrap_or(&[]),
+                wt,
+                bias: layer.bias.as_slice().unwrap_or(&[]),
+            };
+            super::kernel::dense_rows(&h, layer.weights.ncols(), weights, false, &mut z);
             h = if i + 1 < self.layers.len() {
                 z.iter().map(|v| v.max(0.0)).collect()
             } else {
@@ -258,7 +238,13 @@ impl Mlp {
         let rows = x.len() / inputs;
         assert_eq!(x.len(), rows * inputs, "input length");
         assert_eq!(out.len(), rows * self.output_dim(), "output length");
-        let (a, b) = (&mut scratch.a, &mut scratch.b);
+        self.forward_buffers(x, &mut scratch.a, &mut scratch.b, out);
+    }
+
+    /// Rows of `x` through the network into `out`, with `a` and `b` as layer buffers.
+    fn forward_buffers(&self, x: &[f32], a: &mut Vec<f32>, b: &mut Vec<f32>, out: &mut [f32]) {
+        let inputs = self.input_dim();
+        let rows = x.len() / inputs;
         a.resize(x.len(), 0.0);
         let (offset, scale) = (self.input_offset.as_slice(), self.input_scale.as_slice());
         let (offset, scale) = (offset.unwrap_or(&[]), scale.unwrap_or(&[]));
@@ -276,10 +262,11 @@ impl Mlp {
                 b.resize(rows * width, 0.0);
                 b
             };
+            let standard = layer.weights.as_standard_layout();
             let weights = super::kernel::LayerWeights {
-                w: layer.weights.as_slice().expect("standard layout weights"),
+                w: standard.as_slice().unwrap_or(&[]),
                 wt,
-                bias: layer.bias.as_slice().expect("contiguous bias"),
+                bias: layer.bias.as_slice().unwrap_or(&[]),
             };
             super::kernel::dense_rows(a, layer.weights.ncols(), weights, i < last, target);
             if i < last {

@@ -94,6 +94,26 @@ impl Policy {
         self.net.forward_into(observation, scratch, &mut logits);
         Action::from_index(argmax(&logits)).unwrap_or(Action::Stay)
     }
+
+    /// Greedy actions for many observations at once (the batched kernel), written to
+    /// `actions`; identical to calling [`Policy::act`] on each.
+    pub fn act_rows(
+        &self,
+        observations: &[[f32; OBS_DIM]],
+        scratch: &mut BatchScratch,
+        logits: &mut Vec<f32>,
+        actions: &mut Vec<Action>,
+    ) {
+        let flat = observations.as_flattened();
+        logits.resize(observations.len() * NUM_ACTIONS, 0.0);
+        self.net.forward_rows(flat, scratch, logits);
+        actions.clear();
+        actions.extend(
+            logits
+                .chunks_exact(NUM_ACTIONS)
+                .map(|l| Action::from_index(argmax(l)).unwrap_or(Action::Stay)),
+        );
+    }
 }
 
 #[cfg(test)]

@@ -36,7 +36,7 @@ fn batched_forward_equals_single_forward() {
 }
 
 #[test]
-fn batched_forward_of_the_pong_network_equals_single_forward() {
+fn batched_forward_of_the_pong_network_equals_single_forward_bit_for_bit() {
     // 5-32-32-3: the widths the batched kernel blocks in registers, 37 rows (not a multiple
     // of its block of four).
     let config = crate::pong::PongConfig::default();
@@ -46,10 +46,24 @@ fn batched_forward_of_the_pong_network_equals_single_forward() {
     let batched = policy.net.forward_batch(x.view());
     for (row, out) in x.rows().into_iter().zip(batched.rows()) {
         let single = policy.net.forward(row.as_slice().unwrap());
-        for (a, b) in single.iter().zip(out.iter()) {
-            assert!((a - b).abs() <= 1e-5 * (1.0 + a.abs()), "{a} vs {b}");
-        }
+        // Bit for bit: an actor that batches acts exactly like one that does not.
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&single), bits(out.as_slice().unwrap()));
     }
+}
+
+#[test]
+fn batched_greedy_actions_equal_single_ones() {
+    let config = crate::pong::PongConfig::default();
+    let policy =
+        crate::policy::Policy::new_random(&config, &crate::policy::DEFAULT_HIDDEN, 9).unwrap();
+    let observations: Vec<[f32; 5]> =
+        (0..45u64).map(|seed| crate::pong::serve(&config, seed).observation()).collect();
+    let (mut scratch, mut logits, mut actions) = Default::default();
+    policy.act_rows(&observations, &mut scratch, &mut logits, &mut actions);
+    let mut single = ForwardScratch::default();
+    let expected: Vec<_> = observations.iter().map(|o| policy.act(o, &mut single)).collect();
+    assert_eq!(actions, expected);
 }
 
 #[test]

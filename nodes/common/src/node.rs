@@ -159,6 +159,14 @@ pub fn domain_id() -> Result<u16, StartError> {
     }
 }
 
+/// Whether discovery is limited to this host, as ROS 2 spells it: `ROS_AUTOMATIC_DISCOVERY_RANGE`
+/// `LOCALHOST` (Iron and later) or the older `ROS_LOCALHOST_ONLY=1`.
+pub fn localhost_only() -> bool {
+    let range = std::env::var("ROS_AUTOMATIC_DISCOVERY_RANGE").unwrap_or_default();
+    let old = std::env::var("ROS_LOCALHOST_ONLY").unwrap_or_default();
+    range.trim().eq_ignore_ascii_case("localhost") || old.trim() == "1"
+}
+
 fn to_ros(v: &ParamValue) -> ParameterValue {
     match v {
         ParamValue::Bool(b) => ParameterValue::Boolean(*b),
@@ -222,8 +230,18 @@ pub fn start(default_name: &str, params: &[Param]) -> Result<Started, StartError
         values.insert(name.clone(), accepted);
     }
     let domain_id = domain_id()?;
-    let context = Context::with_options(ContextOptions::new().domain_id(domain_id))
-        .map_err(|e| StartError::Dds(format!("{e:?}")))?;
+    let context = if localhost_only() {
+        // Advertise loopback only: same-host peers then get loopback's large datagrams, so
+        // batches of 256 states travel unfragmented (RustDDS fragments above the interface MTU).
+        let participant = rustdds::DomainParticipantBuilder::new(domain_id)
+            .with_only_networks([std::net::IpAddr::from([127, 0, 0, 1])])
+            .build()
+            .map_err(|e| StartError::Dds(format!("{e:?}")))?;
+        Context::from_domain_participant(participant)
+    } else {
+        Context::with_options(ContextOptions::new().domain_id(domain_id))
+    }
+    .map_err(|e| StartError::Dds(format!("{e:?}")))?;
     let namespace = ros.namespace.clone().unwrap_or_else(|| "/".into());
     let name = ros.node_name.clone().unwrap_or_else(|| default_name.to_string());
     let node_name = NodeName::new(&namespace, &name)

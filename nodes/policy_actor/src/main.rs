@@ -10,7 +10,7 @@
 
 use anyhow::Context as _;
 use fmrl_core::pipeline::Phase;
-use fmrl_core::policy::{ForwardScratch, Policy};
+use fmrl_core::policy::{BatchScratch, ForwardScratch, Policy};
 use fmrl_core::pong::PongConfig;
 use fmrl_core::reinforce::sample_action;
 use fmrl_core::seeds::{Purpose, SeedStream};
@@ -93,6 +93,8 @@ async fn run() -> anyhow::Result<()> {
     tokio::spawn(node.spinner()?.spin());
     let config = PongConfig::default();
     let mut scratch = ForwardScratch::default();
+    let mut batch_scratch = BatchScratch::default();
+    let (mut observations, mut logits, mut chosen) = (Vec::new(), Vec::new(), Vec::new());
     let mut sequence = 0u64;
     let state_stream = states.async_stream().fuse();
     let weight_stream = weights.async_stream().fuse();
@@ -134,19 +136,11 @@ async fn run() -> anyhow::Result<()> {
                         Exploration::Sample => true,
                         Exploration::Auto => phase == Some(Phase::Reinforce),
                     };
-                    let mut codes = Vec::with_capacity(batch.states.len());
                     let mut bad = None;
+                    observations.clear();
                     for s in &batch.states {
                         match convert::valid_state(s, &config) {
-                            Ok(state) => {
-                                let obs = state.observation();
-                                let action = if sample {
-                                    sample_action(policy, &obs, &mut scratch, &mut rng)
-                                } else {
-                                    policy.act(&obs, &mut scratch)
-                                };
-                                codes.push(convert::action_code(action));
-                            }
+                            Ok(state) => observations.push(state.observation()),
                             Err(e) => bad = Some(e),
                         }
                     }
@@ -154,6 +148,14 @@ async fn run() -> anyhow::Result<()> {
                         tracing::warn!(batch_step = batch.batch_step, "refusing a state batch: {e}");
                         continue;
                     }
+                    if sample {
+                        chosen.clear();
+                        chosen.extend(observations.iter().map(|o| sample_action(policy, o, &mut scratch, &mut rng)));
+                    } else {
+                        // One batched forward pass: the same actions as one pass per game.
+                        policy.act_rows(&observations, &mut batch_scratch, &mut logits, &mut chosen);
+                    }
+                    let codes: Vec<u8> = chosen.iter().map(|&a| convert::action_code(a)).collect();
                     let reply = ActionBatch {
                         id: MessageId { producer: producer.clone(), sequence },
                         batch_step: batch.batch_step,

@@ -27,6 +27,7 @@ use fmrl_node::ros_args::ParamValue;
 use fmrl_node::view::game_markers;
 use pong_msgs::view::{MarkerArray, StdMessage, Time};
 use pong_msgs::{qos, ActionBatch, FailureEvent, MessageId, PipelineStatus, StateBatch};
+use ros2_client::Publisher;
 
 fn params() -> Vec<Param> {
     vec![
@@ -94,6 +95,32 @@ fn main() -> std::process::ExitCode {
 
 /// How long to wait for an answer before sending a state batch again.
 const RESEND: Duration = Duration::from_millis(500);
+
+/// A finished serve's messages, not yet published.
+struct Finished {
+    trajectory: pong_msgs::Trajectory,
+    failure: Option<FailureEvent>,
+}
+
+async fn publish_finished(
+    pending: &mut Vec<Finished>,
+    trajectories: &Publisher<pong_msgs::Trajectory>,
+    failures: &Publisher<FailureEvent>,
+) -> anyhow::Result<()> {
+    for f in pending.drain(..) {
+        trajectories
+            .async_publish(f.trajectory)
+            .await
+            .map_err(|e| anyhow::anyhow!("cannot publish a trajectory: {e:?}"))?;
+        if let Some(event) = f.failure {
+            failures
+                .async_publish(event)
+                .await
+                .map_err(|e| anyhow::anyhow!("cannot publish a failure: {e:?}"))?;
+        }
+    }
+    Ok(())
+}
 
 struct Game {
     serve: u64,
@@ -172,6 +199,9 @@ async fn run() -> anyhow::Result<()> {
     let mut last_view: Option<std::time::Instant> = None;
     // Send to accepted answer (resends included): the round trip `fmrl bench` reports.
     let mut round_trips = Histogram::default();
+    // Finished serves wait here and go out while the actor computes the next step's actions:
+    // publishing them is off the round trip's critical path.
+    let mut pending: Vec<Finished> = Vec::new();
     let play_started = std::time::Instant::now();
     while games.iter().any(|g| g.active) {
         // Follow the learner: take every status that arrived, and wait while told to.
@@ -182,6 +212,7 @@ async fn run() -> anyhow::Result<()> {
             if gate.may_play() {
                 break;
             }
+            publish_finished(&mut pending, &trajectories, &failures).await?;
             tracing::debug!(directive = ?gate.directive(), "paused by the learner's status");
             match status.async_take().await {
                 Ok((m, _)) => apply_status(&mut gate, &m),
@@ -225,6 +256,7 @@ async fn run() -> anyhow::Result<()> {
                 .async_publish(send)
                 .await
                 .map_err(|e| anyhow::anyhow!("cannot publish states: {e:?}"))?;
+            publish_finished(&mut pending, &trajectories, &failures).await?;
             let resend_at = tokio::time::Instant::now() + RESEND;
             loop {
                 match tokio::time::timeout_at(resend_at, actions.async_take()).await {
@@ -279,13 +311,14 @@ async fn run() -> anyhow::Result<()> {
             games[i].actions.push(chosen[i]);
             let Some(outcome) = results[i].outcome else { continue };
             played += 1;
-            let game = &games[i];
+            let game = &mut games[i];
             let trajectory = Trajectory {
                 id: game.serve,
                 serve_seed: Some(game.seed),
                 policy_version: reply.policy_version,
                 initial_state: game.initial,
-                actions: game.actions.clone(),
+                // The game is replaced or retired below: its actions are not needed again.
+                actions: std::mem::take(&mut game.actions),
             };
             let msg = convert::trajectory_msg(
                 &trajectory,
@@ -293,22 +326,15 @@ async fn run() -> anyhow::Result<()> {
                 MessageId { producer: producer.clone(), sequence: traj_seq },
             );
             traj_seq += 1;
-            trajectories
-                .async_publish(msg.clone())
-                .await
-                .map_err(|e| anyhow::anyhow!("cannot publish a trajectory: {e:?}"))?;
             gate.record(reply.policy_version, outcome == Outcome::Missed);
-            if outcome == Outcome::Missed && gate.reports_failures() {
-                let event = FailureEvent {
-                    id: MessageId { producer: producer.clone(), sequence: fail_seq },
-                    trajectory: msg,
-                };
+            let failure = (outcome == Outcome::Missed && gate.reports_failures()).then(|| {
                 fail_seq += 1;
-                failures
-                    .async_publish(event)
-                    .await
-                    .map_err(|e| anyhow::anyhow!("cannot publish a failure: {e:?}"))?;
-            }
+                FailureEvent {
+                    id: MessageId { producer: producer.clone(), sequence: fail_seq - 1 },
+                    trajectory: msg.clone(),
+                }
+            });
+            pending.push(Finished { trajectory: msg, failure });
             misses += u64::from(outcome == Outcome::Missed);
             if serves_limit == 0 || next_serve < serves_limit {
                 let seed = stream.serve_seed(next_serve);
@@ -326,6 +352,7 @@ async fn run() -> anyhow::Result<()> {
             }
         }
     }
+    publish_finished(&mut pending, &trajectories, &failures).await?;
     let play_seconds = play_started.elapsed().as_secs_f64();
     tracing::info!(serves = played, misses, ticks, play_seconds, "all serves played");
     let summary = serde_json::json!({

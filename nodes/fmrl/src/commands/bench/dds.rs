@@ -8,8 +8,8 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
 use fmrl_core::histogram::Quantiles;
-use fmrl_core::policy::{ForwardScratch, Policy};
-use fmrl_core::pong::{Action, PongBatch, PongConfig};
+use fmrl_core::policy::{BatchScratch, Policy};
+use fmrl_core::pong::{PongBatch, PongConfig};
 use fmrl_core::seeds::{Purpose, SeedStream};
 use serde::Serialize;
 
@@ -25,7 +25,8 @@ pub struct BatchRun {
     pub ticks: u64,
     /// Environment steps/s through pong_sim and policy_actor over DDS.
     pub dds_steps_per_s: f64,
-    /// The same work (step the batch, one greedy forward pass per game) in one process.
+    /// The same work (the actor's batched greedy forward pass, then the batch step) in one
+    /// process.
     pub in_process_steps_per_s: f64,
     /// DDS over in-process.
     pub ratio: f64,
@@ -59,7 +60,8 @@ pub struct Dds {
     pub ddsperf: Result<Vec<DdsPerf>, String>,
 }
 
-/// The in-process reference: the loop pong_sim and policy_actor run between them, without DDS.
+/// The in-process reference: the loop pong_sim and policy_actor run between them (observations,
+/// one batched greedy forward pass, one batch step, resets), without DDS.
 fn in_process_rate(policy: &Policy, envs: usize, quick: bool) -> anyhow::Result<f64> {
     let config = PongConfig::default();
     let stream = SeedStream::new(1, Purpose::Evaluation);
@@ -67,15 +69,15 @@ fn in_process_rate(policy: &Policy, envs: usize, quick: bool) -> anyhow::Result<
     let seeds: Vec<u64> = (0..envs as u64).map(|i| stream.serve_seed(i)).collect();
     next += envs as u64;
     let mut batch = PongBatch::new(config, &seeds)?;
-    let mut scratch = ForwardScratch::default();
-    let mut actions = vec![Action::Stay; envs];
+    let mut scratch = BatchScratch::default();
+    let (mut observations, mut logits, mut actions) = (Vec::new(), Vec::new(), Vec::new());
     let all: Vec<usize> = (0..envs).collect();
     const STEPS: u64 = 64;
     Ok(median_rate(STEPS * envs as u64, quick, || {
         for _ in 0..STEPS {
-            for (a, s) in actions.iter_mut().zip(batch.states()) {
-                *a = policy.act(&s.observation(), &mut scratch);
-            }
+            observations.clear();
+            observations.extend(batch.states().iter().map(|s| s.observation()));
+            policy.act_rows(&observations, &mut scratch, &mut logits, &mut actions);
             batch.step_selected(&all, &actions);
             for i in 0..envs {
                 if batch.is_done(i) {
