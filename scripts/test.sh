@@ -12,6 +12,8 @@ cargo clippy --workspace --all-targets --locked -- -D warnings
 echo "== cargo build (every binary: the end-to-end tests start them as processes)"
 cargo build --workspace --bins --locked
 cargo build --workspace --examples --locked
+echo "== benchmark peer (ddsperf, pinned; the bench smoke test runs it)"
+./scripts/setup-bench.sh
 echo "== cargo test"
 cargo test --workspace --locked
 echo "== interop tests (pytest, pinned peers in .venv)"

@@ -49,6 +49,16 @@ fn the_pipeline_reaches_a_policy_without_held_out_misses_and_shares_work_exactly
     assert_eq!(summary["held_out"]["misses"], 0, "the final policy misses held-out serves");
     let learner = &summary["learner"];
     assert_eq!(learner["phase"], "done");
+    // Wall and CPU per phase, from the launcher's sampling: each phase the learner went through,
+    // the simulator and actor busy in the playing phases.
+    let phases = summary["phases"].as_array().expect("phases in the launch summary");
+    let names: Vec<&str> = phases.iter().map(|p| p["phase"].as_str().unwrap()).collect();
+    assert_eq!(names, ["reinforce", "dagger", "verify"], "{phases:?}");
+    for p in &phases[..2] {
+        assert!(p["wall_seconds"].as_f64().unwrap() > 0.0, "{p}");
+        assert!(p["cpu_by_node"]["pong_sim"].as_f64().unwrap() > 0.0, "{p}");
+        assert!(p["cpu_by_node"]["learner"].as_f64().unwrap() > 0.0, "{p}");
+    }
 
     let report: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(dir.path().join("learner/report.json")).unwrap(),

@@ -70,5 +70,7 @@ fn the_dds_loop_plays_exactly_like_in_process_evaluation() {
     assert_eq!(summary["serves"], serves);
     assert_eq!(summary["misses"], expected.misses);
     assert_eq!(summary["ticks"], expected.steps);
+    // Every batch step's round trip was timed.
+    assert_eq!(summary["round_trip_us"]["samples"], summary["batch_steps"]);
     assert!(actor_exit.success(), "policy_actor must exit cleanly on SIGTERM: {actor_exit:?}");
 }

@@ -27,7 +27,7 @@ pub struct Compute {
     pub forward_single_per_s: f64,
     /// Forward passes/s in batches of 256.
     pub forward_batch_per_s: f64,
-    /// FLOPs of one forward pass (two per weight).
+    /// FLOPs of one forward pass (two per parameter).
     pub forward_flops: u64,
     /// The batched forward pass, GFLOP/s.
     pub forward_batch_gflops: f64,

@@ -79,7 +79,7 @@ pub fn render(r: &Report) -> String {
         );
         let _ = writeln!(
             w,
-            "\nA forward pass of the 5-32-32-3 network is {} FLOPs (two per weight).\n",
+            "\nA forward pass of the 5-32-32-3 network is {} FLOPs (two per parameter: a multiply-add per weight, the biases counted alike).\n",
             c.forward_flops
         );
     }

@@ -186,7 +186,10 @@ fn targets(r: &Report) -> Vec<Target> {
 
 /// Versions of the measured dependencies, from Cargo.lock and dpkg.
 fn versions() -> Vec<(String, String)> {
-    let lock = std::fs::read_to_string("Cargo.lock").unwrap_or_default();
+    let lock = ["Cargo.lock", "../Cargo.lock", "../../Cargo.lock"]
+        .iter()
+        .find_map(|p| std::fs::read_to_string(p).ok())
+        .unwrap_or_default();
     let mut out = vec![("rustc".to_string(), crate::machine::rustc_version())];
     for name in ["rustdds", "ros2-client", "z3", "z3-sys", "mcap", "ndarray", "multiversion"] {
         let needle = format!("name = \"{name}\"\nversion = \"");
@@ -209,16 +212,16 @@ fn versions() -> Vec<(String, String)> {
 
 /// Runs `fmrl bench`.
 pub fn run(args: BenchArgs) -> anyhow::Result<()> {
-    let policy = load_policy(&args.policy)?;
-    let wants = |s: Section| args.sections.contains(&s);
-    let temp = tempfile_dir()?;
-    let work = args.work_dir.clone().unwrap_or_else(|| temp.clone());
-    std::fs::create_dir_all(&work).with_context(|| format!("cannot create {}", work.display()))?;
     let domain = match args.domain_id {
         Some(d) if d <= 232 => d,
         Some(d) => anyhow::bail!("--domain-id {d} is not a ROS domain (0 to 232)"),
         None => 100 + (std::process::id() % 100) as u16,
     };
+    let policy = load_policy(&args.policy)?;
+    let wants = |s: Section| args.sections.contains(&s);
+    let temp = tempfile_dir()?;
+    let work = args.work_dir.clone().unwrap_or_else(|| temp.clone());
+    std::fs::create_dir_all(&work).with_context(|| format!("cannot create {}", work.display()))?;
     let needs_nodes = wants(Section::Dds) || wants(Section::Recorder);
     let bin = if needs_nodes { Some(super::launch::node_dir()?) } else { None };
     let command: Vec<String> = std::env::args().skip(1).collect();

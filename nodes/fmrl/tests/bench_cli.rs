@@ -1,0 +1,113 @@
+//! `fmrl bench` in its quick form: every section runs against the real peers (node processes
+//! over DDS on a private domain, ddsperf, Z3, the recorder, MCAP), reports figures that make
+//! sense and the targets it checked, and writes BENCHMARKS-style Markdown. It does not judge
+//! speed (the machines are shared); it checks that the measurements are taken and are whole:
+//! nothing the recorder was sent is missing, every round trip was counted.
+
+mod common;
+
+use std::path::PathBuf;
+
+use common::{error_line, fmrl, json};
+
+fn artefact(name: &str) -> String {
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../docs/verification").join(name);
+    p.display().to_string()
+}
+
+#[test]
+fn the_quick_bench_measures_every_section_but_the_pipeline() {
+    let tmp = tempfile::tempdir().unwrap();
+    let md = tmp.path().join("BENCHMARKS.md");
+    let (policy, dataset) = (artefact("dagger.fmrlpol"), artefact("dataset.jsonl"));
+    let out = fmrl(&[
+        "bench",
+        "--quick",
+        "--sections",
+        "compute,dds,verifier,recorder",
+        "--batch-sizes",
+        "1,16",
+        "--verifier-sample",
+        "3",
+        "--sample-timeout-ms",
+        "1000",
+        "--policy",
+        &policy,
+        "--dataset",
+        &dataset,
+        "--domain-id",
+        "217",
+        "--out",
+        md.to_str().unwrap(),
+        "--json",
+    ]);
+    let r = json(&out);
+
+    let c = &r["compute"];
+    for key in
+        ["peak_gflops", "sim_single_ticks_per_s", "forward_single_per_s", "forward_batch_per_s"]
+    {
+        assert!(c[key].as_f64().unwrap() > 0.0, "{key}: {c}");
+    }
+    let parameters = fmrl_core::policy::Policy::load(std::path::Path::new(&policy))
+        .unwrap()
+        .net
+        .parameter_count();
+    assert_eq!(c["forward_flops"].as_u64().unwrap(), 2 * parameters as u64);
+
+    let runs = r["dds"]["runs"].as_array().unwrap();
+    assert_eq!(runs.len(), 2);
+    for run in runs {
+        let ticks = run["ticks"].as_u64().unwrap();
+        assert!(ticks > 0, "{run}");
+        // One round trip per batch step: each games-per-batch step is counted once.
+        let samples = run["round_trip_us"]["samples"].as_u64().unwrap();
+        let envs = run["envs"].as_u64().unwrap();
+        assert!(samples >= ticks / envs && samples <= ticks, "{run}");
+        assert!(run["round_trip_us"]["p50"].as_u64().unwrap() > 0, "{run}");
+        assert!(run["in_process_steps_per_s"].as_f64().unwrap() > 0.0);
+    }
+    let perf = r["dds"]["ddsperf"]["Ok"].as_array().unwrap_or_else(|| {
+        panic!("ddsperf did not run (scripts/setup-bench.sh installs it): {}", r["dds"]["ddsperf"])
+    });
+    assert!(perf.iter().all(|p| p["round_trips"].as_u64().unwrap() > 0), "{perf:?}");
+
+    let v = &r["verifier"];
+    let d = fmrl_core::dataset::Dataset::load(
+        std::path::Path::new(&dataset),
+        &fmrl_core::pong::PongConfig::default(),
+    )
+    .unwrap();
+    assert_eq!(v["full"]["queries"].as_u64().unwrap(), d.len() as u64);
+    assert_eq!(v["sample"].as_array().unwrap().len(), 2);
+    assert_eq!(v["sample"][0]["summary"]["queries"], 3);
+
+    let rec = &r["recorder"];
+    assert!(rec["published"].as_u64().unwrap() > 0);
+    assert_eq!(rec["dropped"], 0, "the recorder lost trajectories: {rec}");
+    assert_eq!(rec["recorded"], rec["published"]);
+    assert!(rec["raw_mcap_messages_per_s"].as_f64().unwrap() > 0.0);
+
+    let targets = r["targets"].as_array().unwrap();
+    let names: Vec<&str> = targets.iter().map(|t| t["what"].as_str().unwrap()).collect();
+    for expected in ["forward pass", "round trip", "verification", "recorder"] {
+        assert!(names.iter().any(|n| n.contains(expected)), "no {expected} target in {names:?}");
+    }
+    assert!(targets.iter().all(|t| t["met"].is_boolean()));
+
+    let text = std::fs::read_to_string(&md).unwrap();
+    for heading in ["## Targets", "## Compute", "## DDS", "## Verifier", "## Recorder"] {
+        assert!(text.contains(heading), "{heading} missing from the report");
+    }
+    assert!(text.contains("Quick run"), "a quick run says so");
+}
+
+#[test]
+fn bad_bench_arguments_are_refused() {
+    let out = fmrl(&["bench", "--sections", "nonsense"]);
+    assert_eq!(out.status.code(), Some(2));
+    let out = fmrl(&["bench", "--sections", "compute", "--domain-id", "500", "--out", "-"]);
+    assert!(error_line(&out).contains("--domain-id 500"));
+    let out = fmrl(&["bench", "--policy", "/nonexistent.fmrlpol", "--out", "-"]);
+    assert!(error_line(&out).contains("/nonexistent.fmrlpol"));
+}
