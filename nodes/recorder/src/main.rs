@@ -57,6 +57,12 @@ fn params() -> Vec<Param> {
             check: Check::NonNegative,
         },
         Param {
+            name: "poll_interval_ms",
+            default: ParamValue::Integer(5),
+            description: "take arrived messages every this many ms (0: wake for each message)",
+            check: Check::NonNegative,
+        },
+        Param {
             name: "split_mb",
             default: ParamValue::Integer(256),
             description: "start a new file after this many MB of messages (0: never)",
@@ -72,6 +78,8 @@ fn main() -> std::process::ExitCode {
 /// One received message, encoded.
 struct Sample {
     topic: usize,
+    /// When DDS received it (the bag's log time), nanoseconds since the epoch.
+    received: Option<u64>,
     publish_time: Option<u64>,
     data: Vec<u8>,
 }
@@ -80,23 +88,59 @@ fn now_ns() -> u64 {
     SystemTime::now().duration_since(SystemTime::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64)
 }
 
-async fn forward<M>(subscription: Subscription<M>, topic: usize, out: mpsc::UnboundedSender<Sample>)
-where
+fn nanos(t: Option<ros2_client::ROSTime>) -> Option<u64> {
+    t.and_then(|t| u64::try_from(t.to_nanos()).ok())
+}
+
+/// Forwards every message of `subscription` into `out`. With a `poll` period it wakes once per
+/// period and takes all that arrived (a wake-up per message cost several times the writing at
+/// the pipeline's rate); log times are DDS's receive times either way, so nothing is quantised.
+async fn forward<M>(
+    subscription: Subscription<M>,
+    topic: usize,
+    out: mpsc::UnboundedSender<Sample>,
+    poll: Option<Duration>,
+) where
     M: DeserializeOwned + Serialize + 'static,
 {
-    let stream = subscription.async_stream();
-    futures::pin_mut!(stream);
-    while let Some(received) = stream.next().await {
-        match received {
-            Ok((message, info)) => {
-                let publish_time =
-                    info.source_timestamp().and_then(|t| u64::try_from(t.to_nanos()).ok());
-                let sample = Sample { topic, publish_time, data: topics::to_cdr(&message) };
-                if out.send(sample).is_err() {
+    let sample = |(message, info): (M, ros2_client::MessageInfo)| Sample {
+        topic,
+        received: nanos(info.received_timestamp()),
+        publish_time: nanos(info.source_timestamp()),
+        data: topics::to_cdr(&message),
+    };
+    let Some(period) = poll else {
+        let stream = subscription.async_stream();
+        futures::pin_mut!(stream);
+        while let Some(received) = stream.next().await {
+            match received {
+                Ok(m) => {
+                    if out.send(sample(m)).is_err() {
+                        break;
+                    }
+                }
+                Err(e) => tracing::warn!(topic, "unreadable message: {e:?}"),
+            }
+        }
+        return;
+    };
+    let mut tick = tokio::time::interval(period);
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    while !out.is_closed() {
+        tick.tick().await;
+        loop {
+            match subscription.take() {
+                Ok(Some(m)) => {
+                    if out.send(sample(m)).is_err() {
+                        return;
+                    }
+                }
+                Ok(None) => break,
+                Err(e) => {
+                    tracing::warn!(topic, "unreadable message: {e:?}");
                     break;
                 }
             }
-            Err(e) => tracing::warn!(topic, "unreadable message: {e:?}"),
         }
     }
 }
@@ -108,12 +152,13 @@ fn subscribe(
     full_name: &str,
     topic: &PipelineTopic,
     out: mpsc::UnboundedSender<Sample>,
+    poll: Option<Duration>,
 ) -> anyhow::Result<()> {
     let dds_topic = started.topic_of(topic.package, full_name, topic.type_name, &topic.qos)?;
     let node = &mut started.node;
     fmrl_node::with_pipeline_type!(topic.type_name, T => {
         let s = node.create_subscription::<T>(&dds_topic, None)?;
-        tokio::spawn(forward(s, index, out));
+        tokio::spawn(forward(s, index, out, poll));
     }, other => anyhow::bail!("no recorder for type {other}"));
     Ok(())
 }
@@ -145,6 +190,10 @@ async fn run() -> anyhow::Result<()> {
     };
     let mut bag = BagWriter::create(std::path::Path::new(&output), options)
         .with_context(|| format!("cannot create the bag {output}"))?;
+    let poll = match started.count("poll_interval_ms")? {
+        0 => None,
+        ms => Some(Duration::from_millis(ms)),
+    };
     let (tx, mut rx) = mpsc::unbounded_channel();
     for name in &names {
         let topic = topics::by_full_name(name).with_context(|| {
@@ -158,7 +207,7 @@ async fn run() -> anyhow::Result<()> {
             schema,
             qos: topics::recorded_qos(&topic.qos),
         });
-        subscribe(&mut started, index, name, topic, tx.clone())?;
+        subscribe(&mut started, index, name, topic, tx.clone(), poll)?;
     }
     drop(tx);
     tokio::spawn(started.node.spinner()?.spin());
@@ -172,8 +221,8 @@ async fn run() -> anyhow::Result<()> {
             _ = flush.tick() => bag.flush(now_ns()).context("cannot flush the bag")?,
             sample = rx.recv() => {
                 let Some(s) = sample else { break };
-                let now = now_ns();
-                bag.write(s.topic, now, s.publish_time.unwrap_or(now), &s.data).context("cannot write to the bag")?;
+                let received = s.received.unwrap_or_else(now_ns);
+                bag.write(s.topic, received, s.publish_time.unwrap_or(received), &s.data).context("cannot write to the bag")?;
             }
         }
     }

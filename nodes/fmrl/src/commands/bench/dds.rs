@@ -174,6 +174,86 @@ fn state_batch_bytes(envs: usize) -> usize {
     fmrl_node::topics::to_cdr(&m).len()
 }
 
+/// Cyclone DDS receiving a stream: `ddsperf sub` while `ddsperf pub` sends at a fixed rate.
+#[derive(Serialize)]
+pub struct DdsPerfSub {
+    /// Samples/s sent.
+    pub rate: u64,
+    /// Payload bytes.
+    pub bytes: usize,
+    /// The subscriber's CPU (all its threads), median over its per-second reports, as a
+    /// fraction of one core.
+    pub cpu_of_one_core: f64,
+    /// Samples received.
+    pub received: u64,
+    /// Samples the subscriber counted as lost.
+    pub lost: u64,
+}
+
+/// `ddsperf sub` against `ddsperf pub RATEHz size BYTES` for `seconds`: Cyclone's own cost of
+/// receiving a stream like the recorder's.
+pub fn ddsperf_subscriber(
+    rate: u64,
+    bytes: usize,
+    seconds: u64,
+    domain: u16,
+) -> Result<DdsPerfSub, String> {
+    let start = |args: &[String], extra: u64| {
+        Command::new("ddsperf")
+            .args(["-i", &domain.to_string(), "-D", &(seconds + extra).to_string()])
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .map_err(|e| {
+                format!("cannot run ddsperf ({e}): install it with scripts/setup-bench.sh")
+            })
+    };
+    let sub = start(&["sub".into()], 2)?;
+    std::thread::sleep(Duration::from_millis(300));
+    let publisher =
+        start(&["pub".into(), format!("{rate}Hz"), "size".into(), bytes.to_string()], 0)?;
+    let _ = publisher.wait_with_output();
+    let text = sub.wait_with_output().map_err(|e| format!("ddsperf sub: {e}"))?.stdout;
+    parse_ddsperf_sub(&String::from_utf8_lossy(&text), rate, bytes)
+}
+
+/// The subscriber's per-second lines: `... size 150 total 35093 lost 0 ...` and
+/// `... rss:7.2MB vcsw:1163 ivcsw:273 tev:0%+1% recvUC:1%+1%` (CPU per thread, user+system).
+pub fn parse_ddsperf_sub(text: &str, rate: u64, bytes: usize) -> Result<DdsPerfSub, String> {
+    let mut cpu = Vec::new();
+    let (mut received, mut lost) = (0, 0);
+    for line in text.lines() {
+        let words: Vec<&str> = line.split_whitespace().collect();
+        if let Some(i) = words.iter().position(|w| *w == "total") {
+            received = words.get(i + 1).and_then(|w| w.parse().ok()).unwrap_or(received);
+            lost = words.get(i + 3).and_then(|w| w.parse().ok()).unwrap_or(lost);
+        }
+        if !line.contains("rss:") || received == 0 {
+            continue; // before data flows: idle seconds would lower the median
+        }
+        let percent: f64 = words
+            .iter()
+            .filter_map(|w| w.split_once(':'))
+            .filter(|(name, _)| !matches!(*name, "rss" | "vcsw" | "ivcsw"))
+            .filter_map(|(_, v)| {
+                let (u, s) = v.split_once('+')?;
+                Some(
+                    u.trim_end_matches('%').parse::<f64>().ok()?
+                        + s.trim_end_matches('%').parse::<f64>().ok()?,
+                )
+            })
+            .sum();
+        cpu.push(percent / 100.0);
+    }
+    if received == 0 || cpu.is_empty() {
+        return Err("ddsperf sub received nothing (did pub and sub match?)".into());
+    }
+    cpu.sort_by(f64::total_cmp);
+    Ok(DdsPerfSub { rate, bytes, cpu_of_one_core: cpu[cpu.len() / 2], received, lost })
+}
+
 /// `ddsperf ping` against `ddsperf pong` for `seconds` at `bytes` payload.
 fn ddsperf(bytes: usize, envs: usize, seconds: u64, domain: u16) -> Result<DdsPerf, String> {
     let run = |args: &[String]| {
@@ -302,5 +382,20 @@ mod tests {
         let p = parse_ddsperf(text, 12, 1).unwrap();
         assert_eq!((p.p50_us, p.p99_us, p.round_trips), (33.7, 108.8, 48693));
         assert!(parse_ddsperf("nothing matched", 12, 1).is_err());
+    }
+
+    #[test]
+    fn ddsperf_subscriber_lines_are_parsed() {
+        let text = "[1] 1.000  rss:7.0MB vcsw:10 ivcsw:2 recvUC:0%+0%\n\
+            [1] 2.000  size 150 total 10000 lost 0 delta 10000 lost 0 rate 10.00 kS/s\n\
+            [1] 2.000  rss:7.2MB vcsw:1163 ivcsw:273 tev:0%+1% recvUC:1%+1%\n\
+            [1] 3.000  size 150 total 20001 lost 2 delta 10001 lost 0 rate 10.00 kS/s\n\
+            [1] 3.000  rss:7.2MB vcsw:1189 ivcsw:294 recvUC:2%+2%\n\
+            [1] 4.000  rss:7.2MB vcsw:1184 ivcsw:309 tev:0%+1% recvUC:1%+0%\n";
+        let s = parse_ddsperf_sub(text, 10_000, 150).unwrap();
+        assert_eq!((s.received, s.lost), (20001, 2));
+        // Seconds with data: 3%, 4%, 2%; the idle first second does not count.
+        assert!((s.cpu_of_one_core - 0.03).abs() < 1e-12, "{}", s.cpu_of_one_core);
+        assert!(parse_ddsperf_sub("no data", 1, 1).is_err());
     }
 }

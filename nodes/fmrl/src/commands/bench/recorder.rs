@@ -44,6 +44,9 @@ pub struct Recorder {
     /// CPU seconds the raw writes take per second of the recorder's traffic: the share of a
     /// core that writing alone needs at this rate.
     pub raw_mcap_cpu_of_one_core: f64,
+    /// Cyclone DDS receiving a stream at the same rate and message size (`ddsperf sub`), or
+    /// why it could not run: the cost of the DDS part alone in another implementation.
+    pub ddsperf_subscriber: Result<super::dds::DdsPerfSub, String>,
 }
 
 fn dir_bytes(dir: &Path) -> u64 {
@@ -160,6 +163,11 @@ pub fn run(
     let recorded = messages.len() as u64;
     let bytes: usize = messages.iter().map(|m| m.3.len()).sum();
     let raw_seconds = raw_mcap(&work.join("raw.mcap"), &messages)?;
+    let rate = (recorded as f64 / seconds).round() as u64;
+    let mean_bytes = bytes / messages.len().max(1);
+    tracing::info!(rate, bytes = mean_bytes, "ddsperf sub at the recorder's rate");
+    let ddsperf_subscriber =
+        super::dds::ddsperf_subscriber(rate.max(1), mean_bytes, if quick { 2 } else { 5 }, domain);
     Ok(Recorder {
         envs,
         published,
@@ -173,5 +181,6 @@ pub fn run(
         raw_mcap_messages_per_s: recorded as f64 / raw_seconds,
         raw_mcap_mb_per_s: bytes as f64 / 1e6 / raw_seconds,
         raw_mcap_cpu_of_one_core: raw_seconds / seconds,
+        ddsperf_subscriber,
     })
 }
