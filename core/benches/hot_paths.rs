@@ -1,9 +1,9 @@
-//! Hot paths of training and evaluation: simulator ticks and policy forward passes.
-//! Run with `cargo bench -p fmrl-core --bench hot_paths`; `scripts/bench-report` turns the
-//! results into BENCHMARKS.md.
+//! Hot paths of training and evaluation under criterion: simulator ticks and policy forward
+//! passes. Run with `cargo bench -p fmrl-core --bench hot_paths`. BENCHMARKS.md comes from
+//! `fmrl bench` (scripts/bench.sh), which measures these beside their references.
 
 use criterion::{black_box, criterion_group, criterion_main, BatchSize, Criterion, Throughput};
-use fmrl_core::policy::{ForwardScratch, Policy, DEFAULT_HIDDEN};
+use fmrl_core::policy::{BatchScratch, ForwardScratch, Policy, DEFAULT_HIDDEN};
 use fmrl_core::pong::{Action, Pong, PongBatch, PongConfig, NUM_ACTIONS, OBS_DIM};
 use ndarray::Array2;
 
@@ -73,6 +73,15 @@ fn forward(c: &mut Criterion) {
             |x| black_box(policy.net.forward_batch(x.view())),
             BatchSize::SmallInput,
         )
+    });
+    group.bench_function("batch_256_rows", |b| {
+        let x: Vec<f32> = (0..BATCH * OBS_DIM).map(|i| (i % 11) as f32 / 11.0).collect();
+        let mut scratch = BatchScratch::default();
+        let mut out = vec![0.0; BATCH * NUM_ACTIONS];
+        b.iter(|| {
+            policy.net.forward_rows(black_box(&x), &mut scratch, &mut out);
+            black_box(&out);
+        })
     });
     group.finish();
 }

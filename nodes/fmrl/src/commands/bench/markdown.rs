@@ -104,6 +104,21 @@ pub fn render(r: &Report) -> String {
             );
         }
         let _ = writeln!(w, "\nThe round trip is pong_sim's: from publishing a state batch to accepting its action batch ({} batches at the largest size). \"Same work in one process\" steps the same batch and runs the actor's greedy forward pass per game, without DDS.\n", d.runs.last().map_or(0, |x| x.round_trip_us.samples));
+        if let (Some(big), Ok(perf)) = (d.runs.last(), &d.ddsperf) {
+            if let Some(p) = perf.iter().find(|p| p.envs == big.envs) {
+                // One round trip per step caps the ratio, whatever the DDS: in-process time per
+                // batch over that plus the reference round trip.
+                let batch_us = 1e6 * big.envs as f64 / big.in_process_steps_per_s;
+                let _ = writeln!(
+                    w,
+                    "A batch of {} takes {:.1} us in one process. With one round trip per step, even ddsperf's {:.1} us round trip for a message of that size would cap the DDS pipeline at {:.0}% of in-process.\n",
+                    big.envs,
+                    batch_us,
+                    p.p50_us,
+                    100.0 * batch_us / (batch_us + p.p50_us)
+                );
+            }
+        }
         match &d.ddsperf {
             Ok(perf) => {
                 let _ = writeln!(w, "Reference, Cyclone DDS `ddsperf ping` / `ddsperf pong` (two processes, reliable, same machine, same run):\n");
