@@ -1,110 +1,61 @@
-//! The batched forward pass: dense layers over blocks of four rows, compiled for the widest
-//! fused multiply-add the CPU offers (AVX-512, AVX2, or plain code, picked at run time by
-//! `multiversion`). The hidden layers' outputs of a row block stay in registers across the
-//! whole inner product, so the pass is bound by FMA throughput rather than by memory.
-//! Results agree with the single-input pass to rounding (fused multiply-adds, another order).
+//! The forward pass's dense layers, compiled for the widest fused multiply-add the CPU offers
+//! (AVX-512, AVX2, or plain code, picked at run time by `multiversion`). Rows go in blocks of
+//! eight (four for wide layers) whose accumulators stay in registers for the whole inner
+//! product, each weight row loaded once for the block. Every output is its bias, then one
+//! multiply-add per input in input order, whatever the block or width: one input and a batch
+//! give bit-identical results.
 
 use multiversion::multiversion;
 use multiversion::target::target_cfg_f;
 
-/// `a * b + c`, fused where the selected target has FMA (elsewhere a fused multiply-add is a
-/// slow library call).
-#[inline(always)]
-fn madd(fused: bool, a: f32, b: f32, c: f32) -> f32 {
-    if fused {
-        a.mul_add(b, c)
+/// Outputs narrower than this are zero-padded to it (one AVX2 register per row).
+const NARROW: usize = 8;
+/// Inputs of a narrow layer padded on the stack.
+const MAX_PADDED_INPUTS: usize = 128;
+
+/// One dense layer: `wt` is W transposed, `(inputs, outputs)` row-major; ReLU after it when
+/// `relu`.
+#[derive(Clone, Copy)]
+pub struct Layer<'a> {
+    /// Weights, `(inputs, outputs)` row-major.
+    pub wt: &'a [f32],
+    /// Bias, one per output.
+    pub bias: &'a [f32],
+    /// Whether a ReLU follows.
+    pub relu: bool,
+}
+
+/// `out[r] = bias + W input[r]` for every row of `inputs` values. Widths 32 and 64, and narrow
+/// ones padded to NARROW, get register-blocked code; other widths a plain loop with the same
+/// arithmetic.
+#[multiversion(targets("x86_64+avx512f+avx512vl+fma", "x86_64+avx2+fma"))]
+pub fn dense_rows(input: &[f32], inputs: usize, layer: Layer<'_>, out: &mut [f32]) {
+    // Fused where the target has FMA; elsewhere a fused multiply-add is a slow library call.
+    if target_cfg_f!(target_feature = "fma") {
+        by_width::<true>(input, inputs, layer, out)
     } else {
-        a * b + c
+        by_width::<false>(input, inputs, layer, out)
     }
 }
 
-/// A layer's weights in both layouts: `w` is `(outputs, inputs)` row-major, `wt` its transpose.
-#[derive(Clone, Copy)]
-pub struct LayerWeights<'a> {
-    /// `(outputs, inputs)`, row-major.
-    pub w: &'a [f32],
-    /// `(inputs, outputs)`, row-major.
-    pub wt: &'a [f32],
-    /// Length `outputs`.
-    pub bias: &'a [f32],
-}
-
-/// `out[r] = bias + W input[r]` for every row; ReLU on the result when `relu`. Widths 32 and
-/// 64 get register-blocked code; narrow layers (the logits) one vectorised dot product per
-/// output.
-#[multiversion(targets("x86_64+avx512f+avx512vl+fma", "x86_64+avx2+fma"))]
-pub fn dense_rows(
-    input: &[f32],
-    inputs: usize,
-    layer: LayerWeights<'_>,
-    relu: bool,
-    out: &mut [f32],
-) {
-    let fused = target_cfg_f!(target_feature = "fma");
-    let (wt, bias) = (layer.wt, layer.bias);
+#[inline(always)]
+fn by_width<const FUSED: bool>(input: &[f32], inputs: usize, layer: Layer<'_>, out: &mut [f32]) {
+    let Layer { wt, bias, relu } = layer;
     match bias.len() {
-        32 => blocked::<32>(fused, input, inputs, wt, bias, relu, out),
-        64 => blocked::<64>(fused, input, inputs, wt, bias, relu, out),
+        32 => blocked::<32, FUSED>(input, inputs, layer, out),
+        64 => blocked::<64, FUSED>(input, inputs, layer, out),
         n if n < NARROW && inputs <= MAX_PADDED_INPUTS => {
-            // Narrow layers (the logits) run as NARROW wide, zero-padded: one vector register
-            // per row, the same blocked loop, the padding lanes discarded.
+            // The logits: run NARROW wide, zero-padded, the padding lanes discarded.
             let mut padded = [0.0f32; MAX_PADDED_INPUTS * NARROW];
             for (k, w) in wt.chunks_exact(n).enumerate() {
                 padded[k * NARROW..k * NARROW + n].copy_from_slice(w);
             }
             let mut padded_bias = [0.0f32; NARROW];
             padded_bias[..n].copy_from_slice(bias);
-            let padded = &padded[..inputs * NARROW];
-            blocked::<NARROW>(fused, input, inputs, padded, &padded_bias, relu, out)
+            let padded = Layer { wt: &padded[..inputs * NARROW], bias: &padded_bias, relu };
+            blocked::<NARROW, FUSED>(input, inputs, padded, out)
         }
-        _ => by_dot(fused, input, inputs, layer.w, bias, relu, out),
-    }
-}
-
-/// Width narrow layers are padded to (one AVX2 register).
-const NARROW: usize = 8;
-/// Inputs of a narrow layer padded on the stack.
-const MAX_PADDED_INPUTS: usize = 128;
-
-fn rows_of(input: &[f32], inputs: usize) -> usize {
-    (input.len() / inputs.max(1)).max(1)
-}
-
-/// Lanes of the partial sums of a dot product: one AVX-512 register.
-const DOT_LANES: usize = 16;
-
-/// `x · w`, with DOT_LANES partial sums (explicit, so the compiler may vectorise them).
-#[inline(always)]
-fn dot(fused: bool, x: &[f32], w: &[f32]) -> f32 {
-    let mut partial = [0.0f32; DOT_LANES];
-    let (xc, wc) = (x.chunks_exact(DOT_LANES), w.chunks_exact(DOT_LANES));
-    let (xr, wr) = (xc.remainder(), wc.remainder());
-    for (xs, ws) in xc.zip(wc) {
-        for l in 0..DOT_LANES {
-            partial[l] = madd(fused, xs[l], ws[l], partial[l]);
-        }
-    }
-    let mut sum: f32 = partial.iter().sum();
-    for (a, b) in xr.iter().zip(wr) {
-        sum = madd(fused, *a, *b, sum);
-    }
-    sum
-}
-
-#[inline(always)]
-fn blocked<const N: usize>(
-    fused: bool,
-    input: &[f32],
-    inputs: usize,
-    wt: &[f32],
-    bias: &[f32],
-    relu: bool,
-    out: &mut [f32],
-) {
-    if fused {
-        blocked_with::<N, true>(input, inputs, wt, bias, relu, out)
-    } else {
-        blocked_with::<N, false>(input, inputs, wt, bias, relu, out)
+        _ => plain::<FUSED>(input, inputs, layer, out),
     }
 }
 
@@ -135,7 +86,7 @@ fn finish<const N: usize>(row: &[f32; N], relu: bool, out: &mut [f32]) {
 /// One block of rows: named accumulators (arrays of arrays end up in memory, named arrays stay
 /// in registers), each weight row loaded once for all rows of the block.
 macro_rules! block_kernel {
-    ($name:ident, $rows:literal, $($a:ident $x:ident $i:literal),+) => {
+    ($name:ident, $($a:ident $x:ident $i:literal),+) => {
         #[inline(always)]
         fn $name<const N: usize, const FUSED: bool>(
             x: &[f32],
@@ -160,23 +111,23 @@ macro_rules! block_kernel {
     };
 }
 
-block_kernel!(block8, 8, a0 x0 0, a1 x1 1, a2 x2 2, a3 x3 3, a4 x4 4, a5 x5 5, a6 x6 6, a7 x7 7);
-block_kernel!(block4, 4, a0 x0 0, a1 x1 1, a2 x2 2, a3 x3 3);
-block_kernel!(block1, 1, a0 x0 0);
+block_kernel!(block8, a0 x0 0, a1 x1 1, a2 x2 2, a3 x3 3, a4 x4 4, a5 x5 5, a6 x6 6, a7 x7 7);
+block_kernel!(block4, a0 x0 0, a1 x1 1, a2 x2 2, a3 x3 3);
+block_kernel!(block1, a0 x0 0);
 
+/// Width-N layer (`out` rows may be narrower than N: the padded logits) in blocks of rows.
 #[inline(always)]
-fn blocked_with<const N: usize, const FUSED: bool>(
+fn blocked<const N: usize, const FUSED: bool>(
     input: &[f32],
     inputs: usize,
-    wt: &[f32],
-    bias: &[f32],
-    relu: bool,
+    layer: Layer<'_>,
     out: &mut [f32],
 ) {
+    let Layer { wt, bias, relu } = layer;
     let bias: &[f32; N] = bias.try_into().expect("bias width");
     let wt = &wt[..inputs * N];
-    let width = out.len() / rows_of(input, inputs);
-    let rows = out.len() / width.max(1);
+    let rows = input.len() / inputs.max(1);
+    let width = out.len() / rows.max(1);
     // Rows per block: as many as keep every accumulator in a register (AVX-512 has 32).
     let block = if N <= 32 { 8 } else { 4 };
     let mut r = 0;
@@ -196,22 +147,20 @@ fn blocked_with<const N: usize, const FUSED: bool>(
     }
 }
 
-/// Any width: one dot product per output, `w` laid out `(outputs, inputs)`.
+/// Any width, a row at a time: the same arithmetic without register blocking.
 #[inline(always)]
-fn by_dot(
-    fused: bool,
-    input: &[f32],
-    inputs: usize,
-    w: &[f32],
-    bias: &[f32],
-    relu: bool,
-    out: &mut [f32],
-) {
+fn plain<const FUSED: bool>(input: &[f32], inputs: usize, layer: Layer<'_>, out: &mut [f32]) {
+    let Layer { wt, bias, relu } = layer;
     let n = bias.len();
     for (x, o) in input.chunks_exact(inputs).zip(out.chunks_exact_mut(n)) {
-        for ((oj, wj), bj) in o.iter_mut().zip(w.chunks_exact(inputs)).zip(bias) {
-            let v = dot(fused, x, wj) + bj;
-            *oj = if relu { v.max(0.0) } else { v };
+        o.copy_from_slice(bias);
+        for (&xk, w) in x.iter().zip(wt.chunks_exact(n)) {
+            for (oj, &wj) in o.iter_mut().zip(w) {
+                *oj = fma::<FUSED>(xk, wj, *oj);
+            }
+        }
+        if relu {
+            o.iter_mut().for_each(|v| *v = v.max(0.0));
         }
     }
 }
@@ -243,30 +192,24 @@ mod tests {
     }
 
     #[test]
-    fn every_width_and_path_matches_the_reference() {
-        // Rows not a multiple of the block; widths with and without register blocking.
+    fn every_width_and_path_matches_the_reference_and_each_other() {
+        // Rows not a multiple of the block; blocked, padded and plain widths.
         for (inputs, width) in [(5, 32), (32, 32), (32, 3), (7, 64), (64, 10)] {
-            let rows = 4 * 3 + 2;
+            let rows = 8 * 2 + 3;
             let input = values(rows * inputs, 1);
             let wt = values(inputs * width, 2);
-            let w: Vec<f32> =
-                (0..width * inputs).map(|i| wt[(i % inputs) * width + i / inputs]).collect();
             let bias = values(width, 3);
-            let layer = LayerWeights { w: &w, wt: &wt, bias: &bias };
             for relu in [false, true] {
                 let expected = reference(&input, inputs, &wt, &bias, relu);
+                let layer = Layer { wt: &wt, bias: &bias, relu };
                 let mut fast = vec![f32::NAN; rows * width];
-                dense_rows(&input, inputs, layer, relu, &mut fast);
-                let mut plain = vec![f32::NAN; rows * width];
-                by_dot(false, &input, inputs, &w, &bias, relu, &mut plain);
+                dense_rows(&input, inputs, layer, &mut fast);
                 let mut unfused = vec![f32::NAN; rows * width];
-                match width {
-                    32 => blocked::<32>(false, &input, inputs, &wt, &bias, relu, &mut unfused),
-                    64 => blocked::<64>(false, &input, inputs, &wt, &bias, relu, &mut unfused),
-                    _ => unfused.copy_from_slice(&plain),
-                }
+                by_width::<false>(&input, inputs, layer, &mut unfused);
+                let mut fused_plain = vec![f32::NAN; rows * width];
+                plain::<true>(&input, inputs, layer, &mut fused_plain);
                 for (i, e) in expected.iter().enumerate() {
-                    for (name, got) in [("fast", &fast), ("plain", &plain), ("unfused", &unfused)] {
+                    for (name, got) in [("fast", &fast), ("unfused", &unfused)] {
                         assert!(
                             (got[i] - e).abs() <= 1e-4 * (1.0 + e.abs()),
                             "{name} {inputs}x{width} relu {relu} at {i}: {} vs {e}",
@@ -274,7 +217,17 @@ mod tests {
                         );
                     }
                 }
+                // Blocked or not, the same arithmetic: identical bits (this machine has FMA).
+                if target_has_fma() {
+                    let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                    assert_eq!(bits(&fast), bits(&fused_plain), "{inputs}x{width} relu {relu}");
+                }
             }
         }
+    }
+
+    #[multiversion(targets("x86_64+avx512f+avx512vl+fma", "x86_64+avx2+fma"))]
+    fn target_has_fma() -> bool {
+        target_cfg_f!(target_feature = "fma")
     }
 }

@@ -179,13 +179,9 @@ impl Mlp {
         for (i, (layer, wt)) in self.layers.iter().zip(&self.transposed).enumerate() {
             // The forward kernel, so the logits are exactly `forward`'s.
             let mut z = vec![0.0; layer.bias.len()];
-            let standard = layer.weights.as_standard_layout();
-            let weights = super::kernel::LayerWeights {
-                w: standard.as_slice().unwrap_or(&[]),
-                wt,
-                bias: layer.bias.as_slice().unwrap_or(&[]),
-            };
-            super::kernel::dense_rows(&h, layer.weights.ncols(), weights, false, &mut z);
+            let bias = layer.bias.as_slice().unwrap_or(&[]);
+            let dense = super::kernel::Layer { wt, bias, relu: false };
+            super::kernel::dense_rows(&h, layer.weights.ncols(), dense, &mut z);
             h = if i + 1 < self.layers.len() {
                 z.iter().map(|v| v.max(0.0)).collect()
             } else {
@@ -262,13 +258,9 @@ impl Mlp {
                 b.resize(rows * width, 0.0);
                 b
             };
-            let standard = layer.weights.as_standard_layout();
-            let weights = super::kernel::LayerWeights {
-                w: standard.as_slice().unwrap_or(&[]),
-                wt,
-                bias: layer.bias.as_slice().unwrap_or(&[]),
-            };
-            super::kernel::dense_rows(a, layer.weights.ncols(), weights, i < last, target);
+            let bias = layer.bias.as_slice().unwrap_or(&[]);
+            let dense = super::kernel::Layer { wt, bias, relu: i < last };
+            super::kernel::dense_rows(a, layer.weights.ncols(), dense, target);
             if i < last {
                 std::mem::swap(a, b);
             }

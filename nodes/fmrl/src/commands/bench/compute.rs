@@ -93,14 +93,13 @@ pub fn peak_gflops(quick: bool) -> f64 {
 
 /// GFLOP/s of one 32x32 dense layer with ReLU over 256 rows, through the forward kernel.
 fn hidden_layer_gflops(quick: bool) -> f64 {
-    use fmrl_core::policy::kernel::{dense_rows, LayerWeights};
+    use fmrl_core::policy::kernel::{dense_rows, Layer};
     let values =
         |n: usize| -> Vec<f32> { (0..n).map(|i| ((i * 7919) % 13) as f32 * 0.01 - 0.05).collect() };
-    let (x, w, wt, bias) = (values(BATCH * 32), values(32 * 32), values(32 * 32), values(32));
+    let (x, wt, bias) = (values(BATCH * 32), values(32 * 32), values(32));
     let mut out = vec![0.0; BATCH * 32];
-    let layer = LayerWeights { w: &w, wt: &wt, bias: &bias };
     median_rate((BATCH * 32 * 32 * 2) as u64, quick, || {
-        dense_rows(&x, 32, layer, true, &mut out);
+        dense_rows(&x, 32, Layer { wt: &wt, bias: &bias, relu: true }, &mut out);
         std::hint::black_box(&out);
     }) / 1e9
 }

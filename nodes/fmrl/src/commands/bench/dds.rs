@@ -3,7 +3,7 @@
 //! ping/pong on the same machine as the reference for raw DDS latency.
 
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
@@ -14,6 +14,7 @@ use fmrl_core::seeds::{Purpose, SeedStream};
 use serde::Serialize;
 
 use super::compute::median_rate;
+use super::nodes;
 use crate::commands::launch::cpu::process_cpu_seconds;
 
 /// One batch size through DDS and in one process.
@@ -89,18 +90,6 @@ fn in_process_rate(policy: &Policy, envs: usize, quick: bool) -> anyhow::Result<
     }))
 }
 
-struct Stop(Child);
-
-impl Drop for Stop {
-    fn drop(&mut self) {
-        let _ = nix::sys::signal::kill(
-            nix::unistd::Pid::from_raw(self.0.id() as i32),
-            nix::sys::signal::Signal::SIGTERM,
-        );
-        let _ = self.0.wait();
-    }
-}
-
 /// Runs pong_sim and policy_actor for `serves` serves of `envs` games and returns pong_sim's
 /// summary and the two processes' CPU seconds.
 fn through_dds(
@@ -111,34 +100,24 @@ fn through_dds(
     domain: u16,
     logs: &Path,
 ) -> anyhow::Result<(serde_json::Value, f64)> {
-    let log = |name: &str| -> anyhow::Result<std::fs::File> {
-        let p = logs.join(format!("{name}-{envs}.log"));
-        std::fs::File::create(&p).with_context(|| format!("cannot create {}", p.display()))
-    };
-    let actor = Stop(
-        Command::new(bin.join("policy_actor"))
-            .args(["--ros-args", "-r", "__ns:=/bench", "-p"])
-            .arg(format!("policy_file:={}", policy_file.display()))
-            .args(["-p", "exploration:=greedy", "--log-level", "warn"])
-            .env("ROS_DOMAIN_ID", domain.to_string())
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(log("policy_actor")?)
-            .spawn()
-            .context("cannot start policy_actor")?,
-    );
-    let sim = Command::new(bin.join("pong_sim"))
-        .args(["--ros-args", "-r", "__ns:=/bench", "-p"])
-        .arg(format!("envs:={envs}"))
-        .arg("-p")
-        .arg(format!("serves:={serves}"))
-        .args(["-p", "view_hz:=0.0", "-p", "action_timeout_ms:=30000", "--log-level", "warn"])
-        .env("ROS_DOMAIN_ID", domain.to_string())
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(log("pong_sim")?)
-        .spawn()
-        .context("cannot start pong_sim")?;
+    let log = |name: &str| logs.join(format!("{name}-{envs}.log"));
+    let actor = nodes::spawn(
+        bin,
+        "policy_actor",
+        &nodes::actor_args(policy_file),
+        domain,
+        &log("policy_actor"),
+        false,
+    )?;
+    let actor = nodes::node(actor, nix::sys::signal::Signal::SIGTERM);
+    let sim = nodes::spawn(
+        bin,
+        "pong_sim",
+        &nodes::sim_args(envs, serves),
+        domain,
+        &log("pong_sim"),
+        true,
+    )?;
     let sim_pid = sim.id();
     let watcher = std::thread::spawn(move || {
         // The simulator's CPU, read just before it exits (it sleeps 0.5 s after printing).
@@ -150,16 +129,13 @@ fn through_dds(
         last
     });
     let output = sim.wait_with_output().context("pong_sim did not finish")?;
-    let actor_cpu = process_cpu_seconds(actor.0.id()).unwrap_or(0.0);
+    let actor_cpu = process_cpu_seconds(actor.id()).unwrap_or(0.0);
     drop(actor);
     let sim_cpu = watcher.join().unwrap_or(0.0);
     if !output.status.success() {
         anyhow::bail!("pong_sim failed ({}); see {}", output.status, logs.display());
     }
-    let text = String::from_utf8_lossy(&output.stdout);
-    let summary =
-        text.lines().rev().find(|l| l.starts_with('{')).context("pong_sim printed no summary")?;
-    Ok((serde_json::from_str(summary)?, sim_cpu + actor_cpu))
+    Ok((nodes::sim_summary(&output)?, sim_cpu + actor_cpu))
 }
 
 /// Serialized size of a state batch of `envs` games, as on the wire.
@@ -172,6 +148,24 @@ fn state_batch_bytes(envs: usize) -> usize {
         states: vec![pong_msgs::GameState::default(); envs],
     };
     fmrl_node::topics::to_cdr(&m).len()
+}
+
+/// `ddsperf -i DOMAIN -D SECONDS ARGS...`, its stdout piped.
+fn ddsperf_process(
+    domain: u16,
+    seconds: u64,
+    args: &[String],
+) -> Result<std::process::Child, String> {
+    Command::new("ddsperf")
+        .args(["-i", &domain.to_string(), "-D", &seconds.to_string()])
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .map_err(|e| {
+            format!("cannot run ddsperf ({e}): install it with scripts/setup-bench.sh (Debian cyclonedds-tools)")
+        })
 }
 
 /// Cyclone DDS receiving a stream: `ddsperf sub` while `ddsperf pub` sends at a fixed rate.
@@ -198,22 +192,13 @@ pub fn ddsperf_subscriber(
     seconds: u64,
     domain: u16,
 ) -> Result<DdsPerfSub, String> {
-    let start = |args: &[String], extra: u64| {
-        Command::new("ddsperf")
-            .args(["-i", &domain.to_string(), "-D", &(seconds + extra).to_string()])
-            .args(args)
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::null())
-            .spawn()
-            .map_err(|e| {
-                format!("cannot run ddsperf ({e}): install it with scripts/setup-bench.sh")
-            })
-    };
-    let sub = start(&["sub".into()], 2)?;
+    let sub = ddsperf_process(domain, seconds + 2, &["sub".into()])?;
     std::thread::sleep(Duration::from_millis(300));
-    let publisher =
-        start(&["pub".into(), format!("{rate}Hz"), "size".into(), bytes.to_string()], 0)?;
+    let publisher = ddsperf_process(
+        domain,
+        seconds,
+        &["pub".into(), format!("{rate}Hz"), "size".into(), bytes.to_string()],
+    )?;
     let _ = publisher.wait_with_output();
     let text = sub.wait_with_output().map_err(|e| format!("ddsperf sub: {e}"))?.stdout;
     parse_ddsperf_sub(&String::from_utf8_lossy(&text), rate, bytes)
@@ -256,22 +241,11 @@ pub fn parse_ddsperf_sub(text: &str, rate: u64, bytes: usize) -> Result<DdsPerfS
 
 /// `ddsperf ping` against `ddsperf pong` for `seconds` at `bytes` payload.
 fn ddsperf(bytes: usize, envs: usize, seconds: u64, domain: u16) -> Result<DdsPerf, String> {
-    let run = |args: &[String]| {
-        Command::new("ddsperf")
-            .args(["-i", &domain.to_string(), "-D", &(seconds + 2).to_string()])
-            .args(args)
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::null())
-            .spawn()
-    };
-    let pong = run(&["pong".into()]).map_err(|e| {
-        format!("cannot run ddsperf ({e}): install it with scripts/setup-bench.sh (Debian cyclonedds-tools)")
-    })?;
-    let _pong = Stop(pong);
+    let pong = ddsperf_process(domain, seconds + 2, &["pong".into()])?;
+    let _pong = nodes::node(pong, nix::sys::signal::Signal::SIGTERM);
     std::thread::sleep(Duration::from_millis(300));
-    let ping = run(&["ping".into(), "size".into(), bytes.to_string()])
-        .map_err(|e| format!("cannot run ddsperf ping: {e}"))?;
+    let ping =
+        ddsperf_process(domain, seconds + 2, &["ping".into(), "size".into(), bytes.to_string()])?;
     let text = ping.wait_with_output().map_err(|e| format!("ddsperf ping: {e}"))?.stdout;
     parse_ddsperf(&String::from_utf8_lossy(&text), bytes, envs)
 }

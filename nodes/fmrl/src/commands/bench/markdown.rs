@@ -103,7 +103,7 @@ pub fn render(r: &Report) -> String {
                 x.cpu_ms_per_1000_steps
             );
         }
-        let _ = writeln!(w, "\nThe round trip is pong_sim's: from publishing a state batch to accepting its action batch ({} batches at the largest size). \"Same work in one process\" steps the same batch and runs the actor's greedy forward pass per game, without DDS.\n", d.runs.last().map_or(0, |x| x.round_trip_us.samples));
+        let _ = writeln!(w, "\nThe round trip is pong_sim's: from publishing a state batch to accepting its action batch ({} batches at the largest size). \"Same work in one process\" is the actor's batched greedy forward pass and the simulator's batch step, without DDS.\n", d.runs.last().map_or(0, |x| x.round_trip_us.samples));
         if let (Some(big), Ok(perf)) = (d.runs.last(), &d.ddsperf) {
             if let Some(p) = perf.iter().find(|p| p.envs == big.envs) {
                 // One round trip per step caps the ratio, whatever the DDS: in-process time per
@@ -180,6 +180,18 @@ pub fn render(r: &Report) -> String {
             rec.published
         );
         let _ = writeln!(w, "| `mcap` crate alone, same messages, flat out | {:.0} | {:.2} | {:.1}% at the recorder's rate | |", rec.raw_mcap_messages_per_s, rec.raw_mcap_mb_per_s, 100.0 * rec.raw_mcap_cpu_of_one_core);
+        match &rec.ddsperf_subscriber {
+            Ok(d) => {
+                let _ = writeln!(
+                    w,
+                    "| reference: Cyclone DDS `ddsperf sub` receiving `ddsperf pub` at {} samples/s of {} B (DDS only, no writing) | {} received, {} lost | | {:.1}% | |",
+                    d.rate, d.bytes, d.received, d.lost, 100.0 * d.cpu_of_one_core
+                );
+            }
+            Err(e) => {
+                let _ = writeln!(w, "| reference ddsperf sub: not measured: {e} | | | | |");
+            }
+        }
         let _ = writeln!(
             w,
             "\nThe bag: {:.2} MB on disk for {} messages.\n",

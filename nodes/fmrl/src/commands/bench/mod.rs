@@ -7,6 +7,7 @@
 mod compute;
 mod dds;
 mod markdown;
+mod nodes;
 mod pipeline;
 mod recorder;
 mod verifier;

@@ -5,13 +5,13 @@
 use std::collections::BTreeMap;
 use std::io::BufWriter;
 use std::path::Path;
-use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
 use fmrl_core::bag::read_bag;
 use serde::Serialize;
 
+use super::nodes;
 use crate::commands::launch::cpu::process_cpu_seconds;
 
 /// The recorder figures.
@@ -101,59 +101,44 @@ pub fn run(
     let envs = super::compute::BATCH;
     let serves = if quick { 2_500 } else { 20_000 };
     let bag = work.join("recorder-bag");
-    let env = ("ROS_DOMAIN_ID", domain.to_string());
-    let log = |name: &str| std::fs::File::create(work.join(format!("{name}.log")));
-    let mut recorder = Command::new(bin.join("recorder"))
-        .args(["--ros-args", "-p"])
-        .arg(format!("output:={}", bag.display()))
-        .args(["-p", "topics:=[/bench/trajectories]"])
-        .env(env.0, &env.1)
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(log("recorder")?)
-        .spawn()
-        .context("cannot start the recorder")?;
-    let mut actor = Command::new(bin.join("policy_actor"))
-        .args(["--ros-args", "-r", "__ns:=/bench", "-p"])
-        .arg(format!("policy_file:={}", policy_file.display()))
-        .args(["-p", "exploration:=greedy"])
-        .env(env.0, &env.1)
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(log("recorder-actor")?)
-        .spawn()
-        .context("cannot start policy_actor")?;
+    let log = |name: &str| work.join(format!("{name}.log"));
+    let recorder_args = vec![
+        "-p".to_string(),
+        format!("output:={}", bag.display()),
+        "-p".into(),
+        "topics:=[/bench/trajectories]".into(),
+    ];
+    let recorder = nodes::spawn(bin, "recorder", &recorder_args, domain, &log("recorder"), false)?;
+    // SIGINT: the recorder then finishes and indexes its bag.
+    let recorder = nodes::node(recorder, nix::sys::signal::Signal::SIGINT);
+    let actor = nodes::spawn(
+        bin,
+        "policy_actor",
+        &nodes::actor_args(policy_file),
+        domain,
+        &log("recorder-actor"),
+        false,
+    )?;
+    let actor = nodes::node(actor, nix::sys::signal::Signal::SIGTERM);
     // Discovery takes about 1.7 s here; the recorder must have matched before the first serve
     // ends, or it misses trajectories (they are volatile), which the bench would count as drops.
     std::thread::sleep(Duration::from_secs(3));
     let cpu_before = process_cpu_seconds(recorder.id()).context("the recorder died")?;
-    let sim = Command::new(bin.join("pong_sim"))
-        .args(["--ros-args", "-r", "__ns:=/bench", "-p"])
-        .arg(format!("envs:={envs}"))
-        .arg("-p")
-        .arg(format!("serves:={serves}"))
-        .args(["-p", "view_hz:=0.0"])
-        .env(env.0, &env.1)
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(log("recorder-sim")?)
-        .spawn()
-        .context("cannot start pong_sim")?;
+    let sim = nodes::spawn(
+        bin,
+        "pong_sim",
+        &nodes::sim_args(envs, serves),
+        domain,
+        &log("recorder-sim"),
+        true,
+    )?;
     let output = sim.wait_with_output()?;
     let cpu_after = process_cpu_seconds(recorder.id()).context("the recorder died")?;
-    let stop = |c: &std::process::Child, s| {
-        let _ = nix::sys::signal::kill(nix::unistd::Pid::from_raw(c.id() as i32), s);
-    };
-    stop(&actor, nix::sys::signal::Signal::SIGTERM);
-    let _ = actor.wait();
-    stop(&recorder, nix::sys::signal::Signal::SIGINT);
-    let status = recorder.wait()?;
+    drop(actor);
+    let status = recorder.stop()?;
     anyhow::ensure!(output.status.success(), "pong_sim failed; see {}", work.display());
     anyhow::ensure!(status.success(), "the recorder failed ({status}); see {}", work.display());
-    let text = String::from_utf8_lossy(&output.stdout);
-    let summary: serde_json::Value = serde_json::from_str(
-        text.lines().rev().find(|l| l.starts_with('{')).context("pong_sim printed no summary")?,
-    )?;
+    let summary = nodes::sim_summary(&output)?;
     let published = summary["serves"].as_u64().context("no serves")?;
     let seconds = summary["play_seconds"].as_f64().context("no play_seconds")?;
 

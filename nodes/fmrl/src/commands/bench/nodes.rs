@@ -1,0 +1,103 @@
+//! The node processes the bench starts: pong_sim, policy_actor and the recorder on the bench's
+//! namespace and private domain, each logging to a file of the work directory.
+
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+
+use anyhow::Context as _;
+
+/// A node process, stopped (`signal`, then waited for) when dropped.
+pub struct Node {
+    child: Child,
+    stop: nix::sys::signal::Signal,
+}
+
+impl Node {
+    /// The process id.
+    pub fn id(&self) -> u32 {
+        self.child.id()
+    }
+
+    /// Stops the node and returns how it exited.
+    pub fn stop(mut self) -> std::io::Result<std::process::ExitStatus> {
+        self.signal();
+        self.child.wait()
+    }
+
+    fn signal(&self) {
+        let _ =
+            nix::sys::signal::kill(nix::unistd::Pid::from_raw(self.child.id() as i32), self.stop);
+    }
+}
+
+impl Drop for Node {
+    fn drop(&mut self) {
+        self.signal();
+        let _ = self.child.wait();
+    }
+}
+
+/// Starts `binary` from `bin` with `ros_args` after `--ros-args` on `domain`; stderr goes to
+/// `log`, stdout is piped when `capture` (for pong_sim's summary).
+pub fn spawn(
+    bin: &Path,
+    binary: &str,
+    ros_args: &[String],
+    domain: u16,
+    log: &Path,
+    capture: bool,
+) -> anyhow::Result<Child> {
+    let stderr =
+        std::fs::File::create(log).with_context(|| format!("cannot create {}", log.display()))?;
+    Command::new(bin.join(binary))
+        .arg("--ros-args")
+        .args(ros_args)
+        .env("ROS_DOMAIN_ID", domain.to_string())
+        .stdin(Stdio::null())
+        .stdout(if capture { Stdio::piped() } else { Stdio::null() })
+        .stderr(stderr)
+        .spawn()
+        .with_context(|| format!("cannot start {binary}"))
+}
+
+/// A node that `stop`s with `signal` when dropped or stopped.
+pub fn node(child: Child, signal: nix::sys::signal::Signal) -> Node {
+    Node { child, stop: signal }
+}
+
+fn strings(args: &[&str]) -> Vec<String> {
+    args.iter().map(|s| s.to_string()).collect()
+}
+
+/// A greedy policy_actor with `policy_file` under /bench.
+pub fn actor_args(policy_file: &Path) -> Vec<String> {
+    let mut a = strings(&["-r", "__ns:=/bench", "-p"]);
+    a.push(format!("policy_file:={}", policy_file.display()));
+    a.extend(strings(&["-p", "exploration:=greedy", "--log-level", "warn"]));
+    a
+}
+
+/// A pong_sim under /bench playing `serves` serves `envs` at a time, without the view.
+pub fn sim_args(envs: usize, serves: u64) -> Vec<String> {
+    let mut a = strings(&["-r", "__ns:=/bench", "-p"]);
+    a.push(format!("envs:={envs}"));
+    a.push("-p".into());
+    a.push(format!("serves:={serves}"));
+    a.extend(strings(&[
+        "-p",
+        "view_hz:=0.0",
+        "-p",
+        "action_timeout_ms:=30000",
+        "--log-level",
+        "warn",
+    ]));
+    a
+}
+
+/// pong_sim's JSON summary: the last JSON line it printed.
+pub fn sim_summary(output: &std::process::Output) -> anyhow::Result<serde_json::Value> {
+    let text = String::from_utf8_lossy(&output.stdout);
+    let line =
+        text.lines().rev().find(|l| l.starts_with('{')).context("pong_sim printed no summary")?;
+    serde_json::from_str(line).context("pong_sim's summary is not JSON")
+}
