@@ -23,7 +23,7 @@ pub struct Compute {
     pub sim_single_ticks_per_s: f64,
     /// A batch of 256 games, game ticks/s.
     pub sim_batch_ticks_per_s: f64,
-    /// Single-input forward passes/s (the actor's path).
+    /// Single-input forward passes/s.
     pub forward_single_per_s: f64,
     /// Forward passes/s in batches of 256.
     pub forward_batch_per_s: f64,

@@ -65,7 +65,7 @@ pub fn render(r: &Report) -> String {
         );
         let _ = writeln!(
             w,
-            "| forward pass, single input (the actor's path) | {} passes | {:.1} GFLOP/s, {:.0}% of peak |",
+            "| forward pass, one input at a time | {} passes | {:.1} GFLOP/s, {:.0}% of peak |",
             rate(c.forward_single_per_s),
             c.forward_single_per_s * c.forward_flops as f64 / 1e9,
             100.0 * c.forward_single_per_s * c.forward_flops as f64 / 1e9 / c.peak_gflops
@@ -76,6 +76,11 @@ pub fn render(r: &Report) -> String {
             rate(c.forward_batch_per_s),
             c.forward_batch_gflops,
             100.0 * c.forward_batch_of_peak
+        );
+        let _ = writeln!(
+            w,
+            "| the 32x32 hidden layer alone, batch of 256 | | {:.0}% of peak |",
+            100.0 * c.hidden_layer_of_peak
         );
         let _ = writeln!(
             w,

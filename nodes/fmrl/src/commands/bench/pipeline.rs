@@ -31,7 +31,7 @@ pub fn run(out: &Path, domain: u16, extra: &[String]) -> anyhow::Result<Pipeline
         "--json".into(),
     ];
     args.extend(extra.iter().cloned());
-    tracing::info!(?args, "pipeline: fmrl launch (about five minutes)");
+    tracing::info!(?args, "pipeline: fmrl launch (two to three minutes)");
     let output = Command::new(exe)
         .arg("launch")
         .args(&args)
