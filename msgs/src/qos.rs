@@ -8,13 +8,23 @@
 //! (`TopicCache::update_keep_limits`), so the loss-sensitive profile uses
 //! `KeepLast { depth: LOSSLESS_DEPTH }`: the explicit limit is the depth. Writers retain up to
 //! 8192 unacknowledged samples (RustDDS's `DEFAULT_WRITER_MAX_SAMPLES`).
+//!
+//! RustDDS acknowledges a sample when it reaches the reader's cache, not when the application
+//! takes it, and evicts the oldest untaken samples beyond the bound: a reader that falls
+//! LOSSLESS_DEPTH samples behind loses data under RELIABLE. With a bound of 10,000, four
+//! publishers bursting 20,000 trajectories each at a recorder competing with two busy processes
+//! lost 2,660 and 6,754 of 80,000 in two runs (tests/tests/load.rs: 0 lost at 100,000). The
+//! bound is therefore 100,000 samples, which a reader reaches only by stalling for seconds at
+//! the pipeline's rate. The cost is memory: RustDDS keeps up to that many recent samples per
+//! topic on both sides (measured: a recorder that had received the 80,000 held 62 MB resident,
+//! each publisher of 20,000 24 MB).
 
 use std::time::Duration;
 
 use ros2_client::qos::{Durability, History, QosProfile, Reliability, WhenFull};
 
 /// Samples a loss-sensitive reader may hold before the application takes them.
-pub const LOSSLESS_DEPTH: usize = 10_000;
+pub const LOSSLESS_DEPTH: usize = 100_000;
 // The depth must exceed RustDDS's default reader-cache bound (64) to matter.
 const _: () = assert!(LOSSLESS_DEPTH > 64);
 
@@ -22,7 +32,7 @@ const _: () = assert!(LOSSLESS_DEPTH > 64);
 pub const PUBLISH_BLOCKING: Duration = Duration::from_secs(2);
 
 /// Data that must not be lost: trajectories, failures, expert labels, dataset edits,
-/// counterexamples, verification reports. RELIABLE, VOLATILE, KEEP_LAST(10,000).
+/// counterexamples, verification reports. RELIABLE, VOLATILE, KEEP_LAST(100,000).
 pub const LOSSLESS: QosProfile = QosProfile::publisher_default()
     .reliability(Reliability::Reliable { when_full: WhenFull::Wait(PUBLISH_BLOCKING) })
     .durability(Durability::Volatile)
