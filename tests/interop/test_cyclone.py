@@ -133,8 +133,9 @@ def weights_message(T, policy_path, nan=False):
 
 def test_bad_action_batches_are_refused_and_the_simulator_plays_on(trained, tmp_path):
     """Action batches from another DDS implementation that answer a step not asked, name games
-    that do not exist or hold an action code that is no action are refused with a log line;
-    the simulator then plays its serves to the end with a real actor, losing nothing."""
+    that do not exist or hold an action code that is no action are refused with a log line, and
+    bytes that do not decode as an ActionBatch are dropped with one; the simulator then plays
+    its serves to the end with a real actor, losing nothing."""
     T = idl_types()
     domain = 190 + os.getpid() % 10
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
@@ -164,7 +165,17 @@ def test_bad_action_batches_are_refused_and_the_simulator_plays_on(trained, tmp_
         answer(step + 5, envs, [1] * len(envs), 0)            # a step not asked
         answer(step, [99] + envs[1:], [1] * len(envs), 1)     # a game that does not exist
         answer(step, envs, [7] + [1] * (len(envs) - 1), 2)    # not an action
+        # Bytes that do not decode as an ActionBatch: a type of one octet under its DDS name,
+        # from a participant of its own.
+        @dataclass
+        class NotAnActionBatch(IdlStruct, typename="pong_msgs::msg::dds_::ActionBatch_"):
+            x: t.uint8
+        other = DomainParticipant(domain)
+        garbage = DataWriter(other, Topic(other, "rt/bad/actions", NotAnActionBatch, qos=reliable), qos=reliable)
         deadline = time.time() + 10
+        while time.time() < deadline and "does not decode" not in sim_log.read_text():
+            garbage.write(NotAnActionBatch(x=3))
+            time.sleep(0.2)
         while time.time() < deadline and sim_log.read_text().count("refusing") < 3:
             time.sleep(0.1)
         assert sim.poll() is None, "the simulator must keep running"
@@ -182,3 +193,4 @@ def test_bad_action_batches_are_refused_and_the_simulator_plays_on(trained, tmp_
     log = sim_log.read_text()
     assert log.count("refusing an action batch that does not answer the current step") >= 2, log[-3000:]
     assert "action code 7" in log, log[-3000:]
+    assert "dropping an action batch that does not decode" in log, log[-3000:]

@@ -264,7 +264,11 @@ async fn run() -> anyhow::Result<()> {
                         anyhow::bail!("no action batch for step {batch_step} within {timeout:?}")
                     }
                     Err(_) => continue 'answered,
-                    Ok(Err(e)) => anyhow::bail!("cannot read actions: {e:?}"),
+                    // A sample that does not decode as an ActionBatch (another implementation's
+                    // bytes, a damaged packet) is dropped; the step is still waiting.
+                    Ok(Err(e)) => {
+                        tracing::warn!("dropping an action batch that does not decode: {e:?}")
+                    }
                     Ok(Ok((reply, _))) => {
                         if reply.batch_step == batch_step
                             && reply.env_ids == env_ids
