@@ -49,7 +49,9 @@ def test_rclpy_lists_nodes_topics_and_reaches_parameters(nodes):
     try:
         probe = rclpy.create_node("fmrl_interop_probe")
         wanted = {("pong_sim", "/ros"), ("policy_actor", "/ros")}
-        deadline = time.time() + 20
+        # RustDDS re-announces its participants every 10 s; one clean-clone run in four saw
+        # neither node within 20 s (the first announcements missed), so allow several periods.
+        deadline = time.time() + 45
         while time.time() < deadline and not wanted <= set(probe.get_node_names_and_namespaces()):
             rclpy.spin_once(probe, timeout_sec=0.2)
         assert wanted <= set(probe.get_node_names_and_namespaces())
