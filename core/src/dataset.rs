@@ -173,7 +173,11 @@ impl Dataset {
 
     /// Reads and checks a dataset file against the game `config`.
     pub fn load(path: &Path, config: &PongConfig) -> Result<Dataset, DatasetError> {
-        let text = std::fs::read_to_string(path)?;
+        Dataset::from_text(&std::fs::read_to_string(path)?, config)
+    }
+
+    /// Parses and checks the text of a dataset file (JSON lines: a header, then the labels).
+    pub fn from_text(text: &str, config: &PongConfig) -> Result<Dataset, DatasetError> {
         let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
         let bad =
             |line: usize, msg: String| DatasetError::Format(format!("line {}: {msg}", line + 1));

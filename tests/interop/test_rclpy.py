@@ -19,11 +19,27 @@ import pytest
 from conftest import ROOT, fmrl_bin
 
 
+# A Fast DDS participant in its first second (its initial announcements) that discovers fmrl
+# nodes while they are still creating their endpoints sometimes never reports some of them,
+# although it acknowledges their SEDP data (1 run in 10-40 here; 0 in 40 with a participant
+# 2.5 s old; docs/RELIABILITY.md). So the probe joins first and settles, as a running
+# `ros2 daemon` would have, and the nodes start under its eyes.
+SETTLE_S = 3.0
+
+
 @pytest.fixture
-def nodes(trained, tmp_path):
+def probe_then_nodes(trained, tmp_path):
+    """An rclpy probe node that has run SETTLE_S, then pong_sim and policy_actor in /ros."""
+    import rclpy
+
     domain = 200 + os.getpid() % 30
     os.environ["ROS_DOMAIN_ID"] = str(domain)
     os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+    rclpy.init()
+    probe = rclpy.create_node("fmrl_interop_probe")
+    settled = time.time() + SETTLE_S
+    while time.time() < settled:
+        rclpy.spin_once(probe, timeout_sec=0.1)
     binaries = pathlib.Path(fmrl_bin()).parent
     env = dict(os.environ)
     procs = [
@@ -34,81 +50,78 @@ def nodes(trained, tmp_path):
                           "-p", f"policy_file:={trained / 'reinforce.fmrlpol'}"],
                          env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL),
     ]
-    yield tmp_path / "pong_sim.log"
-    for p in procs:
-        p.terminate()
-        assert p.wait(timeout=10) == 0, "a node must exit cleanly on SIGTERM"
+    try:
+        yield probe, tmp_path / "pong_sim.log"
+    finally:
+        probe.destroy_node()
+        rclpy.shutdown()
+        for p in procs:
+            p.terminate()
+            assert p.wait(timeout=10) == 0, "a node must exit cleanly on SIGTERM"
 
 
-def test_rclpy_lists_nodes_topics_and_reaches_parameters(nodes):
+def test_rclpy_lists_nodes_topics_and_reaches_parameters(probe_then_nodes):
     import rclpy
     from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
     from rcl_interfaces.srv import GetParameters, SetParameters
 
-    rclpy.init()
-    try:
-        probe = rclpy.create_node("fmrl_interop_probe")
-        wanted = {("pong_sim", "/ros"), ("policy_actor", "/ros")}
-        # RustDDS re-announces its participants every 10 s; one clean-clone run in four saw
-        # neither node within 20 s (the first announcements missed), so allow several periods.
-        deadline = time.time() + 45
-        while time.time() < deadline and not wanted <= set(probe.get_node_names_and_namespaces()):
-            rclpy.spin_once(probe, timeout_sec=0.2)
-        assert wanted <= set(probe.get_node_names_and_namespaces())
-        expected_topics = {
-            "/ros/states": "pong_msgs/msg/StateBatch",
-            "/ros/actions": "pong_msgs/msg/ActionBatch",
-            "/ros/trajectories": "pong_msgs/msg/Trajectory",
-            "/ros/failures": "pong_msgs/msg/FailureEvent",
-            "/ros/policy_weights": "pong_msgs/msg/PolicyWeights",
-            "/nowhere/states": "pong_msgs/msg/StateBatch",
-        }
-        while time.time() < deadline:
-            topics = dict((name, types[0]) for name, types in probe.get_topic_names_and_types())
-            if all(topics.get(k) == v for k, v in expected_topics.items()):
-                break
-            rclpy.spin_once(probe, timeout_sec=0.2)
-        for name, type_name in expected_topics.items():
-            assert topics.get(name) == type_name, (name, topics)
+    probe, log_path = probe_then_nodes
+    wanted = {("pong_sim", "/ros"), ("policy_actor", "/ros")}
+    deadline = time.time() + 30
+    while time.time() < deadline and not wanted <= set(probe.get_node_names_and_namespaces()):
+        rclpy.spin_once(probe, timeout_sec=0.2)
+    assert wanted <= set(probe.get_node_names_and_namespaces())
+    expected_topics = {
+        "/ros/states": "pong_msgs/msg/StateBatch",
+        "/ros/actions": "pong_msgs/msg/ActionBatch",
+        "/ros/trajectories": "pong_msgs/msg/Trajectory",
+        "/ros/failures": "pong_msgs/msg/FailureEvent",
+        "/ros/policy_weights": "pong_msgs/msg/PolicyWeights",
+        "/nowhere/states": "pong_msgs/msg/StateBatch",
+    }
+    while time.time() < deadline:
+        topics = dict((name, types[0]) for name, types in probe.get_topic_names_and_types())
+        if all(topics.get(k) == v for k, v in expected_topics.items()):
+            break
+        rclpy.spin_once(probe, timeout_sec=0.2)
+    for name, type_name in expected_topics.items():
+        assert topics.get(name) == type_name, (name, topics)
 
-        def call(service_type, name, request):
-            client = probe.create_client(service_type, name)
-            assert client.wait_for_service(timeout_sec=10), name
-            future = client.call_async(request)
-            rclpy.spin_until_future_complete(probe, future, timeout_sec=10)
-            assert future.result() is not None, name
-            return future.result()
+    def call(service_type, name, request):
+        client = probe.create_client(service_type, name)
+        assert client.wait_for_service(timeout_sec=10), name
+        future = client.call_async(request)
+        rclpy.spin_until_future_complete(probe, future, timeout_sec=10)
+        assert future.result() is not None, name
+        return future.result()
 
-        for node, param, new_value in [("/ros/pong_sim", "action_timeout_ms", 12345),
-                                       ("/ros/policy_actor", "policy_file", "/tmp/other.fmrlpol")]:
-            got = call(GetParameters, f"{node}/get_parameters", GetParameters.Request(names=[param]))
-            assert len(got.values) == 1 and got.values[0].type in (ParameterType.PARAMETER_INTEGER, ParameterType.PARAMETER_STRING)
-            if isinstance(new_value, int):
-                value = ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=new_value)
-            else:
-                value = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=new_value)
-            result = call(SetParameters, f"{node}/set_parameters",
-                          SetParameters.Request(parameters=[Parameter(name=param, value=value)]))
-            assert result.results[0].successful, result
-            again = call(GetParameters, f"{node}/get_parameters", GetParameters.Request(names=[param])).values[0]
-            assert (again.integer_value if isinstance(new_value, int) else again.string_value) == new_value
-        # A value of the wrong type is refused, and the node answers on.
-        wrong = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value="many")
-        refused = call(SetParameters, "/ros/pong_sim/set_parameters",
-                       SetParameters.Request(parameters=[Parameter(name="envs", value=wrong)]))
-        assert not refused.results[0].successful and "type" in refused.results[0].reason.lower(), refused
-        # So is a value of the right type outside the parameter's range, with a log line.
-        negative = ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=-5)
-        refused = call(SetParameters, "/ros/pong_sim/set_parameters",
-                       SetParameters.Request(parameters=[Parameter(name="envs", value=negative)]))
-        assert not refused.results[0].successful and ">= 1" in refused.results[0].reason, refused
-        still = call(GetParameters, "/ros/pong_sim/get_parameters", GetParameters.Request(names=["envs"])).values[0]
-        assert still.type == ParameterType.PARAMETER_INTEGER and still.integer_value == 64
-        log = nodes.read_text()
-        assert log.count("refusing a parameter value") == 2 and 'parameter="envs"' in log, log
-        probe.destroy_node()
-    finally:
-        rclpy.shutdown()
+    for node, param, new_value in [("/ros/pong_sim", "action_timeout_ms", 12345),
+                                   ("/ros/policy_actor", "policy_file", "/tmp/other.fmrlpol")]:
+        got = call(GetParameters, f"{node}/get_parameters", GetParameters.Request(names=[param]))
+        assert len(got.values) == 1 and got.values[0].type in (ParameterType.PARAMETER_INTEGER, ParameterType.PARAMETER_STRING)
+        if isinstance(new_value, int):
+            value = ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=new_value)
+        else:
+            value = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=new_value)
+        result = call(SetParameters, f"{node}/set_parameters",
+                      SetParameters.Request(parameters=[Parameter(name=param, value=value)]))
+        assert result.results[0].successful, result
+        again = call(GetParameters, f"{node}/get_parameters", GetParameters.Request(names=[param])).values[0]
+        assert (again.integer_value if isinstance(new_value, int) else again.string_value) == new_value
+    # A value of the wrong type is refused, and the node answers on.
+    wrong = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value="many")
+    refused = call(SetParameters, "/ros/pong_sim/set_parameters",
+                   SetParameters.Request(parameters=[Parameter(name="envs", value=wrong)]))
+    assert not refused.results[0].successful and "type" in refused.results[0].reason.lower(), refused
+    # So is a value of the right type outside the parameter's range, with a log line.
+    negative = ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=-5)
+    refused = call(SetParameters, "/ros/pong_sim/set_parameters",
+                   SetParameters.Request(parameters=[Parameter(name="envs", value=negative)]))
+    assert not refused.results[0].successful and ">= 1" in refused.results[0].reason, refused
+    still = call(GetParameters, "/ros/pong_sim/get_parameters", GetParameters.Request(names=["envs"])).values[0]
+    assert still.type == ParameterType.PARAMETER_INTEGER and still.integer_value == 64
+    log = log_path.read_text()
+    assert log.count("refusing a parameter value") == 2 and 'parameter="envs"' in log, log
 
 
 def view_publisher() -> str:

@@ -11,7 +11,7 @@ pub mod reader;
 pub mod writer;
 
 pub use qos::RecordedQos;
-pub use reader::{read_bag, BagRead, FileReport, RecordedMessage};
+pub use reader::{read_bag, read_mcap, BagRead, FileReport, RecordedMessage};
 pub use writer::{BagWriter, TopicSpec, WriterOptions};
 
 /// Why a bag could not be written or read.

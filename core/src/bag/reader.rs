@@ -76,52 +76,52 @@ pub fn read_bag(path: &Path) -> Result<BagRead, BagError> {
     let mut out = BagRead::default();
     for file in bag_files(path)? {
         let bytes = std::fs::read(&file).map_err(|e| BagError::io(&file, e))?;
-        let indexed = matches!(mcap::Summary::read(&bytes), Ok(Some(_)));
-        let mut report = FileReport { path: file.clone(), messages: 0, indexed, problem: None };
-        match mcap::MessageStream::new_with_options(
-            &bytes,
-            mcap::read::Options::IgnoreEndMagic.into(),
-        ) {
-            Err(e) => report.problem = Some(format!("not an MCAP file: {e}")),
-            Ok(stream) => {
-                for m in stream {
-                    match m {
-                        Ok(m) => {
-                            let type_name = m
-                                .channel
-                                .schema
-                                .as_ref()
-                                .map(|s| s.name.clone())
-                                .unwrap_or_default();
-                            out.messages.push(RecordedMessage {
-                                topic: m.channel.topic.clone(),
-                                type_name,
-                                log_time: m.log_time,
-                                publish_time: m.publish_time,
-                                data: m.data.into_owned(),
-                            });
-                            report.messages += 1;
-                        }
-                        Err(mcap::McapError::BadMagic) if report.messages == 0 => {
-                            report.problem = Some("not an MCAP file (bad magic number)".into());
-                            break;
-                        }
-                        Err(e) => {
-                            report.problem = Some(format!(
-                                "damaged after {} messages (file of {} bytes, cut short or corrupt): {e}",
-                                report.messages,
-                                bytes.len()
-                            ));
-                            break;
-                        }
+        let report = read_mcap(&bytes, &file, &mut out.messages);
+        out.files.push(report);
+    }
+    Ok(out)
+}
+
+/// Reads the messages of one MCAP file's `bytes` into `messages`, as far as they can be read,
+/// and reports what was found (`file` names it in the report).
+pub fn read_mcap(bytes: &[u8], file: &Path, messages: &mut Vec<RecordedMessage>) -> FileReport {
+    let indexed = matches!(mcap::Summary::read(bytes), Ok(Some(_)));
+    let mut report = FileReport { path: file.to_path_buf(), messages: 0, indexed, problem: None };
+    match mcap::MessageStream::new_with_options(bytes, mcap::read::Options::IgnoreEndMagic.into()) {
+        Err(e) => report.problem = Some(format!("not an MCAP file: {e}")),
+        Ok(stream) => {
+            for m in stream {
+                match m {
+                    Ok(m) => {
+                        let type_name =
+                            m.channel.schema.as_ref().map(|s| s.name.clone()).unwrap_or_default();
+                        messages.push(RecordedMessage {
+                            topic: m.channel.topic.clone(),
+                            type_name,
+                            log_time: m.log_time,
+                            publish_time: m.publish_time,
+                            data: m.data.into_owned(),
+                        });
+                        report.messages += 1;
+                    }
+                    Err(mcap::McapError::BadMagic) if report.messages == 0 => {
+                        report.problem = Some("not an MCAP file (bad magic number)".into());
+                        break;
+                    }
+                    Err(e) => {
+                        report.problem = Some(format!(
+                            "damaged after {} messages (file of {} bytes, cut short or corrupt): {e}",
+                            report.messages,
+                            bytes.len()
+                        ));
+                        break;
                     }
                 }
             }
         }
-        if !indexed && report.problem.is_none() {
-            report.problem = Some("no summary: the recorder did not close the file (messages up to its last flush are kept)".into());
-        }
-        out.files.push(report);
     }
-    Ok(out)
+    if !indexed && report.problem.is_none() {
+        report.problem = Some("no summary: the recorder did not close the file (messages up to its last flush are kept)".into());
+    }
+    report
 }
