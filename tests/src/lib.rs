@@ -1,7 +1,10 @@
 //! Helpers for the end-to-end tests in `tests/tests/`: locating the node binaries that
-//! `cargo build --workspace --bins` put beside the test executable, and a private DDS domain.
+//! `cargo build --workspace --bins` put beside the test executable, and a private DDS domain;
+//! and the checks the fuzz targets run.
 
 use std::path::PathBuf;
+
+pub mod fuzz_checks;
 
 /// Path of a workspace binary (`target/<profile>/<name>`), which must have been built first
 /// (`scripts/test.sh` builds all binaries before the tests).

@@ -2,6 +2,7 @@
 //! cut short (a killed recorder) or corrupted yields every message before the damage, and the
 //! damage is reported by file and position instead of failing the whole read.
 
+use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 use super::BagError;
@@ -82,41 +83,116 @@ pub fn read_bag(path: &Path) -> Result<BagRead, BagError> {
     Ok(out)
 }
 
+/// The longest record read, inside or outside a chunk (the recorder writes chunks of 768 KiB).
+/// The mcap crate's `MessageStream` reserves whatever length a chunk's inner record claims, and
+/// a damaged length aborted the process (found by fuzz/fuzz_targets/mcap_file.rs); its sans-io
+/// reader checks every length against this limit.
+pub const MAX_RECORD_BYTES: usize = 64 << 20;
+
 /// Reads the messages of one MCAP file's `bytes` into `messages`, as far as they can be read,
 /// and reports what was found (`file` names it in the report).
 pub fn read_mcap(bytes: &[u8], file: &Path, messages: &mut Vec<RecordedMessage>) -> FileReport {
+    // The mcap crate's reader subtracts an uncompressed chunk's record lengths from the chunk's
+    // size without checking (an overflow panic, found by the fuzzer): such a chunk is cut short
+    // before the record that does not fit, so the records before it and later chunks are read.
+    let (repaired, repair) = cut_overrunning_chunks(bytes);
+    let mut report = read_guarded(&repaired, file, messages);
+    if let Some(repair) = repair {
+        report.problem = Some(match report.problem {
+            Some(p) => format!("{repair}; {p}"),
+            None => repair,
+        });
+    }
+    report
+}
+
+fn read_guarded(bytes: &[u8], file: &Path, messages: &mut Vec<RecordedMessage>) -> FileReport {
+    // Any other panic of the parser on damaged bytes becomes a report, not a crash.
+    let before = messages.len();
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        read_records(bytes, file, messages)
+    })) {
+        Ok(report) => report,
+        Err(_) => FileReport {
+            path: file.to_path_buf(),
+            messages: (messages.len() - before) as u64,
+            indexed: false,
+            problem: Some(format!(
+                "damaged after {} messages: the MCAP parser failed on it",
+                messages.len() - before
+            )),
+        },
+    }
+}
+
+fn read_records(bytes: &[u8], file: &Path, messages: &mut Vec<RecordedMessage>) -> FileReport {
+    use mcap::records::Record;
+    use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
+
     let indexed = matches!(mcap::Summary::read(bytes), Ok(Some(_)));
     let mut report = FileReport { path: file.to_path_buf(), messages: 0, indexed, problem: None };
-    match mcap::MessageStream::new_with_options(bytes, mcap::read::Options::IgnoreEndMagic.into()) {
-        Err(e) => report.problem = Some(format!("not an MCAP file: {e}")),
-        Ok(stream) => {
-            for m in stream {
-                match m {
-                    Ok(m) => {
-                        let type_name =
-                            m.channel.schema.as_ref().map(|s| s.name.clone()).unwrap_or_default();
-                        messages.push(RecordedMessage {
-                            topic: m.channel.topic.clone(),
-                            type_name,
-                            log_time: m.log_time,
-                            publish_time: m.publish_time,
-                            data: m.data.into_owned(),
-                        });
-                        report.messages += 1;
-                    }
-                    Err(mcap::McapError::BadMagic) if report.messages == 0 => {
-                        report.problem = Some("not an MCAP file (bad magic number)".into());
-                        break;
-                    }
-                    Err(e) => {
-                        report.problem = Some(format!(
-                            "damaged after {} messages (file of {} bytes, cut short or corrupt): {e}",
-                            report.messages,
-                            bytes.len()
-                        ));
-                        break;
-                    }
-                }
+    let mut reader = LinearReader::new_with_options(
+        LinearReaderOptions::default()
+            .with_skip_end_magic(true)
+            .with_record_length_limit(MAX_RECORD_BYTES),
+    );
+    let mut schemas: HashMap<u16, String> = HashMap::new();
+    let mut channels: HashMap<u16, (String, u16)> = HashMap::new();
+    let mut rest = bytes;
+    let damage = |report: &FileReport, what: String| {
+        if report.messages == 0 && matches!(bytes.get(..8), Some(m) if m != mcap::MAGIC) {
+            "not an MCAP file (bad magic number)".to_string()
+        } else {
+            format!(
+                "damaged after {} messages (file of {} bytes, cut short or corrupt): {what}",
+                report.messages,
+                bytes.len()
+            )
+        }
+    };
+    while let Some(event) = reader.next_event() {
+        let record = match event {
+            Ok(LinearReadEvent::ReadRequest(need)) => {
+                let n = need.min(rest.len());
+                reader.insert(n).copy_from_slice(&rest[..n]);
+                reader.notify_read(n);
+                rest = &rest[n..];
+                continue;
+            }
+            Ok(LinearReadEvent::Record { data, opcode }) => mcap::parse_record(opcode, data),
+            Err(e) => Err(e),
+        };
+        match record {
+            Ok(Record::Schema { header, .. }) => {
+                schemas.insert(header.id, header.name);
+            }
+            Ok(Record::Channel(c)) => {
+                channels.insert(c.id, (c.topic, c.schema_id));
+            }
+            Ok(Record::Message { header, data }) => {
+                let Some((topic, schema_id)) = channels.get(&header.channel_id) else {
+                    report.problem = Some(damage(
+                        &report,
+                        format!(
+                            "a message on channel {} that was never defined",
+                            header.channel_id
+                        ),
+                    ));
+                    break;
+                };
+                messages.push(RecordedMessage {
+                    topic: topic.clone(),
+                    type_name: schemas.get(schema_id).cloned().unwrap_or_default(),
+                    log_time: header.log_time,
+                    publish_time: header.publish_time,
+                    data: data.into_owned(),
+                });
+                report.messages += 1;
+            }
+            Ok(_) => {}
+            Err(e) => {
+                report.problem = Some(damage(&report, e.to_string()));
+                break;
             }
         }
     }
@@ -124,4 +200,77 @@ pub fn read_mcap(bytes: &[u8], file: &Path, messages: &mut Vec<RecordedMessage>)
         report.problem = Some("no summary: the recorder did not close the file (messages up to its last flush are kept)".into());
     }
     report
+}
+
+/// `bytes` with every top-level Chunk record's records length cut to what fits: the chunk's own
+/// length, and for an uncompressed chunk, the records before the first one that runs past the
+/// chunk's end (or the file's). Also what was cut, for the report. The scan stops at the footer
+/// or at the end of the file.
+fn cut_overrunning_chunks(bytes: &[u8]) -> (std::borrow::Cow<'_, [u8]>, Option<String>) {
+    const CHUNK: u8 = 0x06;
+    const FOOTER: u8 = 0x02;
+    let u64_at = |b: &[u8], at: usize| -> Option<u64> {
+        Some(u64::from_le_bytes(b.get(at..at.checked_add(8)?)?.try_into().ok()?))
+    };
+    let mut out = std::borrow::Cow::Borrowed(bytes);
+    let mut first_cut = None;
+    let mut at = mcap::MAGIC.len();
+    while let (Some(&opcode), Some(len)) = (bytes.get(at), u64_at(bytes, at + 1)) {
+        let body = at + 9;
+        if opcode == FOOTER {
+            break;
+        }
+        // A record cut short by the end of the file is read as far as it goes.
+        let end = usize::try_from(len)
+            .ok()
+            .and_then(|l| body.checked_add(l))
+            .map_or(bytes.len(), |e| e.min(bytes.len()));
+        // Chunk body: start time, end time, uncompressed size, uncompressed CRC, compression
+        // (u32 length + text), records (u64 length + bytes).
+        let compression_len = bytes
+            .get(body + 28..body + 32)
+            .map(|b| u32::from_le_bytes(b.try_into().unwrap_or_default()) as usize);
+        if let (CHUNK, Some(compression_len)) = (opcode, compression_len) {
+            let records_len_at = body + 32 + compression_len;
+            let records_at = records_len_at + 8;
+            let Some(records_len) = u64_at(bytes, records_len_at) else { break };
+            let mut fits = end.saturating_sub(records_at);
+            let mut why = None;
+            if records_len > fits as u64 {
+                why =
+                    Some(format!("the chunk at byte {at} holds fewer record bytes than it claims"));
+            } else {
+                fits = records_len as usize;
+            }
+            if compression_len == 0 {
+                let mut inner = records_at;
+                while inner < records_at + fits {
+                    match u64_at(bytes, inner + 1)
+                        .and_then(|l| usize::try_from(l).ok())
+                        .and_then(|l| (inner + 9).checked_add(l))
+                        .filter(|&e| e <= records_at + fits)
+                    {
+                        Some(e) => inner = e,
+                        None => {
+                            why = Some(format!(
+                                "the chunk at byte {at} has a record at byte {inner} that runs \
+                                 past its end (the records before it are read)"
+                            ));
+                            fits = inner - records_at;
+                        }
+                    }
+                }
+            }
+            if let Some(why) = why {
+                out.to_mut()[records_len_at..records_at]
+                    .copy_from_slice(&(fits as u64).to_le_bytes());
+                first_cut.get_or_insert(why);
+            }
+        }
+        if end == bytes.len() {
+            break;
+        }
+        at = end;
+    }
+    (out, first_cut)
 }

@@ -98,6 +98,35 @@ fn a_truncated_file_keeps_a_growing_readable_prefix() {
     assert!(read_bag(&tmp.path().join("missing")).is_err());
 }
 
+/// A message record whose length is damaged: the messages before it are read and the damage is
+/// reported. (Inside a compressed chunk, such a length aborted the process before; the fuzzer's
+/// input for that case is replayed by tests/tests/fuzz_regressions.rs.)
+#[test]
+fn a_record_claiming_an_absurd_length_is_reported_not_allocated() {
+    let tmp = tempfile::tempdir().unwrap();
+    let options = WriterOptions { zstd: false, ..WriterOptions::default() };
+    let dir = write_bag(&tmp.path().join("c"), 20, options);
+    let mut bytes = std::fs::read(dir.join("c_0.mcap")).unwrap();
+    // The size in the fuzzer's finding, written over the length of the 10th message record:
+    // an opcode 0x05 followed by a u64 length, with the message's channel id, sequence and times.
+    const HUGE: u64 = 8_391_720_271_722_279_790;
+    let messages_at: Vec<usize> = (0..bytes.len() - 9)
+        .filter(|&i| {
+            bytes[i] == 0x05 && bytes[i + 1..i + 9] == (2 + 4 + 8 + 8 + 64u64).to_le_bytes()
+        })
+        .collect();
+    assert_eq!(messages_at.len(), 20, "every message record is found");
+    bytes[messages_at[10] + 1..messages_at[10] + 9].copy_from_slice(&HUGE.to_le_bytes());
+    let mut messages = Vec::new();
+    let report = read_mcap(&bytes, std::path::Path::new("c_0.mcap"), &mut messages);
+    let problem = report.problem.expect("the damage is reported");
+    assert!(problem.contains("runs past its end"), "{problem}");
+    assert_eq!(messages.len(), 10);
+    for (i, m) in messages.iter().enumerate() {
+        assert_eq!(m.data, payload(i as u64));
+    }
+}
+
 #[test]
 fn files_split_by_recorded_duration() {
     let tmp = tempfile::tempdir().unwrap();
