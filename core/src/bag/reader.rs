@@ -129,8 +129,8 @@ fn read_records(bytes: &[u8], file: &Path, messages: &mut Vec<RecordedMessage>) 
     use mcap::records::Record;
     use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
 
-    let indexed = matches!(mcap::Summary::read(bytes), Ok(Some(_)));
-    let mut report = FileReport { path: file.to_path_buf(), messages: 0, indexed, problem: None };
+    let mut report =
+        FileReport { path: file.to_path_buf(), messages: 0, indexed: false, problem: None };
     let mut reader = LinearReader::new_with_options(
         LinearReaderOptions::default()
             .with_skip_end_magic(true)
@@ -159,7 +159,19 @@ fn read_records(bytes: &[u8], file: &Path, messages: &mut Vec<RecordedMessage>) 
                 rest = &rest[n..];
                 continue;
             }
-            Ok(LinearReadEvent::Record { data, opcode }) => mcap::parse_record(opcode, data),
+            // Only the records a bag's messages need are parsed: the crate's parser of others
+            // (attachments) panics on short bodies (found by the fuzzer).
+            Ok(LinearReadEvent::Record { data, opcode }) => match opcode {
+                mcap::records::op::SCHEMA
+                | mcap::records::op::CHANNEL
+                | mcap::records::op::MESSAGE => mcap::parse_record(opcode, data),
+                // A footer pointing at a summary section: the file was closed cleanly.
+                mcap::records::op::FOOTER => {
+                    report.indexed = data.get(..8).is_some_and(|start| start != [0u8; 8]);
+                    continue;
+                }
+                _ => continue,
+            },
             Err(e) => Err(e),
         };
         match record {
@@ -196,7 +208,7 @@ fn read_records(bytes: &[u8], file: &Path, messages: &mut Vec<RecordedMessage>) 
             }
         }
     }
-    if !indexed && report.problem.is_none() {
+    if !report.indexed && report.problem.is_none() {
         report.problem = Some("no summary: the recorder did not close the file (messages up to its last flush are kept)".into());
     }
     report
