@@ -21,7 +21,7 @@ use nix::sys::signal::{kill, Signal};
 use nix::unistd::Pid;
 use tokio::process::{Child, Command};
 
-use plan::{parse_override, plan, Layout, ProcessSpec, NODE_BINARIES};
+use plan::{parse_override, plan, select, Layout, ProcessSpec, NODE_BINARIES};
 
 use super::{load_policy, positive_usize, print_json};
 
@@ -65,6 +65,12 @@ pub struct LaunchArgs {
     /// Held-out serves for the final evaluation.
     #[arg(long, default_value_t = 10_000, value_parser = super::positive_u64)]
     held_out_serves: u64,
+    /// Run only these node kinds on this host (comma-separated: learner, pong_sim,
+    /// policy_actor, diagnoser, verifier, recorder), for a pipeline spread over several
+    /// machines on one DDS domain. Without the learner, the launch runs until SIGINT, SIGTERM or
+    /// --time-limit-s, which end it normally.
+    #[arg(long, value_delimiter = ',', value_name = "KINDS")]
+    only: Vec<String>,
     /// Print one JSON object.
     #[arg(long)]
     pub json: bool,
@@ -172,16 +178,33 @@ pub fn run(args: LaunchArgs) -> anyhow::Result<()> {
         bag: (!args.no_record).then(|| out.join("bag")),
     };
     let learner_out = out.join("learner");
-    let specs = plan(&layout, &args.params_file, &learner_out, &overrides)?;
+    let specs = select(plan(&layout, &args.params_file, &learner_out, &overrides)?, &args.only)?;
+    let has_learner = specs.iter().any(|s| s.binary == "learner");
+    let nodes: Vec<String> = specs.iter().map(|s| s.node.clone()).collect();
     let bin_dir = node_dir()?;
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
         .context("cannot start the runtime")?;
     let started = Instant::now();
-    let (learner_summary, phases) =
+    let (learner_summary, phases, restarts) =
         runtime.block_on(supervise(&args, specs, &bin_dir, &logs, domain))?;
     let wall = started.elapsed().as_secs_f64();
+    if !has_learner {
+        let summary = serde_json::json!({
+            "out": out,
+            "domain_id": domain,
+            "wall_seconds": wall,
+            "nodes": nodes,
+            "restarts": restarts,
+        });
+        if args.json {
+            print_json(&summary)?;
+        } else {
+            println!("{} nodes ran for {wall:.0} s; logs in {}", nodes.len(), logs.display());
+        }
+        return Ok(());
+    }
     let final_policy = learner_out.join("final.fmrlpol");
     let policy = load_policy(&final_policy)?;
     let held = held_out(&PongConfig::default(), &policy, args.held_out_serves)?;
@@ -201,6 +224,7 @@ pub fn run(args: LaunchArgs) -> anyhow::Result<()> {
         "wall_seconds": wall,
         "learner": learner_summary,
         "phases": phases,
+        "restarts": restarts,
         "held_out": { "serves": held.serves, "misses": held.misses, "miss_rate": held.miss_rate },
         "dagger_held_out": dagger_held.as_ref().map(|h| serde_json::json!({
             "serves": h.serves, "misses": h.misses, "miss_rate": h.miss_rate
@@ -243,15 +267,19 @@ pub fn run(args: LaunchArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Starts every process, restarts those that die, and returns the learner's JSON summary and
-/// the CPU each phase took.
+/// Restarts per node, by node name.
+type Restarts = std::collections::BTreeMap<String, u32>;
+
+/// Starts every process, restarts those that die, and returns the learner's JSON summary (null
+/// on a host without the learner), the CPU each phase took and the restarts.
 async fn supervise(
     args: &LaunchArgs,
     specs: Vec<ProcessSpec>,
     bin_dir: &Path,
     logs: &Path,
     domain: u16,
-) -> anyhow::Result<(serde_json::Value, Vec<cpu::PhaseCpu>)> {
+) -> anyhow::Result<(serde_json::Value, Vec<cpu::PhaseCpu>, Restarts)> {
+    let has_learner = specs.iter().any(|s| s.binary == "learner");
     // Signal handlers first, for the whole run: a signal never finds the launcher unprepared
     // (which would orphan the nodes) or between two watchers.
     use tokio::signal::unix::{signal, SignalKind};
@@ -269,10 +297,20 @@ async fn supervise(
     let mut tick = tokio::time::interval(Duration::from_millis(200));
     let mut timeline = cpu::CpuTimeline::default();
     let outcome: anyhow::Result<()> = loop {
-        tokio::select! {
-            _ = interrupt.recv() => break Err(anyhow::anyhow!("interrupted (SIGINT): nodes stopped")),
-            _ = term.recv() => break Err(anyhow::anyhow!("terminated (SIGTERM): nodes stopped")),
-            _ = tick.tick() => {}
+        // Without the learner nothing else ends this host's share: a signal or the time limit
+        // is the normal end.
+        let signalled = tokio::select! {
+            _ = interrupt.recv() => Some("interrupted (SIGINT)"),
+            _ = term.recv() => Some("terminated (SIGTERM)"),
+            _ = tick.tick() => None,
+        };
+        match signalled {
+            Some(_) if !has_learner => break Ok(()),
+            Some(why) => break Err(anyhow::anyhow!("{why}: nodes stopped")),
+            None => {}
+        }
+        if !has_learner && deadline.is_some_and(|d| Instant::now() > d) {
+            break Ok(());
         }
         if deadline.is_some_and(|d| Instant::now() > d) {
             break Err(anyhow::anyhow!(
@@ -339,6 +377,10 @@ async fn supervise(
         }
     }
     outcome?;
+    let restarts: Restarts = running.iter().map(|r| (r.spec.node.clone(), r.restarts)).collect();
+    if !has_learner {
+        return Ok((serde_json::Value::Null, timeline.by_phase(&[], ended), restarts));
+    }
     let learner = running.iter().find(|r| r.spec.binary == "learner").context("no learner")?;
     let path = logs.join(format!("{}.out", learner.spec.log_name()));
     let text = std::fs::read_to_string(&path)
@@ -358,5 +400,5 @@ async fn supervise(
                 .collect()
         })
         .unwrap_or_default();
-    Ok((summary, timeline.by_phase(&starts, ended)))
+    Ok((summary, timeline.by_phase(&starts, ended), restarts))
 }

@@ -54,6 +54,12 @@ pub enum PlanError {
     /// A count of zero.
     #[error("at least one {0} is needed")]
     Zero(&'static str),
+    /// An `--only` kind that is not a node kind of the pipeline.
+    #[error("--only '{0}' is not a node kind (learner, pong_sim, policy_actor, diagnoser, verifier, recorder)")]
+    Only(String),
+    /// An `--only` that leaves nothing to run on this host.
+    #[error("--only {0:?} leaves no node to run (is the recorder off with --no-record?)")]
+    NothingSelected(Vec<String>),
     /// A `--set` that is not `NODE:NAME=VALUE`.
     #[error("'{0}' is not NODE:NAME=VALUE with NODE one of learner, pong_sim, policy_actor, diagnoser, verifier, recorder")]
     Override(String),
@@ -77,6 +83,25 @@ pub fn parse_override(text: &str) -> Result<Override, PlanError> {
         return Err(bad());
     }
     Ok(Override { binary: binary.into(), assignment: format!("{name}:={value}") })
+}
+
+/// The processes of the node kinds in `only` (all of them when `only` is empty): the share of
+/// the pipeline one host runs when its nodes are spread over several machines.
+pub fn select(specs: Vec<ProcessSpec>, only: &[String]) -> Result<Vec<ProcessSpec>, PlanError> {
+    if only.is_empty() {
+        return Ok(specs);
+    }
+    if let Some(bad) =
+        only.iter().find(|k| !NODE_BINARIES.contains(&k.as_str()) && k.as_str() != "recorder")
+    {
+        return Err(PlanError::Only(bad.clone()));
+    }
+    let chosen: Vec<ProcessSpec> =
+        specs.into_iter().filter(|s| only.iter().any(|k| k == s.binary)).collect();
+    if chosen.is_empty() {
+        return Err(PlanError::NothingSelected(only.to_vec()));
+    }
+    Ok(chosen)
 }
 
 fn valid_namespace(ns: &str) -> bool {
@@ -203,6 +228,22 @@ mod tests {
         assert!(!joined.contains("states:="), "a pair's control loop stays private: {joined}");
         assert!(!joined.contains("eta"), "verifier overrides only reach verifiers");
         assert_eq!(sim1.log_name(), "fmrl.pair_1.pong_sim");
+    }
+
+    #[test]
+    fn a_host_runs_only_the_kinds_it_is_given() {
+        let recorded = Layout { bag: Some("out/bag".into()), ..layout() };
+        let all = plan(&recorded, Path::new("p.yaml"), Path::new("out"), &[]).unwrap();
+        let kinds = |v: &[ProcessSpec]| v.iter().map(|s| s.binary).collect::<Vec<_>>();
+        let sims = select(all.clone(), &["pong_sim".into(), "recorder".into()]).unwrap();
+        assert_eq!(kinds(&sims), ["recorder", "pong_sim", "pong_sim"]);
+        assert_eq!(select(all.clone(), &[]).unwrap(), all, "no --only: every node");
+        assert_eq!(select(all.clone(), &["robot".into()]), Err(PlanError::Only("robot".into())));
+        let unrecorded = plan(&layout(), Path::new("p.yaml"), Path::new("out"), &[]).unwrap();
+        assert!(matches!(
+            select(unrecorded, &["recorder".into()]),
+            Err(PlanError::NothingSelected(_))
+        ));
     }
 
     #[test]
