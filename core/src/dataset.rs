@@ -171,6 +171,17 @@ impl Dataset {
         Ok(())
     }
 
+    /// The dataset of `labels`, in order (as [`Dataset::labels`] returned them: no two with the
+    /// same state and action).
+    pub fn from_labels(labels: Vec<ExpertLabel>) -> Dataset {
+        let mut dataset = Dataset::new();
+        for label in labels {
+            dataset.seen.insert(key(&label));
+            dataset.labels.push(label);
+        }
+        dataset
+    }
+
     /// Reads and checks a dataset file against the game `config`.
     pub fn load(path: &Path, config: &PongConfig) -> Result<Dataset, DatasetError> {
         Dataset::from_text(&std::fs::read_to_string(path)?, config)

@@ -5,10 +5,12 @@
 
 use std::collections::{BTreeMap, BTreeSet};
 
+use serde::{Deserialize, Serialize};
+
 use crate::seeds::mix;
 
 /// The identity of a message: its producer's fully qualified name and its sequence number there.
-#[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+#[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
 pub struct MessageKey {
     /// Fully qualified node name of the publisher.
     pub producer: String,
@@ -56,7 +58,7 @@ pub enum Arrival {
     Duplicate,
 }
 
-#[derive(Default)]
+#[derive(Clone, Default, Serialize, Deserialize)]
 struct ProducerState {
     /// Every sequence below this has arrived.
     contiguous: u64,
@@ -66,7 +68,7 @@ struct ProducerState {
 
 /// De-duplicates messages by `(producer, sequence)` and detects gaps, per producer. Memory is
 /// proportional to the out-of-order window, not to the number of messages.
-#[derive(Default)]
+#[derive(Clone, Default, Serialize, Deserialize)]
 pub struct SequenceTracker {
     producers: BTreeMap<String, ProducerState>,
 }

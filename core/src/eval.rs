@@ -13,7 +13,7 @@ pub const EVAL_BATCH: usize = 256;
 pub const LISTED_MISSES: usize = 20;
 
 /// What an evaluation found.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, serde::Deserialize)]
 pub struct EvalReport {
     /// Controller name.
     pub controller: String,

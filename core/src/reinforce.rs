@@ -80,7 +80,7 @@ pub enum ReinforceError {
 }
 
 /// Statistics of one gradient step.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct UpdateStats {
     /// Gradient steps so far, this one included.
     pub update: u64,
@@ -119,6 +119,7 @@ impl ReinforceConfig {
 /// The learning half of REINFORCE: finished serves go in, and every `episodes_per_update`
 /// serves one gradient step comes out. [`train`] feeds it from an in-process batch of games;
 /// the learner node feeds it trajectories that simulators publish.
+#[derive(Clone, Serialize, Deserialize)]
 pub struct Learner {
     config: ReinforceConfig,
     optimiser: Adam,
@@ -278,7 +279,7 @@ fn sample_softmax(logits: &[f32; NUM_ACTIONS], rng: &mut impl Rng) -> usize {
 }
 
 /// Finished serves waiting for the next gradient step.
-#[derive(Default)]
+#[derive(Clone, Default, Serialize, Deserialize)]
 struct UpdateBuffer {
     observations: Vec<f32>,
     actions: Vec<usize>,

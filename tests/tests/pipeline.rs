@@ -2,8 +2,8 @@
 //! domain with the repository's parameters file: a simulator/actor pair, the learner, two
 //! diagnosers and two verifiers. It must end with a policy that misses none of the 10,000
 //! held-out serves and a verification report, with every failure and every verification query
-//! handled exactly once (none twice, none lost). A second run kills a diagnoser mid-run and
-//! the launcher must restart it and still finish.
+//! handled exactly once (none twice, none lost). Smaller runs kill one node of each kind but the
+//! learner with SIGKILL in DAgger: the launcher must restart it and the pipeline still finish.
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -128,8 +128,12 @@ fn check_the_recorded_bag(bag: &Path) {
     assert!(d["files"][0]["problem"].as_str().unwrap().contains("damaged"), "{d}");
 }
 
-#[test]
-fn the_launcher_restarts_a_node_that_dies() {
+/// Kills `victim` (a node name of the launch) with SIGKILL once the learner is in DAgger, and
+/// checks that the launcher restarts it and the pipeline still finishes, with no message taken
+/// twice and no label twice in D. A restarted node numbers its messages from 0 again, under a
+/// producer name of its own (`<node>#1`): before that, the learner took a restarted simulator's
+/// trajectories for duplicates and waited forever.
+fn restart_after_kill(victim: &str) {
     let _one = ONE_PIPELINE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let dir = tempfile::tempdir().unwrap();
     let small = [
@@ -154,7 +158,8 @@ fn the_launcher_restarts_a_node_that_dies() {
         .spawn()
         .unwrap();
     let stderr = child.stderr.take().unwrap();
-    let mut victim = None;
+    let learner_log = dir.path().join("logs/fmrl.learner.log");
+    let mut pid = None;
     let mut restarted = false;
     let mut killed_at = None;
     let mut log = String::new();
@@ -162,23 +167,80 @@ fn the_launcher_restarts_a_node_that_dies() {
         let line = line.unwrap();
         log.push_str(&line);
         log.push('\n');
-        if line.contains("started node=/fmrl/diagnoser_1") {
-            victim = line.split("pid=").nth(1).map(|p| p.trim().to_string());
+        if line.contains(&format!("started node={victim} ")) {
+            pid = line.split("pid=").nth(1).map(|p| p.trim().to_string());
         }
         if line.contains("pipeline running") {
-            let pid = victim.clone().expect("the launcher logs each node's pid");
-            std::thread::sleep(Duration::from_secs(2));
+            let pid = pid.clone().expect("the launcher logs each node's pid");
+            // In DAgger, where failures, labels and D are at stake.
+            let deadline = Instant::now() + Duration::from_secs(300);
+            while Instant::now() < deadline
+                && !std::fs::read_to_string(&learner_log)
+                    .unwrap_or_default()
+                    .lines()
+                    .any(|l| l.contains("progress") && l.contains("dagger"))
+            {
+                std::thread::sleep(Duration::from_millis(100));
+            }
             assert!(Command::new("kill").args(["-9", &pid]).status().unwrap().success());
             killed_at = Some(Instant::now());
         }
-        if line.contains("node died: restarting it") && line.contains("diagnoser_1") {
+        if line.contains("node died: restarting it") && line.contains(&format!("node={victim} ")) {
             restarted = true;
         }
     }
     let out = child.wait_with_output().unwrap();
     assert!(killed_at.is_some(), "the launcher never reported the pipeline running:\n{log}");
-    assert!(restarted, "the killed diagnoser was not restarted:\n{log}");
+    assert!(restarted, "the killed {victim} was not restarted:\n{log}");
     assert!(out.status.success(), "the pipeline must finish after the restart:\n{log}");
     let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(summary["learner"]["phase"], "done");
+    assert_eq!(summary["restarts"][victim], 1, "{summary}");
+    let report: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("learner/report.json")).unwrap(),
+    )
+    .unwrap();
+    let undiagnosed: u64 = report["iterations"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|i| i["undiagnosed"].as_u64().unwrap())
+        .sum();
+    println!(
+        "killed {victim} in DAgger: restarted, pipeline done {:.0} s later; duplicates {}, \
+         answered twice {}, undiagnosed failures {undiagnosed}",
+        killed_at.unwrap().elapsed().as_secs_f64(),
+        report["duplicates"],
+        report["answered_twice"]
+    );
+    assert_eq!(report["duplicates"], 0, "a message was taken twice");
+    let dataset = std::fs::read_to_string(dir.path().join("learner/dataset.jsonl")).unwrap();
+    let labels: Vec<&str> = dataset.lines().skip(1).collect();
+    let unique: std::collections::BTreeSet<&str> = labels.iter().copied().collect();
+    assert_eq!(unique.len(), labels.len(), "a label is in D twice");
+}
+
+#[test]
+fn a_killed_simulator_is_restarted_and_the_pipeline_finishes() {
+    restart_after_kill("/fmrl/pair_0/pong_sim");
+}
+
+#[test]
+fn a_killed_actor_is_restarted_and_the_pipeline_finishes() {
+    restart_after_kill("/fmrl/pair_0/policy_actor");
+}
+
+#[test]
+fn a_killed_diagnoser_is_restarted_and_the_pipeline_finishes() {
+    restart_after_kill("/fmrl/diagnoser_1");
+}
+
+#[test]
+fn a_killed_verifier_is_restarted_and_the_pipeline_finishes() {
+    restart_after_kill("/fmrl/verifier_0");
+}
+
+#[test]
+fn a_killed_recorder_is_restarted_and_the_pipeline_finishes() {
+    restart_after_kill("/fmrl/recorder");
 }

@@ -30,12 +30,14 @@
 
 use std::collections::{BTreeMap, BTreeSet};
 
+mod checkpoint;
 mod gate;
+pub use checkpoint::CheckpointError;
 pub use gate::{Directive, Gate};
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::controllers::PolicyController;
 use crate::dagger::{fit, DaggerConfig, Totals};
@@ -51,7 +53,7 @@ use crate::verify::repair::RepairConfig;
 use crate::verify::VerifySummary;
 
 /// The learner's phase.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Phase {
     /// Policy-gradient warm-up.
@@ -84,7 +86,7 @@ impl Phase {
 }
 
 /// Settings of a pipeline run.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PipelineConfig {
     /// REINFORCE warm-up (`env_steps` is the budget; 0 skips it, for a given initial policy).
     pub reinforce: ReinforceConfig,
@@ -171,7 +173,7 @@ pub struct Removal {
 }
 
 /// One verifier's share of a round.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ShareReport {
     /// The verified policy.
     pub policy_version: u64,
@@ -188,7 +190,7 @@ pub struct ShareReport {
 }
 
 /// Figures of one DAgger iteration.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct IterationRecord {
     /// 1-based iteration.
     pub iteration: usize,
@@ -207,7 +209,7 @@ pub struct IterationRecord {
 }
 
 /// Figures of one verification round.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct RoundRecord {
     /// 1-based round.
     pub round: u32,
@@ -233,7 +235,7 @@ pub struct RoundRecord {
 }
 
 /// Everything a run measured, for the learner's report file.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct PipelineReport {
     /// The phase reached.
     pub phase: Phase,

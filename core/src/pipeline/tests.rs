@@ -98,6 +98,47 @@ impl World {
 
 #[test]
 fn the_learner_runs_every_phase_to_a_verified_policy() {
+    run_pipeline(false);
+}
+
+/// A learner replaced by its restored checkpoint before every publication (as a learner killed
+/// and restarted there would be) ends in exactly the state of one that never stopped: the
+/// checkpoint holds everything that matters.
+#[test]
+fn a_learner_restored_at_every_publication_ends_as_one_that_never_stopped() {
+    let never_stopped = run_pipeline(false).checkpoint();
+    let restored = run_pipeline(true).checkpoint();
+    assert!(never_stopped.len() > 10_000);
+    // Everything but the verifiers' measured times, which no two runs share.
+    fn untimed(bytes: &[u8]) -> serde_json::Value {
+        fn strip(v: &mut serde_json::Value) {
+            match v {
+                serde_json::Value::Object(m) => {
+                    m.retain(|k, _| !k.ends_with("_seconds"));
+                    m.values_mut().for_each(strip);
+                }
+                serde_json::Value::Array(a) => a.iter_mut().for_each(strip),
+                _ => {}
+            }
+        }
+        let mut v = serde_json::from_slice(bytes).unwrap();
+        strip(&mut v);
+        v
+    }
+    assert!(untimed(&never_stopped) == untimed(&restored), "the restored learner's state differs");
+    let bad = Learner::restore(b"{}", &PongConfig::default(), &small_config());
+    assert!(matches!(bad, Err(CheckpointError::Format(_))));
+    let other = PipelineConfig {
+        dagger: DaggerConfig { max_iterations: 1, ..small_config().dagger },
+        ..small_config()
+    };
+    let mismatch = Learner::restore(&never_stopped, &PongConfig::default(), &other);
+    assert!(matches!(mismatch, Err(CheckpointError::Mismatch(_))));
+}
+
+/// The whole pipeline against the world; with `resume`, the learner is replaced by its restored
+/// checkpoint whenever it has something to publish.
+fn run_pipeline(resume: bool) -> Learner {
     let pong = PongConfig::default();
     let init = Policy::new_random(&pong, &crate::policy::DEFAULT_HIDDEN, 3).unwrap();
     let mut learner = Learner::new(pong.clone(), small_config(), init).unwrap();
@@ -120,6 +161,9 @@ fn the_learner_runs_every_phase_to_a_verified_policy() {
     for _ in 0..2_000_000 {
         if pending.contains(&Command::Finished) {
             break;
+        }
+        if resume && !pending.is_empty() {
+            learner = Learner::restore(&learner.checkpoint(), &pong, &small_config()).unwrap();
         }
         if pending.contains(&Command::PublishPolicy) {
             let last = published.last().copied();
@@ -211,6 +255,7 @@ fn the_learner_runs_every_phase_to_a_verified_policy() {
         }
     }
     assert!(learner.dagger_policy().is_some());
+    learner
 }
 
 /// One verification round by two verifiers; their counterexamples answered by the diagnoser

@@ -5,7 +5,7 @@ use ndarray::{Array1, Array2, Zip};
 use super::{Gradients, Mlp};
 
 /// Adam's hyper-parameters and moment estimates.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct Adam {
     /// Step size.
     pub learning_rate: f32,
@@ -20,7 +20,7 @@ pub struct Adam {
 }
 
 /// First and second moment estimates of one layer's weights and biases.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 struct Moments {
     weights_m: Array2<f32>,
     weights_v: Array2<f32>,

@@ -35,6 +35,9 @@ pub enum StartError {
     /// DDS could not be set up.
     #[error("cannot start DDS: {0}")]
     Dds(String),
+    /// `FMRL_INCARNATION` is not a count.
+    #[error("FMRL_INCARNATION '{0}' is not a count (the launcher sets it to a node's restarts)")]
+    Incarnation(String),
 }
 
 /// A declared parameter: name, default, description and the values it accepts.
@@ -145,6 +148,31 @@ pub struct Started {
     pub own_args: Vec<String>,
     /// The DDS domain.
     pub domain_id: u16,
+    /// How many times this node was restarted before (`FMRL_INCARNATION`, 0 when unset).
+    pub incarnation: u32,
+}
+
+/// The environment variable through which the launcher tells a restarted node how many times it
+/// was restarted.
+pub const INCARNATION_ENV: &str = "FMRL_INCARNATION";
+
+/// The incarnation from [`INCARNATION_ENV`] (0 when unset).
+pub fn incarnation() -> Result<u32, StartError> {
+    match std::env::var(INCARNATION_ENV) {
+        Err(_) => Ok(0),
+        Ok(text) if text.trim().is_empty() => Ok(0),
+        Ok(text) => text.trim().parse().map_err(|_| StartError::Incarnation(text)),
+    }
+}
+
+/// The producer name a node puts in its message ids: its fully qualified name, followed by
+/// `#<n>` in its n-th restart. A restarted node numbers its messages from 0 again; as a new
+/// producer, they are not taken for duplicates of the earlier ones.
+pub fn producer_name(fully_qualified_name: &str, incarnation: u32) -> String {
+    match incarnation {
+        0 => fully_qualified_name.to_string(),
+        n => format!("{fully_qualified_name}#{n}"),
+    }
 }
 
 /// The domain from `ROS_DOMAIN_ID` (0 when unset, as in ROS 2).
@@ -230,6 +258,7 @@ pub fn start(default_name: &str, params: &[Param]) -> Result<Started, StartError
         values.insert(name.clone(), accepted);
     }
     let domain_id = domain_id()?;
+    let incarnation = incarnation()?;
     let context = if localhost_only() {
         // Advertise loopback only: same-host peers then get loopback's large datagrams, so
         // batches of 256 states travel unfragmented (RustDDS fragments above the interface MTU).
@@ -264,11 +293,16 @@ pub fn start(default_name: &str, params: &[Param]) -> Result<Started, StartError
     }
     let node =
         context.new_node(node_name, options).map_err(|e| StartError::Dds(format!("{e:?}")))?;
-    tracing::info!(node = %node.fully_qualified_name(), domain_id, "node started");
-    Ok(Started { node, params: values, ros_args: ros, own_args, domain_id })
+    tracing::info!(node = %node.fully_qualified_name(), domain_id, incarnation, "node started");
+    Ok(Started { node, params: values, ros_args: ros, own_args, domain_id, incarnation })
 }
 
 impl Started {
+    /// The producer name for this node's message ids (see [`producer_name`]).
+    pub fn producer(&self) -> String {
+        producer_name(&self.node.fully_qualified_name(), self.incarnation)
+    }
+
     /// A topic of a pong_msgs type by its name relative to the node's namespace, after `-r`
     /// remaps.
     pub fn topic(
@@ -406,6 +440,12 @@ pub fn main_handling_signals(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_restarted_node_produces_under_a_name_of_its_own() {
+        assert_eq!(producer_name("/fmrl/pair_0/pong_sim", 0), "/fmrl/pair_0/pong_sim");
+        assert_eq!(producer_name("/fmrl/pair_0/pong_sim", 2), "/fmrl/pair_0/pong_sim#2");
+    }
 
     fn param(default: ParamValue, check: Check) -> Param {
         Param { name: "p", default, description: "", check }

@@ -153,7 +153,7 @@ async fn run() -> anyhow::Result<()> {
         .with_context(|| format!("parameter worker_index must be in 0..{workers}"))?;
     let max_pending = started.count("max_pending")? as usize;
     let pong = PongConfig::default();
-    let producer = started.node.fully_qualified_name();
+    let producer = started.producer();
     let failures_topic = started.topic("failures", "FailureEvent", &qos::LOSSLESS)?;
     let cx_topic = started.topic("counterexamples", "Counterexample", &qos::LOSSLESS)?;
     let weights_topic = started.topic("policy_weights", "PolicyWeights", &qos::LATEST)?;

@@ -124,7 +124,7 @@ async fn run() -> anyhow::Result<()> {
     let exit_when_done = started.boolean("exit_when_done");
     let mut learner = Learner::new(pong.clone(), config, init).context("learner parameters")?;
 
-    let producer = started.node.fully_qualified_name();
+    let producer = started.producer();
     let traj_topic = started.topic("trajectories", "Trajectory", &qos::LOSSLESS)?;
     let failures_topic = started.topic("failures", "FailureEvent", &qos::LOSSLESS)?;
     let labels_topic = started.topic("expert_labels", "ExpertLabels", &qos::LOSSLESS)?;

@@ -80,7 +80,7 @@ async fn run() -> anyhow::Result<()> {
         SeedStream::new(started.int("seed") as u64, Purpose::Noise).serve_seed(3),
     );
     let mut phase: Option<Phase> = None;
-    let producer = started.node.fully_qualified_name();
+    let producer = started.producer();
     let states_topic = started.topic("states", "StateBatch", &qos::CONTROL_LOOP)?;
     let actions_topic = started.topic("actions", "ActionBatch", &qos::CONTROL_LOOP)?;
     let weights_topic = started.topic("policy_weights", "PolicyWeights", &qos::LATEST)?;

@@ -154,7 +154,7 @@ async fn run() -> anyhow::Result<()> {
     };
     let view_games = started.count("view_games")? as usize;
     let reinforce_envs = (started.count("reinforce_envs")? as usize).max(1);
-    let producer = started.node.fully_qualified_name();
+    let producer = started.producer();
 
     let states_topic = started.topic("states", "StateBatch", &qos::CONTROL_LOOP)?;
     let actions_topic = started.topic("actions", "ActionBatch", &qos::CONTROL_LOOP)?;

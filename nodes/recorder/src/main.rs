@@ -23,7 +23,7 @@ fn params() -> Vec<Param> {
         Param {
             name: "output",
             default: ParamValue::String(String::new()),
-            description: "bag directory to create (empty: bags/recording-<UTC time>)",
+            description: "bag directory to create (empty: bags/recording-<UTC time>); a node restarted by the launcher for the n-th time writes <output>.<n>",
             check: Check::Any,
         },
         Param {
@@ -175,9 +175,12 @@ async fn run() -> anyhow::Result<()> {
             started.count("pairs")? as usize,
         );
     }
-    let output = match started.string("output") {
-        o if o.is_empty() => format!("bags/recording-{}", now_ns() / 1_000_000_000),
-        o => o,
+    let output = match (started.string("output"), started.incarnation) {
+        (o, _) if o.is_empty() => format!("bags/recording-{}", now_ns() / 1_000_000_000),
+        (o, 0) => o,
+        // Restarted by the launcher: the first bag keeps what was flushed before the kill, and
+        // this incarnation records beside it.
+        (o, n) => format!("{o}.{n}"),
     };
     let options = WriterOptions {
         flush_interval: Duration::from_millis(started.count("flush_interval_ms")?),

@@ -77,7 +77,7 @@ async fn run() -> anyhow::Result<()> {
     config.validate().context("verifier parameters")?;
     let share = Share { worker, workers };
     let pong = PongConfig::default();
-    let producer = started.node.fully_qualified_name();
+    let producer = started.producer();
     let dataset_topic = started.topic("dataset", "Dataset", &qos::LATEST)?;
     let weights_topic = started.topic("policy_weights", "PolicyWeights", &qos::LATEST)?;
     let cx_topic = started.topic("counterexamples", "Counterexample", &qos::LOSSLESS)?;

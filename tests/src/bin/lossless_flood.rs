@@ -26,7 +26,7 @@ fn main() -> std::process::ExitCode {
 async fn run() -> anyhow::Result<()> {
     let mut started = start("lossless_flood", &params())?;
     let count = started.count("count")?;
-    let producer = started.node.fully_qualified_name();
+    let producer = started.producer();
     let topic = started.topic("trajectories", "Trajectory", &qos::LOSSLESS)?;
     let publisher = started.node.create_publisher::<pong_msgs::Trajectory>(&topic, None)?;
     tokio::spawn(started.node.spinner()?.spin());

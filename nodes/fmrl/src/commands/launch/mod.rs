@@ -115,7 +115,15 @@ pub(crate) fn node_dir() -> anyhow::Result<PathBuf> {
     Ok(dir)
 }
 
-fn spawn(spec: &ProcessSpec, bin_dir: &Path, logs: &Path, domain: u16) -> anyhow::Result<Child> {
+/// Starts `spec`'s process; `incarnation` is how many times it was restarted before (its
+/// messages then carry a producer name of their own, see fmrl_node::node::producer_name).
+fn spawn(
+    spec: &ProcessSpec,
+    bin_dir: &Path,
+    logs: &Path,
+    domain: u16,
+    incarnation: u32,
+) -> anyhow::Result<Child> {
     let open = |ext: &str| -> anyhow::Result<std::fs::File> {
         let path = logs.join(format!("{}.{ext}", spec.log_name()));
         std::fs::OpenOptions::new()
@@ -127,6 +135,7 @@ fn spawn(spec: &ProcessSpec, bin_dir: &Path, logs: &Path, domain: u16) -> anyhow
     Command::new(bin_dir.join(spec.binary))
         .args(&spec.args)
         .env("ROS_DOMAIN_ID", domain.to_string())
+        .env(fmrl_node::node::INCARNATION_ENV, incarnation.to_string())
         .stdin(Stdio::null())
         .stdout(open("out")?)
         .stderr(open("log")?)
@@ -287,7 +296,7 @@ async fn supervise(
     let mut term = signal(SignalKind::terminate()).context("cannot watch SIGTERM")?;
     let mut running = Vec::new();
     for spec in specs {
-        let child = spawn(&spec, bin_dir, logs, domain)?;
+        let child = spawn(&spec, bin_dir, logs, domain, 0)?;
         tracing::info!(node = %spec.node, pid = child.id(), "started");
         running.push(Running { spec, child, restarts: 0, cpu_before: 0.0, cpu_now: 0.0 });
     }
@@ -349,7 +358,7 @@ async fn supervise(
             r.restarts += 1;
             r.cpu_before += std::mem::take(&mut r.cpu_now);
             tracing::warn!(node = %r.spec.node, %status, restart = r.restarts, "node died: restarting it");
-            r.child = spawn(&r.spec, bin_dir, logs, domain)?;
+            r.child = spawn(&r.spec, bin_dir, logs, domain, r.restarts)?;
         }
         if let Some(f) = failed {
             break Err(anyhow::anyhow!(f));
