@@ -32,10 +32,14 @@ const _: () = assert!(LOSSLESS_DEPTH > 64);
 pub const PUBLISH_BLOCKING: Duration = Duration::from_secs(2);
 
 /// Data that must not be lost: trajectories, failures, expert labels, dataset edits,
-/// counterexamples, verification reports. RELIABLE, VOLATILE, KEEP_LAST(100,000).
+/// counterexamples, verification reports. RELIABLE, TRANSIENT_LOCAL, KEEP_LAST(100,000).
+/// TRANSIENT_LOCAL because a node killed and restarted must get what was published while it
+/// was down: the writers keep their last 100,000 samples anyway (for RELIABLE), and a
+/// restarted reader receives them; a restarted learner drops those its checkpoint already
+/// holds by their sequence numbers.
 pub const LOSSLESS: QosProfile = QosProfile::publisher_default()
     .reliability(Reliability::Reliable { when_full: WhenFull::Wait(PUBLISH_BLOCKING) })
-    .durability(Durability::Volatile)
+    .durability(Durability::TransientLocal)
     .history(History::KeepLast { depth: LOSSLESS_DEPTH });
 
 /// The simulator/actor loop (state and action batches): RELIABLE so a batch step is never
@@ -74,7 +78,7 @@ mod tests {
             lossless.history(),
             Some(policy::History::KeepLast { depth: LOSSLESS_DEPTH as i32 })
         );
-        assert_eq!(lossless.durability(), Some(policy::Durability::Volatile));
+        assert_eq!(lossless.durability(), Some(policy::Durability::TransientLocal));
         let latest = QosPolicies::from(&LATEST);
         assert_eq!(latest.durability(), Some(policy::Durability::TransientLocal));
         assert_eq!(latest.history(), Some(policy::History::KeepLast { depth: 1 }));

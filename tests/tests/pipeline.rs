@@ -213,11 +213,73 @@ fn restart_after_kill(victim: &str) {
         report["duplicates"],
         report["answered_twice"]
     );
-    assert_eq!(report["duplicates"], 0, "a message was taken twice");
+    if victim != "/fmrl/learner" {
+        assert_eq!(report["duplicates"], 0, "a message was taken twice");
+    } else {
+        // The restarted learner got again what its writers still held and dropped what its
+        // checkpoint had taken: those are the duplicates.
+        let log = std::fs::read_to_string(dir.path().join("logs/fmrl.learner.log")).unwrap();
+        assert!(log.contains("resuming from the checkpoint"), "{log}");
+        assert!(
+            !dir.path().join("learner/checkpoint.json").exists(),
+            "a finished run keeps no checkpoint"
+        );
+    }
     let dataset = std::fs::read_to_string(dir.path().join("learner/dataset.jsonl")).unwrap();
-    let labels: Vec<&str> = dataset.lines().skip(1).collect();
-    let unique: std::collections::BTreeSet<&str> = labels.iter().copied().collect();
-    assert_eq!(unique.len(), labels.len(), "a label is in D twice");
+    let labels: Vec<(String, String)> = dataset
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let l: fmrl_core::dataset::ExpertLabel = serde_json::from_str(l).unwrap();
+            label_key(&l)
+        })
+        .collect();
+    let in_d: std::collections::BTreeSet<(String, String)> = labels.iter().cloned().collect();
+    assert_eq!(in_d.len(), labels.len(), "a label is in D twice");
+    // D is the set of labels the diagnosers published, none lost (from the recorder's bag,
+    // unless the recorder was the one killed).
+    if victim != "/fmrl/recorder" {
+        let published = published_labels(&dir.path().join("bag"));
+        println!(
+            "D holds {} labels; the diagnosers published {} distinct ones",
+            in_d.len(),
+            published.len()
+        );
+        assert!(
+            in_d == published,
+            "D differs from the published labels: {} in D only, {} published only",
+            in_d.difference(&published).count(),
+            published.difference(&in_d).count()
+        );
+    }
+}
+
+/// A label's state and action, spelled exactly (Debug prints each f32 so that it reads back to
+/// the same bits).
+fn label_key(l: &fmrl_core::dataset::ExpertLabel) -> (String, String) {
+    (format!("{:?}", l.state), format!("{:?}", l.action))
+}
+
+/// The distinct (state, action) labels of every ExpertLabels message in the bag.
+fn published_labels(bag: &Path) -> std::collections::BTreeSet<(String, String)> {
+    let pong = fmrl_core::pong::PongConfig::default();
+    let read = fmrl_core::bag::read_bag(bag).unwrap();
+    read.messages
+        .iter()
+        .filter(|m| m.topic == "/fmrl/expert_labels")
+        .flat_map(|m| {
+            let msg: pong_msgs::ExpertLabels = fmrl_node::topics::from_cdr(&m.data).unwrap();
+            msg.labels
+                .iter()
+                .map(|l| label_key(&fmrl_node::convert::label(l, &pong).unwrap()))
+                .collect::<Vec<_>>()
+        })
+        .collect()
+}
+
+#[test]
+fn a_killed_learner_resumes_from_its_checkpoint_and_d_is_exact() {
+    restart_after_kill("/fmrl/learner");
 }
 
 #[test]

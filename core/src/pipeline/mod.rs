@@ -399,6 +399,16 @@ impl Learner {
         Ok(vec![Command::PublishPolicy])
     }
 
+    /// The first commands of a learner restored from a checkpoint: publish the policy again
+    /// (and D, in a verification round), since the publications of the killed learner went with
+    /// it. Verifiers skip a round they verified already.
+    pub fn resume(&self) -> Vec<Command> {
+        match self.phase {
+            Phase::Verify => vec![Command::PublishPolicy, Command::PublishDataset],
+            _ => vec![Command::PublishPolicy],
+        }
+    }
+
     /// The current phase.
     pub fn phase(&self) -> Phase {
         self.phase

@@ -69,6 +69,12 @@ fn params() -> Vec<Param> {
             check: Check::Any,
         },
         Param {
+            name: "checkpoint_file",
+            default: ParamValue::String(String::new()),
+            description: "the learner's state, replaced atomically before every publication and every 2 s (empty: <output_dir>/checkpoint.json); a learner started with one resumes from it, and removes it when done",
+            check: Check::Any,
+        },
+        Param {
             name: "exit_when_done",
             default: ParamValue::Bool(true),
             description: "exit after writing the results (else keep publishing the final policy)",
@@ -122,7 +128,43 @@ async fn run() -> anyhow::Result<()> {
     let timeout = Duration::from_secs_f64(started.double("answer_timeout_s").max(0.1));
     let output_dir = PathBuf::from(started.string("output_dir"));
     let exit_when_done = started.boolean("exit_when_done");
-    let mut learner = Learner::new(pong.clone(), config, init).context("learner parameters")?;
+    let checkpoint = match started.string("checkpoint_file") {
+        f if f.is_empty() => output_dir.join("checkpoint.json"),
+        f => PathBuf::from(f),
+    };
+    let (mut learner, first_commands) = match std::fs::read(&checkpoint) {
+        Ok(bytes) => {
+            let learner = Learner::restore(&bytes, &pong, &config).with_context(|| {
+                format!("cannot resume from the checkpoint {}", checkpoint.display())
+            })?;
+            tracing::info!(
+                checkpoint = %checkpoint.display(),
+                phase = learner.phase().as_str(),
+                version = learner.policy().version,
+                labels = learner.dataset().len(),
+                "resuming from the checkpoint"
+            );
+            let commands = learner.resume();
+            (learner, commands)
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            let mut learner =
+                Learner::new(pong.clone(), config, init).context("learner parameters")?;
+            let commands = learner.start().context("learner start")?;
+            (learner, commands)
+        }
+        Err(e) => {
+            return Err(e)
+                .with_context(|| format!("cannot read the checkpoint {}", checkpoint.display()))
+        }
+    };
+    if let Some(dir) = checkpoint.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
+    let save_checkpoint = |learner: &Learner| -> anyhow::Result<()> {
+        fmrl_core::files::write_atomically(&checkpoint, &learner.checkpoint())
+            .with_context(|| format!("cannot write the checkpoint {}", checkpoint.display()))
+    };
 
     let producer = started.producer();
     let traj_topic = started.topic("trajectories", "Trajectory", &qos::LOSSLESS)?;
@@ -152,6 +194,10 @@ async fn run() -> anyhow::Result<()> {
             learning::message_id(&producer, sequences[i] - 1)
         };
         let mut finished = false;
+        // Before publishing: whatever the others see of this state, a restart resumes from it.
+        if !commands.is_empty() && !commands.contains(&Command::Finished) {
+            save_checkpoint(learner)?;
+        }
         for c in commands {
             match c {
                 Command::PublishPolicy => {
@@ -195,8 +241,7 @@ async fn run() -> anyhow::Result<()> {
         Ok(finished)
     };
 
-    let commands = learner.start().context("learner start")?;
-    publish(&learner, &commands).await?;
+    publish(&learner, &first_commands).await?;
     tracing::info!(phase = learner.phase().as_str(), "learner running");
     let traj_stream = trajectories.async_stream().fuse();
     let failure_stream = failures.async_stream().fuse();
@@ -209,6 +254,7 @@ async fn run() -> anyhow::Result<()> {
     let mut last_phase = (learner.phase(), learner.iteration());
     // When each phase began (Unix seconds), for the launcher's CPU-by-phase accounting.
     let mut phase_starts = vec![(learner.phase(), unix_seconds())];
+    let mut inputs_since_checkpoint = 0u64;
     loop {
         let result = futures::select! {
             m = traj_stream.next() => match m {
@@ -252,6 +298,11 @@ async fn run() -> anyhow::Result<()> {
                 None => break,
             },
             _ = ticker.tick().fuse() => {
+                // Bounds what a restart must get again from the writers' history.
+                if inputs_since_checkpoint > 0 {
+                    save_checkpoint(&learner)?;
+                    inputs_since_checkpoint = 0;
+                }
                 let waiting = matches!(learner.phase(), Phase::Dagger | Phase::Verify);
                 if waiting && last_progress.elapsed() > timeout {
                     tracing::warn!(waiting_for = %learner.waiting_for(), ?timeout, "answers missing: going on without them");
@@ -263,6 +314,7 @@ async fn run() -> anyhow::Result<()> {
                 }
             }
         };
+        inputs_since_checkpoint += 1;
         let commands = match result {
             Ok(c) => c,
             Err(e) => {
@@ -297,6 +349,8 @@ async fn run() -> anyhow::Result<()> {
         return Ok(());
     }
     let mut summary = save(&learner, &output_dir)?;
+    // Done: a learner started again starts a new run.
+    let _ = std::fs::remove_file(&checkpoint);
     summary["phase_starts"] = phase_starts
         .iter()
         .map(|(p, t)| serde_json::json!({ "phase": p.as_str(), "unix_s": t }))
