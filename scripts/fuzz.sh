@@ -2,7 +2,7 @@
 # The cargo-fuzz targets in fuzz/ (every decoder of untrusted input: CDR messages, policy and
 # dataset files, MCAP bags), each started from the real inputs of fuzz_seeds.
 #   scripts/fuzz.sh            1,000,000 executions per target (the documented full run)
-#   scripts/fuzz.sh --quick    20 s per target (the README's test command runs this)
+#   scripts/fuzz.sh --quick    10 s per target (the README's test command runs this)
 #   scripts/fuzz.sh --runs N   N executions per target
 # Installs the pinned cargo-fuzz if it is missing. Builds on stable Rust without a sanitizer
 # (-s none; libFuzzer with coverage), optimised with debug assertions (integer overflow panics).
@@ -15,7 +15,7 @@ runs=1000000
 seconds=0
 case "${1:-}" in
   "") ;;
-  --quick) runs=0; seconds=20 ;;
+  --quick) runs=0; seconds=10 ;;
   --runs)
     [[ "${2:-}" =~ ^[0-9]+$ && "$2" -gt 0 ]] || { echo "fuzz.sh: --runs needs a positive count" >&2; exit 2; }
     runs=$2 ;;

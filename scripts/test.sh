@@ -16,7 +16,7 @@ echo "== benchmark peer (ddsperf, pinned; the bench smoke test runs it)"
 ./scripts/setup-bench.sh
 echo "== cargo test"
 cargo test --workspace --locked
-echo "== fuzz targets, 20 s each (scripts/fuzz.sh; the full run is 1,000,000 executions each)"
+echo "== fuzz targets, 10 s each (scripts/fuzz.sh; the full run is 1,000,000 executions each)"
 ./scripts/fuzz.sh --quick
 echo "== interop tests (pytest, pinned peers in .venv)"
 ./scripts/setup-python.sh

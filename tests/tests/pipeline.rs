@@ -260,15 +260,31 @@ fn label_key(l: &fmrl_core::dataset::ExpertLabel) -> (String, String) {
     (format!("{:?}", l.state), format!("{:?}", l.action))
 }
 
-/// The distinct (state, action) labels of every ExpertLabels message in the bag.
+/// The distinct (state, action) labels of every ExpertLabels message in the bag that answers a
+/// failed serve. (Without repair rounds, the answers to counterexamples of the one verification
+/// round do not join D.)
 fn published_labels(bag: &Path) -> std::collections::BTreeSet<(String, String)> {
     let pong = fmrl_core::pong::PongConfig::default();
     let read = fmrl_core::bag::read_bag(bag).unwrap();
-    read.messages
+    let answers: Vec<pong_msgs::ExpertLabels> = read
+        .messages
         .iter()
         .filter(|m| m.topic == "/fmrl/expert_labels")
-        .flat_map(|m| {
-            let msg: pong_msgs::ExpertLabels = fmrl_node::topics::from_cdr(&m.data).unwrap();
+        .map(|m| fmrl_node::topics::from_cdr(&m.data).unwrap())
+        .collect();
+    let of_counterexamples: usize = answers
+        .iter()
+        .filter(|a| a.source != pong_msgs::Provenance::ROLLOUT)
+        .map(|a| a.labels.len())
+        .sum();
+    println!(
+        "the bag holds {} answers, {of_counterexamples} labels for counterexamples",
+        answers.len()
+    );
+    answers
+        .iter()
+        .filter(|a| a.source == pong_msgs::Provenance::ROLLOUT)
+        .flat_map(|msg| {
             msg.labels
                 .iter()
                 .map(|l| label_key(&fmrl_node::convert::label(l, &pong).unwrap()))
