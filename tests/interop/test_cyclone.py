@@ -2,7 +2,8 @@
 fmrl's nodes. Its types are built from the .msg files themselves (parsed by rosidl_adapter), with
 ROS 2's DDS type names. It decodes every topic pong_sim and policy_actor publish while they play
 (every failure event arrives, matching pong_sim's own count), and policy weights it publishes are
-accepted by policy_actor, while weights with a NaN are refused with a log line."""
+accepted by policy_actor, while weights with a NaN are refused with a log line. Samples that do
+not decode, on every input topic of every node, are dropped with a log line."""
 import json
 import os
 import pathlib
@@ -194,3 +195,70 @@ def test_bad_action_batches_are_refused_and_the_simulator_plays_on(trained, tmp_
     assert log.count("refusing an action batch that does not answer the current step") >= 2, log[-3000:]
     assert "action code 7" in log, log[-3000:]
     assert "dropping an action batch that does not decode" in log, log[-3000:]
+
+
+def test_every_node_drops_samples_that_do_not_decode(trained, tmp_path):
+    """Every node that takes pipeline input (learner, diagnoser, verifier, policy_actor, recorder)
+    gets, on each of its input topics, samples of one octet under the topic's DDS type name
+    (from Cyclone, with the topic's durability). Each is dropped with a log line naming what
+    could not be read, and every node keeps running and stops cleanly."""
+    domain = 180 + os.getpid() % 10
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
+    ns = "/undecodable"
+    logs = {}
+
+    def start(binary, *args):
+        logs[binary] = tmp_path / f"{binary}.log"
+        return subprocess.Popen([node_bin(binary), "--ros-args", "-r", f"__ns:={ns}", *args], env=env,
+                                stdout=subprocess.DEVNULL, stderr=open(logs[binary], "w"))
+    nodes = {
+        "learner": start("learner", "-p", f"output_dir:={tmp_path / 'learner'}"),
+        "diagnoser": start("diagnoser"),
+        "verifier": start("verifier"),
+        "policy_actor": start("policy_actor", "-p", f"policy_file:={trained / 'dagger.fmrlpol'}"),
+        "recorder": start("recorder", "-p", f"output:={tmp_path / 'bag'}", "-p", f"topics:=[{ns}/trajectories]"),
+    }
+    lossless = Qos(Policy.Reliability.Reliable(duration(seconds=2)), Policy.Durability.TransientLocal,
+                   Policy.History.KeepLast(100))
+    latest = Qos(Policy.Reliability.Reliable(duration(seconds=2)), Policy.Durability.TransientLocal,
+                 Policy.History.KeepLast(1))
+    control = Qos(Policy.Reliability.Reliable(duration(seconds=2)), Policy.History.KeepLast(64))
+    # topic, type, QoS, and the log line of each node that reads it.
+    inputs = [
+        ("trajectories", "Trajectory", lossless, {"learner": "unreadable trajectory", "recorder": "unreadable message"}),
+        ("failures", "FailureEvent", lossless, {"learner": "unreadable failure event", "diagnoser": "unreadable failure event"}),
+        ("expert_labels", "ExpertLabels", lossless, {"learner": "unreadable expert labels"}),
+        ("dataset_edits", "DatasetEdit", lossless, {"learner": "unreadable dataset edit"}),
+        ("verification_reports", "VerificationReport", lossless, {"learner": "unreadable verification report"}),
+        ("counterexamples", "Counterexample", lossless, {"diagnoser": "unreadable counterexample"}),
+        ("policy_weights", "PolicyWeights", latest, {n: "unreadable policy weights" for n in ("diagnoser", "verifier", "policy_actor")}),
+        ("dataset", "Dataset", latest, {"verifier": "unreadable dataset"}),
+        ("pipeline_status", "PipelineStatus", latest, {"policy_actor": "unreadable pipeline status"}),
+        ("states", "StateBatch", control, {"policy_actor": "unreadable state batch"}),
+    ]
+    dp = DomainParticipant(domain)
+    writers = []
+    for topic, type_name, qos, _ in inputs:
+        cls = pytypes.new_class(f"Not{type_name}", (IdlStruct,), {"typename": f"pong_msgs::msg::dds_::{type_name}_"},
+                                lambda body: body.update({"__annotations__": {"x": t.uint8}}))
+        cls = dataclass(cls)
+        writers.append((DataWriter(dp, Topic(dp, f"rt{ns}/{topic}", cls, qos=qos), qos=qos), cls))
+    try:
+        wanted = [(node, line) for _, _, _, readers in inputs for node, line in readers.items()]
+        deadline = time.time() + 40
+        missing = wanted
+        while time.time() < deadline and missing:
+            for w, cls in writers:
+                w.write(cls(x=3))
+            time.sleep(0.3)
+            missing = [(n, l) for n, l in wanted if l not in logs[n].read_text()]
+        assert not missing, f"no log line for {missing}"
+        for name, p in nodes.items():
+            assert p.poll() is None, f"{name} stopped: {logs[name].read_text()[-2000:]}"
+    finally:
+        for p in nodes.values():
+            if p.poll() is None:
+                p.terminate()
+    for name, p in nodes.items():
+        assert p.wait(timeout=15) == 0, f"{name} did not stop cleanly: {logs[name].read_text()[-2000:]}"
+        assert "panicked" not in logs[name].read_text()
