@@ -222,7 +222,7 @@ mod tests {
         assert!(from_cdr::<pong_msgs::MessageId>(&[1, 2]).is_err());
         assert!(from_cdr::<pong_msgs::MessageId>(&bytes[..7]).is_err());
         let lossless = recorded_qos(&pong_msgs::qos::LOSSLESS);
-        assert!(lossless.reliable && !lossless.transient_local);
+        assert!(lossless.reliable && lossless.transient_local);
         assert_eq!(lossless.depth, Some(pong_msgs::qos::LOSSLESS_DEPTH));
         assert!(recorded_qos(&pong_msgs::qos::LATEST).transient_local);
         // Every pipeline type has a Rust type the recorder and player dispatch to.
