@@ -36,13 +36,13 @@ where
     Some(m)
 }
 
-/// CDR bytes as they arrive from the network, decoded as each message type the nodes receive
-/// (the first byte picks the type) and passed through the conversion the receiving node
-/// applies. A message that decodes must encode and decode back to the same bytes.
+/// CDR bytes as they arrive from the network, decoded as each of the 15 message types (the first
+/// byte picks the type) and passed through the conversion the receiving node applies. A
+/// message that decodes must encode and decode back to the same bytes.
 pub fn cdr_messages(data: &[u8]) {
     let Some((&which, bytes)) = data.split_first() else { return };
     let pong = PongConfig::default();
-    match which % 12 {
+    match which % 15 {
         0 => {
             if let Some(m) = round_trip::<msg::StateBatch>(bytes) {
                 for s in &m.states {
@@ -104,9 +104,22 @@ pub fn cdr_messages(data: &[u8]) {
                 let _ = learning::directive(&m);
             }
         }
-        _ => {
+        11 => {
             if let Some(m) = round_trip::<msg::GameState>(bytes) {
                 let _ = convert::valid_state(&m, &pong);
+            }
+        }
+        12 => {
+            if let Some(m) = round_trip::<msg::ExpertLabel>(bytes) {
+                let _ = convert::label(&m, &pong);
+            }
+        }
+        13 => {
+            round_trip::<msg::Provenance>(bytes);
+        }
+        _ => {
+            if let Some(m) = round_trip::<msg::MessageId>(bytes) {
+                let _ = learning::key(&m);
             }
         }
     }

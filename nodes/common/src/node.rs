@@ -152,6 +152,13 @@ pub struct Started {
     pub incarnation: u32,
 }
 
+/// Seconds since the Unix epoch (0 if the clock is before it), for timestamps in summaries.
+pub fn unix_seconds() -> f64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0.0, |d| d.as_secs_f64())
+}
+
 /// The environment variable through which the launcher tells a restarted node how many times it
 /// was restarted.
 pub const INCARNATION_ENV: &str = "FMRL_INCARNATION";

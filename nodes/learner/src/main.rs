@@ -18,7 +18,7 @@ use fmrl_core::reinforce::ReinforceConfig;
 use fmrl_core::verify::repair::RepairConfig;
 use fmrl_core::verify::VerifyConfig;
 use fmrl_node::learning;
-use fmrl_node::node::{start, Check, Param, Started};
+use fmrl_node::node::{start, unix_seconds, Check, Param, Started};
 use fmrl_node::ros_args::ParamValue;
 use fmrl_node::{convert, node};
 use futures::{FutureExt, StreamExt};
@@ -362,12 +362,6 @@ async fn run() -> anyhow::Result<()> {
     // Give reliable writers a moment to deliver the final status before the participant goes.
     tokio::time::sleep(Duration::from_millis(500)).await;
     Ok(())
-}
-
-fn unix_seconds() -> f64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0.0, |d| d.as_secs_f64())
 }
 
 /// Writes the results and returns the JSON summary.

@@ -97,6 +97,10 @@ fn main() -> anyhow::Result<()> {
     let status = msg::PipelineStatus { phase: "dagger".into(), ..Default::default() };
     cdr_seed(&cdr, 10, "pipeline_status", to_cdr(&status))?;
     cdr_seed(&cdr, 11, "game_state", to_cdr(&game_state(&state)))?;
+    let one_label = label_msg(&label);
+    cdr_seed(&cdr, 12, "expert_label", to_cdr(&one_label))?;
+    cdr_seed(&cdr, 13, "provenance", to_cdr(&one_label.provenance))?;
+    cdr_seed(&cdr, 14, "message_id", to_cdr(&id(9)))?;
 
     write(&out.join("policy_file"), "random.fmrlpol", &policy.to_bytes())?;
 

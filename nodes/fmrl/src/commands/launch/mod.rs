@@ -21,6 +21,7 @@ use nix::sys::signal::{kill, Signal};
 use nix::unistd::Pid;
 use tokio::process::{Child, Command};
 
+use fmrl_node::node::unix_seconds;
 use plan::{parse_override, plan, select, Layout, ProcessSpec, NODE_BINARIES};
 
 use super::{load_policy, positive_usize, print_json};
@@ -91,12 +92,6 @@ impl Running {
             self.cpu_now = s;
         }
     }
-}
-
-fn unix_seconds() -> f64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0.0, |d| d.as_secs_f64())
 }
 
 /// Where the node binaries are: beside this executable (cargo puts every workspace binary in
