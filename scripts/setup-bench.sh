@@ -14,4 +14,6 @@ fi
 export DEBIAN_FRONTEND=noninteractive
 apt-get install -y -qq "cyclonedds-tools=$version" >/dev/null \
   || { apt-get update -qq && apt-get install -y -qq "cyclonedds-tools=$version" >/dev/null; }
-ddsperf help >/dev/null 2>&1 || { echo "setup-bench: ddsperf did not install" >&2; exit 1; }
+# `ddsperf help` prints its usage and exits 3: check what it prints, not its status.
+{ ddsperf help 2>&1 || true; } | grep -q "ddsperf \[OPTIONS\] MODE" \
+  || { echo "setup-bench: ddsperf did not install" >&2; exit 1; }
