@@ -10,6 +10,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/StateBatch.msg"
   "msg/ActionBatch.msg"
   "msg/Trajectory.msg"
+  "msg/TrajectoryBatch.msg"
   "msg/FailureEvent.msg"
   "msg/PolicyWeights.msg"
   "msg/Provenance.msg"

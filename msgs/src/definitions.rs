@@ -26,6 +26,7 @@ embedded!(
     "StateBatch",
     "ActionBatch",
     "Trajectory",
+    "TrajectoryBatch",
     "FailureEvent",
     "PolicyWeights",
     "Provenance",

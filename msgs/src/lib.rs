@@ -220,6 +220,19 @@ message! {
 }
 
 message! {
+    /// The serves one simulator finished in one step, in one sample.
+    TrajectoryBatch {
+        consts {}
+        /// Message identity.
+        id: MessageId,
+        /// The simulator's step that finished them.
+        batch_step: u64,
+        /// The finished serves, each with its own id.
+        trajectories: Vec<Trajectory>,
+    }
+}
+
+message! {
     /// A missed serve, for diagnosis.
     FailureEvent {
         consts {}
@@ -473,6 +486,7 @@ pub fn schema() -> Vec<MessageSchema> {
         StateBatch::schema(),
         ActionBatch::schema(),
         Trajectory::schema(),
+        TrajectoryBatch::schema(),
         FailureEvent::schema(),
         PolicyWeights::schema(),
         Provenance::schema(),

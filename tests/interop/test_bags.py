@@ -42,7 +42,9 @@ def test_independent_readers_decode_every_recorded_message(tmp_path):
                 assert "offered_qos_profiles" in channel.metadata
                 by_mcap[channel.topic] += 1
                 if channel.topic == "/fmrl/trajectories":
-                    assert decoded.outcome in (0, 1, 2) and len(decoded.actions) > 0
+                    assert len(decoded.trajectories) > 0
+                    for t in decoded.trajectories:
+                        assert t.outcome in (0, 1, 2) and len(t.actions) > 0
                 if channel.topic == "/fmrl/pipeline_status":
                     phases.append(decoded.phase)
     assert dict(by_mcap) == recorded

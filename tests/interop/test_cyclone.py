@@ -63,7 +63,7 @@ def test_cyclone_decodes_the_nodes_topics_and_its_weights_reach_the_actor(traine
     lossless = Qos(Policy.Reliability.Reliable(duration(seconds=2)), Policy.History.KeepAll)
     readers = {name: DataReader(dp, Topic(dp, f"rt/cy/{name}", T[type_name], qos=lossless), qos=lossless)
                for name, type_name in [("states", "StateBatch"), ("actions", "ActionBatch"),
-                                       ("trajectories", "Trajectory"), ("failures", "FailureEvent")]}
+                                       ("trajectories", "TrajectoryBatch"), ("failures", "FailureEvent")]}
     latest = Qos(Policy.Reliability.Reliable(duration(seconds=2)), Policy.Durability.TransientLocal,
                  Policy.History.KeepLast(1))
     weights_writer = DataWriter(dp, Topic(dp, "rt/cy/policy_weights", T["PolicyWeights"], qos=latest), qos=latest)
@@ -103,7 +103,11 @@ def test_cyclone_decodes_the_nodes_topics_and_its_weights_reach_the_actor(traine
         assert all(0.0 <= s.ball_x <= 1.0 and 0.05 <= s.paddle_x <= 0.95 for s in batch.states)
     for batch in received["actions"]:
         assert len(batch.actions) == len(batch.env_ids) and set(batch.actions) <= {0, 1, 2}
-    for trajectory in received["trajectories"]:
+    # One batch per step that finished serves; each serve once, numbered in order.
+    serves = [t for batch in received["trajectories"] for t in batch.trajectories]
+    assert all(batch.trajectories for batch in received["trajectories"])
+    assert [t.id.sequence for t in serves] == list(range(summary["serves"]))
+    for trajectory in serves:
         assert trajectory.outcome in (0, 1, 2) and set(trajectory.actions) <= {0, 1, 2}
     assert len(received["failures"]) == summary["misses"], "every failure event arrives, decoded"
     assert all(f.trajectory.outcome == 1 for f in received["failures"])
@@ -225,7 +229,7 @@ def test_every_node_drops_samples_that_do_not_decode(trained, tmp_path):
     control = Qos(Policy.Reliability.Reliable(duration(seconds=2)), Policy.History.KeepLast(64))
     # topic, type, QoS, and the log line of each node that reads it.
     inputs = [
-        ("trajectories", "Trajectory", lossless, {"learner": "unreadable trajectory", "recorder": "unreadable message"}),
+        ("trajectories", "TrajectoryBatch", lossless, {"learner": "unreadable trajectory", "recorder": "unreadable message"}),
         ("failures", "FailureEvent", lossless, {"learner": "unreadable failure event", "diagnoser": "unreadable failure event"}),
         ("expert_labels", "ExpertLabels", lossless, {"learner": "unreadable expert labels"}),
         ("dataset_edits", "DatasetEdit", lossless, {"learner": "unreadable dataset edit"}),

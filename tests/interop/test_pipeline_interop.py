@@ -31,7 +31,7 @@ NODES = {("learner", NS), ("pong_sim", f"{NS}/pair_0"), ("policy_actor", f"{NS}/
          ("diagnoser_0", NS), ("diagnoser_1", NS), ("verifier_0", NS), ("verifier_1", NS),
          ("recorder", NS)}
 TOPICS = {  # name -> pong_msgs type
-    f"{NS}/trajectories": "Trajectory",
+    f"{NS}/trajectories": "TrajectoryBatch",
     f"{NS}/failures": "FailureEvent",
     f"{NS}/policy_weights": "PolicyWeights",
     f"{NS}/pipeline_status": "PipelineStatus",
@@ -273,7 +273,10 @@ def check_contents(got, late, summary):
         assert all(in_field(s) for s in b.states), b
     for b in got[f"{NS}/pair_0/actions"]:
         assert b.id.producer == actor and len(b.actions) == len(b.env_ids) > 0 and set(b.actions) <= actions_ok
-    for t in got[f"{NS}/trajectories"]:
+    serves = [t for b in got[f"{NS}/trajectories"] for t in b.trajectories]
+    assert all(b.id.producer == sim and b.trajectories for b in got[f"{NS}/trajectories"])
+    assert unique_ids(serves), "a serve twice"
+    for t in serves:
         assert t.id.producer == sim and t.outcome in set(c_traj.values()) and t.actions and set(t.actions) <= actions_ok
         assert in_field(t.initial_state) and t.initial_state.step == 0
     for f in got[f"{NS}/failures"]:

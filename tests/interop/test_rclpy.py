@@ -74,7 +74,7 @@ def test_rclpy_lists_nodes_topics_and_reaches_parameters(probe_then_nodes):
     expected_topics = {
         "/ros/states": "pong_msgs/msg/StateBatch",
         "/ros/actions": "pong_msgs/msg/ActionBatch",
-        "/ros/trajectories": "pong_msgs/msg/Trajectory",
+        "/ros/trajectories": "pong_msgs/msg/TrajectoryBatch",
         "/ros/failures": "pong_msgs/msg/FailureEvent",
         "/ros/policy_weights": "pong_msgs/msg/PolicyWeights",
         "/nowhere/states": "pong_msgs/msg/StateBatch",

@@ -36,13 +36,13 @@ where
     Some(m)
 }
 
-/// CDR bytes as they arrive from the network, decoded as each of the 15 message types (the first
+/// CDR bytes as they arrive from the network, decoded as each of the 16 message types (the first
 /// byte picks the type) and passed through the conversion the receiving node applies. A
 /// message that decodes must encode and decode back to the same bytes.
 pub fn cdr_messages(data: &[u8]) {
     let Some((&which, bytes)) = data.split_first() else { return };
     let pong = PongConfig::default();
-    match which % 15 {
+    match which % 16 {
         0 => {
             if let Some(m) = round_trip::<msg::StateBatch>(bytes) {
                 for s in &m.states {
@@ -117,9 +117,16 @@ pub fn cdr_messages(data: &[u8]) {
         13 => {
             round_trip::<msg::Provenance>(bytes);
         }
-        _ => {
+        14 => {
             if let Some(m) = round_trip::<msg::MessageId>(bytes) {
                 let _ = learning::key(&m);
+            }
+        }
+        _ => {
+            if let Some(m) = round_trip::<msg::TrajectoryBatch>(bytes) {
+                for t in &m.trajectories {
+                    let _ = convert::trajectory(t);
+                }
             }
         }
     }

@@ -159,7 +159,7 @@ fn recorded(bag: &Path) -> BTreeSet<u64> {
     let Ok(read) = read_bag(bag) else { return BTreeSet::new() };
     read.messages
         .iter()
-        .filter_map(|m| from_cdr::<pong_msgs::Trajectory>(&m.data).ok())
+        .filter_map(|m| from_cdr::<pong_msgs::TrajectoryBatch>(&m.data).ok())
         .map(|t| t.id.sequence)
         .collect()
 }

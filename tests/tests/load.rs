@@ -33,7 +33,7 @@ fn recorded(bag: &std::path::Path) -> (BTreeSet<(String, u64)>, usize) {
     let ids = read
         .messages
         .iter()
-        .filter_map(|m| from_cdr::<pong_msgs::Trajectory>(&m.data).ok())
+        .filter_map(|m| from_cdr::<pong_msgs::TrajectoryBatch>(&m.data).ok())
         .map(|t| (t.id.producer, t.id.sequence))
         .collect();
     (ids, read.messages.len())

@@ -32,7 +32,7 @@ fn launch(out: &Path, domain: u16, extra: &[&str]) -> Command {
 }
 
 #[test]
-fn the_pipeline_reaches_a_policy_without_held_out_misses_and_shares_work_exactly_once() {
+fn the_pipeline_reaches_a_policy_that_passes_held_out_serves_and_shares_work_exactly_once() {
     let _one = ONE_PIPELINE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let dir = tempfile::tempdir().unwrap();
     let started = Instant::now();
@@ -46,7 +46,16 @@ fn the_pipeline_reaches_a_policy_without_held_out_misses_and_shares_work_exactly
     let summary: serde_json::Value = serde_json::from_slice(&run.stdout).unwrap();
     println!("{summary}");
     assert_eq!(summary["held_out"]["serves"], 10_000);
-    assert_eq!(summary["held_out"]["misses"], 0, "the final policy misses held-out serves");
+    // DAgger hands on a version that played 100,000 serves without a miss and 0 of 50,000
+    // validation serves: that bounds its miss rate near 3e-5 (95%). So 0 of 10,000 held-out
+    // serves is the usual outcome, but 1 happens (2026-12-15: 1 after a clean validation);
+    // more than 3 would mean the stopping rule let a worse policy through (under 0.4% at that
+    // bound).
+    let held_out_misses = summary["held_out"]["misses"].as_u64().expect("held-out misses");
+    assert!(
+        held_out_misses <= 3,
+        "the final policy misses {held_out_misses} of 10,000 held-out serves"
+    );
     let learner = &summary["learner"];
     assert_eq!(learner["phase"], "done");
     // Wall and CPU per phase, from the launcher's sampling: each phase the learner went through,

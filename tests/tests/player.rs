@@ -17,23 +17,27 @@ use fmrl_e2e::{binary, private_domain};
 /// Recorded gaps, in milliseconds: steady, then bursts and pauses.
 const GAPS_MS: [u64; 8] = [20, 20, 20, 150, 5, 5, 400, 60];
 
-/// Writes `n` recorded serves on `/fmrl/trajectories` into a new bag at `dir`, message `i`
-/// received `gap_ns(i)` after message `i - 1`.
+/// Writes `n` recorded serves on `/fmrl/trajectories` into a new bag at `dir`, one serve a
+/// message (a TrajectoryBatch of one), message `i` received `gap_ns(i)` after message `i - 1`.
 fn write_source_bag(dir: &std::path::Path, n: u64, gap_ns: impl Fn(u64) -> u64) {
     let config = PongConfig::default();
     let policy = Policy::new_random(&config, &DEFAULT_HIDDEN, 9).unwrap();
     let mut bag = BagWriter::create(dir, WriterOptions::default()).unwrap();
     let topic = bag.add_topic(TopicSpec {
         name: "/fmrl/trajectories".into(),
-        type_name: "pong_msgs/msg/Trajectory".into(),
-        schema: pong_msgs::definitions::ros2msg_schema("pong_msgs/msg/Trajectory").unwrap(),
+        type_name: "pong_msgs/msg/TrajectoryBatch".into(),
+        schema: pong_msgs::definitions::ros2msg_schema("pong_msgs/msg/TrajectoryBatch").unwrap(),
         qos: RecordedQos { depth: Some(10_000), reliable: true, transient_local: false },
     });
     let mut t = 1_700_000_000_000_000_000u64;
     for i in 0..n {
         let (trajectory, outcome) = record_serve(&config, &policy, 50 + i, i);
         let id = pong_msgs::MessageId { producer: "/fmrl/pair_0/pong_sim".into(), sequence: i };
-        let msg = fmrl_node::convert::trajectory_msg(&trajectory, outcome, id);
+        let msg = pong_msgs::TrajectoryBatch {
+            id: id.clone(),
+            batch_step: i,
+            trajectories: vec![fmrl_node::convert::trajectory_msg(&trajectory, outcome, id)],
+        };
         bag.write(topic, t, t, &fmrl_node::topics::to_cdr(&msg)).unwrap();
         t += gap_ns(i);
     }

@@ -52,7 +52,7 @@ const fn t(
 
 /// Every topic of the pipeline.
 pub const PIPELINE_TOPICS: [PipelineTopic; 12] = [
-    t("trajectories", "Trajectory", Scope::Pipeline, qos::LOSSLESS, true),
+    t("trajectories", "TrajectoryBatch", Scope::Pipeline, qos::LOSSLESS, true),
     t("failures", "FailureEvent", Scope::Pipeline, qos::LOSSLESS, true),
     t("expert_labels", "ExpertLabels", Scope::Pipeline, qos::LOSSLESS, true),
     t("dataset_edits", "DatasetEdit", Scope::Pipeline, qos::LOSSLESS, true),
@@ -84,6 +84,11 @@ macro_rules! with_pipeline_type {
     ($type_name:expr, $T:ident => $body:expr, $other:ident => $fallback:expr) => {{
         use $crate::topics::msgs_for_dispatch as m;
         match $type_name {
+            "TrajectoryBatch" => {
+                type $T = m::TrajectoryBatch;
+                $body
+            }
+            // Bags recorded before trajectories were batched per step still play.
             "Trajectory" => {
                 type $T = m::Trajectory;
                 $body

@@ -11,29 +11,57 @@ use fmrl_core::pong::PongConfig;
 use fmrl_core::trajectory::record_serve;
 use fmrl_node::convert::trajectory_msg;
 use fmrl_node::topics::to_cdr;
+use pong_msgs::TrajectoryBatch;
 
-/// A bag of `serves` recorded serves; `tamper` moves serve 3's recorded initial ball a little
-/// away from where its seed serves it (the actions still replay).
-fn write_bag(dir: &std::path::Path, serves: u64, tamper: bool) -> std::path::PathBuf {
+/// A bag of `serves` recorded serves, as the simulator publishes them (TrajectoryBatch
+/// messages of two or three serves) or, with `per_serve`, one Trajectory message each (bags
+/// recorded before batching); `tamper` moves serve 3's recorded initial ball a little away from
+/// where its seed serves it (the actions still replay).
+fn write_bag_as(
+    dir: &std::path::Path,
+    serves: u64,
+    tamper: bool,
+    per_serve: bool,
+) -> std::path::PathBuf {
     let config = PongConfig::default();
     let policy = Policy::new_random(&config, &DEFAULT_HIDDEN, 5).unwrap();
     let mut bag = BagWriter::create(dir, WriterOptions::default()).unwrap();
+    let type_name =
+        if per_serve { "pong_msgs/msg/Trajectory" } else { "pong_msgs/msg/TrajectoryBatch" };
     let topic = bag.add_topic(TopicSpec {
         name: "/fmrl/trajectories".into(),
-        type_name: "pong_msgs/msg/Trajectory".into(),
-        schema: pong_msgs::definitions::ros2msg_schema("pong_msgs/msg/Trajectory").unwrap(),
+        type_name: type_name.into(),
+        schema: pong_msgs::definitions::ros2msg_schema(type_name).unwrap(),
         qos: RecordedQos { depth: Some(10), reliable: true, transient_local: false },
     });
+    let producer = "/fmrl/pair_0/pong_sim";
+    let mut batch = TrajectoryBatch::default();
     for i in 0..serves {
         let (mut t, outcome) = record_serve(&config, &policy, 1000 + i, i);
         if tamper && i == 3 {
             t.initial_state.paddle_x += 1e-4;
         }
-        let id = pong_msgs::MessageId { producer: "/fmrl/pair_0/pong_sim".into(), sequence: i };
+        let id = pong_msgs::MessageId { producer: producer.into(), sequence: i };
         let msg = trajectory_msg(&t, outcome, id);
-        bag.write(topic, 1_000_000_000 * (i + 1), 0, &to_cdr(&msg)).unwrap();
+        let time = 1_000_000_000 * (i + 1);
+        if per_serve {
+            bag.write(topic, time, 0, &to_cdr(&msg)).unwrap();
+            continue;
+        }
+        batch.trajectories.push(msg);
+        if i % 3 == 1 || i + 1 == serves {
+            batch.id =
+                pong_msgs::MessageId { producer: producer.into(), sequence: batch.batch_step };
+            bag.write(topic, time, 0, &to_cdr(&batch)).unwrap();
+            batch.batch_step += 1;
+            batch.trajectories.clear();
+        }
     }
     bag.finish().unwrap()
+}
+
+fn write_bag(dir: &std::path::Path, serves: u64, tamper: bool) -> std::path::PathBuf {
+    write_bag_as(dir, serves, tamper, false)
 }
 
 #[test]
@@ -42,14 +70,33 @@ fn a_bag_is_listed_and_every_serve_resimulates_bit_for_bit() {
     let bag = write_bag(&tmp.path().join("b"), 40, false);
     let path = bag.to_str().unwrap();
     let info = json(&fmrl(&["bag", "info", path, "--json"]));
-    assert_eq!(info["messages"], 40);
-    assert_eq!(info["topics"][0]["type_name"], "pong_msgs/msg/Trajectory");
+    // 40 serves: two, twelve batches of three, two.
+    assert_eq!(info["messages"], 14);
+    assert_eq!(info["topics"][0]["type_name"], "pong_msgs/msg/TrajectoryBatch");
     assert_eq!(info["files"][0]["indexed"], true);
     let episodes = json(&fmrl(&["bag", "episodes", path, "--json"]));
-    assert_eq!(episodes["episodes"].as_array().unwrap().len(), 40);
+    let sequences: Vec<u64> = episodes["episodes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| e["sequence"].as_u64().unwrap())
+        .collect();
+    assert_eq!(sequences, (0..40).collect::<Vec<_>>());
     let r = json(&fmrl(&["bag", "resimulate", path, "--json"]));
     assert_eq!((r["episodes"].clone(), r["identical"].clone()), (40.into(), 40.into()));
     assert_eq!(r["checked_against_seed"], 40);
+}
+
+#[test]
+fn a_bag_recorded_before_serves_were_batched_still_reads() {
+    let tmp = tempfile::tempdir().unwrap();
+    let bag = write_bag_as(&tmp.path().join("old"), 10, false, true);
+    let path = bag.to_str().unwrap();
+    let info = json(&fmrl(&["bag", "info", path, "--json"]));
+    assert_eq!(info["messages"], 10);
+    assert_eq!(info["topics"][0]["type_name"], "pong_msgs/msg/Trajectory");
+    let r = json(&fmrl(&["bag", "resimulate", path, "--json"]));
+    assert_eq!((r["episodes"].clone(), r["identical"].clone()), (10.into(), 10.into()));
 }
 
 #[test]
@@ -63,9 +110,10 @@ fn a_tampered_serve_is_caught_and_a_damaged_file_still_lists_its_prefix() {
     let cut = tmp.path().join("cut.mcap");
     std::fs::write(&cut, &bytes[..bytes.len() * 3 / 4]).unwrap();
     let info = json(&fmrl(&["bag", "info", cut.to_str().unwrap(), "--json"]));
-    // Cut in the summary: every message is kept and the missing index is named.
+    // Cut after the messages, in the index: every message is kept and the damage is named.
     assert_eq!(info["files"][0]["indexed"], false);
-    assert!(info["files"][0]["problem"].as_str().unwrap().contains("no summary"), "{info}");
+    assert_eq!(info["messages"], 14, "{info}");
+    assert!(info["files"][0]["problem"].as_str().unwrap().contains("damaged after 14"), "{info}");
     let garbage = tmp.path().join("garbage.mcap");
     std::fs::write(&garbage, b"definitely not MCAP").unwrap();
     let g = json(&fmrl(&["bag", "info", garbage.to_str().unwrap(), "--json"]));

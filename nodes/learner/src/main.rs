@@ -24,7 +24,7 @@ use fmrl_node::{convert, node};
 use futures::{FutureExt, StreamExt};
 use pong_msgs::{
     qos, Dataset, DatasetEdit, ExpertLabels, FailureEvent, PipelineStatus, PolicyWeights,
-    Trajectory, VerificationReport,
+    TrajectoryBatch, VerificationReport,
 };
 
 /// A count parameter (>= 0; the learner refuses zeros where it needs at least 1).
@@ -167,7 +167,7 @@ async fn run() -> anyhow::Result<()> {
     };
 
     let producer = started.producer();
-    let traj_topic = started.topic("trajectories", "Trajectory", &qos::LOSSLESS)?;
+    let traj_topic = started.topic("trajectories", "TrajectoryBatch", &qos::LOSSLESS)?;
     let failures_topic = started.topic("failures", "FailureEvent", &qos::LOSSLESS)?;
     let labels_topic = started.topic("expert_labels", "ExpertLabels", &qos::LOSSLESS)?;
     let edits_topic = started.topic("dataset_edits", "DatasetEdit", &qos::LOSSLESS)?;
@@ -177,7 +177,7 @@ async fn run() -> anyhow::Result<()> {
     let status_topic = started.topic("pipeline_status", "PipelineStatus", &qos::LATEST)?;
     let dataset_topic = started.topic("dataset", "Dataset", &qos::LATEST)?;
     let node = &mut started.node;
-    let trajectories = node.create_subscription::<Trajectory>(&traj_topic, None)?;
+    let trajectories = node.create_subscription::<TrajectoryBatch>(&traj_topic, None)?;
     let failures = node.create_subscription::<FailureEvent>(&failures_topic, None)?;
     let labels = node.create_subscription::<ExpertLabels>(&labels_topic, None)?;
     let edits = node.create_subscription::<DatasetEdit>(&edits_topic, None)?;
@@ -243,7 +243,16 @@ async fn run() -> anyhow::Result<()> {
 
     publish(&learner, &first_commands).await?;
     tracing::info!(phase = learner.phase().as_str(), "learner running");
-    let traj_stream = trajectories.async_stream().fuse();
+    // A batch's serves one at a time: each has its own id, de-duplicated on its own.
+    let traj_stream = trajectories
+        .async_stream()
+        .flat_map(|batch| {
+            futures::stream::iter(match batch {
+                Ok((b, _)) => b.trajectories.into_iter().map(Ok).collect(),
+                Err(e) => vec![Err(e)],
+            })
+        })
+        .fuse();
     let failure_stream = failures.async_stream().fuse();
     let labels_stream = labels.async_stream().fuse();
     let edits_stream = edits.async_stream().fuse();
@@ -258,7 +267,7 @@ async fn run() -> anyhow::Result<()> {
     loop {
         let result = futures::select! {
             m = traj_stream.next() => match m {
-                Some(Ok((m, _))) => match convert::trajectory(&m) {
+                Some(Ok(m)) => match convert::trajectory(&m) {
                     Ok((t, outcome)) => {
                         tracing::trace!(current = learner.policy().version, played = t.policy_version, ticks = t.actions.len(), ?outcome, "trajectory");
                         learner.on_trajectory(&learning::key(&m.id), &t, outcome)

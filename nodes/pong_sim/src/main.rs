@@ -1,5 +1,6 @@
 //! pong_sim: steps a batch of Pong games, one StateBatch out and one ActionBatch back per tick,
-//! and publishes every finished serve (trajectories) and every miss (failures).
+//! and publishes every finished serve (trajectories: one TrajectoryBatch per step that finished
+//! any) and every miss (failures).
 //!
 //! Parameters: `envs` (games per batch), `seed` and `stream` (where serve seeds come from:
 //! `evaluation` or `training`), `serves` (stop after this many; 0 runs until shut down),
@@ -26,7 +27,9 @@ use fmrl_node::node::{start, Check, Param};
 use fmrl_node::ros_args::ParamValue;
 use fmrl_node::view::game_markers;
 use pong_msgs::view::{MarkerArray, StdMessage, Time};
-use pong_msgs::{qos, ActionBatch, FailureEvent, MessageId, PipelineStatus, StateBatch};
+use pong_msgs::{
+    qos, ActionBatch, FailureEvent, MessageId, PipelineStatus, StateBatch, TrajectoryBatch,
+};
 use ros2_client::Publisher;
 
 fn params() -> Vec<Param> {
@@ -96,28 +99,30 @@ fn main() -> std::process::ExitCode {
 /// How long to wait for an answer before sending a state batch again.
 const RESEND: Duration = Duration::from_millis(500);
 
-/// A finished serve's messages, not yet published.
+/// Finished serves not yet published: one trajectory batch per step that finished any, and
+/// the failures among them.
+#[derive(Default)]
 struct Finished {
-    trajectory: pong_msgs::Trajectory,
-    failure: Option<FailureEvent>,
+    batches: Vec<TrajectoryBatch>,
+    failures: Vec<FailureEvent>,
 }
 
 async fn publish_finished(
-    pending: &mut Vec<Finished>,
-    trajectories: &Publisher<pong_msgs::Trajectory>,
+    pending: &mut Finished,
+    trajectories: &Publisher<TrajectoryBatch>,
     failures: &Publisher<FailureEvent>,
 ) -> anyhow::Result<()> {
-    for f in pending.drain(..) {
+    for batch in pending.batches.drain(..) {
         trajectories
-            .async_publish(f.trajectory)
+            .async_publish(batch)
             .await
-            .map_err(|e| anyhow::anyhow!("cannot publish a trajectory: {e:?}"))?;
-        if let Some(event) = f.failure {
-            failures
-                .async_publish(event)
-                .await
-                .map_err(|e| anyhow::anyhow!("cannot publish a failure: {e:?}"))?;
-        }
+            .map_err(|e| anyhow::anyhow!("cannot publish trajectories: {e:?}"))?;
+    }
+    for event in pending.failures.drain(..) {
+        failures
+            .async_publish(event)
+            .await
+            .map_err(|e| anyhow::anyhow!("cannot publish a failure: {e:?}"))?;
     }
     Ok(())
 }
@@ -158,7 +163,7 @@ async fn run() -> anyhow::Result<()> {
 
     let states_topic = started.topic("states", "StateBatch", &qos::CONTROL_LOOP)?;
     let actions_topic = started.topic("actions", "ActionBatch", &qos::CONTROL_LOOP)?;
-    let traj_topic = started.topic("trajectories", "Trajectory", &qos::LOSSLESS)?;
+    let traj_topic = started.topic("trajectories", "TrajectoryBatch", &qos::LOSSLESS)?;
     let fail_topic = started.topic("failures", "FailureEvent", &qos::LOSSLESS)?;
     let status_topic = started.topic("pipeline_status", "PipelineStatus", &qos::LATEST)?;
     let view_topic =
@@ -168,7 +173,7 @@ async fn run() -> anyhow::Result<()> {
     let view = node.create_publisher::<MarkerArray>(&view_topic, None)?;
     let states = node.create_publisher::<StateBatch>(&states_topic, None)?;
     let actions = node.create_subscription::<ActionBatch>(&actions_topic, None)?;
-    let trajectories = node.create_publisher::<pong_msgs::Trajectory>(&traj_topic, None)?;
+    let trajectories = node.create_publisher::<TrajectoryBatch>(&traj_topic, None)?;
     let failures = node.create_publisher::<FailureEvent>(&fail_topic, None)?;
     tokio::spawn(node.spinner()?.spin());
 
@@ -192,7 +197,7 @@ async fn run() -> anyhow::Result<()> {
     let mut batch = PongBatch::new(config.clone(), &seeds)?;
     tracing::info!(envs = width, "waiting for a policy_actor");
     states.wait_for_subscription(&started.node).await;
-    let (mut sequence, mut traj_seq, mut fail_seq) = (0u64, 0u64, 0u64);
+    let (mut sequence, mut traj_seq, mut fail_seq, mut batch_seq) = (0u64, 0u64, 0u64, 0u64);
     let (mut played, mut misses, mut ticks) = (0u64, 0u64, 0u64);
     let mut batch_step = 0u64;
     let mut gate = Gate::new();
@@ -201,7 +206,7 @@ async fn run() -> anyhow::Result<()> {
     let mut round_trips = Histogram::default();
     // Finished serves wait here and go out while the actor computes the next step's actions:
     // publishing them is off the round trip's critical path.
-    let mut pending: Vec<Finished> = Vec::new();
+    let mut pending = Finished::default();
     let play_started = std::time::Instant::now();
     while games.iter().any(|g| g.active) {
         // Follow the learner: take every status that arrived, and wait while told to.
@@ -308,6 +313,11 @@ async fn run() -> anyhow::Result<()> {
         }
         let selected: Vec<usize> = env_ids.iter().map(|&i| i as usize).collect();
         let results = batch.step_selected(&selected, &chosen).to_vec();
+        let mut finished = TrajectoryBatch {
+            id: MessageId { producer: producer.clone(), sequence: batch_seq },
+            batch_step,
+            trajectories: Vec::new(),
+        };
         batch_step += 1;
         for &i in &env_ids {
             let i = i as usize;
@@ -331,14 +341,14 @@ async fn run() -> anyhow::Result<()> {
             );
             traj_seq += 1;
             gate.record(reply.policy_version, outcome == Outcome::Missed);
-            let failure = (outcome == Outcome::Missed && gate.reports_failures()).then(|| {
-                fail_seq += 1;
-                FailureEvent {
-                    id: MessageId { producer: producer.clone(), sequence: fail_seq - 1 },
+            if outcome == Outcome::Missed && gate.reports_failures() {
+                pending.failures.push(FailureEvent {
+                    id: MessageId { producer: producer.clone(), sequence: fail_seq },
                     trajectory: msg.clone(),
-                }
-            });
-            pending.push(Finished { trajectory: msg, failure });
+                });
+                fail_seq += 1;
+            }
+            finished.trajectories.push(msg);
             misses += u64::from(outcome == Outcome::Missed);
             if serves_limit == 0 || next_serve < serves_limit {
                 let seed = stream.serve_seed(next_serve);
@@ -354,6 +364,10 @@ async fn run() -> anyhow::Result<()> {
             } else {
                 games[i].active = false;
             }
+        }
+        if !finished.trajectories.is_empty() {
+            pending.batches.push(finished);
+            batch_seq += 1;
         }
     }
     publish_finished(&mut pending, &trajectories, &failures).await?;

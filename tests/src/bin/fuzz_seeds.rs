@@ -101,6 +101,9 @@ fn main() -> anyhow::Result<()> {
     cdr_seed(&cdr, 12, "expert_label", to_cdr(&one_label))?;
     cdr_seed(&cdr, 13, "provenance", to_cdr(&one_label.provenance))?;
     cdr_seed(&cdr, 14, "message_id", to_cdr(&id(9)))?;
+    let finished =
+        msg::TrajectoryBatch { id: id(10), batch_step: 4, trajectories: vec![traj.clone()] };
+    cdr_seed(&cdr, 15, "trajectory_batch", to_cdr(&finished))?;
 
     write(&out.join("policy_file"), "random.fmrlpol", &policy.to_bytes())?;
 

@@ -1,5 +1,5 @@
-//! lossless_flood: a test node that publishes `count` trajectories as fast as the loss-sensitive
-//! QoS profile lets it, numbered 0.. with its own producer name, then stays up (so reliable
+//! lossless_flood: a test node that publishes `count` trajectory batches (one serve each) as
+//! fast as the loss-sensitive QoS profile lets it, numbered 0.. with its own producer name, then stays up (so reliable
 //! delivery can finish) until SIGINT or SIGTERM. It prints one JSON line when all are written.
 //! The load test (`tests/tests/load.rs`) runs several of them against a recorder.
 
@@ -8,7 +8,7 @@ use fmrl_core::trajectory::Trajectory;
 use fmrl_node::convert::trajectory_msg;
 use fmrl_node::node::{self, start, Check, Param};
 use fmrl_node::ros_args::ParamValue;
-use pong_msgs::{qos, MessageId};
+use pong_msgs::{qos, MessageId, TrajectoryBatch};
 
 fn params() -> Vec<Param> {
     vec![Param {
@@ -27,8 +27,8 @@ async fn run() -> anyhow::Result<()> {
     let mut started = start("lossless_flood", &params())?;
     let count = started.count("count")?;
     let producer = started.producer();
-    let topic = started.topic("trajectories", "Trajectory", &qos::LOSSLESS)?;
-    let publisher = started.node.create_publisher::<pong_msgs::Trajectory>(&topic, None)?;
+    let topic = started.topic("trajectories", "TrajectoryBatch", &qos::LOSSLESS)?;
+    let publisher = started.node.create_publisher::<TrajectoryBatch>(&topic, None)?;
     tokio::spawn(started.node.spinner()?.spin());
     publisher.wait_for_subscription(&started.node).await;
     let config = PongConfig::default();
@@ -42,11 +42,12 @@ async fn run() -> anyhow::Result<()> {
             initial_state: serve(&config, sequence),
             actions: vec![Action::Stay; 60],
         };
-        let msg = trajectory_msg(
-            &t,
-            Outcome::Returned,
-            MessageId { producer: producer.clone(), sequence },
-        );
+        let id = MessageId { producer: producer.clone(), sequence };
+        let msg = TrajectoryBatch {
+            id: id.clone(),
+            batch_step: sequence,
+            trajectories: vec![trajectory_msg(&t, Outcome::Returned, id)],
+        };
         publisher
             .async_publish(msg)
             .await

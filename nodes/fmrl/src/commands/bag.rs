@@ -116,31 +116,48 @@ fn warn_damage(bag: &BagRead) {
     }
 }
 
-/// The recorded trajectories (every topic of type Trajectory), decoded; undecodable ones are
-/// counted and reported.
+/// The recorded trajectories (every topic of type TrajectoryBatch, and of type Trajectory in
+/// bags recorded before serves were batched per step), decoded; undecodable ones are counted
+/// and reported.
 fn episodes(bag: &BagRead) -> (Vec<(Episode, fmrl_core::trajectory::Trajectory)>, u64) {
     let mut out = Vec::new();
     let mut bad = 0;
-    for m in bag.messages.iter().filter(|m| m.type_name == "pong_msgs/msg/Trajectory") {
-        let decoded = from_cdr::<pong_msgs::Trajectory>(&m.data)
-            .map_err(|e| e.to_string())
-            .and_then(|t| convert::trajectory(&t).map(|c| (t, c)).map_err(|e| e.to_string()));
-        match decoded {
-            Ok((msg, (trajectory, outcome))) => out.push((
-                Episode {
-                    producer: msg.id.producer.clone(),
-                    sequence: msg.id.sequence,
-                    trajectory_id: msg.trajectory_id,
-                    serve_seed: trajectory.serve_seed,
-                    policy_version: msg.policy_version,
-                    ticks: trajectory.actions.len(),
-                    outcome,
-                },
-                trajectory,
-            )),
+    for m in &bag.messages {
+        let messages = match m.type_name.as_str() {
+            "pong_msgs/msg/TrajectoryBatch" => {
+                from_cdr::<pong_msgs::TrajectoryBatch>(&m.data).map(|b| b.trajectories)
+            }
+            "pong_msgs/msg/Trajectory" => {
+                from_cdr::<pong_msgs::Trajectory>(&m.data).map(|t| vec![t])
+            }
+            _ => continue,
+        };
+        let messages = match messages {
+            Ok(t) => t,
             Err(e) => {
                 bad += 1;
-                tracing::warn!(topic = %m.topic, "undecodable trajectory: {e}");
+                tracing::warn!(topic = %m.topic, "undecodable trajectories: {e}");
+                continue;
+            }
+        };
+        for msg in messages {
+            match convert::trajectory(&msg) {
+                Ok((trajectory, outcome)) => out.push((
+                    Episode {
+                        producer: msg.id.producer.clone(),
+                        sequence: msg.id.sequence,
+                        trajectory_id: msg.trajectory_id,
+                        serve_seed: trajectory.serve_seed,
+                        policy_version: msg.policy_version,
+                        ticks: trajectory.actions.len(),
+                        outcome,
+                    },
+                    trajectory,
+                )),
+                Err(e) => {
+                    bad += 1;
+                    tracing::warn!(topic = %m.topic, "undecodable trajectory: {e}");
+                }
             }
         }
     }

@@ -173,11 +173,11 @@ pub fn render(r: &Report) -> String {
 
     if let Some(rec) = &r.recorder {
         let _ = writeln!(w, "## Recorder\n");
-        let _ = writeln!(w, "pong_sim and policy_actor with {} games per batch (the pipeline's full rate) while a recorder process writes every trajectory (zstd chunks).\n", rec.envs);
+        let _ = writeln!(w, "pong_sim and policy_actor with {} games per batch (the pipeline's full rate) while a recorder process writes every trajectory (zstd chunks). A message is one step's finished serves (a TrajectoryBatch): {} messages held {} serves, {:.1} a message.\n", rec.envs, rec.recorded_messages, rec.recorded, rec.recorded as f64 / rec.recorded_messages.max(1) as f64);
         let _ = writeln!(w, "| writer | messages/s | MB/s | CPU, share of one core | dropped |\n|---|---:|---:|---:|---:|");
         let _ = writeln!(
             w,
-            "| recorder node (DDS in, MCAP out) | {:.0} | {:.2} | {:.1}% | {} of {} |",
+            "| recorder node (DDS in, MCAP out) | {:.0} | {:.2} | {:.1}% | {} of {} serves |",
             rec.messages_per_s,
             rec.mb_per_s,
             100.0 * rec.cpu_of_one_core,
@@ -201,7 +201,7 @@ pub fn render(r: &Report) -> String {
             w,
             "\nThe bag: {:.2} MB on disk for {} messages.\n",
             rec.bag_bytes as f64 / 1e6,
-            rec.recorded
+            rec.recorded_messages
         );
     }
 

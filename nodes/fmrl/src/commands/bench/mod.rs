@@ -174,7 +174,7 @@ fn targets(r: &Report) -> Vec<Target> {
             what: "recorder at the pipeline's full rate",
             goal: "under 5% of one core, none dropped",
             measured: format!(
-                "{:.1}% of one core at {:.0} messages/s, {} dropped",
+                "{:.1}% of one core at {:.0} messages/s, {} serves dropped",
                 100.0 * rec.cpu_of_one_core,
                 rec.messages_per_s,
                 rec.dropped

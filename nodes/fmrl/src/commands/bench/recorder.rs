@@ -19,11 +19,13 @@ use crate::commands::launch::cpu::process_cpu_seconds;
 pub struct Recorder {
     /// Games per batch of the simulator feeding it.
     pub envs: usize,
-    /// Trajectories the simulator published.
+    /// Serves (trajectories) the simulator published.
     pub published: u64,
-    /// Trajectories in the bag.
+    /// Serves in the bag.
     pub recorded: u64,
-    /// Published but not in the bag.
+    /// Messages in the bag: one trajectory batch per simulator step that finished serves.
+    pub recorded_messages: u64,
+    /// Serves published but not in the bag.
     pub dropped: u64,
     /// Seconds the simulator played.
     pub seconds: f64,
@@ -145,10 +147,15 @@ pub fn run(
     let read = read_bag(&bag)?;
     let messages: Vec<(String, String, u64, Vec<u8>)> =
         read.messages.into_iter().map(|m| (m.topic, m.type_name, m.log_time, m.data)).collect();
-    let recorded = messages.len() as u64;
+    let recorded_messages = messages.len() as u64;
+    let recorded = messages
+        .iter()
+        .filter_map(|m| fmrl_node::topics::from_cdr::<pong_msgs::TrajectoryBatch>(&m.3).ok())
+        .map(|b| b.trajectories.len() as u64)
+        .sum();
     let bytes: usize = messages.iter().map(|m| m.3.len()).sum();
     let raw_seconds = raw_mcap(&work.join("raw.mcap"), &messages)?;
-    let rate = (recorded as f64 / seconds).round() as u64;
+    let rate = (recorded_messages as f64 / seconds).round() as u64;
     let mean_bytes = bytes / messages.len().max(1);
     tracing::info!(rate, bytes = mean_bytes, "ddsperf sub at the recorder's rate");
     let ddsperf_subscriber =
@@ -157,13 +164,14 @@ pub fn run(
         envs,
         published,
         recorded,
+        recorded_messages,
         dropped: published.saturating_sub(recorded),
         seconds,
-        messages_per_s: recorded as f64 / seconds,
+        messages_per_s: recorded_messages as f64 / seconds,
         mb_per_s: bytes as f64 / 1e6 / seconds,
         cpu_of_one_core: (cpu_after - cpu_before) / seconds,
         bag_bytes: dir_bytes(&bag),
-        raw_mcap_messages_per_s: recorded as f64 / raw_seconds,
+        raw_mcap_messages_per_s: recorded_messages as f64 / raw_seconds,
         raw_mcap_mb_per_s: bytes as f64 / 1e6 / raw_seconds,
         raw_mcap_cpu_of_one_core: raw_seconds / seconds,
         ddsperf_subscriber,
