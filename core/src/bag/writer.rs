@@ -15,6 +15,10 @@ use mcap::records::MessageHeader;
 use super::qos::RecordedQos;
 use super::BagError;
 
+/// zstd level of the chunks: the fastest. At the pipeline's full rate, level 3 (zstd's
+/// default) was the recorder's largest single cost in a profile (2026-12-15).
+pub const ZSTD_LEVEL: u32 = 1;
+
 /// How a bag is written.
 #[derive(Clone, Debug, PartialEq)]
 pub struct WriterOptions {
@@ -122,6 +126,7 @@ impl BagWriter {
             .profile("ros2")
             .library(concat!("fmrl ", env!("CARGO_PKG_VERSION")))
             .compression(compression)
+            .compression_level(ZSTD_LEVEL)
             .chunk_size(Some(768 * 1024))
             .create(BufWriter::new(file))
             .map_err(mcap_err)?;

@@ -1,6 +1,6 @@
 //! pong_sim: steps a batch of Pong games, one StateBatch out and one ActionBatch back per tick,
-//! and publishes every finished serve (trajectories: one TrajectoryBatch per step that finished
-//! any) and every miss (failures).
+//! and publishes every finished serve (trajectories: one TrajectoryBatch every
+//! `trajectory_batch_ms`) and every miss (failures).
 //!
 //! Parameters: `envs` (games per batch), `seed` and `stream` (where serve seeds come from:
 //! `evaluation` or `training`), `serves` (stop after this many; 0 runs until shut down),
@@ -71,6 +71,12 @@ fn params() -> Vec<Param> {
             check: Check::Positive,
         },
         Param {
+            name: "trajectory_batch_ms",
+            default: ParamValue::Integer(10),
+            description: "finished serves go out together, one TrajectoryBatch per this many ms (0: per step)",
+            check: Check::NonNegative,
+        },
+        Param {
             name: "view_hz",
             default: ParamValue::Double(10.0),
             description: "frames per second of the MarkerArray view (0: off)",
@@ -99,32 +105,47 @@ fn main() -> std::process::ExitCode {
 /// How long to wait for an answer before sending a state batch again.
 const RESEND: Duration = Duration::from_millis(500);
 
-/// Finished serves not yet published: one trajectory batch per step that finished any, and
-/// the failures among them.
-#[derive(Default)]
+/// Finished serves not yet published. Failures go out at the next chance; trajectories
+/// gather into one TrajectoryBatch per `period` (each sample costs the DDS a wake-up on every
+/// reader, whatever its size), and go out at once when play pauses or ends.
 struct Finished {
-    batches: Vec<TrajectoryBatch>,
+    producer: String,
+    period: Duration,
+    trajectories: Vec<pong_msgs::Trajectory>,
     failures: Vec<FailureEvent>,
+    last_batch: std::time::Instant,
+    batches: u64,
 }
 
-async fn publish_finished(
-    pending: &mut Finished,
-    trajectories: &Publisher<TrajectoryBatch>,
-    failures: &Publisher<FailureEvent>,
-) -> anyhow::Result<()> {
-    for batch in pending.batches.drain(..) {
-        trajectories
-            .async_publish(batch)
-            .await
-            .map_err(|e| anyhow::anyhow!("cannot publish trajectories: {e:?}"))?;
+impl Finished {
+    async fn publish(
+        &mut self,
+        batch_step: u64,
+        all: bool,
+        trajectories: &Publisher<TrajectoryBatch>,
+        failures: &Publisher<FailureEvent>,
+    ) -> anyhow::Result<()> {
+        if !self.trajectories.is_empty() && (all || self.last_batch.elapsed() >= self.period) {
+            let batch = TrajectoryBatch {
+                id: MessageId { producer: self.producer.clone(), sequence: self.batches },
+                batch_step,
+                trajectories: std::mem::take(&mut self.trajectories),
+            };
+            self.batches += 1;
+            self.last_batch = std::time::Instant::now();
+            trajectories
+                .async_publish(batch)
+                .await
+                .map_err(|e| anyhow::anyhow!("cannot publish trajectories: {e:?}"))?;
+        }
+        for event in self.failures.drain(..) {
+            failures
+                .async_publish(event)
+                .await
+                .map_err(|e| anyhow::anyhow!("cannot publish a failure: {e:?}"))?;
+        }
+        Ok(())
     }
-    for event in pending.failures.drain(..) {
-        failures
-            .async_publish(event)
-            .await
-            .map_err(|e| anyhow::anyhow!("cannot publish a failure: {e:?}"))?;
-    }
-    Ok(())
 }
 
 struct Game {
@@ -197,7 +218,7 @@ async fn run() -> anyhow::Result<()> {
     let mut batch = PongBatch::new(config.clone(), &seeds)?;
     tracing::info!(envs = width, "waiting for a policy_actor");
     states.wait_for_subscription(&started.node).await;
-    let (mut sequence, mut traj_seq, mut fail_seq, mut batch_seq) = (0u64, 0u64, 0u64, 0u64);
+    let (mut sequence, mut traj_seq, mut fail_seq) = (0u64, 0u64, 0u64);
     let (mut played, mut misses, mut ticks) = (0u64, 0u64, 0u64);
     let mut batch_step = 0u64;
     let mut gate = Gate::new();
@@ -206,7 +227,14 @@ async fn run() -> anyhow::Result<()> {
     let mut round_trips = Histogram::default();
     // Finished serves wait here and go out while the actor computes the next step's actions:
     // publishing them is off the round trip's critical path.
-    let mut pending = Finished::default();
+    let mut pending = Finished {
+        producer: producer.clone(),
+        period: Duration::from_millis(started.count("trajectory_batch_ms")?),
+        trajectories: Vec::new(),
+        failures: Vec::new(),
+        last_batch: std::time::Instant::now(),
+        batches: 0,
+    };
     let play_started = std::time::Instant::now();
     while games.iter().any(|g| g.active) {
         // Follow the learner: take every status that arrived, and wait while told to.
@@ -217,7 +245,7 @@ async fn run() -> anyhow::Result<()> {
             if gate.may_play() {
                 break;
             }
-            publish_finished(&mut pending, &trajectories, &failures).await?;
+            pending.publish(batch_step, true, &trajectories, &failures).await?;
             tracing::debug!(directive = ?gate.directive(), "paused by the learner's status");
             match status.async_take().await {
                 Ok((m, _)) => apply_status(&mut gate, &m),
@@ -261,7 +289,7 @@ async fn run() -> anyhow::Result<()> {
                 .async_publish(send)
                 .await
                 .map_err(|e| anyhow::anyhow!("cannot publish states: {e:?}"))?;
-            publish_finished(&mut pending, &trajectories, &failures).await?;
+            pending.publish(batch_step, false, &trajectories, &failures).await?;
             let resend_at = tokio::time::Instant::now() + RESEND;
             loop {
                 match tokio::time::timeout_at(resend_at, actions.async_take()).await {
@@ -313,11 +341,6 @@ async fn run() -> anyhow::Result<()> {
         }
         let selected: Vec<usize> = env_ids.iter().map(|&i| i as usize).collect();
         let results = batch.step_selected(&selected, &chosen).to_vec();
-        let mut finished = TrajectoryBatch {
-            id: MessageId { producer: producer.clone(), sequence: batch_seq },
-            batch_step,
-            trajectories: Vec::new(),
-        };
         batch_step += 1;
         for &i in &env_ids {
             let i = i as usize;
@@ -348,7 +371,7 @@ async fn run() -> anyhow::Result<()> {
                 });
                 fail_seq += 1;
             }
-            finished.trajectories.push(msg);
+            pending.trajectories.push(msg);
             misses += u64::from(outcome == Outcome::Missed);
             if serves_limit == 0 || next_serve < serves_limit {
                 let seed = stream.serve_seed(next_serve);
@@ -365,12 +388,8 @@ async fn run() -> anyhow::Result<()> {
                 games[i].active = false;
             }
         }
-        if !finished.trajectories.is_empty() {
-            pending.batches.push(finished);
-            batch_seq += 1;
-        }
     }
-    publish_finished(&mut pending, &trajectories, &failures).await?;
+    pending.publish(batch_step, true, &trajectories, &failures).await?;
     let play_seconds = play_started.elapsed().as_secs_f64();
     tracing::info!(serves = played, misses, ticks, play_seconds, "all serves played");
     let summary = serde_json::json!({

@@ -38,7 +38,7 @@ pub struct Recorder {
     pub cpu_of_one_core: f64,
     /// Bytes of the bag's files (zstd).
     pub bag_bytes: u64,
-    /// The same messages written with the `mcap` crate alone (zstd chunks of the same size),
+    /// The same messages written with the `mcap` crate alone (zstd chunks of the same size and level),
     /// messages/s.
     pub raw_mcap_messages_per_s: f64,
     /// The raw writes, MB/s of message bytes.
@@ -66,6 +66,7 @@ fn raw_mcap(path: &Path, messages: &[(String, String, u64, Vec<u8>)]) -> anyhow:
     let mut writer = mcap::WriteOptions::new()
         .profile("ros2")
         .compression(Some(mcap::Compression::Zstd))
+        .compression_level(fmrl_core::bag::writer::ZSTD_LEVEL)
         .chunk_size(Some(768 * 1024))
         .create(BufWriter::new(file))?;
     let mut channels: BTreeMap<&str, u16> = BTreeMap::new();
