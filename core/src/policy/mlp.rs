@@ -29,6 +29,7 @@ pub struct Mlp {
 /// Reusable buffers of [`Mlp::forward_rows`].
 #[derive(Default)]
 pub struct BatchScratch {
+    input: Vec<f32>,
     a: Vec<f32>,
     b: Vec<f32>,
 }
@@ -161,7 +162,7 @@ impl Mlp {
     pub fn forward_into(&self, x: &[f32], scratch: &mut ForwardScratch, out: &mut [f32]) {
         assert_eq!(x.len(), self.input_dim(), "input length");
         assert_eq!(out.len(), self.output_dim(), "output length");
-        self.forward_buffers(x, &mut scratch.a, &mut scratch.b, out);
+        self.forward_buffers(x, &mut scratch.input, &mut scratch.a, &mut scratch.b, out);
     }
 
     /// Logits for one input and the gradient of `sum_k c_k * logit_k` with respect to the
@@ -234,36 +235,54 @@ impl Mlp {
         let rows = x.len() / inputs;
         assert_eq!(x.len(), rows * inputs, "input length");
         assert_eq!(out.len(), rows * self.output_dim(), "output length");
-        self.forward_buffers(x, &mut scratch.a, &mut scratch.b, out);
+        self.forward_buffers(x, &mut scratch.input, &mut scratch.a, &mut scratch.b, out);
     }
 
-    /// Rows of `x` through the network into `out`, with `a` and `b` as layer buffers.
-    fn forward_buffers(&self, x: &[f32], a: &mut Vec<f32>, b: &mut Vec<f32>, out: &mut [f32]) {
+    /// Rows of `x` through the network into `out`: the normalised input in `input`, hidden
+    /// layers in `a` and `b` alternately. Each buffer keeps its length from call to call (a
+    /// buffer that shrank for the input and grew again for a layer cost a tenth of the pass in
+    /// zero-filling).
+    fn forward_buffers(
+        &self,
+        x: &[f32],
+        input: &mut Vec<f32>,
+        a: &mut Vec<f32>,
+        b: &mut Vec<f32>,
+        out: &mut [f32],
+    ) {
         let inputs = self.input_dim();
         let rows = x.len() / inputs;
-        a.resize(x.len(), 0.0);
+        input.resize(x.len(), 0.0);
         let (offset, scale) = (self.input_offset.as_slice(), self.input_scale.as_slice());
         let (offset, scale) = (offset.unwrap_or(&[]), scale.unwrap_or(&[]));
-        for (row, normalised) in x.chunks_exact(inputs).zip(a.chunks_exact_mut(inputs)) {
-            for i in 0..inputs {
-                normalised[i] = (row[i] - offset[i]) * scale[i];
+        for (row, normalised) in x.chunks_exact(inputs).zip(input.chunks_exact_mut(inputs)) {
+            for ((n, &v), (&o, &s)) in normalised.iter_mut().zip(row).zip(offset.iter().zip(scale))
+            {
+                *n = (v - o) * s;
             }
         }
         let last = self.layers.len() - 1;
         for (i, (layer, wt)) in self.layers.iter().zip(&self.transposed).enumerate() {
             let width = layer.bias.len();
-            let target: &mut [f32] = if i == last {
-                out
-            } else {
-                b.resize(rows * width, 0.0);
-                b
+            let (source, target): (&[f32], &mut [f32]) = match (i, i == last) {
+                (0, true) => (input, out),
+                (0, false) => {
+                    a.resize(rows * width, 0.0);
+                    (input, a)
+                }
+                (i, true) => (if i % 2 == 1 { a } else { b }, out),
+                (i, false) if i % 2 == 1 => {
+                    b.resize(rows * width, 0.0);
+                    (a, b)
+                }
+                (_, false) => {
+                    a.resize(rows * width, 0.0);
+                    (b, a)
+                }
             };
             let bias = layer.bias.as_slice().unwrap_or(&[]);
             let dense = super::kernel::Layer { wt, bias, relu: i < last };
-            super::kernel::dense_rows(a, layer.weights.ncols(), dense, target);
-            if i < last {
-                std::mem::swap(a, b);
-            }
+            super::kernel::dense_rows(source, layer.weights.ncols(), dense, target);
         }
     }
 
@@ -365,6 +384,7 @@ impl Mlp {
 /// Reusable buffers for [`Mlp::forward_into`].
 #[derive(Clone, Debug, Default)]
 pub struct ForwardScratch {
+    input: Vec<f32>,
     a: Vec<f32>,
     b: Vec<f32>,
 }

@@ -33,8 +33,23 @@ pub struct Compute {
     pub forward_batch_gflops: f64,
     /// The batched forward pass as a fraction of the peak.
     pub forward_batch_of_peak: f64,
-    /// The 32x32 hidden layer alone at batch 256 (76% of the FLOPs), as a fraction of the peak.
-    pub hidden_layer_of_peak: f64,
+    /// Each dense layer alone at batch 256, in order: where the pass's time goes.
+    pub layers: Vec<LayerRate>,
+}
+
+/// One dense layer of the policy's shape timed alone through the forward kernel.
+#[derive(Serialize)]
+pub struct LayerRate {
+    /// Inputs.
+    pub inputs: usize,
+    /// Outputs.
+    pub outputs: usize,
+    /// Microseconds per batch of 256 rows.
+    pub us_per_batch: f64,
+    /// Its share of the pass's FLOPs.
+    pub share_of_flops: f64,
+    /// GFLOP/s as a fraction of the peak.
+    pub of_peak: f64,
 }
 
 /// Median rate (work per second) of `f` over several timed windows, after one warm-up call.
@@ -91,17 +106,35 @@ pub fn peak_gflops(quick: bool) -> f64 {
     rate / 1e9
 }
 
-/// GFLOP/s of one 32x32 dense layer with ReLU over 256 rows, through the forward kernel.
-fn hidden_layer_gflops(quick: bool) -> f64 {
+/// Every layer of `sizes` (ReLU after all but the last) alone over 256 rows, through the
+/// forward kernel.
+fn layer_rates(sizes: &[usize], peak: f64, quick: bool) -> Vec<LayerRate> {
     use fmrl_core::policy::kernel::{dense_rows, Layer};
     let values =
         |n: usize| -> Vec<f32> { (0..n).map(|i| ((i * 7919) % 13) as f32 * 0.01 - 0.05).collect() };
-    let (x, wt, bias) = (values(BATCH * 32), values(32 * 32), values(32));
-    let mut out = vec![0.0; BATCH * 32];
-    median_rate((BATCH * 32 * 32 * 2) as u64, quick, || {
-        dense_rows(&x, 32, Layer { wt: &wt, bias: &bias, relu: true }, &mut out);
-        std::hint::black_box(&out);
-    }) / 1e9
+    let pass_flops: usize = sizes.windows(2).map(|w| 2 * (w[0] * w[1] + w[1])).sum();
+    sizes
+        .windows(2)
+        .enumerate()
+        .map(|(i, w)| {
+            let (inputs, outputs) = (w[0], w[1]);
+            let (x, wt, bias) = (values(BATCH * inputs), values(inputs * outputs), values(outputs));
+            let mut out = vec![0.0; BATCH * outputs];
+            let relu = i + 2 < sizes.len();
+            let flops = 2 * (inputs * outputs + outputs);
+            let rate = median_rate((BATCH * flops) as u64, quick, || {
+                dense_rows(&x, inputs, Layer { wt: &wt, bias: &bias, relu }, &mut out);
+                std::hint::black_box(&out);
+            });
+            LayerRate {
+                inputs,
+                outputs,
+                us_per_batch: 1e6 * (BATCH * flops) as f64 / rate,
+                share_of_flops: flops as f64 / pass_flops as f64,
+                of_peak: rate / 1e9 / peak,
+            }
+        })
+        .collect()
 }
 
 /// Runs every compute measurement with `policy`.
@@ -159,7 +192,7 @@ pub fn run(policy: &Policy, quick: bool) -> anyhow::Result<Compute> {
         std::hint::black_box(&logits);
     });
     let forward_flops = 2 * policy.net.parameter_count() as u64;
-    let hidden_layer_of_peak = hidden_layer_gflops(quick) / peak;
+    let layers = layer_rates(&policy.net.layer_sizes(), peak, quick);
     let forward_batch_gflops = forward_batch * forward_flops as f64 / 1e9;
     Ok(Compute {
         isa: isa(),
@@ -171,6 +204,6 @@ pub fn run(policy: &Policy, quick: bool) -> anyhow::Result<Compute> {
         forward_flops,
         forward_batch_gflops,
         forward_batch_of_peak: forward_batch_gflops / peak,
-        hidden_layer_of_peak,
+        layers,
     })
 }

@@ -77,11 +77,17 @@ pub fn render(r: &Report) -> String {
             c.forward_batch_gflops,
             100.0 * c.forward_batch_of_peak
         );
-        let _ = writeln!(
-            w,
-            "| the 32x32 hidden layer alone, batch of 256 | | {:.0}% of peak |",
-            100.0 * c.hidden_layer_of_peak
-        );
+        for l in &c.layers {
+            let _ = writeln!(
+                w,
+                "| the {}x{} layer alone, batch of 256 ({:.0}% of the FLOPs) | {:.2} us a batch | {:.0}% of peak |",
+                l.inputs,
+                l.outputs,
+                100.0 * l.share_of_flops,
+                l.us_per_batch,
+                100.0 * l.of_peak
+            );
+        }
         let _ = writeln!(
             w,
             "\nA forward pass of the 5-32-32-3 network is {} FLOPs (two per parameter: a multiply-add per weight, the biases counted alike).\n",
