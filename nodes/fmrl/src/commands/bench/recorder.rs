@@ -102,7 +102,9 @@ pub fn run(
     work: &Path,
 ) -> anyhow::Result<Recorder> {
     let envs = super::compute::BATCH;
-    let serves = if quick { 2_500 } else { 20_000 };
+    // About six seconds of play: the recorder's CPU is read from its start to its end, so a
+    // short run counts discovery and the last flush as much as the stream.
+    let serves = if quick { 2_500 } else { 100_000 };
     let bag = work.join("recorder-bag");
     let log = |name: &str| work.join(format!("{name}.log"));
     let recorder_args = vec![
