@@ -179,7 +179,7 @@ pub fn render(r: &Report) -> String {
 
     if let Some(rec) = &r.recorder {
         let _ = writeln!(w, "## Recorder\n");
-        let _ = writeln!(w, "pong_sim and policy_actor with {} games per batch (the pipeline's full rate) while a recorder process writes every trajectory (zstd chunks). A message is a TrajectoryBatch, the serves pong_sim finished in one `trajectory_batch_ms`: {} messages held {} serves, {:.1} a message.\n", rec.envs, rec.recorded_messages, rec.recorded, rec.recorded as f64 / rec.recorded_messages.max(1) as f64);
+        let _ = writeln!(w, "pong_sim and policy_actor with {} games per batch (the pipeline's full rate) while a recorder process writes every trajectory (zstd chunks). A message is a TrajectoryBatch, the serves pong_sim finished in one `trajectory_batch_ms` ({} ms): {} messages held {} serves, {:.1} a message.\n", rec.envs, rec.trajectory_batch_ms, rec.recorded_messages, rec.recorded, rec.recorded as f64 / rec.recorded_messages.max(1) as f64);
         let _ = writeln!(w, "| writer | messages/s | MB/s | CPU, share of one core | dropped |\n|---|---:|---:|---:|---:|");
         let _ = writeln!(
             w,
@@ -188,6 +188,14 @@ pub fn render(r: &Report) -> String {
             rec.mb_per_s,
             100.0 * rec.cpu_of_one_core,
             rec.dropped,
+            rec.published
+        );
+        let _ = writeln!(
+            w,
+            "| the same recorder, pong_sim publishing a TrajectoryBatch every step (`trajectory_batch_ms:=0`) | {:.0} | | {:.1}% | {} of {} serves |",
+            rec.per_step_messages_per_s,
+            100.0 * rec.per_step_cpu_of_one_core,
+            rec.per_step_dropped,
             rec.published
         );
         let _ = writeln!(w, "| `mcap` crate alone, same messages, flat out | {:.0} | {:.2} | {:.1}% at the recorder's rate | |", rec.raw_mcap_messages_per_s, rec.raw_mcap_mb_per_s, 100.0 * rec.raw_mcap_cpu_of_one_core);

@@ -19,6 +19,8 @@ use crate::commands::launch::cpu::process_cpu_seconds;
 pub struct Recorder {
     /// Games per batch of the simulator feeding it.
     pub envs: usize,
+    /// pong_sim's `trajectory_batch_ms`: one TrajectoryBatch per this many ms.
+    pub trajectory_batch_ms: u64,
     /// Serves (trajectories) the simulator published.
     pub published: u64,
     /// Serves in the bag.
@@ -38,6 +40,13 @@ pub struct Recorder {
     pub cpu_of_one_core: f64,
     /// Bytes of the bag's files (zstd).
     pub bag_bytes: u64,
+    /// The same stream with `trajectory_batch_ms` 0 (a TrajectoryBatch per simulator step):
+    /// messages/s recorded.
+    pub per_step_messages_per_s: f64,
+    /// Its recorder CPU, a fraction of one core.
+    pub per_step_cpu_of_one_core: f64,
+    /// Its serves published but not in the bag.
+    pub per_step_dropped: u64,
     /// The same messages written with the `mcap` crate alone (zstd chunks of the same size and level),
     /// messages/s.
     pub raw_mcap_messages_per_s: f64,
@@ -93,20 +102,29 @@ fn raw_mcap(path: &Path, messages: &[(String, String, u64, Vec<u8>)]) -> anyhow:
     Ok(started.elapsed().as_secs_f64())
 }
 
-/// Runs the recorder measurement with the node binaries in `bin`.
-pub fn run(
+/// One recorded stream: what the recorder took in and what it cost.
+struct Stream {
+    published: u64,
+    recorded: u64,
+    messages: Vec<(String, String, u64, Vec<u8>)>,
+    seconds: f64,
+    cpu_seconds: f64,
+    bag: std::path::PathBuf,
+}
+
+/// pong_sim (publishing a TrajectoryBatch every `batch_ms`) and policy_actor play `serves`
+/// serves 256 at a time while a recorder records the trajectories into `work/<tag>-bag`.
+fn record_stream(
     bin: &Path,
     policy_file: &Path,
-    quick: bool,
+    serves: u64,
+    batch_ms: u64,
     domain: u16,
     work: &Path,
-) -> anyhow::Result<Recorder> {
-    let envs = super::compute::BATCH;
-    // About six seconds of play: the recorder's CPU is read from its start to its end, so a
-    // short run counts discovery and the last flush as much as the stream.
-    let serves = if quick { 2_500 } else { 100_000 };
-    let bag = work.join("recorder-bag");
-    let log = |name: &str| work.join(format!("{name}.log"));
+    tag: &str,
+) -> anyhow::Result<Stream> {
+    let bag = work.join(format!("{tag}-bag"));
+    let log = |name: &str| work.join(format!("{tag}-{name}.log"));
     let recorder_args = vec![
         "-p".to_string(),
         format!("output:={}", bag.display()),
@@ -121,22 +139,16 @@ pub fn run(
         "policy_actor",
         &nodes::actor_args(policy_file),
         domain,
-        &log("recorder-actor"),
+        &log("actor"),
         false,
     )?;
     let actor = nodes::node(actor, nix::sys::signal::Signal::SIGTERM);
-    // Discovery takes about 1.7 s here; the recorder must have matched before the first serve
-    // ends, or it misses trajectories (they are volatile), which the bench would count as drops.
+    // Discovery takes about 1.7 s here: let the recorder match before the stream starts.
     std::thread::sleep(Duration::from_secs(3));
     let cpu_before = process_cpu_seconds(recorder.id()).context("the recorder died")?;
-    let sim = nodes::spawn(
-        bin,
-        "pong_sim",
-        &nodes::sim_args(envs, serves),
-        domain,
-        &log("recorder-sim"),
-        true,
-    )?;
+    let mut sim_args = nodes::sim_args(super::compute::BATCH, serves);
+    sim_args.extend(["-p".to_string(), format!("trajectory_batch_ms:={batch_ms}")]);
+    let sim = nodes::spawn(bin, "pong_sim", &sim_args, domain, &log("sim"), true)?;
     let output = sim.wait_with_output()?;
     let cpu_after = process_cpu_seconds(recorder.id()).context("the recorder died")?;
     drop(actor);
@@ -144,18 +156,40 @@ pub fn run(
     anyhow::ensure!(output.status.success(), "pong_sim failed; see {}", work.display());
     anyhow::ensure!(status.success(), "the recorder failed ({status}); see {}", work.display());
     let summary = nodes::sim_summary(&output)?;
-    let published = summary["serves"].as_u64().context("no serves")?;
-    let seconds = summary["play_seconds"].as_f64().context("no play_seconds")?;
-
     let read = read_bag(&bag)?;
     let messages: Vec<(String, String, u64, Vec<u8>)> =
         read.messages.into_iter().map(|m| (m.topic, m.type_name, m.log_time, m.data)).collect();
-    let recorded_messages = messages.len() as u64;
     let recorded = messages
         .iter()
         .filter_map(|m| fmrl_node::topics::from_cdr::<pong_msgs::TrajectoryBatch>(&m.3).ok())
         .map(|b| b.trajectories.len() as u64)
         .sum();
+    Ok(Stream {
+        published: summary["serves"].as_u64().context("no serves")?,
+        recorded,
+        messages,
+        seconds: summary["play_seconds"].as_f64().context("no play_seconds")?,
+        cpu_seconds: cpu_after - cpu_before,
+        bag,
+    })
+}
+
+/// Runs the recorder measurement with the node binaries in `bin`.
+pub fn run(
+    bin: &Path,
+    policy_file: &Path,
+    quick: bool,
+    domain: u16,
+    work: &Path,
+) -> anyhow::Result<Recorder> {
+    // About six seconds of play: the recorder's CPU is read from its start to its end, so a
+    // short run counts discovery and the last flush as much as the stream.
+    let serves = if quick { 2_500 } else { 100_000 };
+    let batch_ms = 10; // pong_sim's default trajectory_batch_ms
+    let stream = record_stream(bin, policy_file, serves, batch_ms, domain, work, "batched")?;
+    let per_step = record_stream(bin, policy_file, serves, 0, domain, work, "per-step")?;
+    let Stream { published, recorded, messages, seconds, cpu_seconds, bag } = stream;
+    let recorded_messages = messages.len() as u64;
     let bytes: usize = messages.iter().map(|m| m.3.len()).sum();
     let raw_seconds = raw_mcap(&work.join("raw.mcap"), &messages)?;
     let rate = (recorded_messages as f64 / seconds).round() as u64;
@@ -164,7 +198,8 @@ pub fn run(
     let ddsperf_subscriber =
         super::dds::ddsperf_subscriber(rate.max(1), mean_bytes, if quick { 2 } else { 5 }, domain);
     Ok(Recorder {
-        envs,
+        envs: super::compute::BATCH,
+        trajectory_batch_ms: batch_ms,
         published,
         recorded,
         recorded_messages,
@@ -172,8 +207,11 @@ pub fn run(
         seconds,
         messages_per_s: recorded_messages as f64 / seconds,
         mb_per_s: bytes as f64 / 1e6 / seconds,
-        cpu_of_one_core: (cpu_after - cpu_before) / seconds,
+        cpu_of_one_core: cpu_seconds / seconds,
         bag_bytes: dir_bytes(&bag),
+        per_step_messages_per_s: per_step.messages.len() as f64 / per_step.seconds,
+        per_step_cpu_of_one_core: per_step.cpu_seconds / per_step.seconds,
+        per_step_dropped: per_step.published.saturating_sub(per_step.recorded),
         raw_mcap_messages_per_s: recorded_messages as f64 / raw_seconds,
         raw_mcap_mb_per_s: bytes as f64 / 1e6 / raw_seconds,
         raw_mcap_cpu_of_one_core: raw_seconds / seconds,
