@@ -130,6 +130,21 @@ pub fn render(r: &Report) -> String {
                 );
             }
         }
+        if let Some(big) = d.runs.last() {
+            // CPU per step caps throughput however many batches are in flight.
+            let cores = std::thread::available_parallelism().map_or(1, |n| n.get()) as f64;
+            let cap = cores * 1e6 / big.cpu_ms_per_1000_steps.max(1e-9);
+            let _ = writeln!(
+                w,
+                "pong_sim and policy_actor together spend {:.2} CPU ms per 1000 steps at {} games, most of it in the DDS (in one process the same steps take {:.3} ms). With {} cores that caps the DDS pipeline at {:.2} M steps/s, {:.0}% of in-process, however many batches were in flight.\n",
+                big.cpu_ms_per_1000_steps,
+                big.envs,
+                1e3 * 1e3 / big.in_process_steps_per_s,
+                cores,
+                cap / 1e6,
+                100.0 * cap / big.in_process_steps_per_s
+            );
+        }
         match &d.ddsperf {
             Ok(perf) => {
                 let _ = writeln!(w, "Reference, Cyclone DDS `ddsperf ping` / `ddsperf pong` (two processes, reliable, same machine, same run):\n");
