@@ -182,11 +182,18 @@ fn the_pipeline_runs_across_two_hosts_joined_by_a_link() {
     let count = |name: &str| {
         topics.iter().find(|t| t["topic"] == name).and_then(|t| t["messages"].as_u64()).unwrap_or(0)
     };
+    let episodes = Command::new(binary("fmrl"))
+        .args(["bag", "episodes", dir.path().join("a/bag").to_str().unwrap(), "--json"])
+        .output()
+        .unwrap();
+    assert!(episodes.status.success(), "{}", String::from_utf8_lossy(&episodes.stderr));
+    let episodes: serde_json::Value = serde_json::from_slice(&episodes.stdout).unwrap();
+    let serves = episodes["episodes"].as_array().map_or(0, Vec::len);
     println!(
-        "host A's bag: {} weights, {} trajectories",
+        "host A's bag: {} weights, {serves} serves in {} trajectory batches",
         count("/fmrl/policy_weights"),
         count("/fmrl/trajectories")
     );
     assert!(count("/fmrl/policy_weights") > 1, "{info}");
-    assert!(count("/fmrl/trajectories") > 1000, "{info}");
+    assert!(serves > 1000, "{info}");
 }
