@@ -2,20 +2,20 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 19086162709
+    nanoseconds: 10507321672
   starting_time:
-    nanoseconds_since_epoch: 1797308259521299554
-  message_count: 6287
+    nanoseconds_since_epoch: 1797335844708822143
+  message_count: 819
   topics_with_message_count:
     - topic_metadata:
         name: /fmrl/trajectories
-        type: pong_msgs/msg/Trajectory
+        type: pong_msgs/msg/TrajectoryBatch
         serialization_format: cdr
         offered_qos_profiles:
           - history: keep_last
-            depth: 10000
+            depth: 100000
             reliability: reliable
-            durability: volatile
+            durability: transient_local
             deadline:
               sec: 9223372036
               nsec: 854775807
@@ -28,16 +28,16 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: ""
-      message_count: 5534
+      message_count: 168
     - topic_metadata:
         name: /fmrl/failures
         type: pong_msgs/msg/FailureEvent
         serialization_format: cdr
         offered_qos_profiles:
           - history: keep_last
-            depth: 10000
+            depth: 100000
             reliability: reliable
-            durability: volatile
+            durability: transient_local
             deadline:
               sec: 9223372036
               nsec: 854775807
@@ -50,16 +50,16 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: ""
-      message_count: 222
+      message_count: 217
     - topic_metadata:
         name: /fmrl/expert_labels
         type: pong_msgs/msg/ExpertLabels
         serialization_format: cdr
         offered_qos_profiles:
           - history: keep_last
-            depth: 10000
+            depth: 100000
             reliability: reliable
-            durability: volatile
+            durability: transient_local
             deadline:
               sec: 9223372036
               nsec: 854775807
@@ -72,16 +72,16 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: ""
-      message_count: 236
+      message_count: 219
     - topic_metadata:
         name: /fmrl/dataset_edits
         type: pong_msgs/msg/DatasetEdit
         serialization_format: cdr
         offered_qos_profiles:
           - history: keep_last
-            depth: 10000
+            depth: 100000
             reliability: reliable
-            durability: volatile
+            durability: transient_local
             deadline:
               sec: 9223372036
               nsec: 854775807
@@ -94,16 +94,16 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: ""
-      message_count: 67
+      message_count: 45
     - topic_metadata:
         name: /fmrl/counterexamples
         type: pong_msgs/msg/Counterexample
         serialization_format: cdr
         offered_qos_profiles:
           - history: keep_last
-            depth: 10000
+            depth: 100000
             reliability: reliable
-            durability: volatile
+            durability: transient_local
             deadline:
               sec: 9223372036
               nsec: 854775807
@@ -116,16 +116,16 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: ""
-      message_count: 81
+      message_count: 47
     - topic_metadata:
         name: /fmrl/verification_reports
         type: pong_msgs/msg/VerificationReport
         serialization_format: cdr
         offered_qos_profiles:
           - history: keep_last
-            depth: 10000
+            depth: 100000
             reliability: reliable
-            durability: volatile
+            durability: transient_local
             deadline:
               sec: 9223372036
               nsec: 854775807
@@ -138,7 +138,7 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: ""
-      message_count: 6
+      message_count: 4
     - topic_metadata:
         name: /fmrl/policy_weights
         type: pong_msgs/msg/PolicyWeights
@@ -160,7 +160,7 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: ""
-      message_count: 46
+      message_count: 45
     - topic_metadata:
         name: /fmrl/pipeline_status
         type: pong_msgs/msg/PipelineStatus
@@ -182,7 +182,7 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: ""
-      message_count: 57
+      message_count: 52
     - topic_metadata:
         name: /fmrl/dataset
         type: pong_msgs/msg/Dataset
@@ -204,7 +204,7 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: ""
-      message_count: 3
+      message_count: 2
     - topic_metadata:
         name: /fmrl/pair_0/view
         type: visualization_msgs/msg/MarkerArray
@@ -226,7 +226,7 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: ""
-      message_count: 35
+      message_count: 20
   compression_format: ""
   compression_mode: ""
   relative_file_paths:
@@ -234,9 +234,9 @@ rosbag2_bagfile_information:
   files:
     - path: bag_0.mcap
       starting_time:
-        nanoseconds_since_epoch: 1797308259521299554
+        nanoseconds_since_epoch: 1797335844708822143
       duration:
-        nanoseconds: 19086162709
-      message_count: 6287
+        nanoseconds: 10507321672
+      message_count: 819
   custom_data: ~
   ros_distro: kilted
