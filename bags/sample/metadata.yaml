@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 10507321672
+    nanoseconds: 12912875733
   starting_time:
-    nanoseconds_since_epoch: 1797335844708822143
-  message_count: 819
+    nanoseconds_since_epoch: 1797337636753548368
+  message_count: 1551
   topics_with_message_count:
     - topic_metadata:
         name: /fmrl/trajectories
@@ -28,7 +28,7 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: ""
-      message_count: 168
+      message_count: 862
     - topic_metadata:
         name: /fmrl/failures
         type: pong_msgs/msg/FailureEvent
@@ -50,7 +50,7 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: ""
-      message_count: 217
+      message_count: 216
     - topic_metadata:
         name: /fmrl/expert_labels
         type: pong_msgs/msg/ExpertLabels
@@ -72,7 +72,7 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: ""
-      message_count: 219
+      message_count: 229
     - topic_metadata:
         name: /fmrl/dataset_edits
         type: pong_msgs/msg/DatasetEdit
@@ -94,7 +94,7 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: ""
-      message_count: 45
+      message_count: 50
     - topic_metadata:
         name: /fmrl/counterexamples
         type: pong_msgs/msg/Counterexample
@@ -116,7 +116,7 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: ""
-      message_count: 47
+      message_count: 63
     - topic_metadata:
         name: /fmrl/verification_reports
         type: pong_msgs/msg/VerificationReport
@@ -138,7 +138,7 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: ""
-      message_count: 4
+      message_count: 6
     - topic_metadata:
         name: /fmrl/policy_weights
         type: pong_msgs/msg/PolicyWeights
@@ -160,7 +160,7 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: ""
-      message_count: 45
+      message_count: 46
     - topic_metadata:
         name: /fmrl/pipeline_status
         type: pong_msgs/msg/PipelineStatus
@@ -182,7 +182,7 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: ""
-      message_count: 52
+      message_count: 54
     - topic_metadata:
         name: /fmrl/dataset
         type: pong_msgs/msg/Dataset
@@ -204,7 +204,7 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: ""
-      message_count: 2
+      message_count: 3
     - topic_metadata:
         name: /fmrl/pair_0/view
         type: visualization_msgs/msg/MarkerArray
@@ -226,7 +226,7 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: ""
-      message_count: 20
+      message_count: 22
   compression_format: ""
   compression_mode: ""
   relative_file_paths:
@@ -234,9 +234,9 @@ rosbag2_bagfile_information:
   files:
     - path: bag_0.mcap
       starting_time:
-        nanoseconds_since_epoch: 1797335844708822143
+        nanoseconds_since_epoch: 1797337636753548368
       duration:
-        nanoseconds: 10507321672
-      message_count: 819
+        nanoseconds: 12912875733
+      message_count: 1551
   custom_data: ~
   ros_distro: kilted

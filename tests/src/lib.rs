@@ -20,3 +20,24 @@ pub fn binary(name: &str) -> PathBuf {
 pub fn private_domain(offset: u16) -> u16 {
     100 + (std::process::id() as u16 % 60) * 2 + offset % 2
 }
+
+/// The last `lines` lines of every node log under `out/logs`, for a failed pipeline's message:
+/// the run directory is a temporary one and goes with the test.
+pub fn log_tails(out: &std::path::Path, lines: usize) -> String {
+    let Ok(entries) = std::fs::read_dir(out.join("logs")) else {
+        return format!("(no logs in {})", out.display());
+    };
+    let mut paths: Vec<_> = entries.filter_map(|e| Some(e.ok()?.path())).collect();
+    paths.sort();
+    let mut text = String::new();
+    for path in paths.iter().filter(|p| p.extension().is_some_and(|e| e == "log")) {
+        let body = std::fs::read_to_string(path).unwrap_or_default();
+        let all: Vec<&str> = body.lines().collect();
+        text.push_str(&format!("== {}\n", path.display()));
+        for line in &all[all.len().saturating_sub(lines)..] {
+            text.push_str(line);
+            text.push('\n');
+        }
+    }
+    text
+}

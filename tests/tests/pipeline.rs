@@ -40,7 +40,11 @@ fn the_pipeline_reaches_a_policy_that_passes_held_out_serves_and_shares_work_exa
         .output()
         .unwrap();
     let stderr = String::from_utf8_lossy(&run.stderr);
-    assert!(run.status.success(), "fmrl launch failed:\n{stderr}");
+    assert!(
+        run.status.success(),
+        "fmrl launch failed:\n{stderr}\nthe nodes' logs end:\n{}",
+        fmrl_e2e::log_tails(dir.path(), 25)
+    );
     println!("pipeline took {:?}", started.elapsed());
     assert!(!stderr.contains("restarting"), "no node may die in a healthy run:\n{stderr}");
     let summary: serde_json::Value = serde_json::from_slice(&run.stdout).unwrap();
@@ -201,7 +205,11 @@ fn restart_after_kill(victim: &str) {
     let out = child.wait_with_output().unwrap();
     assert!(killed_at.is_some(), "the launcher never reported the pipeline running:\n{log}");
     assert!(restarted, "the killed {victim} was not restarted:\n{log}");
-    assert!(out.status.success(), "the pipeline must finish after the restart:\n{log}");
+    assert!(
+        out.status.success(),
+        "the pipeline must finish after the restart:\n{log}\nthe nodes' logs end:\n{}",
+        fmrl_e2e::log_tails(dir.path(), 25)
+    );
     let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(summary["learner"]["phase"], "done");
     assert_eq!(summary["restarts"][victim], 1, "{summary}");

@@ -209,9 +209,81 @@ pub fn from_cdr<M: DeserializeOwned>(bytes: &[u8]) -> Result<M, CdrError> {
         .map_err(|e| CdrError::Body(e.to_string()))
 }
 
+/// The largest sample fmrl publishes when it batches on a loss-sensitive topic. RustDDS splits
+/// a sample bigger than its path's datagram budget (1,372 payload bytes on a 1500-byte MTU:
+/// 1500 - 48 - 32 - 48) into 256-byte DATA_FRAGs, and a reliable reader then waits for every
+/// fragment of every sample in order. One clean-clone CI run whose trajectories went out as
+/// whole 10 ms batches (about 27 kB, 107 fragments each) stalled past its 600 s limit. That
+/// fragments caused it is not proven; samples that fit a datagram take the question away.
+pub const MAX_BATCHED_SAMPLE_BYTES: usize = 1_300;
+
+/// `batches` split so that each TrajectoryBatch `make(part)` encodes to at most `max` bytes (a
+/// part holds at least one trajectory), in order.
+pub fn split_to_fit(
+    trajectories: Vec<pong_msgs::Trajectory>,
+    max: usize,
+    mut make: impl FnMut(Vec<pong_msgs::Trajectory>) -> pong_msgs::TrajectoryBatch,
+) -> Vec<pong_msgs::TrajectoryBatch> {
+    let empty = to_cdr(&make(Vec::new())).len();
+    let mut out = Vec::new();
+    let mut part = Vec::new();
+    // Each element may need up to 7 bytes of alignment padding in the sequence.
+    let mut bytes = empty;
+    for t in trajectories {
+        let size = to_cdr(&t).len() - 4 + 7;
+        if !part.is_empty() && bytes + size > max {
+            out.push(make(std::mem::take(&mut part)));
+            bytes = empty;
+        }
+        bytes += size;
+        part.push(t);
+    }
+    if !part.is_empty() {
+        out.push(make(part));
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn batches_are_split_to_fit_a_datagram_and_keep_their_order() {
+        let serve = |i: u64| pong_msgs::Trajectory {
+            id: pong_msgs::MessageId { producer: "/fmrl/pair_0/pong_sim".into(), sequence: i },
+            trajectory_id: i,
+            actions: vec![1; 40 + (i as usize * 7) % 50],
+            ..Default::default()
+        };
+        let all: Vec<_> = (0..100).map(serve).collect();
+        let mut sequence = 0;
+        let parts = split_to_fit(all.clone(), MAX_BATCHED_SAMPLE_BYTES, |t| {
+            sequence += 1;
+            pong_msgs::TrajectoryBatch {
+                id: pong_msgs::MessageId { producer: "/fmrl/pair_0/pong_sim".into(), sequence },
+                batch_step: 3,
+                trajectories: t,
+            }
+        });
+        assert!(parts.len() > 1);
+        for p in &parts {
+            assert!(to_cdr(p).len() <= MAX_BATCHED_SAMPLE_BYTES, "{} bytes", to_cdr(p).len());
+            assert!(!p.trajectories.is_empty());
+        }
+        let joined: Vec<_> = parts.into_iter().flat_map(|p| p.trajectories).collect();
+        assert_eq!(joined, all);
+        // One serve bigger than the budget still goes out, alone.
+        let big = pong_msgs::Trajectory { actions: vec![0; 2000], ..serve(0) };
+        assert_eq!(
+            split_to_fit(vec![big], 100, |t| pong_msgs::TrajectoryBatch {
+                trajectories: t,
+                ..Default::default()
+            })
+            .len(),
+            1
+        );
+    }
 
     #[test]
     fn topics_resolve_and_messages_round_trip_through_cdr() {

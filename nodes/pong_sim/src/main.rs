@@ -25,6 +25,7 @@ use fmrl_node::convert;
 use fmrl_node::learning;
 use fmrl_node::node::{start, Check, Param};
 use fmrl_node::ros_args::ParamValue;
+use fmrl_node::topics;
 use fmrl_node::view::game_markers;
 use pong_msgs::view::{MarkerArray, StdMessage, Time};
 use pong_msgs::{
@@ -106,8 +107,9 @@ fn main() -> std::process::ExitCode {
 const RESEND: Duration = Duration::from_millis(500);
 
 /// Finished serves not yet published. Failures go out at the next chance; trajectories
-/// gather into one TrajectoryBatch per `period` (each sample costs the DDS a wake-up on every
-/// reader, whatever its size), and go out at once when play pauses or ends.
+/// gather for `period` (each sample costs the DDS a wake-up on every reader, whatever its
+/// size) and go out as TrajectoryBatch samples that each fit a datagram
+/// (`topics::MAX_BATCHED_SAMPLE_BYTES`), and at once when play pauses or ends.
 struct Finished {
     producer: String,
     period: Duration,
@@ -126,17 +128,26 @@ impl Finished {
         failures: &Publisher<FailureEvent>,
     ) -> anyhow::Result<()> {
         if !self.trajectories.is_empty() && (all || self.last_batch.elapsed() >= self.period) {
-            let batch = TrajectoryBatch {
-                id: MessageId { producer: self.producer.clone(), sequence: self.batches },
-                batch_step,
-                trajectories: std::mem::take(&mut self.trajectories),
-            };
-            self.batches += 1;
             self.last_batch = std::time::Instant::now();
-            trajectories
-                .async_publish(batch)
-                .await
-                .map_err(|e| anyhow::anyhow!("cannot publish trajectories: {e:?}"))?;
+            let (producer, batches) = (&self.producer, &mut self.batches);
+            let parts = topics::split_to_fit(
+                std::mem::take(&mut self.trajectories),
+                topics::MAX_BATCHED_SAMPLE_BYTES,
+                |part| {
+                    *batches += 1;
+                    TrajectoryBatch {
+                        id: MessageId { producer: producer.clone(), sequence: *batches - 1 },
+                        batch_step,
+                        trajectories: part,
+                    }
+                },
+            );
+            for batch in parts {
+                trajectories
+                    .async_publish(batch)
+                    .await
+                    .map_err(|e| anyhow::anyhow!("cannot publish trajectories: {e:?}"))?;
+            }
         }
         for event in self.failures.drain(..) {
             failures
