@@ -47,6 +47,7 @@ TOPICS = {  # name -> pong_msgs type
 WRITERS = {name: 2 if name.rsplit("/", 1)[1] in ("expert_labels", "dataset_edits", "counterexamples",
                                                  "verification_reports") else 1 for name in TOPICS}
 VIEW_TOPIC = f"{NS}/pair_0/view"
+PAIR_TOPICS = {f"{NS}/pair_0/states", f"{NS}/pair_0/actions"}  # pong_msgs::qos::CONTROL_LOOP, volatile
 LATEST_TOPICS = {f"{NS}/policy_weights", f"{NS}/pipeline_status", f"{NS}/dataset"}  # pong_msgs::qos::LATEST
 INTERRUPTED = "fmrl: error: interrupted (SIGINT): nodes stopped"
 
@@ -164,15 +165,17 @@ def test_cyclone_decodes_every_pipeline_topic(tmp_path):
     domain = private_domain(0)
     _cyclone_domain, dp = cyclone_participant(domain)
     # Reliable keep-all readers (keep-all also for the LATEST topics: every status on the way
-    # is seen), transient-local where the writer is, so nothing written before matching is lost.
-    lossless = Qos(Policy.Reliability.Reliable(duration(seconds=2)), Policy.History.KeepAll)
-    latest = Qos(Policy.Reliability.Reliable(duration(seconds=2)), Policy.Durability.TransientLocal,
-                 Policy.History.KeepAll)
+    # is seen), transient-local where the writer is (LATEST and LOSSLESS), so nothing written
+    # before matching is lost: a volatile reader that joins during a burst of samples can drop
+    # the rest of that burst (see below), and pong_sim writes its trajectories in bursts.
+    control = Qos(Policy.Reliability.Reliable(duration(seconds=2)), Policy.History.KeepAll)
+    durable = Qos(Policy.Reliability.Reliable(duration(seconds=2)), Policy.Durability.TransientLocal,
+                  Policy.History.KeepAll)
 
     topics = {name: Topic(dp, "rt" + name, T[t]) for name, t in TOPICS.items()}
 
     def reader(name, qos=None):
-        return DataReader(dp, topics[name], qos=qos or (latest if name in LATEST_TOPICS else lossless))
+        return DataReader(dp, topics[name], qos=qos or (control if name in PAIR_TOPICS else durable))
 
     got = {name: [] for name in TOPICS}
     started = time.time()

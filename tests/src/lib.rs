@@ -41,3 +41,22 @@ pub fn log_tails(out: &std::path::Path, lines: usize) -> String {
     }
     text
 }
+
+/// `fmrl launch` arguments for a small pipeline run (a short REINFORCE, three DAgger iterations,
+/// no repair round): the restart and two-hosts tests.
+pub const SMALL_PIPELINE: [&str; 14] = [
+    "--set",
+    "learner:reinforce_steps=200000",
+    "--set",
+    "learner:max_iterations=3",
+    "--set",
+    "learner:serves_per_iteration=3000",
+    "--set",
+    "learner:validation_serves=1000",
+    "--set",
+    "learner:repair_rounds=0",
+    "--set",
+    "learner:answer_timeout_s=15.0",
+    "--held-out-serves",
+    "1000",
+];

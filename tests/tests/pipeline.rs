@@ -149,23 +149,7 @@ fn check_the_recorded_bag(bag: &Path) {
 fn restart_after_kill(victim: &str) {
     let _one = ONE_PIPELINE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let dir = tempfile::tempdir().unwrap();
-    let small = [
-        "--set",
-        "learner:reinforce_steps=200000",
-        "--set",
-        "learner:max_iterations=3",
-        "--set",
-        "learner:serves_per_iteration=3000",
-        "--set",
-        "learner:validation_serves=1000",
-        "--set",
-        "learner:repair_rounds=0",
-        "--set",
-        "learner:answer_timeout_s=15.0",
-        "--held-out-serves",
-        "1000",
-    ];
-    let mut child = launch(dir.path(), private_domain(0), &small)
+    let mut child = launch(dir.path(), private_domain(0), &fmrl_e2e::SMALL_PIPELINE)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()

@@ -81,24 +81,6 @@ impl Drop for Hosts {
     }
 }
 
-/// A small run (as in tests/pipeline.rs's restart tests).
-const SMALL: [&str; 14] = [
-    "--set",
-    "learner:reinforce_steps=200000",
-    "--set",
-    "learner:max_iterations=3",
-    "--set",
-    "learner:serves_per_iteration=3000",
-    "--set",
-    "learner:validation_serves=1000",
-    "--set",
-    "learner:repair_rounds=0",
-    "--set",
-    "learner:answer_timeout_s=15.0",
-    "--held-out-serves",
-    "1000",
-];
-
 fn launch(ns: &str, out: &Path, domain: u16, only: &str) -> Command {
     let params = Path::new(env!("CARGO_MANIFEST_DIR")).join("../launch_scripts/fmrl_params.yaml");
     let mut c = Command::new("ip");
@@ -111,7 +93,7 @@ fn launch(ns: &str, out: &Path, domain: u16, only: &str) -> Command {
         .arg(out)
         .args(["--domain-id", &domain.to_string(), "--json", "--time-limit-s", "600"])
         .args(["--only", only])
-        .args(SMALL)
+        .args(fmrl_e2e::SMALL_PIPELINE)
         // Discovery must leave the host, whatever the caller's environment says.
         .env_remove("ROS_LOCALHOST_ONLY")
         .env_remove("ROS_AUTOMATIC_DISCOVERY_RANGE")
@@ -172,23 +154,13 @@ fn the_pipeline_runs_across_two_hosts_joined_by_a_link() {
     assert!(rx > 200_000 && tx > 200_000, "rx {rx} tx {tx}");
 
     // Host A's recorder heard host B's learner.
-    let info = Command::new(binary("fmrl"))
-        .args(["bag", "info", dir.path().join("a/bag").to_str().unwrap(), "--json"])
-        .output()
-        .unwrap();
-    assert!(info.status.success(), "{}", String::from_utf8_lossy(&info.stderr));
-    let info: serde_json::Value = serde_json::from_slice(&info.stdout).unwrap();
+    let bag = dir.path().join("a/bag");
+    let info = bag_json("info", &bag);
     let topics = info["topics"].as_array().expect("topics in bag info");
     let count = |name: &str| {
         topics.iter().find(|t| t["topic"] == name).and_then(|t| t["messages"].as_u64()).unwrap_or(0)
     };
-    let episodes = Command::new(binary("fmrl"))
-        .args(["bag", "episodes", dir.path().join("a/bag").to_str().unwrap(), "--json"])
-        .output()
-        .unwrap();
-    assert!(episodes.status.success(), "{}", String::from_utf8_lossy(&episodes.stderr));
-    let episodes: serde_json::Value = serde_json::from_slice(&episodes.stdout).unwrap();
-    let serves = episodes["episodes"].as_array().map_or(0, Vec::len);
+    let serves = bag_json("episodes", &bag)["episodes"].as_array().map_or(0, Vec::len);
     println!(
         "host A's bag: {} weights, {serves} serves in {} trajectory batches",
         count("/fmrl/policy_weights"),
@@ -196,4 +168,14 @@ fn the_pipeline_runs_across_two_hosts_joined_by_a_link() {
     );
     assert!(count("/fmrl/policy_weights") > 1, "{info}");
     assert!(serves > 1000, "{info}");
+}
+
+/// `fmrl bag <command> <bag> --json`, parsed.
+fn bag_json(command: &str, bag: &std::path::Path) -> serde_json::Value {
+    let out = Command::new(binary("fmrl"))
+        .args(["bag", command, bag.to_str().unwrap(), "--json"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice(&out.stdout).unwrap()
 }

@@ -217,29 +217,30 @@ pub fn from_cdr<M: DeserializeOwned>(bytes: &[u8]) -> Result<M, CdrError> {
 /// fragments caused it is not proven; samples that fit a datagram take the question away.
 pub const MAX_BATCHED_SAMPLE_BYTES: usize = 1_300;
 
-/// `batches` split so that each TrajectoryBatch `make(part)` encodes to at most `max` bytes (a
-/// part holds at least one trajectory), in order.
+/// `trajectories` split, in order, into parts that each make a TrajectoryBatch like `header`
+/// (its id and step; its own trajectories are ignored) of at most `max` encoded bytes. A part
+/// holds at least one trajectory.
 pub fn split_to_fit(
     trajectories: Vec<pong_msgs::Trajectory>,
     max: usize,
-    mut make: impl FnMut(Vec<pong_msgs::Trajectory>) -> pong_msgs::TrajectoryBatch,
-) -> Vec<pong_msgs::TrajectoryBatch> {
-    let empty = to_cdr(&make(Vec::new())).len();
+    header: &pong_msgs::TrajectoryBatch,
+) -> Vec<Vec<pong_msgs::Trajectory>> {
+    let empty = to_cdr(&pong_msgs::TrajectoryBatch { trajectories: Vec::new(), ..header.clone() });
     let mut out = Vec::new();
     let mut part = Vec::new();
-    // Each element may need up to 7 bytes of alignment padding in the sequence.
-    let mut bytes = empty;
+    let mut bytes = empty.len();
     for t in trajectories {
+        // Each element may need up to 7 bytes of alignment padding in the sequence.
         let size = to_cdr(&t).len() - 4 + 7;
         if !part.is_empty() && bytes + size > max {
-            out.push(make(std::mem::take(&mut part)));
-            bytes = empty;
+            out.push(std::mem::take(&mut part));
+            bytes = empty.len();
         }
         bytes += size;
         part.push(t);
     }
     if !part.is_empty() {
-        out.push(make(part));
+        out.push(part);
     }
     out
 }
@@ -257,32 +258,26 @@ mod tests {
             ..Default::default()
         };
         let all: Vec<_> = (0..100).map(serve).collect();
-        let mut sequence = 0;
-        let parts = split_to_fit(all.clone(), MAX_BATCHED_SAMPLE_BYTES, |t| {
-            sequence += 1;
-            pong_msgs::TrajectoryBatch {
-                id: pong_msgs::MessageId { producer: "/fmrl/pair_0/pong_sim".into(), sequence },
-                batch_step: 3,
-                trajectories: t,
-            }
-        });
+        let header = pong_msgs::TrajectoryBatch {
+            id: pong_msgs::MessageId {
+                producer: "/fmrl/pair_0/pong_sim".into(),
+                sequence: 1 << 40,
+            },
+            batch_step: 3,
+            trajectories: Vec::new(),
+        };
+        let parts = split_to_fit(all.clone(), MAX_BATCHED_SAMPLE_BYTES, &header);
         assert!(parts.len() > 1);
         for p in &parts {
-            assert!(to_cdr(p).len() <= MAX_BATCHED_SAMPLE_BYTES, "{} bytes", to_cdr(p).len());
-            assert!(!p.trajectories.is_empty());
+            let batch = pong_msgs::TrajectoryBatch { trajectories: p.clone(), ..header.clone() };
+            let bytes = to_cdr(&batch).len();
+            assert!(bytes <= MAX_BATCHED_SAMPLE_BYTES, "{bytes} bytes");
+            assert!(!p.is_empty());
         }
-        let joined: Vec<_> = parts.into_iter().flat_map(|p| p.trajectories).collect();
-        assert_eq!(joined, all);
+        assert_eq!(parts.concat(), all);
         // One serve bigger than the budget still goes out, alone.
         let big = pong_msgs::Trajectory { actions: vec![0; 2000], ..serve(0) };
-        assert_eq!(
-            split_to_fit(vec![big], 100, |t| pong_msgs::TrajectoryBatch {
-                trajectories: t,
-                ..Default::default()
-            })
-            .len(),
-            1
-        );
+        assert_eq!(split_to_fit(vec![big], 100, &header).len(), 1);
     }
 
     #[test]

@@ -129,20 +129,19 @@ impl Finished {
     ) -> anyhow::Result<()> {
         if !self.trajectories.is_empty() && (all || self.last_batch.elapsed() >= self.period) {
             self.last_batch = std::time::Instant::now();
-            let (producer, batches) = (&self.producer, &mut self.batches);
-            let parts = topics::split_to_fit(
-                std::mem::take(&mut self.trajectories),
-                topics::MAX_BATCHED_SAMPLE_BYTES,
-                |part| {
-                    *batches += 1;
-                    TrajectoryBatch {
-                        id: MessageId { producer: producer.clone(), sequence: *batches - 1 },
-                        batch_step,
-                        trajectories: part,
-                    }
-                },
-            );
-            for batch in parts {
+            let header = TrajectoryBatch {
+                id: MessageId { producer: self.producer.clone(), sequence: self.batches },
+                batch_step,
+                trajectories: Vec::new(),
+            };
+            let all = std::mem::take(&mut self.trajectories);
+            for part in topics::split_to_fit(all, topics::MAX_BATCHED_SAMPLE_BYTES, &header) {
+                let batch = TrajectoryBatch {
+                    id: MessageId { producer: self.producer.clone(), sequence: self.batches },
+                    batch_step,
+                    trajectories: part,
+                };
+                self.batches += 1;
                 trajectories
                     .async_publish(batch)
                     .await
