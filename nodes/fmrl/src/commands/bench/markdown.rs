@@ -194,7 +194,7 @@ pub fn render(r: &Report) -> String {
 
     if let Some(rec) = &r.recorder {
         let _ = writeln!(w, "## Recorder\n");
-        let _ = writeln!(w, "pong_sim and policy_actor with {} games per batch (the pipeline's full rate) while a recorder process writes every trajectory (zstd chunks). A message is a TrajectoryBatch, the serves pong_sim finished in one `trajectory_batch_ms` ({} ms): {} messages held {} serves, {:.1} a message.\n", rec.envs, rec.trajectory_batch_ms, rec.recorded_messages, rec.recorded, rec.recorded as f64 / rec.recorded_messages.max(1) as f64);
+        let _ = writeln!(w, "pong_sim and policy_actor with {} games per batch (the pipeline's full rate) while a recorder process writes every trajectory (zstd chunks). A message is a TrajectoryBatch: the serves pong_sim finished in one `trajectory_batch_ms` ({} ms), split into samples that fit one datagram ({} bytes at most). {} messages held {} serves, {:.1} a message.\n", rec.envs, rec.trajectory_batch_ms, fmrl_node::topics::MAX_BATCHED_SAMPLE_BYTES, rec.recorded_messages, rec.recorded, rec.recorded as f64 / rec.recorded_messages.max(1) as f64);
         let _ = writeln!(w, "| writer | messages/s | MB/s | CPU, share of one core | dropped |\n|---|---:|---:|---:|---:|");
         let _ = writeln!(
             w,
