@@ -1,6 +1,6 @@
 //! pong_sim: steps a batch of Pong games, one StateBatch out and one ActionBatch back per tick,
-//! and publishes every finished serve (trajectories: one TrajectoryBatch every
-//! `trajectory_batch_ms`) and every miss (failures).
+//! and publishes every finished serve (trajectories: gathered for `trajectory_batch_ms`, then
+//! sent as TrajectoryBatch samples that fit a datagram) and every miss (failures).
 //!
 //! Parameters: `envs` (games per batch), `seed` and `stream` (where serve seeds come from:
 //! `evaluation` or `training`), `serves` (stop after this many; 0 runs until shut down),
@@ -74,7 +74,7 @@ fn params() -> Vec<Param> {
         Param {
             name: "trajectory_batch_ms",
             default: ParamValue::Integer(10),
-            description: "finished serves go out together, one TrajectoryBatch per this many ms (0: per step)",
+            description: "finished serves gather this many ms (0: a step), then go out as TrajectoryBatch samples of one datagram",
             check: Check::NonNegative,
         },
         Param {
