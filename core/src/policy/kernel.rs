@@ -1,4 +1,5 @@
-//! The forward pass's dense layers, compiled for the widest fused multiply-add the CPU offers
+//! The forward pass's dense layers row by row: one input, and the rows a batch has beyond whole
+//! chunks of `lanes`. Compiled for the widest fused multiply-add the CPU offers
 //! (AVX-512, AVX2, or plain code, picked at run time by `multiversion`). Rows go in blocks of
 //! eight (four for wide layers) whose accumulators stay in registers for the whole inner
 //! product, each weight row loaded once for the block. Every output is its bias, then one

@@ -3,6 +3,7 @@
 use ndarray::{Array1, Array2, ArrayView2, Axis};
 use rand::Rng;
 
+use super::lanes::{dense_chunk, CHUNK};
 use super::PolicyError;
 
 /// One affine layer `y = W x + b`, `W` stored row-major as `(outputs, inputs)`.
@@ -32,6 +33,10 @@ pub struct BatchScratch {
     input: Vec<f32>,
     a: Vec<f32>,
     b: Vec<f32>,
+    /// One chunk of games feature-major (see `lanes`): the input and two hidden layers.
+    chunk_input: Vec<f32>,
+    chunk_a: Vec<f32>,
+    chunk_b: Vec<f32>,
 }
 
 /// Parameter gradients, shaped like the network's layers.
@@ -109,6 +114,8 @@ impl Mlp {
                 return Err(PolicyError::NonFinite(format!("layer {i}")));
             }
         }
+        let mut layers = layers;
+        standard_layout(&mut layers);
         let transposed = layers.iter().map(transpose).collect();
         Ok(Mlp {
             input_offset: input_offset.into(),
@@ -229,13 +236,59 @@ impl Mlp {
     }
 
     /// Logits for `x.len() / input_dim` inputs laid out row after row, written the same way to
-    /// `out`: the batched hot path (see `kernel`), allocation-free once `scratch` has grown.
+    /// `out`: the batched hot path (see `lanes`), allocation-free once `scratch` has grown.
     pub fn forward_rows(&self, x: &[f32], scratch: &mut BatchScratch, out: &mut [f32]) {
         let inputs = self.input_dim();
         let rows = x.len() / inputs;
         assert_eq!(x.len(), rows * inputs, "input length");
         assert_eq!(out.len(), rows * self.output_dim(), "output length");
+        // Whole chunks with games as lanes, the rest row by row: the same bits either way.
+        let chunked = rows - rows % CHUNK;
+        let outputs = self.output_dim();
+        for (x, out) in x[..chunked * inputs]
+            .chunks_exact(CHUNK * inputs)
+            .zip(out[..chunked * outputs].chunks_exact_mut(CHUNK * outputs))
+        {
+            self.forward_chunk(x, scratch, out);
+        }
+        let (x, out) = (&x[chunked * inputs..], &mut out[chunked * outputs..]);
         self.forward_buffers(x, &mut scratch.input, &mut scratch.a, &mut scratch.b, out);
+    }
+
+    /// CHUNK rows of `x` through the network into `out` with games as vector lanes: transposed
+    /// on the way in (normalised alike), every layer over the chunk, transposed on the way out.
+    fn forward_chunk(&self, x: &[f32], scratch: &mut BatchScratch, out: &mut [f32]) {
+        let inputs = self.input_dim();
+        let widest = self.layers.iter().map(|l| l.bias.len()).max().unwrap_or(0);
+        let BatchScratch { chunk_input, chunk_a, chunk_b, .. } = scratch;
+        chunk_input.resize(inputs * CHUNK, 0.0);
+        chunk_a.resize(widest * CHUNK, 0.0);
+        chunk_b.resize(widest * CHUNK, 0.0);
+        let (offset, scale) = (self.input_offset(), self.input_scale());
+        for (g, row) in x.chunks_exact(inputs).enumerate() {
+            for (k, ((&v, &o), &s)) in row.iter().zip(offset).zip(scale).enumerate() {
+                chunk_input[k * CHUNK + g] = (v - o) * s;
+            }
+        }
+        let last = self.layers.len() - 1;
+        for (i, layer) in self.layers.iter().enumerate() {
+            let width = layer.bias.len();
+            let (source, target): (&[f32], &mut [f32]) = match i {
+                0 => (chunk_input, chunk_a),
+                i if i % 2 == 1 => (chunk_a, chunk_b),
+                _ => (chunk_b, chunk_a),
+            };
+            let weights = layer.weights.as_slice().expect("weights are kept row-major");
+            let bias = layer.bias.as_slice().unwrap_or(&[]);
+            dense_chunk(source, weights, bias, i < last, &mut target[..width * CHUNK]);
+        }
+        let logits = if last.is_multiple_of(2) { &chunk_a[..] } else { &chunk_b[..] };
+        let outputs = self.output_dim();
+        for (g, row) in out.chunks_exact_mut(outputs).enumerate() {
+            for (j, o) in row.iter_mut().enumerate() {
+                *o = logits[j * CHUNK + g];
+            }
+        }
     }
 
     /// Rows of `x` through the network into `out`: the normalised input in `input`, hidden
@@ -376,6 +429,7 @@ impl Mlp {
     /// them. Shapes must not change.
     pub(crate) fn update_layers<R>(&mut self, f: impl FnOnce(&mut [Dense]) -> R) -> R {
         let result = f(&mut self.layers);
+        standard_layout(&mut self.layers);
         self.transposed = self.layers.iter().map(transpose).collect();
         result
     }
@@ -416,6 +470,15 @@ fn check_sizes(sizes: &[usize]) -> Result<(), PolicyError> {
 
 fn all_finite<'a>(values: impl IntoIterator<Item = &'a f32>) -> bool {
     values.into_iter().all(|v| v.is_finite())
+}
+
+/// Makes every weight matrix contiguous row-major, which the lanes kernel reads as a slice.
+fn standard_layout(layers: &mut [Dense]) {
+    for layer in layers {
+        if !layer.weights.is_standard_layout() {
+            layer.weights = layer.weights.as_standard_layout().into_owned();
+        }
+    }
 }
 
 fn transpose(layer: &Dense) -> Vec<f32> {

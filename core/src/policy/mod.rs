@@ -8,6 +8,7 @@
 mod adam;
 mod file;
 pub mod kernel;
+pub mod lanes;
 mod mlp;
 
 pub use adam::Adam;

@@ -25,7 +25,7 @@ fn random_batch(rows: usize, cols: usize, seed: u64) -> Array2<f32> {
 #[test]
 fn batched_forward_equals_single_forward() {
     let net = small_net(1);
-    let x = random_batch(50, 4, 2);
+    let x = random_batch(crate::policy::lanes::CHUNK + 50, 4, 2);
     let batched = net.forward_batch(x.view());
     for (row, out) in x.rows().into_iter().zip(batched.rows()) {
         let single = net.forward(row.as_slice().unwrap());
@@ -37,12 +37,12 @@ fn batched_forward_equals_single_forward() {
 
 #[test]
 fn batched_forward_of_the_pong_network_equals_single_forward_bit_for_bit() {
-    // 5-32-32-3: the widths the batched kernel blocks in registers, 37 rows (not a multiple
-    // of its block of four).
+    // 5-32-32-3, 2 chunks of games as lanes and 37 rows left over for the row kernel (not a
+    // multiple of its block either).
     let config = crate::pong::PongConfig::default();
     let policy =
         crate::policy::Policy::new_random(&config, &crate::policy::DEFAULT_HIDDEN, 5).unwrap();
-    let x = random_batch(37, 5, 6);
+    let x = random_batch(2 * crate::policy::lanes::CHUNK + 37, 5, 6);
     let batched = policy.net.forward_batch(x.view());
     for (row, out) in x.rows().into_iter().zip(batched.rows()) {
         let single = policy.net.forward(row.as_slice().unwrap());
@@ -57,8 +57,9 @@ fn batched_greedy_actions_equal_single_ones() {
     let config = crate::pong::PongConfig::default();
     let policy =
         crate::policy::Policy::new_random(&config, &crate::policy::DEFAULT_HIDDEN, 9).unwrap();
-    let observations: Vec<[f32; 5]> =
-        (0..45u64).map(|seed| crate::pong::serve(&config, seed).observation()).collect();
+    let observations: Vec<[f32; 5]> = (0..(crate::policy::lanes::CHUNK + 45) as u64)
+        .map(|seed| crate::pong::serve(&config, seed).observation())
+        .collect();
     let (mut scratch, mut logits, mut actions) = Default::default();
     policy.act_rows(&observations, &mut scratch, &mut logits, &mut actions);
     let mut single = ForwardScratch::default();

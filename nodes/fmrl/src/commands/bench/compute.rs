@@ -107,9 +107,9 @@ pub fn peak_gflops(quick: bool) -> f64 {
 }
 
 /// Every layer of `sizes` (ReLU after all but the last) alone over 256 rows, through the
-/// forward kernel.
+/// batched forward pass's kernel (chunks of games as vector lanes).
 fn layer_rates(sizes: &[usize], peak: f64, quick: bool) -> Vec<LayerRate> {
-    use fmrl_core::policy::kernel::{dense_rows, Layer};
+    use fmrl_core::policy::lanes::{dense_chunk, CHUNK};
     let values =
         |n: usize| -> Vec<f32> { (0..n).map(|i| ((i * 7919) % 13) as f32 * 0.01 - 0.05).collect() };
     let pass_flops: usize = sizes.windows(2).map(|w| 2 * (w[0] * w[1] + w[1])).sum();
@@ -118,12 +118,16 @@ fn layer_rates(sizes: &[usize], peak: f64, quick: bool) -> Vec<LayerRate> {
         .enumerate()
         .map(|(i, w)| {
             let (inputs, outputs) = (w[0], w[1]);
-            let (x, wt, bias) = (values(BATCH * inputs), values(inputs * outputs), values(outputs));
+            let (x, w, bias) = (values(BATCH * inputs), values(inputs * outputs), values(outputs));
             let mut out = vec![0.0; BATCH * outputs];
             let relu = i + 2 < sizes.len();
             let flops = 2 * (inputs * outputs + outputs);
             let rate = median_rate((BATCH * flops) as u64, quick, || {
-                dense_rows(&x, inputs, Layer { wt: &wt, bias: &bias, relu }, &mut out);
+                for (x, out) in
+                    x.chunks_exact(CHUNK * inputs).zip(out.chunks_exact_mut(CHUNK * outputs))
+                {
+                    dense_chunk(x, &w, &bias, relu, out);
+                }
                 std::hint::black_box(&out);
             });
             LayerRate {
