@@ -5,6 +5,7 @@
 //! (`tests/interop/test_msgs.py`).
 
 pub mod definitions;
+pub mod octets;
 pub mod qos;
 pub mod view;
 
@@ -185,6 +186,7 @@ message! {
         /// One per game.
         env_ids: Vec<u32>,
         /// One per game.
+        #[serde(with = "crate::octets")]
         actions: Vec<u8>,
     }
 }
@@ -213,6 +215,7 @@ message! {
         /// State before the first action.
         initial_state: GameState,
         /// One action per tick.
+        #[serde(with = "crate::octets")]
         actions: Vec<u8>,
         /// How the serve ended.
         outcome: u8,

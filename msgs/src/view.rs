@@ -255,6 +255,7 @@ std_message! {
         /// Encoding, e.g. `png`.
         format: String,
         /// The encoded image.
+        #[serde(with = "crate::octets")]
         data: Vec<u8>,
     }
 }
@@ -279,6 +280,7 @@ std_message! {
         /// File name, whose extension tells the format.
         filename: String,
         /// The file's bytes.
+        #[serde(with = "crate::octets")]
         data: Vec<u8>,
     }
 }

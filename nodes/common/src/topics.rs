@@ -217,6 +217,40 @@ pub fn from_cdr<M: DeserializeOwned>(bytes: &[u8]) -> Result<M, CdrError> {
 /// fragments caused it is not proven; samples that fit a datagram take the question away.
 pub const MAX_BATCHED_SAMPLE_BYTES: usize = 1_300;
 
+/// Bytes a sample's DATA needs in a datagram beyond its payload: IPv4, UDP and RTPS headers
+/// (48), the piggybacked HEARTBEAT (32) and the DATA submessage with its inline QoS (48).
+const DATAGRAM_OVERHEAD: usize = 128;
+
+/// The largest batched sample when discovery is limited to this host
+/// (`ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`).
+pub const MAX_LOCALHOST_SAMPLE_BYTES: usize = 60_000;
+
+/// The batched-sample limit of this process. With discovery limited to this host, nodes
+/// advertise loopback only (`node::start`) and RustDDS gives every peer loopback's datagram
+/// budget, so a sample up to loopback's MTU (less the overhead, at most
+/// [`MAX_LOCALHOST_SAMPLE_BYTES`]) travels whole: a 10 ms batch of 256 games' serves is one
+/// sample instead of about twenty. Otherwise [`MAX_BATCHED_SAMPLE_BYTES`].
+pub fn max_batched_sample_bytes() -> usize {
+    if !crate::node::localhost_only() {
+        return MAX_BATCHED_SAMPLE_BYTES;
+    }
+    let loopback_mtu = std::fs::read_to_string("/sys/class/net/lo/mtu")
+        .ok()
+        .and_then(|text| text.trim().parse::<usize>().ok());
+    localhost_sample_bytes(loopback_mtu)
+}
+
+/// [`max_batched_sample_bytes`] on this host for a loopback MTU (unknown: the Ethernet budget).
+fn localhost_sample_bytes(loopback_mtu: Option<usize>) -> usize {
+    const ETHERNET_MTU: usize = 1500;
+    match loopback_mtu {
+        Some(mtu) if mtu > ETHERNET_MTU => {
+            (mtu - DATAGRAM_OVERHEAD).min(MAX_LOCALHOST_SAMPLE_BYTES)
+        }
+        _ => MAX_BATCHED_SAMPLE_BYTES,
+    }
+}
+
 /// `trajectories` split, in order, into parts that each make a TrajectoryBatch like `header`
 /// (its id and step; its own trajectories are ignored) of at most `max` encoded bytes. A part
 /// holds at least one trajectory.
@@ -248,6 +282,15 @@ pub fn split_to_fit(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_localhost_budget_follows_the_loopback_mtu() {
+        assert_eq!(localhost_sample_bytes(Some(65_536)), MAX_LOCALHOST_SAMPLE_BYTES);
+        assert_eq!(localhost_sample_bytes(Some(16_384)), 16_384 - DATAGRAM_OVERHEAD);
+        // A loopback no larger than Ethernet, or none known: the Ethernet budget.
+        assert_eq!(localhost_sample_bytes(Some(1_500)), MAX_BATCHED_SAMPLE_BYTES);
+        assert_eq!(localhost_sample_bytes(None), MAX_BATCHED_SAMPLE_BYTES);
+    }
 
     #[test]
     fn batches_are_split_to_fit_a_datagram_and_keep_their_order() {

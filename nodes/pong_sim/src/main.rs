@@ -109,10 +109,12 @@ const RESEND: Duration = Duration::from_millis(500);
 /// Finished serves not yet published. Failures go out at the next chance; trajectories
 /// gather for `period` (each sample costs the DDS a wake-up on every reader, whatever its
 /// size) and go out as TrajectoryBatch samples that each fit a datagram
-/// (`topics::MAX_BATCHED_SAMPLE_BYTES`), and at once when play pauses or ends.
+/// (`topics::max_batched_sample_bytes`), and at once when play pauses or ends.
 struct Finished {
     producer: String,
     period: Duration,
+    /// Largest TrajectoryBatch sample, bytes.
+    max_sample: usize,
     trajectories: Vec<pong_msgs::Trajectory>,
     failures: Vec<FailureEvent>,
     last_batch: std::time::Instant,
@@ -135,7 +137,7 @@ impl Finished {
                 trajectories: Vec::new(),
             };
             let all = std::mem::take(&mut self.trajectories);
-            for part in topics::split_to_fit(all, topics::MAX_BATCHED_SAMPLE_BYTES, &header) {
+            for part in topics::split_to_fit(all, self.max_sample, &header) {
                 let batch = TrajectoryBatch {
                     id: MessageId { producer: self.producer.clone(), sequence: self.batches },
                     batch_step,
@@ -240,11 +242,13 @@ async fn run() -> anyhow::Result<()> {
     let mut pending = Finished {
         producer: producer.clone(),
         period: Duration::from_millis(started.count("trajectory_batch_ms")?),
+        max_sample: topics::max_batched_sample_bytes(),
         trajectories: Vec::new(),
         failures: Vec::new(),
         last_batch: std::time::Instant::now(),
         batches: 0,
     };
+    tracing::info!(max_sample_bytes = pending.max_sample, "trajectory samples");
     let play_started = std::time::Instant::now();
     while games.iter().any(|g| g.active) {
         // Follow the learner: take every status that arrived, and wait while told to.

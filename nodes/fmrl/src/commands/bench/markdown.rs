@@ -194,7 +194,7 @@ pub fn render(r: &Report) -> String {
 
     if let Some(rec) = &r.recorder {
         let _ = writeln!(w, "## Recorder\n");
-        let _ = writeln!(w, "pong_sim and policy_actor with {} games per batch (the pipeline's full rate) while a recorder process writes every trajectory (zstd chunks). A message is a TrajectoryBatch: the serves pong_sim finished in one `trajectory_batch_ms` ({} ms), split into samples that fit one datagram ({} bytes at most). {} messages held {} serves, {:.1} a message.\n", rec.envs, rec.trajectory_batch_ms, fmrl_node::topics::MAX_BATCHED_SAMPLE_BYTES, rec.recorded_messages, rec.recorded, rec.recorded as f64 / rec.recorded_messages.max(1) as f64);
+        let _ = writeln!(w, "pong_sim and policy_actor with {} games per batch (the pipeline's full rate) while a recorder process writes every trajectory (zstd chunks), with ROS 2's default discovery range. A message is a TrajectoryBatch: the serves pong_sim finished in one `trajectory_batch_ms` ({} ms), split into samples that fit one Ethernet datagram ({} bytes at most). {} messages held {} serves, {:.1} a message.\n", rec.envs, rec.trajectory_batch_ms, fmrl_node::topics::MAX_BATCHED_SAMPLE_BYTES, rec.recorded_messages, rec.recorded, rec.recorded as f64 / rec.recorded_messages.max(1) as f64);
         let _ = writeln!(w, "| writer | messages/s | MB/s | CPU, share of one core | dropped |\n|---|---:|---:|---:|---:|");
         let _ = writeln!(
             w,
@@ -211,6 +211,15 @@ pub fn render(r: &Report) -> String {
             rec.per_step_messages_per_s,
             100.0 * rec.per_step_cpu_of_one_core,
             rec.per_step_dropped,
+            rec.published
+        );
+        let _ = writeln!(
+            w,
+            "| the same recorder, all three processes with `ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST` (a sample may fill a loopback datagram: a whole 10 ms batch) | {:.0} | {:.2} | {:.1}% | {} of {} serves |",
+            rec.localhost_messages_per_s,
+            rec.localhost_mb_per_s,
+            100.0 * rec.localhost_cpu_of_one_core,
+            rec.localhost_dropped,
             rec.published
         );
         let _ = writeln!(w, "| `mcap` crate alone, same messages, flat out | {:.0} | {:.2} | {:.1}% at the recorder's rate | |", rec.raw_mcap_messages_per_s, rec.raw_mcap_mb_per_s, 100.0 * rec.raw_mcap_cpu_of_one_core);

@@ -174,10 +174,12 @@ fn targets(r: &Report) -> Vec<Target> {
             what: "recorder at the pipeline's full rate",
             goal: "under 5% of one core, none dropped",
             measured: format!(
-                "{:.1}% of one core at {:.0} messages/s, {} serves dropped",
+                "{:.1}% of one core at {:.0} messages/s, {} serves dropped (with discovery on localhost only: {:.1}%, {} dropped)",
                 100.0 * rec.cpu_of_one_core,
                 rec.messages_per_s,
-                rec.dropped
+                rec.dropped,
+                100.0 * rec.localhost_cpu_of_one_core,
+                rec.localhost_dropped
             ),
             met: rec.cpu_of_one_core < 0.05 && rec.dropped == 0,
         });

@@ -37,6 +37,17 @@ impl Drop for Node {
     }
 }
 
+/// Which peers a node's discovery reaches.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Discovery {
+    /// Whatever this process's environment says.
+    Inherited,
+    /// ROS 2's default range (the discovery-range variables removed).
+    Subnet,
+    /// `ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`: loopback only.
+    Localhost,
+}
+
 /// Starts `binary` from `bin` with `ros_args` after `--ros-args` on `domain`; stderr goes to
 /// `log`, stdout is piped when `capture` (for pong_sim's summary).
 pub fn spawn(
@@ -47,9 +58,34 @@ pub fn spawn(
     log: &Path,
     capture: bool,
 ) -> anyhow::Result<Child> {
+    spawn_with(bin, binary, ros_args, domain, log, capture, Discovery::Inherited)
+}
+
+/// [`spawn`] with the discovery range set.
+pub fn spawn_with(
+    bin: &Path,
+    binary: &str,
+    ros_args: &[String],
+    domain: u16,
+    log: &Path,
+    capture: bool,
+    discovery: Discovery,
+) -> anyhow::Result<Child> {
     let stderr =
         std::fs::File::create(log).with_context(|| format!("cannot create {}", log.display()))?;
-    Command::new(bin.join(binary))
+    let mut command = Command::new(bin.join(binary));
+    match discovery {
+        Discovery::Inherited => {}
+        Discovery::Subnet => {
+            command.env_remove("ROS_AUTOMATIC_DISCOVERY_RANGE").env_remove("ROS_LOCALHOST_ONLY");
+        }
+        Discovery::Localhost => {
+            command
+                .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+                .env_remove("ROS_LOCALHOST_ONLY");
+        }
+    }
+    command
         .arg("--ros-args")
         .args(ros_args)
         .env("ROS_DOMAIN_ID", domain.to_string())

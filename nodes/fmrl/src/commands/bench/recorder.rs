@@ -11,7 +11,7 @@ use anyhow::Context as _;
 use fmrl_core::bag::read_bag;
 use serde::Serialize;
 
-use super::nodes;
+use super::nodes::{self, Discovery};
 use crate::commands::launch::cpu::process_cpu_seconds;
 
 /// The recorder figures.
@@ -47,6 +47,15 @@ pub struct Recorder {
     pub per_step_cpu_of_one_core: f64,
     /// Its serves published but not in the bag.
     pub per_step_dropped: u64,
+    /// The same stream with `ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`, where a sample may
+    /// fill a loopback datagram (`topics::max_batched_sample_bytes`): messages/s recorded.
+    pub localhost_messages_per_s: f64,
+    /// Its MB/s of message bytes.
+    pub localhost_mb_per_s: f64,
+    /// Its recorder CPU, a fraction of one core.
+    pub localhost_cpu_of_one_core: f64,
+    /// Its serves published but not in the bag.
+    pub localhost_dropped: u64,
     /// The same messages written with the `mcap` crate alone (zstd chunks of the same size and level),
     /// messages/s.
     pub raw_mcap_messages_per_s: f64,
@@ -113,16 +122,19 @@ struct Stream {
 }
 
 /// pong_sim (publishing a TrajectoryBatch every `batch_ms`) and policy_actor play `serves`
-/// serves 256 at a time while a recorder records the trajectories into `work/<tag>-bag`.
+/// serves 256 at a time, all with `discovery`, while a recorder records the trajectories into
+/// `work/<tag>-bag`.
 fn record_stream(
     bin: &Path,
     policy_file: &Path,
-    serves: u64,
-    batch_ms: u64,
+    (serves, batch_ms, discovery): (u64, u64, Discovery),
     domain: u16,
     work: &Path,
     tag: &str,
 ) -> anyhow::Result<Stream> {
+    let spawn = |binary: &str, args: &[String], log: &Path, capture: bool| {
+        nodes::spawn_with(bin, binary, args, domain, log, capture, discovery)
+    };
     let bag = work.join(format!("{tag}-bag"));
     let log = |name: &str| work.join(format!("{tag}-{name}.log"));
     let recorder_args = vec![
@@ -131,24 +143,17 @@ fn record_stream(
         "-p".into(),
         "topics:=[/bench/trajectories]".into(),
     ];
-    let recorder = nodes::spawn(bin, "recorder", &recorder_args, domain, &log("recorder"), false)?;
+    let recorder = spawn("recorder", &recorder_args, &log("recorder"), false)?;
     // SIGINT: the recorder then finishes and indexes its bag.
     let recorder = nodes::node(recorder, nix::sys::signal::Signal::SIGINT);
-    let actor = nodes::spawn(
-        bin,
-        "policy_actor",
-        &nodes::actor_args(policy_file),
-        domain,
-        &log("actor"),
-        false,
-    )?;
+    let actor = spawn("policy_actor", &nodes::actor_args(policy_file), &log("actor"), false)?;
     let actor = nodes::node(actor, nix::sys::signal::Signal::SIGTERM);
     // Discovery takes about 1.7 s here: let the recorder match before the stream starts.
     std::thread::sleep(Duration::from_secs(3));
     let cpu_before = process_cpu_seconds(recorder.id()).context("the recorder died")?;
     let mut sim_args = nodes::sim_args(super::compute::BATCH, serves);
     sim_args.extend(["-p".to_string(), format!("trajectory_batch_ms:={batch_ms}")]);
-    let sim = nodes::spawn(bin, "pong_sim", &sim_args, domain, &log("sim"), true)?;
+    let sim = spawn("pong_sim", &sim_args, &log("sim"), true)?;
     let output = sim.wait_with_output()?;
     let cpu_after = process_cpu_seconds(recorder.id()).context("the recorder died")?;
     drop(actor);
@@ -186,8 +191,12 @@ pub fn run(
     // short run counts discovery and the last flush as much as the stream.
     let serves = if quick { 2_500 } else { 100_000 };
     let batch_ms = 10; // pong_sim's default trajectory_batch_ms
-    let stream = record_stream(bin, policy_file, serves, batch_ms, domain, work, "batched")?;
-    let per_step = record_stream(bin, policy_file, serves, 0, domain, work, "per-step")?;
+    let record = |batch_ms, discovery, tag| {
+        record_stream(bin, policy_file, (serves, batch_ms, discovery), domain, work, tag)
+    };
+    let stream = record(batch_ms, Discovery::Subnet, "batched")?;
+    let per_step = record(0, Discovery::Subnet, "per-step")?;
+    let localhost = record(batch_ms, Discovery::Localhost, "localhost")?;
     let Stream { published, recorded, messages, seconds, cpu_seconds, bag } = stream;
     let recorded_messages = messages.len() as u64;
     let bytes: usize = messages.iter().map(|m| m.3.len()).sum();
@@ -212,6 +221,12 @@ pub fn run(
         per_step_messages_per_s: per_step.messages.len() as f64 / per_step.seconds,
         per_step_cpu_of_one_core: per_step.cpu_seconds / per_step.seconds,
         per_step_dropped: per_step.published.saturating_sub(per_step.recorded),
+        localhost_messages_per_s: localhost.messages.len() as f64 / localhost.seconds,
+        localhost_mb_per_s: localhost.messages.iter().map(|m| m.3.len()).sum::<usize>() as f64
+            / 1e6
+            / localhost.seconds,
+        localhost_cpu_of_one_core: localhost.cpu_seconds / localhost.seconds,
+        localhost_dropped: localhost.published.saturating_sub(localhost.recorded),
         raw_mcap_messages_per_s: recorded_messages as f64 / raw_seconds,
         raw_mcap_mb_per_s: bytes as f64 / 1e6 / raw_seconds,
         raw_mcap_cpu_of_one_core: raw_seconds / seconds,
