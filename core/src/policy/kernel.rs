@@ -60,8 +60,9 @@ fn by_width<const FUSED: bool>(input: &[f32], inputs: usize, layer: Layer<'_>, o
     }
 }
 
+/// `a * b + c`, rounded once when FUSED (both kernels use it: their bits must agree).
 #[inline(always)]
-fn fma<const FUSED: bool>(a: f32, b: f32, c: f32) -> f32 {
+pub(super) fn fma<const FUSED: bool>(a: f32, b: f32, c: f32) -> f32 {
     if FUSED {
         a.mul_add(b, c)
     } else {
@@ -71,7 +72,7 @@ fn fma<const FUSED: bool>(a: f32, b: f32, c: f32) -> f32 {
 
 /// Writes the first `out.len()` (at most N) values of `row`, through ReLU when `relu`.
 #[inline(always)]
-fn finish<const N: usize>(row: &[f32; N], relu: bool, out: &mut [f32]) {
+pub(super) fn finish<const N: usize>(row: &[f32; N], relu: bool, out: &mut [f32]) {
     if let Ok(out) = <&mut [f32; N]>::try_from(&mut *out) {
         // The full width: fixed length, so it vectorises.
         for j in 0..N {

@@ -11,6 +11,8 @@
 use multiversion::multiversion;
 use multiversion::target::target_cfg_f;
 
+use super::kernel::{finish, fma};
+
 /// Games per chunk: four 512-bit registers per output (eight 256-bit ones).
 pub const CHUNK: usize = 64;
 
@@ -52,24 +54,6 @@ fn by_blocks<const FUSED: bool>(
         2 => block2::<FUSED>(input, inputs, rows, &bias[j..], relu, o),
         1 => block1::<FUSED>(input, inputs, rows, &bias[j..], relu, o),
         _ => {}
-    }
-}
-
-#[inline(always)]
-fn fma<const FUSED: bool>(a: f32, b: f32, c: f32) -> f32 {
-    if FUSED {
-        a.mul_add(b, c)
-    } else {
-        a * b + c
-    }
-}
-
-/// Writes one accumulator row, through ReLU when `relu`.
-#[inline(always)]
-fn finish(acc: &[f32; CHUNK], relu: bool, out: &mut [f32]) {
-    let out: &mut [f32; CHUNK] = out.try_into().expect("output row");
-    for g in 0..CHUNK {
-        out[g] = if relu { acc[g].max(0.0) } else { acc[g] };
     }
 }
 

@@ -101,23 +101,15 @@ fn through_dds(
     logs: &Path,
 ) -> anyhow::Result<(serde_json::Value, f64)> {
     let log = |name: &str| logs.join(format!("{name}-{envs}.log"));
-    let actor = nodes::spawn(
-        bin,
+    let spawner = nodes::Spawner { bin, domain, discovery: nodes::Discovery::Inherited };
+    let actor = spawner.spawn(
         "policy_actor",
         &nodes::actor_args(policy_file),
-        domain,
         &log("policy_actor"),
         false,
     )?;
     let actor = nodes::node(actor, nix::sys::signal::Signal::SIGTERM);
-    let sim = nodes::spawn(
-        bin,
-        "pong_sim",
-        &nodes::sim_args(envs, serves),
-        domain,
-        &log("pong_sim"),
-        true,
-    )?;
+    let sim = spawner.spawn("pong_sim", &nodes::sim_args(envs, serves), &log("pong_sim"), true)?;
     let sim_pid = sim.id();
     let watcher = std::thread::spawn(move || {
         // The simulator's CPU, read just before it exits (it sleeps 0.5 s after printing).

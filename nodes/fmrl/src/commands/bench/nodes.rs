@@ -48,21 +48,33 @@ pub enum Discovery {
     Localhost,
 }
 
-/// Starts `binary` from `bin` with `ros_args` after `--ros-args` on `domain`; stderr goes to
-/// `log`, stdout is piped when `capture` (for pong_sim's summary).
-pub fn spawn(
-    bin: &Path,
-    binary: &str,
-    ros_args: &[String],
-    domain: u16,
-    log: &Path,
-    capture: bool,
-) -> anyhow::Result<Child> {
-    spawn_with(bin, binary, ros_args, domain, log, capture, Discovery::Inherited)
+/// Where and how the bench starts node processes: binaries from `bin`, on `domain`, with
+/// `discovery`.
+#[derive(Clone, Copy)]
+pub struct Spawner<'a> {
+    /// Directory of the node binaries.
+    pub bin: &'a Path,
+    /// DDS domain.
+    pub domain: u16,
+    /// Discovery range of the processes.
+    pub discovery: Discovery,
 }
 
-/// [`spawn`] with the discovery range set.
-pub fn spawn_with(
+impl Spawner<'_> {
+    /// Starts `binary` with `ros_args` after `--ros-args`; stderr goes to `log`, stdout is
+    /// piped when `capture` (for pong_sim's summary).
+    pub fn spawn(
+        &self,
+        binary: &str,
+        ros_args: &[String],
+        log: &Path,
+        capture: bool,
+    ) -> anyhow::Result<Child> {
+        spawn(self.bin, binary, ros_args, self.domain, log, capture, self.discovery)
+    }
+}
+
+fn spawn(
     bin: &Path,
     binary: &str,
     ros_args: &[String],

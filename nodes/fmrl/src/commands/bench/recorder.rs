@@ -132,8 +132,9 @@ fn record_stream(
     work: &Path,
     tag: &str,
 ) -> anyhow::Result<Stream> {
+    let spawner = nodes::Spawner { bin, domain, discovery };
     let spawn = |binary: &str, args: &[String], log: &Path, capture: bool| {
-        nodes::spawn_with(bin, binary, args, domain, log, capture, discovery)
+        spawner.spawn(binary, args, log, capture)
     };
     let bag = work.join(format!("{tag}-bag"));
     let log = |name: &str| work.join(format!("{tag}-{name}.log"));
