@@ -1,7 +1,8 @@
 //! pong_sim and policy_actor as separate processes on a private DDS domain play the held-out
 //! serves with a policy; the serves, ticks and misses they report must equal an in-process
 //! evaluation of the same policy on the same serves, exactly: the DDS loop changes nothing.
-//! Also: an actor started with --ros-args namespace remapping pairs only with its own simulator.
+//! Also: an actor started with --ros-args namespace remapping pairs only with its own simulator,
+//! and neither process logs an error, at the end either.
 
 use std::process::{Command, Stdio};
 use std::time::Instant;
@@ -73,4 +74,14 @@ fn the_dds_loop_plays_exactly_like_in_process_evaluation() {
     // Every batch step's round trip was timed.
     assert_eq!(summary["round_trip_us"]["samples"], summary["batch_steps"]);
     assert!(actor_exit.success(), "policy_actor must exit cleanly on SIGTERM: {actor_exit:?}");
+    // A clean run logs no error, at the end either (ros2-client's spinner used to stop the DDS
+    // participant before its own endpoints, which then each logged one).
+    let mut actor_log = String::new();
+    std::io::Read::read_to_string(&mut actor.stderr.take().unwrap(), &mut actor_log).unwrap();
+    for (name, log) in
+        [("pong_sim", String::from_utf8_lossy(&sim.stderr)), ("policy_actor", actor_log.into())]
+    {
+        let errors: Vec<&str> = log.lines().filter(|l| l.contains("ERROR")).collect();
+        assert!(errors.is_empty(), "{name} logged errors in a clean run:\n{}", errors.join("\n"));
+    }
 }

@@ -68,7 +68,7 @@ async fn run() -> anyhow::Result<()> {
     let topic = started.topic_of(MarkerArray::PACKAGE, "view", MarkerArray::NAME, &qos::VIEW)?;
     let node = &mut started.node;
     let view = node.create_publisher::<MarkerArray>(&topic, None)?;
-    tokio::spawn(node.spinner()?.spin());
+    started.spawn_spinner()?;
     tracing::info!(games, topic = "view", "publishing the view at 10 Hz");
     let mut tick = tokio::time::interval(PERIOD);
     loop {

@@ -150,6 +150,8 @@ pub struct Started {
     pub domain_id: u16,
     /// How many times this node was restarted before (`FMRL_INCARNATION`, 0 when unset).
     pub incarnation: u32,
+    /// The node's ROS context (its DDS participant), kept for [`Started::spawn_spinner`].
+    context: Context,
 }
 
 /// Seconds since the Unix epoch (0 if the clock is before it), for timestamps in summaries.
@@ -301,10 +303,27 @@ pub fn start(default_name: &str, params: &[Param]) -> Result<Started, StartError
     let node =
         context.new_node(node_name, options).map_err(|e| StartError::Dds(format!("{e:?}")))?;
     tracing::info!(node = %node.fully_qualified_name(), domain_id, incarnation, "node started");
-    Ok(Started { node, params: values, ros_args: ros, own_args, domain_id, incarnation })
+    Ok(Started { node, params: values, ros_args: ros, own_args, domain_id, incarnation, context })
 }
 
 impl Started {
+    /// Runs the node's ros2-client spinner (parameter services, graph, `/clock`) as a task.
+    /// ros2-client's `Spinner` drops its context before its parameter services, so when it held
+    /// the last one, the DDS event loop stopped first and each of the 13 service endpoints
+    /// logged an error at every exit. The task keeps a context of its own, dropped after the
+    /// spinner.
+    pub fn spawn_spinner(&mut self) -> Result<(), StartError> {
+        let spinner = self.node.spinner().map_err(|e| StartError::Dds(format!("{e:?}")))?;
+        let context = self.context.clone();
+        tokio::spawn(async move {
+            let _outlives_the_spinner = context;
+            if let Err(e) = spinner.spin().await {
+                tracing::warn!("the ROS spinner stopped: {e:?}");
+            }
+        });
+        Ok(())
+    }
+
     /// The producer name for this node's message ids (see [`producer_name`]).
     pub fn producer(&self) -> String {
         producer_name(&self.node.fully_qualified_name(), self.incarnation)

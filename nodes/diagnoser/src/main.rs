@@ -165,7 +165,7 @@ async fn run() -> anyhow::Result<()> {
     let weights = node.create_subscription::<PolicyWeights>(&weights_topic, None)?;
     let labels_out = node.create_publisher::<ExpertLabels>(&labels_topic, None)?;
     let edits_out = node.create_publisher::<DatasetEdit>(&edits_topic, None)?;
-    tokio::spawn(node.spinner()?.spin());
+    started.spawn_spinner()?;
     tracing::info!(worker = index, workers, "diagnosing my share of failures and counterexamples");
 
     let mut worker = Worker {

@@ -185,7 +185,7 @@ async fn run() -> anyhow::Result<()> {
     let weights_out = node.create_publisher::<PolicyWeights>(&weights_topic, None)?;
     let status_out = node.create_publisher::<PipelineStatus>(&status_topic, None)?;
     let dataset_out = node.create_publisher::<Dataset>(&dataset_topic, None)?;
-    tokio::spawn(node.spinner()?.spin());
+    started.spawn_spinner()?;
 
     let mut sequences = [0u64; 3];
     let mut publish = async |learner: &Learner, commands: &[Command]| -> anyhow::Result<bool> {

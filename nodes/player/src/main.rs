@@ -193,7 +193,7 @@ async fn run() -> anyhow::Result<()> {
     let clock_topic =
         started.topic_of(Clock::PACKAGE, "/clock", Clock::NAME, &pong_msgs::qos::VIEW)?;
     let clock = started.node.create_publisher::<Clock>(&clock_topic, None)?;
-    tokio::spawn(started.node.spinner()?.spin());
+    started.spawn_spinner()?;
     let rate = started.double("rate");
     let publish_clock = started.boolean("clock");
     let wait = Duration::from_secs_f64(started.double("wait_for_subscribers_s"));

@@ -90,7 +90,7 @@ async fn run() -> anyhow::Result<()> {
     let states = node.create_subscription::<StateBatch>(&states_topic, None)?;
     let actions = node.create_publisher::<ActionBatch>(&actions_topic, None)?;
     let weights = node.create_subscription::<PolicyWeights>(&weights_topic, None)?;
-    tokio::spawn(node.spinner()?.spin());
+    started.spawn_spinner()?;
     let config = PongConfig::default();
     let mut scratch = ForwardScratch::default();
     let mut batch_scratch = BatchScratch::default();

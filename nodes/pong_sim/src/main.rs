@@ -208,7 +208,7 @@ async fn run() -> anyhow::Result<()> {
     let actions = node.create_subscription::<ActionBatch>(&actions_topic, None)?;
     let trajectories = node.create_publisher::<TrajectoryBatch>(&traj_topic, None)?;
     let failures = node.create_publisher::<FailureEvent>(&fail_topic, None)?;
-    tokio::spawn(node.spinner()?.spin());
+    started.spawn_spinner()?;
 
     let config = PongConfig::default();
     let width = if serves_limit > 0 { envs.min(serves_limit as usize) } else { envs };

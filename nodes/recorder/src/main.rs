@@ -213,7 +213,7 @@ async fn run() -> anyhow::Result<()> {
         subscribe(&mut started, index, name, topic, tx.clone(), poll)?;
     }
     drop(tx);
-    tokio::spawn(started.node.spinner()?.spin());
+    started.spawn_spinner()?;
     tracing::info!(bag = %output, topics = names.len(), "recording");
     let mut flush = tokio::time::interval(bag_flush_period(&started));
     let shutdown = node::shutdown_signal();

@@ -88,7 +88,7 @@ async fn run() -> anyhow::Result<()> {
     let weights = node.create_subscription::<PolicyWeights>(&weights_topic, None)?;
     let cx_out = node.create_publisher::<Counterexample>(&cx_topic, None)?;
     let reports_out = node.create_publisher::<VerificationReport>(&reports_topic, None)?;
-    tokio::spawn(node.spinner()?.spin());
+    started.spawn_spinner()?;
     tracing::info!(worker, workers, eta = config.eta, "verifying my share of each round");
 
     let mut book = PolicyBook::default();
