@@ -5,6 +5,7 @@
 pub mod convert;
 pub mod learning;
 pub mod node;
+pub mod receive;
 pub mod ros_args;
 pub mod topics;
 pub mod view;

@@ -57,7 +57,14 @@ fn the_quick_bench_measures_every_section_but_the_pipeline() {
 
     let runs = r["dds"]["runs"].as_array().unwrap();
     assert_eq!(runs.len(), 2);
-    for run in runs {
+    // The same sizes again with pong_sim busy-waiting for its answers.
+    let spinning = r["dds"]["spinning"].as_array().unwrap();
+    assert_eq!(
+        spinning.iter().map(|x| &x["envs"]).collect::<Vec<_>>(),
+        runs.iter().map(|x| &x["envs"]).collect::<Vec<_>>()
+    );
+    assert!(r["dds"]["spin_wait_us"].as_u64().unwrap() > 0);
+    for run in runs.iter().chain(spinning) {
         let ticks = run["ticks"].as_u64().unwrap();
         assert!(ticks > 0, "{run}");
         // One round trip per batch step: each games-per-batch step is counted once.
@@ -86,6 +93,7 @@ fn the_quick_bench_measures_every_section_but_the_pipeline() {
     assert!(rec["published"].as_u64().unwrap() > 0);
     assert_eq!(rec["dropped"], 0, "the recorder lost trajectories: {rec}");
     assert_eq!(rec["recorded"], rec["published"]);
+    assert_eq!(rec["localhost_dropped"], 0, "the recorder on localhost lost trajectories: {rec}");
     assert!(rec["raw_mcap_messages_per_s"].as_f64().unwrap() > 0.0);
 
     let targets = r["targets"].as_array().unwrap();

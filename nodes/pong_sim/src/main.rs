@@ -4,7 +4,8 @@
 //!
 //! Parameters: `envs` (games per batch), `seed` and `stream` (where serve seeds come from:
 //! `evaluation` or `training`), `serves` (stop after this many; 0 runs until shut down),
-//! `action_timeout_ms` (0: wait for ever), `reinforce_envs` (games stepped during REINFORCE),
+//! `action_timeout_ms` (0: wait for ever), `spin_wait_us` (busy-wait for answers first),
+//! `reinforce_envs` (games stepped during REINFORCE),
 //! `view_hz` and `view_games` (the live view).
 //! Topics (relative to the namespace): `states` (out), `actions` (in), `trajectories` and
 //! `failures` (out), `pipeline_status` (in), `view` (out, visualization_msgs/MarkerArray).
@@ -24,6 +25,7 @@ use fmrl_core::trajectory::Trajectory;
 use fmrl_node::convert;
 use fmrl_node::learning;
 use fmrl_node::node::{start, Check, Param};
+use fmrl_node::receive;
 use fmrl_node::ros_args::ParamValue;
 use fmrl_node::topics;
 use fmrl_node::view::game_markers;
@@ -63,6 +65,12 @@ fn params() -> Vec<Param> {
             name: "action_timeout_ms",
             default: ParamValue::Integer(10_000),
             description: "longest wait for an action batch (0: no limit)",
+            check: Check::NonNegative,
+        },
+        Param {
+            name: "spin_wait_us",
+            default: ParamValue::Integer(0),
+            description: "busy-wait up to this many microseconds for each action batch before sleeping: a shorter round trip where a core is free, at that core's cost (0: off)",
             check: Check::NonNegative,
         },
         Param {
@@ -186,6 +194,7 @@ async fn run() -> anyhow::Result<()> {
         0 => Duration::MAX,
         ms => Duration::from_millis(ms),
     };
+    let spin_wait = Duration::from_micros(started.count("spin_wait_us")?);
     let view_period = match started.double("view_hz") {
         hz if hz > 0.0 && hz.is_finite() => Some(Duration::from_secs_f64(1.0 / hz)),
         _ => None,
@@ -306,17 +315,17 @@ async fn run() -> anyhow::Result<()> {
             pending.publish(batch_step, false, &trajectories, &failures).await?;
             let resend_at = tokio::time::Instant::now() + RESEND;
             loop {
-                match tokio::time::timeout_at(resend_at, actions.async_take()).await {
-                    Err(_) if asked.elapsed() >= timeout => {
+                match receive::take_within(&actions, spin_wait, resend_at).await {
+                    None if asked.elapsed() >= timeout => {
                         anyhow::bail!("no action batch for step {batch_step} within {timeout:?}")
                     }
-                    Err(_) => continue 'answered,
+                    None => continue 'answered,
                     // A sample that does not decode as an ActionBatch (another implementation's
                     // bytes, a damaged packet) is dropped; the step is still waiting.
-                    Ok(Err(e)) => {
+                    Some(Err(e)) => {
                         tracing::warn!("dropping an action batch that does not decode: {e:?}")
                     }
-                    Ok(Ok((reply, _))) => {
+                    Some(Ok((reply, _))) => {
                         if reply.batch_step == batch_step
                             && reply.env_ids == env_ids
                             && reply.actions.len() == env_ids.len()

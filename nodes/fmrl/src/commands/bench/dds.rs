@@ -52,11 +52,19 @@ pub struct DdsPerf {
     pub round_trips: u64,
 }
 
+/// pong_sim's `spin_wait_us` in the spinning runs: above the round trip at every size measured,
+/// so the answer is taken while spinning.
+pub const SPIN_WAIT_US: u64 = 300;
+
 /// The DDS figures.
 #[derive(Serialize)]
 pub struct Dds {
-    /// Per batch size.
+    /// Per batch size, with the nodes' defaults.
     pub runs: Vec<BatchRun>,
+    /// pong_sim's `spin_wait_us` in `spinning`.
+    pub spin_wait_us: u64,
+    /// Per batch size again, pong_sim busy-waiting for each answer (`spin_wait_us`).
+    pub spinning: Vec<BatchRun>,
     /// ddsperf at the sizes of the smallest and largest batch, or why it could not run.
     pub ddsperf: Result<Vec<DdsPerf>, String>,
 }
@@ -95,12 +103,14 @@ fn in_process_rate(policy: &Policy, envs: usize, quick: bool) -> anyhow::Result<
 fn through_dds(
     bin: &Path,
     policy_file: &Path,
-    envs: usize,
+    (envs, spin_wait_us): (usize, u64),
     serves: u64,
     domain: u16,
     logs: &Path,
 ) -> anyhow::Result<(serde_json::Value, f64)> {
-    let log = |name: &str| logs.join(format!("{name}-{envs}.log"));
+    let log = |name: &str| logs.join(format!("{name}-{envs}-spin{spin_wait_us}.log"));
+    let mut sim_args = nodes::sim_args(envs, serves);
+    sim_args.extend(["-p".to_string(), format!("spin_wait_us:={spin_wait_us}")]);
     let spawner = nodes::Spawner { bin, domain, discovery: nodes::Discovery::Inherited };
     let actor = spawner.spawn(
         "policy_actor",
@@ -109,7 +119,7 @@ fn through_dds(
         false,
     )?;
     let actor = nodes::node(actor, nix::sys::signal::Signal::SIGTERM);
-    let sim = spawner.spawn("pong_sim", &nodes::sim_args(envs, serves), &log("pong_sim"), true)?;
+    let sim = spawner.spawn("pong_sim", &sim_args, &log("pong_sim"), true)?;
     let sim_pid = sim.id();
     let watcher = std::thread::spawn(move || {
         // The simulator's CPU, read just before it exits (it sleeps 0.5 s after printing).
@@ -287,35 +297,44 @@ pub fn run(
     domain: u16,
     logs: &Path,
 ) -> anyhow::Result<Dds> {
-    let mut runs = Vec::new();
+    let (mut runs, mut spinning) = (Vec::new(), Vec::new());
     for &envs in batch_sizes {
         // About two seconds of play at each size (less with --quick).
         let serves = match envs {
             1 => 300,
             e => 40 * e as u64,
         } / if quick { 4 } else { 1 };
-        tracing::info!(envs, serves, "DDS: pong_sim and policy_actor");
-        let started = Instant::now();
-        let (summary, cpu) = through_dds(bin, policy_file, envs, serves.max(1), domain, logs)?;
-        tracing::debug!(seconds = started.elapsed().as_secs_f64(), "DDS run done");
-        let ticks = summary["ticks"].as_u64().context("pong_sim summary without ticks")?;
-        let dds_rate = summary["ticks_per_second"].as_f64().context("no ticks_per_second")?;
-        let round_trip_us: Quantiles = Quantiles {
-            samples: summary["round_trip_us"]["samples"].as_u64().unwrap_or(0),
-            p50: summary["round_trip_us"]["p50"].as_u64().unwrap_or(0),
-            p99: summary["round_trip_us"]["p99"].as_u64().unwrap_or(0),
-            max: summary["round_trip_us"]["max"].as_u64().unwrap_or(0),
-        };
         let in_process = in_process_rate(policy, envs, quick)?;
-        runs.push(BatchRun {
-            envs,
-            ticks,
-            dds_steps_per_s: dds_rate,
-            in_process_steps_per_s: in_process,
-            ratio: dds_rate / in_process,
-            round_trip_us,
-            cpu_ms_per_1000_steps: 1e6 * cpu / ticks.max(1) as f64,
-        });
+        for spin_wait_us in [0, SPIN_WAIT_US] {
+            tracing::info!(envs, serves, spin_wait_us, "DDS: pong_sim and policy_actor");
+            let started = Instant::now();
+            let setting = (envs, spin_wait_us);
+            let (summary, cpu) =
+                through_dds(bin, policy_file, setting, serves.max(1), domain, logs)?;
+            tracing::debug!(seconds = started.elapsed().as_secs_f64(), "DDS run done");
+            let ticks = summary["ticks"].as_u64().context("pong_sim summary without ticks")?;
+            let dds_rate = summary["ticks_per_second"].as_f64().context("no ticks_per_second")?;
+            let round_trip_us: Quantiles = Quantiles {
+                samples: summary["round_trip_us"]["samples"].as_u64().unwrap_or(0),
+                p50: summary["round_trip_us"]["p50"].as_u64().unwrap_or(0),
+                p99: summary["round_trip_us"]["p99"].as_u64().unwrap_or(0),
+                max: summary["round_trip_us"]["max"].as_u64().unwrap_or(0),
+            };
+            let run = BatchRun {
+                envs,
+                ticks,
+                dds_steps_per_s: dds_rate,
+                in_process_steps_per_s: in_process,
+                ratio: dds_rate / in_process,
+                round_trip_us,
+                cpu_ms_per_1000_steps: 1e6 * cpu / ticks.max(1) as f64,
+            };
+            if spin_wait_us == 0 {
+                runs.push(run)
+            } else {
+                spinning.push(run)
+            }
+        }
     }
     let seconds = if quick { 2 } else { 5 };
     let sizes = [batch_sizes.first(), batch_sizes.last()];
@@ -331,7 +350,7 @@ pub fn run(
             }
         }
     }
-    Ok(Dds { runs, ddsperf: failed.map_or(Ok(perf), Err) })
+    Ok(Dds { runs, spin_wait_us: SPIN_WAIT_US, spinning, ddsperf: failed.map_or(Ok(perf), Err) })
 }
 
 #[cfg(test)]

@@ -99,12 +99,18 @@ pub fn render(r: &Report) -> String {
         let _ = writeln!(w, "## DDS: pong_sim and policy_actor as two processes\n");
         let _ = writeln!(
             w,
-            "| games per batch | steps/s over DDS | same work in one process | ratio | round trip p50 | p99 | CPU ms per 1000 steps |\n|---:|---:|---:|---:|---:|---:|---:|"
+            "| games per batch | pong_sim waits | steps/s over DDS | same work in one process | ratio | round trip p50 | p99 | CPU ms per 1000 steps |\n|---:|---|---:|---:|---:|---:|---:|---:|"
         );
-        for x in &d.runs {
+        let spin = format!("busy, up to {} us (`spin_wait_us`)", d.spin_wait_us);
+        let rows = d
+            .runs
+            .iter()
+            .map(|x| (x, "asleep (default)"))
+            .chain(d.spinning.iter().map(|x| (x, spin.as_str())));
+        for (x, waits) in rows {
             let _ = writeln!(
                 w,
-                "| {} | {} | {} | {:.1}% | {} us | {} us | {:.1} |",
+                "| {} | {waits} | {} | {} | {:.1}% | {} us | {} us | {:.1} |",
                 x.envs,
                 rate(x.dds_steps_per_s),
                 rate(x.in_process_steps_per_s),
@@ -114,7 +120,7 @@ pub fn render(r: &Report) -> String {
                 x.cpu_ms_per_1000_steps
             );
         }
-        let _ = writeln!(w, "\nThe round trip is pong_sim's: from publishing a state batch to accepting its action batch ({} batches at the largest size). \"Same work in one process\" is the actor's batched greedy forward pass and the simulator's batch step, without DDS.\n", d.runs.last().map_or(0, |x| x.round_trip_us.samples));
+        let _ = writeln!(w, "\nThe round trip is pong_sim's: from publishing a state batch to accepting its action batch ({} batches at the largest size). \"Same work in one process\" is the actor's batched greedy forward pass and the simulator's batch step, without DDS. With `spin_wait_us`, pong_sim polls for the answer instead of sleeping until RustDDS wakes it: a shorter round trip where a core is free, for that core's time (the CPU column).\n", d.runs.last().map_or(0, |x| x.round_trip_us.samples));
         if let (Some(big), Ok(perf)) = (d.runs.last(), &d.ddsperf) {
             if let Some(p) = perf.iter().find(|p| p.envs == big.envs) {
                 // One round trip per step caps the ratio, whatever the DDS: in-process time per

@@ -83,7 +83,7 @@ pub struct BenchArgs {
 #[derive(Serialize)]
 pub struct Target {
     /// What is measured.
-    pub what: &'static str,
+    pub what: String,
     /// The goal, in words.
     pub goal: &'static str,
     /// This run's figure, in words.
@@ -124,30 +124,38 @@ fn targets(r: &Report) -> Vec<Target> {
     if let Some(d) = &r.dds {
         if let Some(run) = d.runs.iter().find(|x| x.envs == 256) {
             t.push(Target {
-                what: "DDS pipeline at batch 256",
+                what: "DDS pipeline at batch 256".into(),
                 goal: "at least half of the in-process steps/s",
                 measured: format!("{:.1}% of in-process", 100.0 * run.ratio),
                 met: run.ratio >= 0.5,
             });
         }
-        let single = d.runs.iter().find(|x| x.envs == 1);
         let reference = d.ddsperf.as_ref().ok().and_then(|p| p.iter().find(|p| p.envs == 1));
-        if let (Some(s), Some(p)) = (single, reference) {
-            let ratio = s.round_trip_us.p50 as f64 / p.p50_us;
-            t.push(Target {
-                what: "simulator-actor round trip p50 (batch 1)",
-                goal: "within 2x of ddsperf's",
-                measured: format!(
-                    "{} us, {ratio:.1}x ddsperf's {:.0} us",
-                    s.round_trip_us.p50, p.p50_us
-                ),
-                met: ratio <= 2.0,
-            });
+        let spinning = format!(
+            "simulator-actor round trip p50 (batch 1), pong_sim with `spin_wait_us:={}`",
+            d.spin_wait_us
+        );
+        for (what, runs) in [
+            ("simulator-actor round trip p50 (batch 1), the nodes' defaults".to_string(), &d.runs),
+            (spinning, &d.spinning),
+        ] {
+            if let (Some(s), Some(p)) = (runs.iter().find(|x| x.envs == 1), reference) {
+                let ratio = s.round_trip_us.p50 as f64 / p.p50_us;
+                t.push(Target {
+                    what,
+                    goal: "within 2x of ddsperf's",
+                    measured: format!(
+                        "{} us, {ratio:.1}x ddsperf's {:.0} us",
+                        s.round_trip_us.p50, p.p50_us
+                    ),
+                    met: ratio <= 2.0,
+                });
+            }
         }
     }
     if let Some(c) = &r.compute {
         t.push(Target {
-            what: "forward pass at batch 256",
+            what: "forward pass at batch 256".into(),
             goal: "at least half of the measured peak",
             measured: format!(
                 "{:.1} of {:.1} GFLOP/s ({:.0}%)",
@@ -160,7 +168,7 @@ fn targets(r: &Report) -> Vec<Target> {
     }
     if let Some(v) = &r.verifier {
         t.push(Target {
-            what: "verification of all of D",
+            what: "verification of all of D".into(),
             goal: "under 60 s on 2 cores, no query unknown",
             measured: format!(
                 "{:.1} s for {} queries, {} unknown",
@@ -171,7 +179,7 @@ fn targets(r: &Report) -> Vec<Target> {
     }
     if let Some(rec) = &r.recorder {
         t.push(Target {
-            what: "recorder at the pipeline's full rate",
+            what: "recorder at the pipeline's full rate".into(),
             goal: "under 5% of one core, none dropped",
             measured: format!(
                 "{:.1}% of one core at {:.0} messages/s, {} serves dropped (with discovery on localhost only: {:.1}%, {} dropped)",
