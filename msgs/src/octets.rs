@@ -1,7 +1,8 @@
 //! `uint8[]` fields through serde's byte-string calls. The CDR is the same as for any sequence
 //! (a `uint32` count, then the bytes), but ros2-client's CDR codec copies a byte string in one
-//! go where a `Vec<u8>` goes element by element: the recorder spent a fifth of its time on
-//! `Trajectory.actions` that way. Formats without byte strings (JSON) still see an array.
+//! go where a `Vec<u8>` goes element by element (with `Trajectory.actions` as byte strings, the
+//! recorder's forwarding task fell from 30% to 18% of its profile). Formats without byte strings
+//! (JSON) still see an array.
 
 use serde::de::{Deserializer, SeqAccess, Visitor};
 use serde::Serializer;

@@ -182,7 +182,7 @@ impl Mlp {
             .iter()
             .zip(&self.input_offset)
             .zip(&self.input_scale)
-            .map(|((x, o), s)| (x - o) * s)
+            .map(|((&x, &o), &s)| normalise(x, o, s))
             .collect();
         for (i, (layer, wt)) in self.layers.iter().zip(&self.transposed).enumerate() {
             // The forward kernel, so the logits are exactly `forward`'s.
@@ -267,7 +267,7 @@ impl Mlp {
         let (offset, scale) = (self.input_offset(), self.input_scale());
         for (g, row) in x.chunks_exact(inputs).enumerate() {
             for (k, ((&v, &o), &s)) in row.iter().zip(offset).zip(scale).enumerate() {
-                chunk_input[k * CHUNK + g] = (v - o) * s;
+                chunk_input[k * CHUNK + g] = normalise(v, o, s);
             }
         }
         let last = self.layers.len() - 1;
@@ -311,7 +311,7 @@ impl Mlp {
         for (row, normalised) in x.chunks_exact(inputs).zip(input.chunks_exact_mut(inputs)) {
             for ((n, &v), (&o, &s)) in normalised.iter_mut().zip(row).zip(offset.iter().zip(scale))
             {
-                *n = (v - o) * s;
+                *n = normalise(v, o, s);
             }
         }
         let last = self.layers.len() - 1;
@@ -470,6 +470,13 @@ fn check_sizes(sizes: &[usize]) -> Result<(), PolicyError> {
 
 fn all_finite<'a>(values: impl IntoIterator<Item = &'a f32>) -> bool {
     values.into_iter().all(|v| v.is_finite())
+}
+
+/// The input normalisation of one value. Every forward path uses it: one input and a batch,
+/// in either kernel's layout, must see the same bits.
+#[inline(always)]
+fn normalise(value: f32, offset: f32, scale: f32) -> f32 {
+    (value - offset) * scale
 }
 
 /// Makes every weight matrix contiguous row-major, which the lanes kernel reads as a slice.

@@ -70,42 +70,32 @@ impl Spawner<'_> {
         log: &Path,
         capture: bool,
     ) -> anyhow::Result<Child> {
-        spawn(self.bin, binary, ros_args, self.domain, log, capture, self.discovery)
-    }
-}
-
-fn spawn(
-    bin: &Path,
-    binary: &str,
-    ros_args: &[String],
-    domain: u16,
-    log: &Path,
-    capture: bool,
-    discovery: Discovery,
-) -> anyhow::Result<Child> {
-    let stderr =
-        std::fs::File::create(log).with_context(|| format!("cannot create {}", log.display()))?;
-    let mut command = Command::new(bin.join(binary));
-    match discovery {
-        Discovery::Inherited => {}
-        Discovery::Subnet => {
-            command.env_remove("ROS_AUTOMATIC_DISCOVERY_RANGE").env_remove("ROS_LOCALHOST_ONLY");
+        let stderr = std::fs::File::create(log)
+            .with_context(|| format!("cannot create {}", log.display()))?;
+        let mut command = Command::new(self.bin.join(binary));
+        match self.discovery {
+            Discovery::Inherited => {}
+            Discovery::Subnet => {
+                command
+                    .env_remove("ROS_AUTOMATIC_DISCOVERY_RANGE")
+                    .env_remove("ROS_LOCALHOST_ONLY");
+            }
+            Discovery::Localhost => {
+                command
+                    .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+                    .env_remove("ROS_LOCALHOST_ONLY");
+            }
         }
-        Discovery::Localhost => {
-            command
-                .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-                .env_remove("ROS_LOCALHOST_ONLY");
-        }
+        command
+            .arg("--ros-args")
+            .args(ros_args)
+            .env("ROS_DOMAIN_ID", self.domain.to_string())
+            .stdin(Stdio::null())
+            .stdout(if capture { Stdio::piped() } else { Stdio::null() })
+            .stderr(stderr)
+            .spawn()
+            .with_context(|| format!("cannot start {binary}"))
     }
-    command
-        .arg("--ros-args")
-        .args(ros_args)
-        .env("ROS_DOMAIN_ID", domain.to_string())
-        .stdin(Stdio::null())
-        .stdout(if capture { Stdio::piped() } else { Stdio::null() })
-        .stderr(stderr)
-        .spawn()
-        .with_context(|| format!("cannot start {binary}"))
 }
 
 /// A node that `stop`s with `signal` when dropped or stopped.

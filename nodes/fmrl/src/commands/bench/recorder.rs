@@ -121,6 +121,29 @@ struct Stream {
     bag: std::path::PathBuf,
 }
 
+impl Stream {
+    fn messages_per_s(&self) -> f64 {
+        self.messages.len() as f64 / self.seconds
+    }
+
+    /// Message bytes recorded.
+    fn bytes(&self) -> usize {
+        self.messages.iter().map(|m| m.3.len()).sum()
+    }
+
+    fn mb_per_s(&self) -> f64 {
+        self.bytes() as f64 / 1e6 / self.seconds
+    }
+
+    fn cpu_of_one_core(&self) -> f64 {
+        self.cpu_seconds / self.seconds
+    }
+
+    fn dropped(&self) -> u64 {
+        self.published.saturating_sub(self.recorded)
+    }
+}
+
 /// pong_sim (publishing a TrajectoryBatch every `batch_ms`) and policy_actor play `serves`
 /// serves 256 at a time, all with `discovery`, while a recorder records the trajectories into
 /// `work/<tag>-bag`.
@@ -198,39 +221,36 @@ pub fn run(
     let stream = record(batch_ms, Discovery::Subnet, "batched")?;
     let per_step = record(0, Discovery::Subnet, "per-step")?;
     let localhost = record(batch_ms, Discovery::Localhost, "localhost")?;
-    let Stream { published, recorded, messages, seconds, cpu_seconds, bag } = stream;
-    let recorded_messages = messages.len() as u64;
-    let bytes: usize = messages.iter().map(|m| m.3.len()).sum();
-    let raw_seconds = raw_mcap(&work.join("raw.mcap"), &messages)?;
-    let rate = (recorded_messages as f64 / seconds).round() as u64;
-    let mean_bytes = bytes / messages.len().max(1);
+    let recorded_messages = stream.messages.len() as u64;
+    let bytes = stream.bytes();
+    let raw_seconds = raw_mcap(&work.join("raw.mcap"), &stream.messages)?;
+    let rate = stream.messages_per_s().round() as u64;
+    let mean_bytes = bytes / stream.messages.len().max(1);
     tracing::info!(rate, bytes = mean_bytes, "ddsperf sub at the recorder's rate");
     let ddsperf_subscriber =
         super::dds::ddsperf_subscriber(rate.max(1), mean_bytes, if quick { 2 } else { 5 }, domain);
     Ok(Recorder {
         envs: super::compute::BATCH,
         trajectory_batch_ms: batch_ms,
-        published,
-        recorded,
+        published: stream.published,
+        recorded: stream.recorded,
         recorded_messages,
-        dropped: published.saturating_sub(recorded),
-        seconds,
-        messages_per_s: recorded_messages as f64 / seconds,
-        mb_per_s: bytes as f64 / 1e6 / seconds,
-        cpu_of_one_core: cpu_seconds / seconds,
-        bag_bytes: dir_bytes(&bag),
-        per_step_messages_per_s: per_step.messages.len() as f64 / per_step.seconds,
-        per_step_cpu_of_one_core: per_step.cpu_seconds / per_step.seconds,
-        per_step_dropped: per_step.published.saturating_sub(per_step.recorded),
-        localhost_messages_per_s: localhost.messages.len() as f64 / localhost.seconds,
-        localhost_mb_per_s: localhost.messages.iter().map(|m| m.3.len()).sum::<usize>() as f64
-            / 1e6
-            / localhost.seconds,
-        localhost_cpu_of_one_core: localhost.cpu_seconds / localhost.seconds,
-        localhost_dropped: localhost.published.saturating_sub(localhost.recorded),
+        dropped: stream.dropped(),
+        seconds: stream.seconds,
+        messages_per_s: stream.messages_per_s(),
+        mb_per_s: stream.mb_per_s(),
+        cpu_of_one_core: stream.cpu_of_one_core(),
+        bag_bytes: dir_bytes(&stream.bag),
+        per_step_messages_per_s: per_step.messages_per_s(),
+        per_step_cpu_of_one_core: per_step.cpu_of_one_core(),
+        per_step_dropped: per_step.dropped(),
+        localhost_messages_per_s: localhost.messages_per_s(),
+        localhost_mb_per_s: localhost.mb_per_s(),
+        localhost_cpu_of_one_core: localhost.cpu_of_one_core(),
+        localhost_dropped: localhost.dropped(),
         raw_mcap_messages_per_s: recorded_messages as f64 / raw_seconds,
         raw_mcap_mb_per_s: bytes as f64 / 1e6 / raw_seconds,
-        raw_mcap_cpu_of_one_core: raw_seconds / seconds,
+        raw_mcap_cpu_of_one_core: raw_seconds / stream.seconds,
         ddsperf_subscriber,
     })
 }
