@@ -14,11 +14,13 @@
 //! * [`delivery`]: (producer, sequence) identities, de-duplication, gaps and work sharing.
 //! * [`pipeline`]: the learner's phases (REINFORCE, DAgger, verification) driven by messages.
 //! * [`verify`]: bounds, attack and Z3 verification of pointwise robustness, and Algorithm 3.
+//! * [`certify`]: the closed-loop certificate over the whole serve space, and its checker.
 //! * [`export`]: ONNX, VNN-LIB and VNN-COMP result files for other tools.
 //! * [`experiment`]: the sample-efficiency comparison of REINFORCE and DAgger.
 //! * [`seeds`]: where every serve's seed comes from, keeping training and held-out serves apart.
 
 pub mod bag;
+pub mod certify;
 pub mod controllers;
 pub mod dagger;
 pub mod dataset;

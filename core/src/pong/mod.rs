@@ -15,7 +15,9 @@
 //!   walls `x = 0` and `x = width` (mirror position, negate `vx`).
 //! * Order within a tick: the paddle moves, the opponent moves, the ball moves (with wall
 //!   reflection), the tick counter increases. If the ball is then at or below `y = 0` the serve
-//!   is over: *returned* if `|ball_x - paddle_x| <= paddle_half_width`, else *missed*.
+//!   is over: *returned* if `|ball_x - paddle_x| <= paddle_half_width`, or if the paddle stands
+//!   at the end of its range and the ball is between it and that wall ([`reaches`]); else
+//!   *missed*.
 //!
 //! # Serves and episodes
 //!
@@ -339,7 +341,7 @@ pub fn advance(config: &PongConfig, state: &mut PongState, action: Action) -> St
     advance_ball(config, state);
     state.step += 1;
     if state.ball_y <= 0.0 {
-        let returned = (state.ball_x - state.paddle_x).abs() <= config.paddle_half_width;
+        let returned = reaches(config, state.ball_x, state.paddle_x);
         let (reward, outcome) =
             if returned { (1.0, Outcome::Returned) } else { (-1.0, Outcome::Missed) };
         StepResult { reward, terminated: true, truncated: false, outcome: Some(outcome) }
@@ -353,6 +355,20 @@ pub fn advance(config: &PongConfig, state: &mut PongState, action: Action) -> St
     } else {
         StepResult { reward: 0.0, terminated: false, truncated: false, outcome: None }
     }
+}
+
+/// Whether a paddle centred at `paddle_x` meets a ball crossing the bottom line at `ball_x`:
+/// within `paddle_half_width`, or beyond the paddle's end of the field when the paddle stands at
+/// that end of its range (it touches the wall, so nothing passes between them). The second case
+/// is empty in real numbers; in `f32`, `width - f32(width - paddle_half_width)` can exceed
+/// `paddle_half_width` (with the defaults, `1.0 - f32(0.95) > f32(0.05)`), which would leave a
+/// ball on the wall out of every controller's reach.
+pub fn reaches(config: &PongConfig, ball_x: f32, paddle_x: f32) -> bool {
+    let (lo, hi) = config.paddle_range();
+    let gap = ball_x - paddle_x;
+    gap.abs() <= config.paddle_half_width
+        || (paddle_x >= hi && gap >= 0.0)
+        || (paddle_x <= lo && gap <= 0.0)
 }
 
 fn advance_ball(config: &PongConfig, state: &mut PongState) {

@@ -201,3 +201,31 @@ fn a_batch_steps_only_the_selected_games() {
     assert_eq!(batch.states()[2], before[2]);
     assert_eq!(batch.states()[1], *single.state(), "the selected game plays as on its own");
 }
+
+#[test]
+fn a_paddle_at_the_end_of_its_range_returns_a_ball_on_the_wall() {
+    let config = PongConfig::default();
+    let (lo, hi) = config.paddle_range();
+    // The f32 edge: in real numbers both walls are exactly half a paddle from the range's end.
+    assert!(config.width - hi > config.paddle_half_width, "the edge this rule exists for");
+    assert!(reaches(&config, config.width, hi) && reaches(&config, 0.0, lo));
+    // Only the paddle standing at the end reaches past half its width, and only toward the wall.
+    let below = f32::from_bits(hi.to_bits() - 1);
+    assert!(!reaches(&config, config.width, below));
+    assert!(!reaches(&config, hi - 0.06, hi) && !reaches(&config, lo + 0.06, lo));
+    // A ball landing on the right wall with the paddle there is returned by the simulator.
+    let mut pong = Pong::new(config.clone()).unwrap();
+    let state = PongState {
+        ball_x: config.width - 0.01,
+        ball_y: 0.01,
+        ball_vx: 0.01,
+        ball_vy: -0.0125,
+        paddle_x: hi,
+        opponent_x: hi,
+        step: 0,
+    };
+    pong.reset_to(state).unwrap();
+    let result = pong.step(Action::Right);
+    assert_eq!(pong.state().ball_x, config.width);
+    assert_eq!(result.outcome, Some(Outcome::Returned));
+}

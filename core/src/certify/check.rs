@@ -1,0 +1,584 @@
+//! The independent checker of a certificate. It shares no bound code with the prover: the
+//! ball, the paddle and the network are bounded again here, deliberately plainly, with interval
+//! arithmetic whose every `f64` operation is rounded outward (`next_down` / `next_up`).
+//!
+//! It checks that the subject is the one certified; that the boxes tile the serve space
+//! (a guillotine partition, rebuilt cut by cut); that on every certified box, tick by tick,
+//! every action the controller can take lies in the recorded evidence and every reachable
+//! paddle position meets every ball position on landing; that every failing box's serve lies
+//! in it and is missed when replayed; and that the header's counts and fractions are the boxes'.
+
+use crate::controllers::move_toward;
+use crate::policy::Policy;
+use crate::pong::{Action, Outcome, PongConfig};
+
+use super::cert::{narrow, policy_id, tally, Certificate, SubjectId};
+use super::prove::Subject;
+use super::search::Status;
+use super::{ActionSet, ServeBox, ServeSpace};
+
+/// Most paddle intervals the checker follows on one tick before it refuses the box.
+const MAX_INTERVALS: usize = 4096;
+
+/// What the checker found wrong (the first flaw).
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum Flaw {
+    /// The certificate is about another controller.
+    #[error("the certificate is for {certified}, not for {given}")]
+    WrongSubject {
+        /// Certified.
+        certified: String,
+        /// Given to the checker.
+        given: String,
+    },
+    /// The header's serve space is not the game's.
+    #[error("the serve space in the header is not the serve space of its game")]
+    WrongSpace,
+    /// The game configuration is not valid.
+    #[error("the game in the header is invalid: {0}")]
+    BadGame(String),
+    /// The boxes do not tile the serve space.
+    #[error("the boxes do not tile the serve space: {0}")]
+    NotATiling(String),
+    /// A certified box does not check.
+    #[error("box {index} (line {line}) is labelled certified but {reason}")]
+    NotCertified {
+        /// 0-based box index.
+        index: usize,
+        /// Line in the file.
+        line: usize,
+        /// What fails.
+        reason: String,
+    },
+    /// A failing box's serve is not in it or is returned.
+    #[error("box {index} (line {line}) is labelled failing but {reason}")]
+    NotFailing {
+        /// 0-based box index.
+        index: usize,
+        /// Line in the file.
+        line: usize,
+        /// What fails.
+        reason: String,
+    },
+    /// The header's totals are not the boxes'.
+    #[error("the header says {claimed} but the boxes give {actual}")]
+    WrongTotals {
+        /// In the header.
+        claimed: String,
+        /// Recomputed.
+        actual: String,
+    },
+}
+
+/// What a successful check covered.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct CheckReport {
+    /// Boxes checked.
+    pub boxes: u64,
+    /// Certified boxes re-proved.
+    pub certified: u64,
+    /// Failing serves replayed as misses.
+    pub failing: u64,
+    /// Open boxes.
+    pub open: u64,
+    /// Certified volume fraction.
+    pub certified_fraction: f64,
+}
+
+/// The controller the checker bounds.
+pub enum Checked<'a> {
+    /// A network policy.
+    Policy(&'a Policy),
+    /// The oracle.
+    Oracle,
+}
+
+/// Checks `cert` for `subject`.
+pub fn check(cert: &Certificate, subject: &Checked<'_>) -> Result<CheckReport, Flaw> {
+    let config = &cert.header.game;
+    config.validate().map_err(|e| Flaw::BadGame(e.to_string()))?;
+    let given = match subject {
+        Checked::Policy(p) => policy_id(p),
+        Checked::Oracle => SubjectId::Oracle,
+    };
+    if given != cert.header.subject {
+        return Err(Flaw::WrongSubject {
+            certified: describe(&cert.header.subject),
+            given: describe(&given),
+        });
+    }
+    let space = ServeSpace::of(config);
+    let wire = &cert.header.serve_space;
+    if narrow(&wire.lo, &wire.hi) != space.bounds
+        || wire.lo.map(|v| v as f32).map(f64::from) != wire.lo
+    {
+        return Err(Flaw::WrongSpace);
+    }
+    let boxes: Vec<ServeBox> = cert.boxes.iter().map(|b| narrow(&b.lo, &b.hi)).collect();
+    tiling(&space.bounds, &boxes)?;
+    let net = match subject {
+        Checked::Policy(p) => Some(IntervalNet::new(p)),
+        Checked::Oracle => None,
+    };
+    let replayer = match subject {
+        Checked::Policy(p) => Subject::policy((*p).clone()),
+        Checked::Oracle => Subject::Oracle,
+    };
+    for (index, (line, serves)) in cert.boxes.iter().zip(&boxes).enumerate() {
+        let at = index + 2;
+        match line.status {
+            Status::Certified => {
+                let evidence = evidence(line.ticks, line.actions.as_deref()).ok_or_else(|| {
+                    Flaw::NotCertified {
+                        index,
+                        line: at,
+                        reason: "it has no valid evidence".into(),
+                    }
+                })?;
+                reprove(config, serves, net.as_ref(), &evidence)
+                    .map_err(|reason| Flaw::NotCertified { index, line: at, reason })?;
+            }
+            Status::Failing => {
+                let serve = line.serve.map(|s| s.map(|v| v as f32)).ok_or_else(|| {
+                    Flaw::NotFailing { index, line: at, reason: "it records no serve".into() }
+                })?;
+                if !serves.contains(&serve) {
+                    return Err(Flaw::NotFailing {
+                        index,
+                        line: at,
+                        reason: format!("its serve {serve:?} lies outside it"),
+                    });
+                }
+                let outcome = replayer.replay(config, &serve);
+                if outcome != Outcome::Missed {
+                    return Err(Flaw::NotFailing {
+                        index,
+                        line: at,
+                        reason: format!("its serve {serve:?} is {outcome:?} when replayed"),
+                    });
+                }
+            }
+            Status::Open => {}
+        }
+    }
+    let (counts, fractions) = tally(&space, boxes.iter().zip(cert.boxes.iter().map(|b| b.status)));
+    if counts != cert.header.counts {
+        return Err(Flaw::WrongTotals {
+            claimed: format!("{:?}", cert.header.counts),
+            actual: format!("{counts:?}"),
+        });
+    }
+    let h = &cert.header.fractions;
+    let close = |a: f64, b: f64| (a - b).abs() <= 1e-9;
+    if !(close(h.certified, fractions.certified)
+        && close(h.failing, fractions.failing)
+        && close(h.open, fractions.open))
+    {
+        return Err(Flaw::WrongTotals {
+            claimed: format!("{h:?}"),
+            actual: format!("{fractions:?}"),
+        });
+    }
+    Ok(CheckReport {
+        boxes: counts.total(),
+        certified: counts.certified,
+        failing: counts.failing,
+        open: counts.open,
+        certified_fraction: fractions.certified,
+    })
+}
+
+fn describe(id: &SubjectId) -> String {
+    match id {
+        SubjectId::Policy { sha256, .. } => format!("the policy with SHA-256 {sha256}"),
+        SubjectId::Oracle => "the oracle".into(),
+    }
+}
+
+/// The recorded landing tick and action sets, if well formed.
+fn evidence(ticks: Option<usize>, actions: Option<&str>) -> Option<Vec<ActionSet>> {
+    let sets: Option<Vec<ActionSet>> = actions?.chars().map(ActionSet::from_digit).collect();
+    sets.filter(|s| Some(s.len()) == ticks)
+}
+
+/// Checks that `boxes` tile `region` by finding, recursively, a cut that no box crosses.
+fn tiling(region: &ServeBox, boxes: &[ServeBox]) -> Result<(), Flaw> {
+    for b in boxes {
+        if !(0..4).all(|d| b.lo[d] <= b.hi[d]) || !region.encloses(b) {
+            return Err(Flaw::NotATiling(format!("box {b:?} is empty or outside the serve space")));
+        }
+    }
+    let mut indices: Vec<usize> = (0..boxes.len()).collect();
+    let mut pending = vec![(*region, 0usize, indices.len())];
+    // Each pending region owns indices[start..end].
+    while let Some((region, start, end)) = pending.pop() {
+        let ids = &mut indices[start..end];
+        if ids.is_empty() {
+            return Err(Flaw::NotATiling(format!("nothing covers {region:?}")));
+        }
+        if ids.len() == 1 {
+            if boxes[ids[0]] != region {
+                return Err(Flaw::NotATiling(format!(
+                    "box {:?} does not fill its part {region:?}",
+                    boxes[ids[0]]
+                )));
+            }
+            continue;
+        }
+        // A cut along d: sorted by lower end, the boxes so far all end at or before the next
+        // one starts.
+        let cut = (0..4).find_map(|d| {
+            let mut order: Vec<usize> = ids.to_vec();
+            order.sort_by(|&i, &j| boxes[i].lo[d].total_cmp(&boxes[j].lo[d]));
+            let mut reach = f32::NEG_INFINITY;
+            for pair in order.windows(2) {
+                reach = reach.max(boxes[pair[0]].hi[d]);
+                let next = boxes[pair[1]].lo[d];
+                if reach <= next && region.lo[d] < reach && reach < region.hi[d] {
+                    return Some((d, reach));
+                }
+            }
+            None
+        });
+        let Some((d, c)) = cut else {
+            return Err(Flaw::NotATiling(format!(
+                "the boxes in {region:?} overlap or leave a gap"
+            )));
+        };
+        ids.sort_by_key(|&i| boxes[i].hi[d] > c);
+        let left = ids.iter().filter(|&&i| boxes[i].hi[d] <= c).count();
+        let (mut a, mut b) = (region, region);
+        a.hi[d] = c;
+        b.lo[d] = c;
+        pending.push((a, start, start + left));
+        pending.push((b, start + left, end));
+    }
+    Ok(())
+}
+
+/// `[lo, hi]` in `f64`.
+type Iv = [f64; 2];
+
+fn down(x: f64) -> f64 {
+    x.next_down()
+}
+fn up(x: f64) -> f64 {
+    x.next_up()
+}
+
+/// The network, bounded with outward-rounded intervals.
+struct IntervalNet {
+    offset: Vec<f32>,
+    scale: Vec<f32>,
+    /// (weights row-major (outputs, inputs), biases) per layer.
+    layers: Vec<(Vec<f64>, Vec<f64>, usize)>,
+}
+
+impl IntervalNet {
+    fn new(policy: &Policy) -> IntervalNet {
+        let net = &policy.net;
+        IntervalNet {
+            offset: net.input_offset().to_vec(),
+            scale: net.input_scale().to_vec(),
+            layers: net
+                .layers()
+                .iter()
+                .map(|l| {
+                    (
+                        l.weights.iter().map(|&w| f64::from(w)).collect(),
+                        l.bias.iter().map(|&b| f64::from(b)).collect(),
+                        l.weights.ncols(),
+                    )
+                })
+                .collect(),
+        }
+    }
+
+    /// Enclosure of `b + w . h` over boxes `h`, and a bound of the computed `f32` value's
+    /// rounding error `gamma(n + 1) (|b| + sum |w| |h|) + (n + 1) 2^-149`.
+    fn neuron(w: &[f64], b: f64, h: &[Iv]) -> (Iv, f64) {
+        let (mut lo, mut hi, mut mag) = (b, b, b.abs());
+        for (&wk, hk) in w.iter().zip(h) {
+            let (p, q) = (wk * hk[0], wk * hk[1]);
+            lo = down(lo + down(p.min(q)));
+            hi = up(hi + up(p.max(q)));
+            mag = up(mag + up(wk.abs() * hk[0].abs().max(hk[1].abs())));
+        }
+        let n = w.len() + 1;
+        let u = 1.0 / 16_777_216.0;
+        let gamma = up(up(n as f64 * u) / down(1.0 - up(n as f64 * u)));
+        let error = up(up(gamma * mag) + n as f64 * 1.401_298_464_324_817e-45);
+        ([lo, hi], error)
+    }
+
+    fn actions(&self, lo: &[f32; 5], hi: &[f32; 5]) -> ActionSet {
+        let mut h: Vec<Iv> = (0..5)
+            .map(|d| {
+                let a = (lo[d] - self.offset[d]) * self.scale[d];
+                let b = (hi[d] - self.offset[d]) * self.scale[d];
+                [f64::from(a.min(b)), f64::from(a.max(b))]
+            })
+            .collect();
+        let last = self.layers.len() - 1;
+        for (w, b, n) in &self.layers[..last] {
+            h = b
+                .iter()
+                .enumerate()
+                .map(|(j, &bj)| {
+                    let ([l, u], e) = Self::neuron(&w[j * n..(j + 1) * n], bj, &h);
+                    [down(l - e).max(0.0), up(u + e).max(0.0)]
+                })
+                .collect();
+        }
+        let (w, b, n) = &self.layers[last];
+        let row = |j: usize| &w[j * n..(j + 1) * n];
+        let errors: Vec<f64> = (0..b.len()).map(|j| Self::neuron(row(j), b[j], &h).1).collect();
+        let mut possible = ActionSet::ALL;
+        for a in 0..b.len() {
+            for other in 0..b.len() {
+                if a == other {
+                    continue;
+                }
+                let diff: Vec<f64> = row(a).iter().zip(row(other)).map(|(x, y)| x - y).collect();
+                let ([_, u], _) = Self::neuron(&diff, b[a] - b[other], &h);
+                let upper = up(up(u + errors[a]) + errors[other]);
+                let never = if other < a { upper <= 0.0 } else { upper < 0.0 };
+                if never {
+                    possible.0 &= !(1 << a);
+                }
+            }
+        }
+        possible
+    }
+}
+
+/// One `(x, vx)` box of the ball.
+#[derive(Clone, Copy, Debug)]
+struct Ball {
+    x: [f32; 2],
+    v: [f32; 2],
+}
+
+/// Last `v` of `[a, b]` with `p(v)` (p true on a prefix), by bisection over `f32` order.
+fn prefix_end(a: f32, b: f32, p: &dyn Fn(f32) -> bool) -> Option<f32> {
+    let key = |x: f32| -> i64 {
+        let bits = x.to_bits() as i32;
+        if bits < 0 {
+            -(i64::from(bits & 0x7fff_ffff)) - 1
+        } else {
+            i64::from(bits)
+        }
+    };
+    let value = |k: i64| -> f32 {
+        if k < 0 {
+            f32::from_bits(((-(k + 1)) as u32) | 0x8000_0000)
+        } else {
+            f32::from_bits(k as u32)
+        }
+    };
+    if !p(a) {
+        return None;
+    }
+    let (mut yes, mut no) = (key(a), key(b) + 1);
+    while no - yes > 1 {
+        let mid = yes + (no - yes) / 2;
+        if p(value(mid)) {
+            yes = mid;
+        } else {
+            no = mid;
+        }
+    }
+    Some(value(yes))
+}
+
+/// The balls after one tick of `ball` (the simulator's rule: mirror below 0, above width).
+fn tick(config: &PongConfig, ball: Ball, out: &mut Vec<Ball>) {
+    let w = config.width;
+    let [x0, x1] = ball.x;
+    let [v0, v1] = ball.v;
+    // Velocities v for which some x reflects off the left wall: fl(x0 + v) < 0, a prefix.
+    if let Some(top) = prefix_end(v0, v1, &|v| x0 + v < 0.0) {
+        out.push(Ball { x: [-(x1 + top).min(0.0), -(x0 + v0)], v: [-top, -v0] });
+    }
+    // Off the right wall: fl(x1 + v) > w, a suffix: the complement of a prefix.
+    let stays_left = prefix_end(v0, v1, &|v| !(x1 + v > w));
+    let right_from = match stays_left {
+        None => Some(v0),
+        Some(end) if end < v1 => Some(end.next_up()),
+        Some(_) => None,
+    };
+    if let Some(bottom) = right_from {
+        let two_w = 2.0 * w;
+        out.push(Ball { x: [two_w - (x1 + v1), two_w - (x0 + bottom).max(w)], v: [-v1, -bottom] });
+    }
+    // Neither: fl(x1 + v) >= 0 (a suffix) and fl(x0 + v) <= w (a prefix).
+    let left_end = prefix_end(v0, v1, &|v| x1 + v < 0.0);
+    let first = match left_end {
+        None => Some(v0),
+        Some(end) if end < v1 => Some(end.next_up()),
+        Some(_) => None,
+    };
+    let last = prefix_end(v0, v1, &|v| x0 + v <= w);
+    if let (Some(a), Some(b)) = (first, last) {
+        if a <= b {
+            let x = [(x0 + a).max(0.0), (x1 + b).min(w)];
+            if x[0] <= x[1] {
+                out.push(Ball { x, v: [a, b] });
+            }
+        }
+    }
+}
+
+/// Re-proves one certified box, or says why it cannot.
+fn reprove(
+    config: &PongConfig,
+    serves: &ServeBox,
+    net: Option<&IntervalNet>,
+    evidence: &[ActionSet],
+) -> Result<(), String> {
+    // The landing tick: both ends of the vy range must land on the same tick.
+    let land = |vy: f32| -> Option<(usize, Vec<f32>)> {
+        let mut ys = vec![config.height];
+        let mut y = config.height;
+        while ys.len() <= config.max_steps as usize {
+            y += vy;
+            ys.push(y);
+            if y <= 0.0 {
+                return Some((ys.len() - 1, ys));
+            }
+        }
+        None
+    };
+    let (Some((k_lo, y_lo)), Some((k_hi, y_hi))) = (land(serves.lo[2]), land(serves.hi[2])) else {
+        return Err("some of its serves never land".into());
+    };
+    if k_lo != k_hi {
+        return Err(format!("its serves land on different ticks ({k_lo} and {k_hi})"));
+    }
+    if evidence.len() != k_lo {
+        return Err(format!(
+            "its evidence covers {} ticks, its serves land on tick {k_lo}",
+            evidence.len()
+        ));
+    }
+    let mut balls = vec![Ball { x: [serves.lo[0], serves.hi[0]], v: [serves.lo[1], serves.hi[1]] }];
+    let mut all_balls = vec![balls.clone()];
+    for _ in 0..k_lo {
+        let mut next = Vec::new();
+        for &b in &balls {
+            tick(config, b, &mut next);
+        }
+        balls = next;
+        all_balls.push(balls.clone());
+    }
+    let landing: Vec<f32> = balls.iter().flat_map(|b| b.x).collect();
+    let target = [
+        landing.iter().copied().fold(f32::INFINITY, f32::min),
+        landing.iter().copied().fold(f32::NEG_INFINITY, f32::max),
+    ];
+    let (lo, hi) = config.paddle_range();
+    let shift = |p: [f32; 2], a: Action| {
+        let s = a.direction() * config.paddle_speed;
+        [(p[0] + s).clamp(lo, hi), (p[1] + s).clamp(lo, hi)]
+    };
+    let mut paddles = vec![[serves.lo[3], serves.hi[3]]];
+    for (k, recorded) in evidence.iter().enumerate() {
+        let mut next: Vec<[f32; 2]> = Vec::new();
+        for &p in &paddles {
+            let possible = match net {
+                Some(net) => all_balls[k].iter().fold(ActionSet::EMPTY, |acc, b| {
+                    let l = [b.x[0], y_lo[k], b.v[0], serves.lo[2], p[0]];
+                    let h = [b.x[1], y_hi[k], b.v[1], serves.hi[2], p[1]];
+                    acc.union(net.actions(&l, &h))
+                }),
+                None => oracle_actions(config, p, target),
+            };
+            if !possible.is_subset(*recorded) {
+                return Err(format!(
+                    "on tick {k} the controller may choose {:?}, the evidence allows only {:?}",
+                    possible.iter().collect::<Vec<_>>(),
+                    recorded.iter().collect::<Vec<_>>()
+                ));
+            }
+            next.extend(possible.iter().map(|a| shift(p, a)));
+        }
+        next.sort_by(|a, b| a[0].total_cmp(&b[0]).then(a[1].total_cmp(&b[1])));
+        paddles.clear();
+        for p in next {
+            match paddles.last_mut() {
+                Some(q) if p[0] <= q[1] => q[1] = q[1].max(p[1]),
+                _ => paddles.push(p),
+            }
+        }
+        if paddles.len() > MAX_INTERVALS {
+            return Err(format!(
+                "on tick {k} the paddle may be in more than {MAX_INTERVALS} places"
+            ));
+        }
+    }
+    for b in &balls {
+        for &p in &paddles {
+            if !meets(config, b.x, p) {
+                return Err(format!(
+                    "on landing the ball may be in {:?} and the paddle in {p:?}",
+                    b.x
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Whether every ball `x` in `ball` meets every paddle in `paddle` (the simulator's rule).
+fn meets(config: &PongConfig, ball: [f32; 2], paddle: [f32; 2]) -> bool {
+    let (lo, hi) = config.paddle_range();
+    let half = config.paddle_half_width;
+    let mut ok = true;
+    let mut p = paddle;
+    // At the right end the paddle also covers the wall: fl(x - hi) >= -half suffices.
+    if p[1] >= hi {
+        ok &= ball[0] - hi >= -half;
+        p[1] = p[1].next_down();
+    }
+    if p[0] <= lo {
+        ok &= ball[1] - lo <= half;
+        p[0] = p[0].next_up();
+    }
+    if p[0] <= p[1] {
+        ok &= ball[1] - p[0] <= half && ball[0] - p[1] >= -half;
+    }
+    ok
+}
+
+/// The actions of `move_toward` for paddles in `p` and targets in `t`, by interval distances.
+fn oracle_actions(config: &PongConfig, p: [f32; 2], t: [f32; 2]) -> ActionSet {
+    // The preference order of move_toward on ties, checked against the controller itself.
+    let order = [Action::Stay, Action::Left, Action::Right];
+    debug_assert_eq!(move_toward(config, 0.5, 0.5), Action::Stay);
+    let (lo, hi) = config.paddle_range();
+    let dist = |a: Action| -> [f32; 2] {
+        let s = a.direction() * config.paddle_speed;
+        let q = [(p[0] + s).clamp(lo, hi), (p[1] + s).clamp(lo, hi)];
+        let g = [q[0] - t[1], q[1] - t[0]];
+        let (near, far) = if g[0] >= 0.0 {
+            (g[0], g[1])
+        } else if g[1] <= 0.0 {
+            (-g[1], -g[0])
+        } else {
+            (0.0, g[1].max(-g[0]))
+        };
+        [near, far]
+    };
+    let mut out = ActionSet::EMPTY;
+    for (i, &a) in order.iter().enumerate() {
+        let da = dist(a);
+        let lost = order.iter().enumerate().any(|(j, &b)| {
+            let db = dist(b);
+            (j < i && db[1] <= da[0]) || (j > i && db[1] < da[0])
+        });
+        if !lost {
+            out = out.with(a);
+        }
+    }
+    out
+}

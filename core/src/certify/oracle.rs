@@ -1,0 +1,39 @@
+//! The prover's bound on the `oracle` controller's action over a box: it moves toward the
+//! ball's landing point, which from any state of a serve is that serve's own landing `x`
+//! (prediction replays the simulator's arithmetic), so over a box the target is the tube's
+//! landing hull.
+
+use crate::pong::{Action, PongConfig};
+
+use super::paddle::{moved, Span};
+use super::ActionSet;
+
+/// The order in which [`crate::controllers::move_toward`] prefers actions on ties.
+const PREFERENCE: [Action; 3] = [Action::Stay, Action::Left, Action::Right];
+
+/// The actions `move_toward(p, t)` may return for `p` in `paddle` and `t` in `target`.
+pub fn actions(config: &PongConfig, paddle: Span, target: [f32; 2]) -> ActionSet {
+    // Range of |clamp(p + step) - t| per action: fl(q - t) is monotone in both.
+    let distance = |a: Action| {
+        let q = moved(config, paddle, a);
+        let (g_lo, g_hi) = (q[0] - target[1], q[1] - target[0]);
+        if g_lo >= 0.0 {
+            [g_lo, g_hi]
+        } else if g_hi <= 0.0 {
+            [-g_hi, -g_lo]
+        } else {
+            [0.0, (-g_lo).max(g_hi)]
+        }
+    };
+    let d = PREFERENCE.map(distance);
+    let mut possible = ActionSet::EMPTY;
+    for (i, &a) in PREFERENCE.iter().enumerate() {
+        // The first strictly nearest wins: an earlier action beats a at equal distance.
+        let beaten =
+            (0..3).any(|j| j != i && if j < i { d[j][1] <= d[i][0] } else { d[j][1] < d[i][0] });
+        if !beaten {
+            possible = possible.with(a);
+        }
+    }
+    possible
+}

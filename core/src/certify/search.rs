@@ -1,0 +1,269 @@
+//! Branch and bound over the serve space: boxes are tried, labelled or cut in two, by a pool
+//! of threads sharing one stack of boxes (depth first, so memory stays small).
+
+use std::sync::{Condvar, Mutex};
+use std::time::{Duration, Instant};
+
+use serde::{Deserialize, Serialize};
+
+use crate::pong::PongConfig;
+
+use super::ball::landing_bands;
+use super::prove::{attempt, find_miss, split_dimension, Proof, ProofLimits, Subject, Workspace};
+use super::{ServeBox, ServeSpace};
+
+/// How a box of the certificate is labelled.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Status {
+    /// Every serve of the box is returned.
+    Certified,
+    /// The box holds a serve that is missed (recorded with it).
+    Failing,
+    /// Not decided.
+    Open,
+}
+
+/// One box of the final partition.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Leaf {
+    /// The serves.
+    pub serves: ServeBox,
+    /// The label.
+    pub status: Status,
+    /// For a failing box, a serve that is missed.
+    pub missed: Option<[f32; 4]>,
+    /// For a certified box, the proof.
+    pub proof: Option<Proof>,
+    /// Number of cuts from `S` (landing bands not counted).
+    pub depth: u32,
+}
+
+/// Settings of a certification run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SearchOptions {
+    /// Worker threads.
+    pub threads: usize,
+    /// Wall-clock budget in seconds; boxes not decided by then are open.
+    pub time_limit_seconds: Option<f64>,
+    /// A box this many cuts deep that is neither certified nor shown to fail is open.
+    pub max_depth: u32,
+    /// A box at least this many cuts deep holding a missed serve is labelled failing (shallower
+    /// ones are cut further, to narrow the failing region down).
+    pub failing_depth: u32,
+    /// Most paddle spans per proof attempt.
+    pub max_spans: usize,
+}
+
+impl Default for SearchOptions {
+    fn default() -> Self {
+        SearchOptions {
+            threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
+            time_limit_seconds: None,
+            max_depth: 44,
+            failing_depth: 24,
+            max_spans: ProofLimits::default().max_spans,
+        }
+    }
+}
+
+/// Counters of a run.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct SearchStats {
+    /// Boxes tried (every proof attempt).
+    pub boxes_tried: u64,
+    /// Network (or oracle) bound evaluations.
+    pub bound_passes: u64,
+    /// Serves replayed concretely while looking for misses.
+    pub replays: u64,
+    /// Wall-clock seconds.
+    pub seconds: f64,
+    /// Whether the time limit ended the run.
+    pub timed_out: bool,
+}
+
+/// What the progress callback is told.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Progress {
+    /// Fraction of `S`'s volume labelled so far.
+    pub decided: f64,
+    /// Boxes tried so far.
+    pub boxes_tried: u64,
+}
+
+/// A run's partition and counters.
+#[derive(Clone, Debug)]
+pub struct SearchResult {
+    /// The boxes, sorted by their lower corner.
+    pub leaves: Vec<Leaf>,
+    /// Counters.
+    pub stats: SearchStats,
+}
+
+struct Shared {
+    stack: Vec<(ServeBox, u32)>,
+    busy: usize,
+    leaves: Vec<Leaf>,
+    decided: f64,
+    stats: SearchStats,
+}
+
+/// Partitions the serve space of `config` for `subject`.
+pub fn certify(
+    config: &PongConfig,
+    subject: &Subject,
+    options: &SearchOptions,
+    progress: &(dyn Fn(Progress) + Sync),
+) -> SearchResult {
+    certify_region(config, subject, &ServeSpace::of(config).bounds, options, progress)
+}
+
+/// Partitions `region` (a box of serves) for `subject`: [`certify`] on part of `S`.
+pub fn certify_region(
+    config: &PongConfig,
+    subject: &Subject,
+    region: &ServeBox,
+    options: &SearchOptions,
+    progress: &(dyn Fn(Progress) + Sync),
+) -> SearchResult {
+    let start = Instant::now();
+    let deadline =
+        options.time_limit_seconds.map(|t| start + Duration::from_secs_f64(t.clamp(0.0, 1e9)));
+    let volume = region.volume();
+    let bands = landing_bands(config, region.lo[2], region.hi[2]);
+    let mut stack: Vec<(ServeBox, u32)> = Vec::new();
+    let mut leaves = Vec::new();
+    for (_, [lo, hi]) in bands.iter().rev() {
+        let mut b = *region;
+        b.lo[2] = *lo;
+        b.hi[2] = *hi;
+        stack.push((b, 0));
+    }
+    if bands.is_empty() {
+        leaves.push(Leaf {
+            serves: *region,
+            status: Status::Open,
+            missed: None,
+            proof: None,
+            depth: 0,
+        });
+    }
+    let shared =
+        Mutex::new(Shared { stack, busy: 0, leaves, decided: 0.0, stats: SearchStats::default() });
+    let wake = Condvar::new();
+    let limits = ProofLimits { max_spans: options.max_spans };
+    std::thread::scope(|scope| {
+        for _ in 0..options.threads.max(1) {
+            scope.spawn(|| {
+                let mut work = Workspace::default();
+                loop {
+                    let (serves, depth) = {
+                        let mut s = shared.lock().unwrap_or_else(|e| e.into_inner());
+                        loop {
+                            if let Some(job) = s.stack.pop() {
+                                s.busy += 1;
+                                break job;
+                            }
+                            if s.busy == 0 {
+                                return;
+                            }
+                            s = wake.wait(s).unwrap_or_else(|e| e.into_inner());
+                        }
+                    };
+                    let out_of_time = deadline.is_some_and(|d| Instant::now() >= d);
+                    let mut passes = 0;
+                    let mut replays = 0;
+                    let decision = if out_of_time {
+                        Decision::Leaf(Leaf {
+                            serves,
+                            status: Status::Open,
+                            missed: None,
+                            proof: None,
+                            depth,
+                        })
+                    } else {
+                        decide(
+                            config,
+                            subject,
+                            &serves,
+                            depth,
+                            options,
+                            limits,
+                            &mut work,
+                            &mut passes,
+                            &mut replays,
+                        )
+                    };
+                    let mut s = shared.lock().unwrap_or_else(|e| e.into_inner());
+                    s.busy -= 1;
+                    if !out_of_time {
+                        s.stats.boxes_tried += 1;
+                    }
+                    s.stats.timed_out |= out_of_time;
+                    s.stats.bound_passes += passes;
+                    s.stats.replays += replays;
+                    match decision {
+                        Decision::Leaf(leaf) => {
+                            s.decided += leaf.serves.volume() / volume;
+                            s.leaves.push(leaf);
+                        }
+                        Decision::Split(a, b) => {
+                            s.stack.push((b, depth + 1));
+                            s.stack.push((a, depth + 1));
+                        }
+                    }
+                    if s.stats.boxes_tried % 256 == 0 {
+                        progress(Progress { decided: s.decided, boxes_tried: s.stats.boxes_tried });
+                    }
+                    wake.notify_all();
+                }
+            });
+        }
+    });
+    let mut shared = shared.into_inner().unwrap_or_else(|e| e.into_inner());
+    shared.leaves.sort_by(|a, b| {
+        let key = |l: &Leaf| l.serves.lo.map(super::ordered);
+        key(a)
+            .cmp(&key(b))
+            .then_with(|| b.serves.hi.map(super::ordered).cmp(&a.serves.hi.map(super::ordered)))
+    });
+    shared.stats.seconds = start.elapsed().as_secs_f64();
+    progress(Progress { decided: shared.decided, boxes_tried: shared.stats.boxes_tried });
+    SearchResult { leaves: shared.leaves, stats: shared.stats }
+}
+
+enum Decision {
+    Leaf(Leaf),
+    Split(ServeBox, ServeBox),
+}
+
+#[allow(clippy::too_many_arguments)]
+fn decide(
+    config: &PongConfig,
+    subject: &Subject,
+    serves: &ServeBox,
+    depth: u32,
+    options: &SearchOptions,
+    limits: ProofLimits,
+    work: &mut Workspace,
+    passes: &mut u64,
+    replays: &mut u64,
+) -> Decision {
+    let leaf = |status, missed, proof| Leaf { serves: *serves, status, missed, proof, depth };
+    let landing_tick = match attempt(config, subject, serves, limits, work, passes) {
+        Ok(proof) => return Decision::Leaf(leaf(Status::Certified, None, Some(proof))),
+        Err(_) => super::ball::landing_tick(config, serves.lo[2]).unwrap_or(0),
+    };
+    *replays += super::prove::probes(serves).len() as u64;
+    let missed = find_miss(config, subject, serves);
+    let dimension = split_dimension(config, serves, landing_tick);
+    let halves = serves.split(dimension);
+    let stop = if missed.is_some() { options.failing_depth } else { options.max_depth };
+    match halves {
+        Some((a, b)) if depth < stop => Decision::Split(a, b),
+        _ => match missed {
+            Some(serve) => Decision::Leaf(leaf(Status::Failing, Some(serve), None)),
+            None => Decision::Leaf(leaf(Status::Open, None, None)),
+        },
+    }
+}
