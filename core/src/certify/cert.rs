@@ -104,13 +104,15 @@ pub struct Header {
     pub subject: SubjectId,
     /// The game.
     pub game: PongConfig,
-    /// The serve space the boxes tile.
+    /// The game's serve space `S`.
     pub serve_space: WireBox,
+    /// The part of `S` the boxes partition (all of `S` unless a run was asked for less).
+    pub region: WireBox,
     /// How.
     pub method: Method,
     /// Boxes per status.
     pub counts: Counts,
-    /// Volume fractions per status.
+    /// Volume fractions of the region per status.
     pub fractions: Fractions,
     /// Counters of the run (its seconds among them).
     pub stats: SearchStats,
@@ -185,14 +187,14 @@ fn wide(v: [f32; 4]) -> [f64; 4] {
     v.map(f64::from)
 }
 
-/// Counts and volume fractions of a partition of `space`.
+/// Counts and volume fractions of a partition of `region`.
 pub fn tally<'a>(
-    space: &ServeSpace,
+    region: &ServeBox,
     boxes: impl Iterator<Item = (&'a ServeBox, Status)>,
 ) -> (Counts, Fractions) {
     let mut counts = Counts::default();
     let mut fractions = Fractions::default();
-    let volume = space.volume();
+    let volume = region.volume();
     for (b, status) in boxes {
         let f = b.volume() / volume;
         match status {
@@ -218,17 +220,19 @@ impl Certificate {
     pub fn new(
         subject: SubjectId,
         config: &PongConfig,
+        region: &ServeBox,
         options: &SearchOptions,
         result: &SearchResult,
     ) -> Certificate {
         let space = ServeSpace::of(config);
         let (counts, fractions) =
-            tally(&space, result.leaves.iter().map(|l| (&l.serves, l.status)));
+            tally(region, result.leaves.iter().map(|l| (&l.serves, l.status)));
         let header = Header {
             fmrl_certificate: CERT_FORMAT,
             subject,
             game: config.clone(),
             serve_space: WireBox { lo: wide(space.bounds.lo), hi: wide(space.bounds.hi) },
+            region: WireBox { lo: wide(region.lo), hi: wide(region.hi) },
             method: Method {
                 name: METHOD.into(),
                 options: options.clone(),

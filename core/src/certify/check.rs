@@ -32,7 +32,7 @@ pub enum Flaw {
         given: String,
     },
     /// The header's serve space is not the game's.
-    #[error("the serve space in the header is not the serve space of its game")]
+    #[error("the serve space in the header is not the serve space of its game, or its region lies outside it")]
     WrongSpace,
     /// The game configuration is not valid.
     #[error("the game in the header is invalid: {0}")]
@@ -81,8 +81,10 @@ pub struct CheckReport {
     pub failing: u64,
     /// Open boxes.
     pub open: u64,
-    /// Certified volume fraction.
+    /// Certified fraction of the region's volume.
     pub certified_fraction: f64,
+    /// Whether the region is the whole serve space.
+    pub whole_serve_space: bool,
 }
 
 /// The controller the checker bounds.
@@ -108,14 +110,18 @@ pub fn check(cert: &Certificate, subject: &Checked<'_>) -> Result<CheckReport, F
         });
     }
     let space = ServeSpace::of(config);
-    let wire = &cert.header.serve_space;
-    if narrow(&wire.lo, &wire.hi) != space.bounds
-        || wire.lo.map(|v| v as f32).map(f64::from) != wire.lo
-    {
+    let exact =
+        |w: &super::cert::WireBox| w.lo.iter().chain(&w.hi).all(|&v| super::cert::is_f32(v));
+    let (wire, region) = (&cert.header.serve_space, &cert.header.region);
+    if !exact(wire) || !exact(region) || narrow(&wire.lo, &wire.hi) != space.bounds {
+        return Err(Flaw::WrongSpace);
+    }
+    let region = narrow(&region.lo, &region.hi);
+    if !space.bounds.encloses(&region) {
         return Err(Flaw::WrongSpace);
     }
     let boxes: Vec<ServeBox> = cert.boxes.iter().map(|b| narrow(&b.lo, &b.hi)).collect();
-    tiling(&space.bounds, &boxes)?;
+    tiling(&region, &boxes)?;
     let net = match subject {
         Checked::Policy(p) => Some(IntervalNet::new(p)),
         Checked::Oracle => None,
@@ -135,8 +141,18 @@ pub fn check(cert: &Certificate, subject: &Checked<'_>) -> Result<CheckReport, F
                         reason: "it has no valid evidence".into(),
                     }
                 })?;
-                reprove(config, serves, net.as_ref(), &evidence)
-                    .map_err(|reason| Flaw::NotCertified { index, line: at, reason })?;
+                reprove(
+                    config,
+                    cert.header.method.options.paddle_resolution,
+                    serves,
+                    net.as_ref(),
+                    &evidence,
+                )
+                .map_err(|reason| Flaw::NotCertified {
+                    index,
+                    line: at,
+                    reason,
+                })?;
             }
             Status::Failing => {
                 let serve = line.serve.map(|s| s.map(|v| v as f32)).ok_or_else(|| {
@@ -161,7 +177,7 @@ pub fn check(cert: &Certificate, subject: &Checked<'_>) -> Result<CheckReport, F
             Status::Open => {}
         }
     }
-    let (counts, fractions) = tally(&space, boxes.iter().zip(cert.boxes.iter().map(|b| b.status)));
+    let (counts, fractions) = tally(&region, boxes.iter().zip(cert.boxes.iter().map(|b| b.status)));
     if counts != cert.header.counts {
         return Err(Flaw::WrongTotals {
             claimed: format!("{:?}", cert.header.counts),
@@ -185,6 +201,7 @@ pub fn check(cert: &Certificate, subject: &Checked<'_>) -> Result<CheckReport, F
         failing: counts.failing,
         open: counts.open,
         certified_fraction: fractions.certified,
+        whole_serve_space: region == space.bounds,
     })
 }
 
@@ -201,7 +218,8 @@ fn evidence(ticks: Option<usize>, actions: Option<&str>) -> Option<Vec<ActionSet
     sets.filter(|s| Some(s.len()) == ticks)
 }
 
-/// Checks that `boxes` tile `region` by finding, recursively, a cut that no box crosses.
+/// Checks that `boxes` hold every `f32` point of `region` once, by finding, recursively, a cut
+/// that no box crosses.
 fn tiling(region: &ServeBox, boxes: &[ServeBox]) -> Result<(), Flaw> {
     for b in boxes {
         if !(0..4).all(|d| b.lo[d] <= b.hi[d]) || !region.encloses(b) {
@@ -234,7 +252,7 @@ fn tiling(region: &ServeBox, boxes: &[ServeBox]) -> Result<(), Flaw> {
             for pair in order.windows(2) {
                 reach = reach.max(boxes[pair[0]].hi[d]);
                 let next = boxes[pair[1]].lo[d];
-                if reach <= next && region.lo[d] < reach && reach < region.hi[d] {
+                if reach < next && region.lo[d] <= reach && reach < region.hi[d] {
                     return Some((d, reach));
                 }
             }
@@ -249,7 +267,7 @@ fn tiling(region: &ServeBox, boxes: &[ServeBox]) -> Result<(), Flaw> {
         let left = ids.iter().filter(|&&i| boxes[i].hi[d] <= c).count();
         let (mut a, mut b) = (region, region);
         a.hi[d] = c;
-        b.lo[d] = c;
+        b.lo[d] = c.next_up();
         pending.push((a, start, start + left));
         pending.push((b, start + left, end));
     }
@@ -432,6 +450,7 @@ fn tick(config: &PongConfig, ball: Ball, out: &mut Vec<Ball>) {
 /// Re-proves one certified box, or says why it cannot.
 fn reprove(
     config: &PongConfig,
+    resolution: f32,
     serves: &ServeBox,
     net: Option<&IntervalNet>,
     evidence: &[ActionSet],
@@ -484,29 +503,39 @@ fn reprove(
     let mut paddles = vec![[serves.lo[3], serves.hi[3]]];
     for (k, recorded) in evidence.iter().enumerate() {
         let mut next: Vec<[f32; 2]> = Vec::new();
-        for &p in &paddles {
-            let possible = match net {
-                Some(net) => all_balls[k].iter().fold(ActionSet::EMPTY, |acc, b| {
-                    let l = [b.x[0], y_lo[k], b.v[0], serves.lo[2], p[0]];
-                    let h = [b.x[1], y_hi[k], b.v[1], serves.hi[2], p[1]];
-                    acc.union(net.actions(&l, &h))
-                }),
-                None => oracle_actions(config, p, target),
-            };
-            if !possible.is_subset(*recorded) {
-                return Err(format!(
-                    "on tick {k} the controller may choose {:?}, the evidence allows only {:?}",
-                    possible.iter().collect::<Vec<_>>(),
-                    recorded.iter().collect::<Vec<_>>()
-                ));
+        for &whole in &paddles {
+            // Halved where several actions are possible, down to the recorded resolution.
+            let mut parts = vec![whole];
+            while let Some(p) = parts.pop() {
+                let possible = match net {
+                    Some(net) => all_balls[k].iter().fold(ActionSet::EMPTY, |acc, b| {
+                        let l = [b.x[0], y_lo[k], b.v[0], serves.lo[2], p[0]];
+                        let h = [b.x[1], y_hi[k], b.v[1], serves.hi[2], p[1]];
+                        acc.union(net.actions(&l, &h))
+                    }),
+                    None => oracle_actions(config, p, target),
+                };
+                let mid = p[0] + (p[1] - p[0]) * 0.5;
+                if possible.len() > 1 && p[1] - p[0] > resolution && p[0] < mid && mid < p[1] {
+                    parts.push([p[0], mid]);
+                    parts.push([mid, p[1]]);
+                    continue;
+                }
+                if !possible.is_subset(*recorded) {
+                    return Err(format!(
+                        "on tick {k} the controller may choose {:?}, the evidence allows only {:?}",
+                        possible.iter().collect::<Vec<_>>(),
+                        recorded.iter().collect::<Vec<_>>()
+                    ));
+                }
+                next.extend(possible.iter().map(|a| shift(p, a)));
             }
-            next.extend(possible.iter().map(|a| shift(p, a)));
         }
         next.sort_by(|a, b| a[0].total_cmp(&b[0]).then(a[1].total_cmp(&b[1])));
         paddles.clear();
         for p in next {
             match paddles.last_mut() {
-                Some(q) if p[0] <= q[1] => q[1] = q[1].max(p[1]),
+                Some(q) if p[0] <= q[1].next_up() => q[1] = q[1].max(p[1]),
                 _ => paddles.push(p),
             }
         }

@@ -72,9 +72,11 @@ pub struct ServeBox {
 }
 
 impl ServeBox {
-    /// Product of the widths (real numbers), in the units of the serve coordinates.
+    /// The box's measure: it stands for the `f32` values `lo..=hi` of each coordinate, and so
+    /// for the real interval from `lo` up to the `f32` after `hi`; disjoint boxes that hold
+    /// every `f32` point of `S` add up to the volume of `S` exactly.
     pub fn volume(&self) -> f64 {
-        (0..4).map(|d| f64::from(self.hi[d]) - f64::from(self.lo[d])).product()
+        (0..4).map(|d| f64::from(self.hi[d].next_up()) - f64::from(self.lo[d])).product()
     }
 
     /// Whether `serve` lies in the box.
@@ -92,16 +94,16 @@ impl ServeBox {
         std::array::from_fn(|d| midpoint(self.lo[d], self.hi[d]))
     }
 
-    /// The two halves at the `f32` midpoint of dimension `d`, sharing that face; `None` when
-    /// the dimension holds at most two `f32` values and cannot be cut further.
+    /// The two halves along dimension `d`: `lo..=m` and the `f32` after `m` up to `hi`, so they
+    /// share no serve; `None` when the dimension holds a single `f32` value.
     pub fn split(&self, d: usize) -> Option<(ServeBox, ServeBox)> {
         let m = midpoint(self.lo[d], self.hi[d]);
-        if m <= self.lo[d] || m >= self.hi[d] {
+        if m < self.lo[d] || m >= self.hi[d] {
             return None;
         }
         let (mut a, mut b) = (*self, *self);
         a.hi[d] = m;
-        b.lo[d] = m;
+        b.lo[d] = from_ordered(ordered(m) + 1);
         Some((a, b))
     }
 }
@@ -221,11 +223,11 @@ pub fn from_ordered(key: u32) -> f32 {
     }
 }
 
-/// An `f32` halfway (in the order of `f32` values) between `lo` and `hi`, `lo <= hi`.
+/// An `f32` in `[lo, hi)` near the middle (for `lo < hi`): the real midpoint rounded, or,
+/// where it rounds to `hi`, the value halfway in the order of `f32` values.
 fn midpoint(lo: f32, hi: f32) -> f32 {
     let m = lo + (hi - lo) * 0.5;
-    // The real midpoint rounds into [lo, hi]; guard against -0.0 and rounding at the ends.
-    if m.is_finite() && lo <= m && m <= hi {
+    if m.is_finite() && lo <= m && m < hi {
         m
     } else {
         from_ordered(((u64::from(ordered(lo)) + u64::from(ordered(hi))) / 2) as u32)

@@ -18,13 +18,15 @@ pub fn moved(config: &PongConfig, span: Span, action: Action) -> Span {
     [(span[0] + step).clamp(lo, hi), (span[1] + step).clamp(lo, hi)]
 }
 
-/// Sorts `spans` and merges every two that overlap or touch, in place.
+/// Sorts `spans` and merges every two that overlap or touch (no `f32` between them), in place.
+/// Then any run of consecutive `f32` positions inside the union lies inside one span, which
+/// makes the reachable set monotone in the box: a sub-box's spans each lie in one of its box's.
 pub fn normalise(spans: &mut Vec<Span>) {
     spans.sort_by(|a, b| a[0].total_cmp(&b[0]).then(a[1].total_cmp(&b[1])));
     let mut merged: Vec<Span> = Vec::with_capacity(spans.len());
     for &s in spans.iter() {
         match merged.last_mut() {
-            Some(last) if s[0] <= last[1] => last[1] = last[1].max(s[1]),
+            Some(last) if s[0] <= last[1].next_up() => last[1] = last[1].max(s[1]),
             _ => merged.push(s),
         }
     }

@@ -3,7 +3,7 @@
 
 use crate::controllers::Oracle;
 use crate::policy::{ForwardScratch, Policy};
-use crate::pong::{Outcome, Pong, PongConfig, OBS_DIM};
+use crate::pong::{Action, Outcome, Pong, PongConfig, OBS_DIM};
 
 use super::ball::Tube;
 use super::bound::{NetBound, Scratch};
@@ -90,11 +90,14 @@ impl Subject {
 pub struct ProofLimits {
     /// Most paddle spans tracked at once; more and the attempt gives up (the box is split).
     pub max_spans: usize,
+    /// A span on which several actions are possible is halved down to this width.
+    pub paddle_resolution: f32,
 }
 
-impl Default for ProofLimits {
-    fn default() -> Self {
-        ProofLimits { max_spans: 24 }
+impl ProofLimits {
+    /// The defaults for a game.
+    pub fn for_game(config: &PongConfig) -> ProofLimits {
+        ProofLimits { max_spans: 24, paddle_resolution: config.paddle_speed / 8.0 }
     }
 }
 
@@ -126,49 +129,116 @@ pub struct Workspace {
     bound: Scratch,
     spans: Vec<Span>,
     next: Vec<Span>,
+    pending: Vec<Span>,
 }
 
-/// Tries to prove that every serve of `serves` is returned. Also counts the bound passes.
+/// The two halves of a span at its `f32` midpoint (sharing it), if it holds more than two
+/// values. The checker halves spans by the same rule.
+pub fn halve(span: Span) -> Option<(Span, Span)> {
+    let m = span[0] + (span[1] - span[0]) * 0.5;
+    (span[0] < m && m < span[1]).then_some(([span[0], m], [m, span[1]]))
+}
+
+/// A failed attempt: why, and the ticks from the serve on which the controller's action was
+/// one and the same for the whole box (a sub-box replays them instead of bounding them again).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Failure {
+    /// Why.
+    pub refusal: Refusal,
+    /// How far from a proof, for choosing where to cut: the largest miss distance beyond the
+    /// paddle's half width on landing, or above 1 when the spans grew too many (the earlier,
+    /// the larger).
+    pub badness: f64,
+    /// The action of each tick of the decided prefix.
+    pub prefix: Vec<Action>,
+}
+
+/// Tries to prove that every serve of `serves` is returned. `prefix` holds actions already
+/// proved to be the only ones possible on the first ticks for a box enclosing this one; they
+/// are replayed, not bounded again. Counts the bound passes.
 pub fn attempt(
     config: &PongConfig,
     subject: &Subject,
     serves: &ServeBox,
+    prefix: &[Action],
     limits: ProofLimits,
     work: &mut Workspace,
     bound_passes: &mut u64,
-) -> Result<Proof, Refusal> {
-    let tube = Tube::new(config, serves).ok_or(Refusal::NoBand)?;
-    let Workspace { bound, spans, next } = work;
-    spans.clear();
-    spans.push([serves.lo[3], serves.hi[3]]);
+) -> Result<Proof, Failure> {
+    let fail = |refusal, badness, prefix: Vec<Action>| Failure { refusal, badness, prefix };
+    let tube = Tube::new(config, serves)
+        .ok_or_else(|| fail(Refusal::NoBand, f64::INFINITY, Vec::new()))?;
+    let Workspace { bound, spans, next, pending } = work;
+    let mut decided: Vec<Action> = prefix.iter().copied().take(tube.landing_tick).collect();
+    let mut single = [serves.lo[3], serves.hi[3]];
     let mut actions = Vec::with_capacity(tube.landing_tick);
+    for &a in &decided {
+        single = moved(config, single, a);
+        actions.push(ActionSet::EMPTY.with(a));
+    }
+    spans.clear();
+    spans.push(single);
     let mut widest = 1;
-    for tick in 0..tube.landing_tick {
+    let mut deciding = true;
+    for tick in decided.len()..tube.landing_tick {
         let mut union = ActionSet::EMPTY;
+        let mut evaluations = 0;
         next.clear();
         for &span in spans.iter() {
-            let possible = subject.actions(config, &tube, tick, span, bound);
-            *bound_passes += tube.pieces[tick].len() as u64;
-            union = union.union(possible);
-            for a in possible.iter() {
-                next.push(moved(config, span, a));
+            // A span on which several actions are possible is halved until each part is
+            // decided or narrower than the resolution: parts on either side of the policy's
+            // switching point move toward each other, so the reachable set can contract.
+            pending.clear();
+            pending.push(span);
+            while let Some(part) = pending.pop() {
+                let possible = subject.actions(config, &tube, tick, part, bound);
+                *bound_passes += tube.pieces[tick].len() as u64;
+                evaluations += 1;
+                if evaluations > limits.max_spans * 16 {
+                    let late = tick as f64 / tube.landing_tick as f64;
+                    return Err(fail(Refusal::TooManySpans(tick), 2.0 - late, decided));
+                }
+                if possible.len() > 1 && part[1] - part[0] > limits.paddle_resolution {
+                    if let Some((a, b)) = halve(part) {
+                        pending.push(b);
+                        pending.push(a);
+                        continue;
+                    }
+                }
+                union = union.union(possible);
+                for a in possible.iter() {
+                    next.push(moved(config, part, a));
+                }
             }
+        }
+        if deciding && spans.len() == 1 && union.len() == 1 {
+            decided.extend(union.iter());
+        } else {
+            deciding = false;
         }
         normalise(next);
         if next.len() > limits.max_spans {
-            return Err(Refusal::TooManySpans(tick));
+            let late = tick as f64 / tube.landing_tick as f64;
+            return Err(fail(Refusal::TooManySpans(tick), 2.0 - late, decided));
         }
         widest = widest.max(next.len());
         std::mem::swap(spans, next);
         actions.push(union);
     }
     let landing = &tube.pieces[tube.landing_tick];
+    let mut excess: f64 = 0.0;
+    let mut missed = false;
     for piece in landing {
         for &span in spans.iter() {
             if !lands_on(config, piece.x, span) {
-                return Err(Refusal::Landing);
+                missed = true;
+                let far = f64::from(piece.x[1] - span[0]).max(f64::from(span[1] - piece.x[0]));
+                excess = excess.max(far - f64::from(config.paddle_half_width));
             }
         }
+    }
+    if missed {
+        return Err(fail(Refusal::Landing, excess.clamp(0.0, 1.0), decided));
     }
     Ok(Proof { landing_tick: tube.landing_tick, actions, widest })
 }
@@ -193,19 +263,15 @@ pub fn find_miss(config: &PongConfig, subject: &Subject, serves: &ServeBox) -> O
     probes(serves).into_iter().find(|s| subject.replay(config, s) == Outcome::Missed)
 }
 
-/// The dimension to cut a box along: the one whose width moves the network's inputs most,
-/// measured in paddle widths (`x0` and `p0` directly, `vx` by the landing tick, `vy` by the
-/// larger of its own input scale and its effect on `y` over the serve).
+/// The dimension to cut a box along: the one whose width moves the ball's landing point or the
+/// network's inputs most, in field units (`x0` directly, `vx` by the landing tick, `vy` by its
+/// effect on `y` over the serve and on its own scaled input). The paddle start weighs little:
+/// spans are halved inside a proof, so the paddle's reachable set contracts by itself.
 pub fn split_dimension(config: &PongConfig, serves: &ServeBox, landing_tick: usize) -> usize {
     let ticks = landing_tick.max(1) as f64;
     let vy_half = f64::from(config.ball_speed_y_max - config.ball_speed_y_min).max(1e-9) / 2.0;
     let w = f64::from(config.width);
-    let weights = [
-        1.0,
-        ticks.max(w / f64::from(config.ball_speed_x_max) / 2.0),
-        ticks.max(w / vy_half / 2.0),
-        1.0,
-    ];
+    let weights = [1.0, ticks, ticks.max(w / vy_half / 2.0), 1.0 / 16.0];
     let mut best = 0;
     let mut best_score = -1.0;
     for d in 0..4 {

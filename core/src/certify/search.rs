@@ -6,7 +6,7 @@ use std::time::{Duration, Instant};
 
 use serde::{Deserialize, Serialize};
 
-use crate::pong::PongConfig;
+use crate::pong::{Action, PongConfig};
 
 use super::ball::landing_bands;
 use super::prove::{attempt, find_miss, split_dimension, Proof, ProofLimits, Subject, Workspace};
@@ -53,6 +53,8 @@ pub struct SearchOptions {
     pub failing_depth: u32,
     /// Most paddle spans per proof attempt.
     pub max_spans: usize,
+    /// Width down to which a paddle span with several possible actions is halved.
+    pub paddle_resolution: f32,
 }
 
 impl Default for SearchOptions {
@@ -62,7 +64,8 @@ impl Default for SearchOptions {
             time_limit_seconds: None,
             max_depth: 44,
             failing_depth: 24,
-            max_spans: ProofLimits::default().max_spans,
+            max_spans: ProofLimits::for_game(&PongConfig::default()).max_spans,
+            paddle_resolution: ProofLimits::for_game(&PongConfig::default()).paddle_resolution,
         }
     }
 }
@@ -101,7 +104,7 @@ pub struct SearchResult {
 }
 
 struct Shared {
-    stack: Vec<(ServeBox, u32)>,
+    stack: Vec<Job>,
     busy: usize,
     leaves: Vec<Leaf>,
     decided: f64,
@@ -131,13 +134,13 @@ pub fn certify_region(
         options.time_limit_seconds.map(|t| start + Duration::from_secs_f64(t.clamp(0.0, 1e9)));
     let volume = region.volume();
     let bands = landing_bands(config, region.lo[2], region.hi[2]);
-    let mut stack: Vec<(ServeBox, u32)> = Vec::new();
+    let mut stack: Vec<Job> = Vec::new();
     let mut leaves = Vec::new();
     for (_, [lo, hi]) in bands.iter().rev() {
         let mut b = *region;
         b.lo[2] = *lo;
         b.hi[2] = *hi;
-        stack.push((b, 0));
+        stack.push(Job { serves: b, depth: 0, prefix: Vec::new() });
     }
     if bands.is_empty() {
         leaves.push(Leaf {
@@ -151,13 +154,14 @@ pub fn certify_region(
     let shared =
         Mutex::new(Shared { stack, busy: 0, leaves, decided: 0.0, stats: SearchStats::default() });
     let wake = Condvar::new();
-    let limits = ProofLimits { max_spans: options.max_spans };
+    let limits =
+        ProofLimits { max_spans: options.max_spans, paddle_resolution: options.paddle_resolution };
     std::thread::scope(|scope| {
         for _ in 0..options.threads.max(1) {
             scope.spawn(|| {
                 let mut work = Workspace::default();
                 loop {
-                    let (serves, depth) = {
+                    let Job { serves, depth, prefix } = {
                         let mut s = shared.lock().unwrap_or_else(|e| e.into_inner());
                         loop {
                             if let Some(job) = s.stack.pop() {
@@ -187,6 +191,7 @@ pub fn certify_region(
                             subject,
                             &serves,
                             depth,
+                            &prefix,
                             options,
                             limits,
                             &mut work,
@@ -207,9 +212,12 @@ pub fn certify_region(
                             s.decided += leaf.serves.volume() / volume;
                             s.leaves.push(leaf);
                         }
-                        Decision::Split(a, b) => {
-                            s.stack.push((b, depth + 1));
-                            s.stack.push((a, depth + 1));
+                        Decision::Split(leaves, jobs) => {
+                            for leaf in leaves {
+                                s.decided += leaf.serves.volume() / volume;
+                                s.leaves.push(leaf);
+                            }
+                            s.stack.extend(jobs.into_iter().rev());
                         }
                     }
                     if s.stats.boxes_tried % 256 == 0 {
@@ -232,9 +240,19 @@ pub fn certify_region(
     SearchResult { leaves: shared.leaves, stats: shared.stats }
 }
 
+/// Boxes at least this many cuts deep choose their cut by trying every dimension.
+const PROBE_DEPTH: u32 = 10;
+
+/// A box waiting to be tried, with the actions proved for a box enclosing it.
+struct Job {
+    serves: ServeBox,
+    depth: u32,
+    prefix: Vec<Action>,
+}
+
 enum Decision {
     Leaf(Leaf),
-    Split(ServeBox, ServeBox),
+    Split(Vec<Leaf>, Vec<Job>),
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -243,6 +261,7 @@ fn decide(
     subject: &Subject,
     serves: &ServeBox,
     depth: u32,
+    prefix: &[Action],
     options: &SearchOptions,
     limits: ProofLimits,
     work: &mut Workspace,
@@ -250,20 +269,67 @@ fn decide(
     replays: &mut u64,
 ) -> Decision {
     let leaf = |status, missed, proof| Leaf { serves: *serves, status, missed, proof, depth };
-    let landing_tick = match attempt(config, subject, serves, limits, work, passes) {
+    let (prefix, badness) = match attempt(config, subject, serves, prefix, limits, work, passes) {
         Ok(proof) => return Decision::Leaf(leaf(Status::Certified, None, Some(proof))),
-        Err(_) => super::ball::landing_tick(config, serves.lo[2]).unwrap_or(0),
+        Err(failure) => (failure.prefix, failure.badness),
     };
     *replays += super::prove::probes(serves).len() as u64;
     let missed = find_miss(config, subject, serves);
-    let dimension = split_dimension(config, serves, landing_tick);
-    let halves = serves.split(dimension);
     let stop = if missed.is_some() { options.failing_depth } else { options.max_depth };
-    match halves {
-        Some((a, b)) if depth < stop => Decision::Split(a, b),
-        _ => match missed {
+    if depth >= stop {
+        return match missed {
             Some(serve) => Decision::Leaf(leaf(Status::Failing, Some(serve), None)),
             None => Decision::Leaf(leaf(Status::Open, None, None)),
-        },
+        };
     }
+    // Where to cut: try both halves along every dimension and keep the cut whose worse half is
+    // nearest a proof (ties to the widest dimension by the static weights). Halves proved here
+    // become leaves at once.
+    let landing_tick = super::ball::landing_tick(config, serves.lo[2]).unwrap_or(0);
+    let fallback = split_dimension(config, serves, landing_tick);
+    let mut best: Option<(f64, usize, [Result<Proof, f64>; 2], (ServeBox, ServeBox))> = None;
+    // Near the root the static weights decide: a proof attempt on a large box is dear.
+    let candidates: Vec<usize> = if depth < PROBE_DEPTH {
+        vec![fallback]
+    } else {
+        std::iter::once(fallback).chain((0..4).filter(|&d| d != fallback)).collect()
+    };
+    for d in candidates {
+        let Some((a, b)) = serves.split(d) else { continue };
+        let mut score =
+            |half: &ServeBox| match attempt(config, subject, half, &prefix, limits, work, passes) {
+                Ok(proof) => Ok(proof),
+                Err(f) => Err(f.badness),
+            };
+        let results = [score(&a), score(&b)];
+        let worst =
+            results.iter().map(|r| r.as_ref().err().copied().unwrap_or(0.0)).fold(0.0, f64::max);
+        if best.as_ref().is_none_or(|(w, ..)| worst < *w) {
+            best = Some((worst, d, results, (a, b)));
+        }
+        if worst == 0.0 || worst < badness * 0.5 {
+            break;
+        }
+    }
+    let Some((_, _, results, (a, b))) = best else {
+        return match missed {
+            Some(serve) => Decision::Leaf(leaf(Status::Failing, Some(serve), None)),
+            None => Decision::Leaf(leaf(Status::Open, None, None)),
+        };
+    };
+    let mut leaves = Vec::new();
+    let mut jobs = Vec::new();
+    for (half, result) in [a, b].into_iter().zip(results) {
+        match result {
+            Ok(proof) => leaves.push(Leaf {
+                serves: half,
+                status: Status::Certified,
+                missed: None,
+                proof: Some(proof),
+                depth: depth + 1,
+            }),
+            Err(_) => jobs.push(Job { serves: half, depth: depth + 1, prefix: prefix.clone() }),
+        }
+    }
+    Decision::Split(leaves, jobs)
 }

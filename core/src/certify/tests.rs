@@ -24,16 +24,18 @@ fn every_drawn_serve_lies_in_the_serve_space() {
 }
 
 #[test]
-fn halves_share_a_face_and_fill_the_box() {
+fn halves_share_no_serve_and_fill_the_box() {
     let b = ServeBox { lo: [0.1, -0.01, -0.02, 0.3], hi: [0.2, 0.01, -0.015, 0.4] };
     for d in 0..4 {
         let (x, y) = b.split(d).unwrap();
-        assert_eq!(x.hi[d], y.lo[d]);
+        assert_eq!(x.hi[d].next_up(), y.lo[d]);
         assert!(x.lo[d] < x.hi[d] && y.lo[d] < y.hi[d]);
         assert!((x.volume() + y.volume() - b.volume()).abs() <= 1e-12 * b.volume());
     }
-    let thin = ServeBox { lo: [0.5; 4], hi: [0.5f32.next_up(); 4] };
-    assert!(thin.split(0).is_none());
+    let two = ServeBox { lo: [0.5; 4], hi: [0.5f32.next_up(); 4] };
+    let (x, y) = two.split(0).unwrap();
+    assert_eq!((x.hi[0], y.lo[0]), (0.5, 0.5f32.next_up()));
+    assert!(x.split(0).is_none());
 }
 
 #[test]

@@ -1,6 +1,7 @@
 //! `fmrl`: the command line of fmrl. Every subcommand is a thin shell around `fmrl-core`;
 //! commands that report take `--json` and then print exactly one JSON object on stdout.
 
+mod certmap;
 mod commands;
 mod logging;
 mod machine;
@@ -58,6 +59,9 @@ enum Command {
     Bag(commands::bag::BagCommand),
     /// Measure every hot path beside its reference and write BENCHMARKS.md.
     Bench(commands::bench::BenchArgs),
+    /// Prove that a controller returns every serve: a certificate over the whole serve space
+    /// (`fmrl certify check CERT` re-checks one independently).
+    Certify(commands::certify::CertifyArgs),
 }
 
 fn main() -> ExitCode {

@@ -2,6 +2,7 @@
 
 pub mod bag;
 pub mod bench;
+pub mod certify;
 pub mod diagnose;
 pub mod eval;
 pub mod experiment;
@@ -37,6 +38,7 @@ pub fn wants_json(command: &Command) -> bool {
         Command::Launch(args) => args.json,
         Command::Bag(b) => b.json(),
         Command::Bench(args) => args.json,
+        Command::Certify(args) => args.json(),
     }
 }
 
@@ -56,6 +58,7 @@ pub fn run(command: Command, output: &Output) -> anyhow::Result<()> {
         Command::Launch(args) => launch::run(args),
         Command::Bag(b) => bag::run(b),
         Command::Bench(args) => bench::run(args),
+        Command::Certify(args) => certify::run(args, output),
     }
 }
 

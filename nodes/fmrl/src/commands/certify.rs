@@ -1,0 +1,304 @@
+//! `fmrl certify`: the closed-loop certificate over the whole serve space, and `fmrl certify
+//! check`, its independent re-check.
+
+use std::fs::File;
+use std::io::{BufReader, BufWriter};
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use clap::{Args, Subcommand, ValueEnum};
+use fmrl_core::certify::cert::{policy_id, Certificate, SubjectId};
+use fmrl_core::certify::check::{check, CheckReport, Checked};
+use fmrl_core::certify::prove::Subject;
+use fmrl_core::certify::search::{certify_region, Progress, SearchOptions, Status};
+use fmrl_core::certify::{ServeBox, ServeSpace};
+use fmrl_core::pong::PongConfig;
+use serde::Serialize;
+
+use super::{load_policy, positive_usize, print_json};
+use crate::logging::Output;
+
+/// Controllers that can be certified besides a policy file.
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum CertifiedController {
+    /// The analytic controller that moves toward the predicted landing point.
+    Oracle,
+}
+
+/// What to certify: a policy file or the oracle.
+#[derive(Args, Clone)]
+pub struct SubjectArgs {
+    /// Policy file (greedy actions through fmrl's forward pass).
+    #[arg(
+        long,
+        value_name = "FILE",
+        conflicts_with = "controller",
+        required_unless_present = "controller"
+    )]
+    pub policy: Option<PathBuf>,
+    /// A reference controller instead of a policy.
+    #[arg(long, value_enum, value_name = "NAME")]
+    pub controller: Option<CertifiedController>,
+}
+
+/// Arguments of `fmrl certify`.
+#[derive(Args)]
+#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
+pub struct CertifyArgs {
+    /// Re-check a certificate instead.
+    #[command(subcommand)]
+    pub command: Option<CertifyCommand>,
+    #[command(flatten)]
+    pub subject: Option<SubjectArgs>,
+    /// Where to write the certificate (JSON Lines).
+    #[arg(long, value_name = "CERT", default_value = "certificate.jsonl")]
+    pub out: PathBuf,
+    /// Print one JSON summary object instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    /// Worker threads (default: every core).
+    #[arg(long, value_name = "N", value_parser = positive_usize, allow_negative_numbers = true)]
+    pub threads: Option<usize>,
+    /// Wall-clock budget in seconds; boxes not decided by then stay open.
+    #[arg(long, value_name = "S", value_parser = seconds, allow_negative_numbers = true)]
+    pub time_limit: Option<f64>,
+    /// Map of the serve space (PNG, or SVG by its extension); both are written when the name
+    /// has neither.
+    #[arg(long, value_name = "FILE")]
+    pub plot: Option<PathBuf>,
+    /// Certify only this box of the serve space: eight numbers, the lowest then the highest
+    /// x0, vx, vy, p0 (default: all of it).
+    #[arg(
+        long,
+        value_name = "X0,VX,VY,P0,X0,VX,VY,P0",
+        value_delimiter = ',',
+        allow_negative_numbers = true
+    )]
+    pub region: Option<Vec<f32>>,
+    /// Cuts after which a box neither certified nor failing is left open.
+    #[arg(long, value_name = "N", default_value_t = SearchOptions::default().max_depth)]
+    pub max_depth: u32,
+    /// Cuts after which a box holding a missed serve is labelled failing.
+    #[arg(long, value_name = "N", default_value_t = SearchOptions::default().failing_depth)]
+    pub failing_depth: u32,
+}
+
+/// `fmrl certify check`.
+#[derive(Subcommand)]
+pub enum CertifyCommand {
+    /// Re-check a certificate with the independent checker; exits non-zero on any flaw.
+    Check(CheckArgs),
+}
+
+/// Arguments of `fmrl certify check`.
+#[derive(Args)]
+pub struct CheckArgs {
+    /// The certificate.
+    #[arg(value_name = "CERT")]
+    pub cert: PathBuf,
+    #[command(flatten)]
+    pub subject: SubjectArgs,
+    /// Print one JSON object instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+impl CertifyArgs {
+    /// Whether the command prints JSON.
+    pub fn json(&self) -> bool {
+        match &self.command {
+            Some(CertifyCommand::Check(c)) => c.json,
+            None => self.json,
+        }
+    }
+}
+
+fn seconds(text: &str) -> Result<f64, String> {
+    let v: f64 = text.trim().parse().map_err(|_| format!("'{text}' is not a number of seconds"))?;
+    if !(v.is_finite() && v > 0.0 && v <= 1e9) {
+        return Err(format!("must be a number of seconds above 0, got {text}"));
+    }
+    Ok(v)
+}
+
+/// The summary `--json` prints.
+#[derive(Serialize)]
+struct Summary {
+    subject: SubjectId,
+    out: PathBuf,
+    boxes: u64,
+    certified: u64,
+    failing: u64,
+    open: u64,
+    certified_fraction: f64,
+    failing_fraction: f64,
+    open_fraction: f64,
+    seconds: f64,
+    timed_out: bool,
+    boxes_tried: u64,
+    boxes_per_second: f64,
+    bound_passes: u64,
+    bound_passes_per_second: f64,
+    failing_serves: Vec<[f32; 4]>,
+}
+
+fn subject_of(
+    args: &SubjectArgs,
+) -> anyhow::Result<(Subject, SubjectId, Option<fmrl_core::policy::Policy>)> {
+    match (&args.policy, args.controller) {
+        (Some(path), _) => {
+            let policy = load_policy(path)?;
+            let id = policy_id(&policy);
+            Ok((Subject::policy(policy.clone()), id, Some(policy)))
+        }
+        (None, Some(CertifiedController::Oracle)) => Ok((Subject::Oracle, SubjectId::Oracle, None)),
+        (None, None) => anyhow::bail!("give --policy FILE or --controller oracle"),
+    }
+}
+
+/// Runs `fmrl certify` or `fmrl certify check`.
+pub fn run(args: CertifyArgs, output: &Output) -> anyhow::Result<()> {
+    if let Some(CertifyCommand::Check(check_args)) = args.command {
+        return run_check(check_args);
+    }
+    let subject_args =
+        args.subject.as_ref().context("give --policy FILE or --controller oracle")?;
+    let (subject, id, _) = subject_of(subject_args)?;
+    let config = PongConfig::default();
+    let defaults = SearchOptions::default();
+    let options = SearchOptions {
+        threads: args.threads.unwrap_or(defaults.threads),
+        time_limit_seconds: args.time_limit,
+        max_depth: args.max_depth,
+        failing_depth: args.failing_depth.min(args.max_depth),
+        ..defaults
+    };
+    // Fail on an unwritable path before the work, not after.
+    let file = File::create(&args.out)
+        .with_context(|| format!("cannot write the certificate '{}'", args.out.display()))?;
+    let bar = output.bar(1_000_000, "ppm of S decided");
+    let report = |p: Progress| {
+        bar.set_position((p.decided * 1e6) as u64);
+        bar.set_message(format!("{} boxes tried", p.boxes_tried));
+    };
+    let space = ServeSpace::of(&config).bounds;
+    let region = match &args.region {
+        None => space,
+        Some(v) => {
+            if v.len() != 8 {
+                anyhow::bail!(
+                    "--region takes 8 numbers (lo x0,vx,vy,p0 then hi x0,vx,vy,p0), got {}",
+                    v.len()
+                );
+            }
+            let b = ServeBox { lo: [v[0], v[1], v[2], v[3]], hi: [v[4], v[5], v[6], v[7]] };
+            if !(0..4).all(|d| b.lo[d] <= b.hi[d]) || !space.encloses(&b) {
+                anyhow::bail!(
+                    "--region {v:?} is not a box inside the serve space {:?}..{:?} (give lo x0,vx,vy,p0 then hi x0,vx,vy,p0)",
+                    space.lo,
+                    space.hi
+                );
+            }
+            b
+        }
+    };
+    let result = certify_region(&config, &subject, &region, &options, &report);
+    bar.finish_and_clear();
+    let cert = Certificate::new(id.clone(), &config, &region, &options, &result);
+    let mut out = BufWriter::new(file);
+    cert.write(&mut out).with_context(|| format!("cannot write '{}'", args.out.display()))?;
+    if let Some(plot) = &args.plot {
+        crate::certmap::write(&cert, plot)?;
+    }
+    let h = &cert.header;
+    let seconds = h.stats.seconds.max(1e-9);
+    let summary = Summary {
+        subject: id,
+        out: args.out.clone(),
+        boxes: h.counts.total(),
+        certified: h.counts.certified,
+        failing: h.counts.failing,
+        open: h.counts.open,
+        certified_fraction: h.fractions.certified,
+        failing_fraction: h.fractions.failing,
+        open_fraction: h.fractions.open,
+        seconds: h.stats.seconds,
+        timed_out: h.stats.timed_out,
+        boxes_tried: h.stats.boxes_tried,
+        boxes_per_second: h.stats.boxes_tried as f64 / seconds,
+        bound_passes: h.stats.bound_passes,
+        bound_passes_per_second: h.stats.bound_passes as f64 / seconds,
+        failing_serves: result
+            .leaves
+            .iter()
+            .filter(|l| l.status == Status::Failing)
+            .filter_map(|l| l.missed)
+            .collect(),
+    };
+    if args.json {
+        return print_json(&summary);
+    }
+    println!("subject      {}", describe(&summary.subject));
+    println!("certificate  {}", summary.out.display());
+    println!(
+        "boxes        {} ({} certified, {} failing, {} open)",
+        summary.boxes, summary.certified, summary.failing, summary.open
+    );
+    let part = if args.region.is_some() { "the region" } else { "the serve space" };
+    println!("certified    {:.9} of {part} by volume", summary.certified_fraction);
+    println!("failing      {:.3e}", summary.failing_fraction);
+    println!("open         {:.3e}", summary.open_fraction);
+    println!(
+        "time         {:.1} s ({:.0} boxes/s, {:.0} bound passes/s){}",
+        summary.seconds,
+        summary.boxes_per_second,
+        summary.bound_passes_per_second,
+        if summary.timed_out { ", stopped by --time-limit" } else { "" }
+    );
+    for s in summary.failing_serves.iter().take(5) {
+        println!("missed serve x0 {} vx {} vy {} p0 {}", s[0], s[1], s[2], s[3]);
+    }
+    Ok(())
+}
+
+fn describe(id: &SubjectId) -> String {
+    match id {
+        SubjectId::Policy { sha256, layers } => format!("policy {layers:?}, sha256 {sha256}"),
+        SubjectId::Oracle => "oracle".into(),
+    }
+}
+
+/// Reads a certificate file with its path in any error.
+pub fn read_cert(path: &Path) -> anyhow::Result<Certificate> {
+    let file = File::open(path)
+        .with_context(|| format!("cannot open certificate '{}'", path.display()))?;
+    Certificate::read(BufReader::new(file))
+        .with_context(|| format!("'{}' is not a valid certificate", path.display()))
+}
+
+fn run_check(args: CheckArgs) -> anyhow::Result<()> {
+    let cert = read_cert(&args.cert)?;
+    let policy = args.subject.policy.as_deref().map(load_policy).transpose()?;
+    let subject = match (&policy, args.subject.controller) {
+        (Some(p), _) => Checked::Policy(p),
+        (None, Some(CertifiedController::Oracle)) => Checked::Oracle,
+        (None, None) => anyhow::bail!("give --policy FILE or --controller oracle"),
+    };
+    let report: CheckReport = check(&cert, &subject).map_err(|flaw| {
+        anyhow::anyhow!("certificate '{}' rejected: {flaw}", args.cert.display())
+    })?;
+    if args.json {
+        return print_json(&report);
+    }
+    let part = if report.whole_serve_space { "the serve space" } else { "its region" };
+    println!(
+        "certificate {} checks: {} boxes ({} certified and re-proved, {} failing serves replayed as misses, {} open), {:.9} of {part} certified",
+        args.cert.display(),
+        report.boxes,
+        report.certified,
+        report.failing,
+        report.open,
+        report.certified_fraction,
+    );
+    Ok(())
+}
