@@ -59,8 +59,7 @@ pub fn landing_tick(config: &PongConfig, vy: f32) -> Option<usize> {
 pub fn landing_bands(config: &PongConfig, lo: f32, hi: f32) -> Vec<(usize, [f32; 2])> {
     let mut bands = Vec::new();
     let mut start = lo;
-    loop {
-        let Some(tick) = landing_tick(config, start) else { break };
+    while let Some(tick) = landing_tick(config, start) {
         let same = |v: f32| landing_tick(config, v).is_some_and(|t| t <= tick);
         let end = last_true(start, hi, same).unwrap_or(start);
         bands.push((tick, [start, end]));
@@ -165,7 +164,7 @@ mod tests {
                 super::super::ordered(pair[0].1[1]) + 1,
                 super::super::ordered(pair[1].1[0])
             );
-            assert!(pair[0].0 > pair[1].0 || pair[0].0 < pair[1].0);
+            assert!(pair[0].0 < pair[1].0, "faster serves land sooner");
         }
         for (tick, [a, b]) in &bands {
             assert_eq!(landing_tick(&config, *a), Some(*tick));

@@ -33,10 +33,13 @@ pub struct NetBound {
     offset: Vec<f32>,
     scale: Vec<f32>,
     layers: Vec<LayerF64>,
-    /// Rows of `w_a - w_b` and `b_a - b_b` of the last layer for every ordered pair `(a, b)`.
-    differences: Vec<(usize, usize, Vec<f64>, f64, Vec<f64>)>,
+    /// `w_a - w_b` and `b_a - b_b` of the last layer for every ordered pair `(a, b)`.
+    differences: Vec<Difference>,
     widest: usize,
 }
+
+/// `(a, b, w_a - w_b, b_a - b_b, |w_a - w_b|)`.
+type Difference = (usize, usize, Vec<f64>, f64, Vec<f64>);
 
 #[derive(Clone, Debug)]
 struct LayerF64 {

@@ -130,7 +130,8 @@ pub fn check(cert: &Certificate, subject: &Checked<'_>) -> Result<CheckReport, F
         Checked::Policy(p) => Subject::policy((*p).clone()),
         Checked::Oracle => Subject::Oracle,
     };
-    for (index, (line, serves)) in cert.boxes.iter().zip(&boxes).enumerate() {
+    let one = |index: usize| -> Result<(), Flaw> {
+        let (line, serves) = (&cert.boxes[index], &boxes[index]);
         let at = index + 2;
         match line.status {
             Status::Certified => {
@@ -176,6 +177,30 @@ pub fn check(cert: &Certificate, subject: &Checked<'_>) -> Result<CheckReport, F
             }
             Status::Open => {}
         }
+        Ok(())
+    };
+    // Boxes are independent: every core checks a share; the first flaw by box order is reported.
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let flaws = std::sync::Mutex::new(Vec::new());
+    std::thread::scope(|scope| {
+        for _ in 0..threads {
+            scope.spawn(|| loop {
+                let index = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                if index >= boxes.len() {
+                    return;
+                }
+                if let Err(flaw) = one(index) {
+                    flaws.lock().unwrap_or_else(|e| e.into_inner()).push((index, flaw));
+                    next.store(boxes.len(), std::sync::atomic::Ordering::Relaxed);
+                }
+            });
+        }
+    });
+    let mut flaws = flaws.into_inner().unwrap_or_else(|e| e.into_inner());
+    flaws.sort_by_key(|(index, _)| *index);
+    if let Some((_, flaw)) = flaws.into_iter().next() {
+        return Err(flaw);
     }
     let (counts, fractions) = tally(&region, boxes.iter().zip(cert.boxes.iter().map(|b| b.status)));
     if counts != cert.header.counts {
@@ -419,7 +444,7 @@ fn tick(config: &PongConfig, ball: Ball, out: &mut Vec<Ball>) {
         out.push(Ball { x: [-(x1 + top).min(0.0), -(x0 + v0)], v: [-top, -v0] });
     }
     // Off the right wall: fl(x1 + v) > w, a suffix: the complement of a prefix.
-    let stays_left = prefix_end(v0, v1, &|v| !(x1 + v > w));
+    let stays_left = prefix_end(v0, v1, &|v| x1 + v <= w);
     let right_from = match stays_left {
         None => Some(v0),
         Some(end) if end < v1 => Some(end.next_up()),

@@ -274,9 +274,9 @@ pub fn split_dimension(config: &PongConfig, serves: &ServeBox, landing_tick: usi
     let weights = [1.0, ticks, ticks.max(w / vy_half / 2.0), 1.0 / 16.0];
     let mut best = 0;
     let mut best_score = -1.0;
-    for d in 0..4 {
+    for (d, weight) in weights.iter().enumerate() {
         let width = f64::from(serves.hi[d]) - f64::from(serves.lo[d]);
-        let score = width * weights[d];
+        let score = width * weight;
         // A dimension that cannot be cut any more scores nothing.
         if score > best_score && serves.split(d).is_some() {
             best = d;

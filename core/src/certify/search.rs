@@ -220,7 +220,7 @@ pub fn certify_region(
                             s.stack.extend(jobs.into_iter().rev());
                         }
                     }
-                    if s.stats.boxes_tried % 256 == 0 {
+                    if s.stats.boxes_tried.is_multiple_of(256) {
                         progress(Progress { decided: s.decided, boxes_tried: s.stats.boxes_tried });
                     }
                     wake.notify_all();
@@ -239,6 +239,9 @@ pub fn certify_region(
     progress(Progress { decided: shared.decided, boxes_tried: shared.stats.boxes_tried });
     SearchResult { leaves: shared.leaves, stats: shared.stats }
 }
+
+/// A tried cut: the worse half's badness, the dimension, both halves' results, the halves.
+type Probe = (f64, usize, [Result<Proof, f64>; 2], (ServeBox, ServeBox));
 
 /// Boxes at least this many cuts deep choose their cut by trying every dimension.
 const PROBE_DEPTH: u32 = 10;
@@ -287,7 +290,7 @@ fn decide(
     // become leaves at once.
     let landing_tick = super::ball::landing_tick(config, serves.lo[2]).unwrap_or(0);
     let fallback = split_dimension(config, serves, landing_tick);
-    let mut best: Option<(f64, usize, [Result<Proof, f64>; 2], (ServeBox, ServeBox))> = None;
+    let mut best: Option<Probe> = None;
     // Near the root the static weights decide: a proof attempt on a large box is dear.
     let candidates: Vec<usize> = if depth < PROBE_DEPTH {
         vec![fallback]

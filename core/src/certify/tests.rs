@@ -46,3 +46,284 @@ fn bisection_finds_the_ends_of_monotone_predicates() {
     assert_eq!(last_true(0.5, 1.0, |v| v < 0.1), None);
     assert_eq!(first_true(-1.0, -0.5, |v| v > 0.0), None);
 }
+
+mod end_to_end {
+    //! Certificates of hand-built networks over small regions, checked against replaying
+    //! their serves: certified serves are returned under both forward kernels, failing serves
+    //! are missed, and the independent checker accepts the prover's certificates and rejects
+    //! tampered ones.
+
+    use ndarray::{Array1, Array2};
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    use super::super::ball::landing_bands;
+    use super::super::cert::{policy_id, Certificate};
+    use super::super::check::{check, Checked, Flaw};
+    use super::super::prove::Subject;
+    use super::super::search::{certify_region, SearchOptions, Status};
+    use super::super::ServeBox;
+    use crate::policy::{BatchScratch, Dense, ForwardScratch, Mlp, Policy};
+    use crate::pong::{advance, Action, Outcome, PongConfig, PongState, NUM_ACTIONS};
+
+    /// Follows the ball's current x (left and right by the sign of ball x - paddle x, a small
+    /// preference for Stay); with `stay_from`, a planted unit makes it stay whenever the ball's
+    /// x is at or beyond that value.
+    fn chaser(config: &PongConfig, stay_from: Option<f32>) -> Policy {
+        let (offset, scale) = config.observation_normalizer();
+        let n = |x: f32, d: usize| (x - offset[d]) * scale[d];
+        let mut w1 = Array2::zeros((3, 5));
+        w1[[0, 0]] = scale[4] / scale[0];
+        w1[[0, 4]] = -1.0;
+        w1[[1, 0]] = -scale[4] / scale[0];
+        w1[[1, 4]] = 1.0;
+        let mut b1 = Array1::zeros(3);
+        if let Some(x) = stay_from {
+            // Zero exactly at ball x = `x`: the planted decision boundary.
+            w1[[2, 0]] = 1.0;
+            b1[2] = -n(x, 0);
+        }
+        let mut w2 = Array2::zeros((NUM_ACTIONS, 3));
+        w2[[Action::Right.index(), 0]] = 40.0;
+        w2[[Action::Left.index(), 1]] = 40.0;
+        w2[[Action::Stay.index(), 2]] = 1e4;
+        let mut b2 = Array1::zeros(NUM_ACTIONS);
+        b2[Action::Stay.index()] = 0.4;
+        let layers = vec![Dense { weights: w1, bias: b1 }, Dense { weights: w2, bias: b2 }];
+        Policy::from_net(Mlp::from_parts(layers, offset.to_vec(), scale.to_vec()).unwrap()).unwrap()
+    }
+
+    /// A network that always stays.
+    fn stayer(config: &PongConfig) -> Policy {
+        let (offset, scale) = config.observation_normalizer();
+        let w1 = Array2::zeros((2, 5));
+        let mut w2 = Array2::zeros((NUM_ACTIONS, 2));
+        w2[[0, 0]] = 1.0;
+        let mut b2 = Array1::zeros(NUM_ACTIONS);
+        b2[Action::Stay.index()] = 1.0;
+        let layers =
+            vec![Dense { weights: w1, bias: Array1::zeros(2) }, Dense { weights: w2, bias: b2 }];
+        Policy::from_net(Mlp::from_parts(layers, offset.to_vec(), scale.to_vec()).unwrap()).unwrap()
+    }
+
+    fn options() -> SearchOptions {
+        SearchOptions { threads: 2, ..SearchOptions::default() }
+    }
+
+    /// Plays serves to the end with the batched forward pass (games as vector lanes for every
+    /// whole chunk of 64) and returns the outcomes.
+    fn play_batched(config: &PongConfig, policy: &Policy, serves: &[[f32; 4]]) -> Vec<Outcome> {
+        let mut states: Vec<PongState> =
+            serves.iter().map(|s| super::super::serve_state(config, s)).collect();
+        let mut outcome = vec![None; serves.len()];
+        let (mut scratch, mut logits, mut actions) =
+            (BatchScratch::default(), Vec::new(), Vec::new());
+        while outcome.iter().any(Option::is_none) {
+            let observations: Vec<_> = states.iter().map(PongState::observation).collect();
+            policy.act_rows(&observations, &mut scratch, &mut logits, &mut actions);
+            for (i, state) in states.iter_mut().enumerate() {
+                if outcome[i].is_none() {
+                    outcome[i] = advance(config, state, actions[i]).outcome;
+                }
+            }
+        }
+        outcome.into_iter().map(|o| o.unwrap_or(Outcome::Truncated)).collect()
+    }
+
+    fn sample(rng: &mut ChaCha8Rng, b: &ServeBox) -> [f32; 4] {
+        std::array::from_fn(|d| {
+            let v = b.lo[d] + (b.hi[d] - b.lo[d]) * rng.random::<f32>();
+            v.clamp(b.lo[d], b.hi[d])
+        })
+    }
+
+    fn band(config: &PongConfig, i: usize) -> [f32; 2] {
+        landing_bands(config, -config.ball_speed_y_max, -config.ball_speed_y_min)[i].1
+    }
+
+    #[test]
+    fn a_planted_stay_region_is_never_certified_and_its_failing_serves_miss() {
+        let config = PongConfig::default();
+        let [vl, vh] = band(&config, 12);
+        let region = ServeBox { lo: [0.685, -0.0002, vl, 0.66], hi: [0.705, 0.0002, vh, 0.74] };
+        // The second case sits exactly on its decision boundary.
+        for stay_from in [0.7f32, 0.695] {
+            let policy = chaser(&config, Some(stay_from));
+            let subject = Subject::policy(policy.clone());
+            let result = certify_region(&config, &subject, &region, &options(), &|_| {});
+            let failing: Vec<_> =
+                result.leaves.iter().filter(|l| l.status == Status::Failing).collect();
+            let certified: Vec<_> =
+                result.leaves.iter().filter(|l| l.status == Status::Certified).collect();
+            assert!(!failing.is_empty() && !certified.is_empty(), "{:?}", result.stats);
+            for leaf in &failing {
+                let serve = leaf.missed.unwrap();
+                assert!(leaf.serves.contains(&serve));
+                assert_eq!(subject.replay(&config, &serve), Outcome::Missed);
+            }
+            // Serves the plant makes miss: the ball lands beyond `stay_from` out of reach of a
+            // paddle that stands still; none may lie in a certified box.
+            let mut rng = ChaCha8Rng::seed_from_u64(7);
+            let mut planted_misses = 0;
+            for _ in 0..20_000 {
+                let s = sample(&mut rng, &region);
+                if s[0] >= stay_from && subject.replay(&config, &s) == Outcome::Missed {
+                    planted_misses += 1;
+                    assert!(!certified.iter().any(|l| l.serves.contains(&s)), "{s:?} certified");
+                }
+            }
+            assert!(planted_misses > 10, "the plant bites: {planted_misses}");
+            // Uniform serves inside certified boxes are all returned, by both kernels.
+            let weights: Vec<f64> = certified.iter().map(|l| l.serves.volume()).collect();
+            let total: f64 = weights.iter().sum();
+            let serves: Vec<[f32; 4]> = (0..50_000)
+                .map(|_| {
+                    let mut pick = rng.random::<f64>() * total;
+                    let leaf = certified
+                        .iter()
+                        .zip(&weights)
+                        .find(|(_, w)| {
+                            pick -= **w;
+                            pick <= 0.0
+                        })
+                        .map_or(certified[0], |(l, _)| *l);
+                    sample(&mut rng, &leaf.serves)
+                })
+                .collect();
+            assert!(play_batched(&config, &policy, &serves)
+                .iter()
+                .all(|o| *o == Outcome::Returned));
+            let mut single = ForwardScratch::default();
+            for s in serves.iter().take(5_000) {
+                let mut state = super::super::serve_state(&config, s);
+                let outcome = loop {
+                    let a = policy.act(&state.observation(), &mut single);
+                    if let Some(o) = advance(&config, &mut state, a).outcome {
+                        break o;
+                    }
+                };
+                assert_eq!(outcome, Outcome::Returned, "{s:?}");
+            }
+            // And the checker agrees.
+            let cert = Certificate::new(policy_id(&policy), &config, &region, &options(), &result);
+            let report = check(&cert, &Checked::Policy(&policy)).unwrap();
+            assert_eq!(report.failing, failing.len() as u64);
+        }
+    }
+
+    /// A region of a few thousand f32 serves around the edge of a still paddle's reach.
+    fn tiny_region(config: &PongConfig) -> ServeBox {
+        let [vy, _] = band(config, 20);
+        let (x0, vx) = (0.3f32, 0.001f32);
+        let mut state = super::super::serve_state(config, &[x0, vx, vy, 0.5]);
+        while advance(config, &mut state, Action::Stay).outcome.is_none() {}
+        let edge = state.ball_x + config.paddle_half_width;
+        let up = |v: f32, k: u32| super::super::from_ordered(super::super::ordered(v) + k);
+        let down = |v: f32, k: u32| super::super::from_ordered(super::super::ordered(v) - k);
+        ServeBox {
+            lo: [x0, vx, vy, down(edge, 32)],
+            hi: [up(x0, 15), up(vx, 15), vy, up(edge, 31)],
+        }
+    }
+
+    #[test]
+    fn on_a_tiny_region_the_certificate_agrees_with_every_serve() {
+        let config = PongConfig::default();
+        let policy = stayer(&config);
+        let subject = Subject::policy(policy.clone());
+        let region = tiny_region(&config);
+        let options = SearchOptions { max_depth: 64, failing_depth: 64, ..options() };
+        let result = certify_region(&config, &subject, &region, &options, &|_| {});
+        assert!(result.leaves.iter().all(|l| l.status != Status::Open));
+        let step = |v: f32| super::super::from_ordered(super::super::ordered(v) + 1);
+        let (mut returned, mut missed) = (0, 0);
+        let mut x0 = region.lo[0];
+        while x0 <= region.hi[0] {
+            let mut vx = region.lo[1];
+            while vx <= region.hi[1] {
+                let mut p0 = region.lo[3];
+                while p0 <= region.hi[3] {
+                    let s = [x0, vx, region.lo[2], p0];
+                    let holder: Vec<_> =
+                        result.leaves.iter().filter(|l| l.serves.contains(&s)).collect();
+                    assert_eq!(holder.len(), 1, "{s:?} lies in one box");
+                    match subject.replay(&config, &s) {
+                        Outcome::Returned => {
+                            returned += 1;
+                            assert_eq!(holder[0].status, Status::Certified, "{s:?}");
+                        }
+                        _ => {
+                            missed += 1;
+                            assert_eq!(holder[0].status, Status::Failing, "{s:?}");
+                        }
+                    }
+                    p0 = step(p0);
+                }
+                vx = step(vx);
+            }
+            x0 = step(x0);
+        }
+        assert!(returned > 0 && missed > 0, "{returned} returned, {missed} missed");
+    }
+
+    #[test]
+    fn the_checker_accepts_the_prover_and_rejects_tampering() {
+        let config = PongConfig::default();
+        let policy = stayer(&config);
+        let subject = Subject::policy(policy.clone());
+        let region = tiny_region(&config);
+        let options = SearchOptions { max_depth: 64, failing_depth: 64, ..options() };
+        let result = certify_region(&config, &subject, &region, &options, &|_| {});
+        let cert = Certificate::new(policy_id(&policy), &config, &region, &options, &result);
+        let mut text = Vec::new();
+        cert.write(&mut text).unwrap();
+        let cert = Certificate::read(&text[..]).unwrap();
+        check(&cert, &Checked::Policy(&policy)).unwrap();
+        let rejected = |c: &Certificate| check(c, &Checked::Policy(&policy)).unwrap_err();
+        // Another policy.
+        let other = chaser(&config, None);
+        assert!(matches!(check(&cert, &Checked::Policy(&other)), Err(Flaw::WrongSubject { .. })));
+        assert!(matches!(check(&cert, &Checked::Oracle), Err(Flaw::WrongSubject { .. })));
+        // A failing box relabelled certified, with evidence of the right length.
+        let failing = cert.boxes.iter().position(|b| b.status == Status::Failing).unwrap();
+        let certified = cert.boxes.iter().position(|b| b.status == Status::Certified).unwrap();
+        let mut flipped = cert.clone();
+        flipped.boxes[failing].status = Status::Certified;
+        flipped.boxes[failing].ticks = cert.boxes[certified].ticks;
+        flipped.boxes[failing].actions = cert.boxes[certified].actions.clone();
+        flipped.boxes[failing].serve = None;
+        flipped.header.counts.certified += 1;
+        flipped.header.counts.failing -= 1;
+        assert!(
+            matches!(rejected(&flipped), Flaw::NotCertified { .. }),
+            "{:?}",
+            rejected(&flipped)
+        );
+        // A certified box relabelled failing: its serve is returned.
+        let mut flipped = cert.clone();
+        flipped.boxes[certified].status = Status::Failing;
+        flipped.boxes[certified].serve = Some(cert.boxes[certified].lo);
+        assert!(matches!(rejected(&flipped), Flaw::NotFailing { .. }));
+        // Evidence that leaves out the one action the policy takes.
+        let mut thin = cert.clone();
+        thin.boxes[certified].actions =
+            cert.boxes[certified].actions.as_ref().map(|a| a.replace('2', "1"));
+        assert!(matches!(rejected(&thin), Flaw::NotCertified { .. }));
+        // A certified box widened over its neighbour.
+        let mut wide = cert.clone();
+        wide.boxes[certified].hi[3] = region.hi[3] as f64;
+        wide.boxes[certified].lo[3] = region.lo[3] as f64;
+        assert!(matches!(rejected(&wide), Flaw::NotATiling(_)));
+        // Totals that are not the boxes'.
+        let mut totals = cert.clone();
+        totals.header.counts.certified += 1;
+        assert!(matches!(rejected(&totals), Flaw::WrongTotals { .. }));
+        // Numbers that are not f32 values are refused when read.
+        let bad = String::from_utf8(text).unwrap().replacen(
+            "\"lo\":[0.30000001192092896",
+            "\"lo\":[0.3",
+            2,
+        );
+        assert!(Certificate::read(bad.as_bytes()).is_err());
+    }
+}
