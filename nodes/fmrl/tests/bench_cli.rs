@@ -24,7 +24,7 @@ fn the_quick_bench_measures_every_section_but_the_pipeline() {
         "bench",
         "--quick",
         "--sections",
-        "compute,dds,verifier,recorder",
+        "compute,dds,verifier,recorder,certify",
         "--batch-sizes",
         "1,16",
         "--verifier-sample",
@@ -96,15 +96,27 @@ fn the_quick_bench_measures_every_section_but_the_pipeline() {
     assert_eq!(rec["localhost_dropped"], 0, "the recorder on localhost lost trajectories: {rec}");
     assert!(rec["raw_mcap_messages_per_s"].as_f64().unwrap() > 0.0);
 
+    let cert = &r["certify"];
+    let runs = cert["runs"].as_array().unwrap();
+    assert_eq!(runs.len(), 6, "two thread counts, three widths, the oracle: {cert}");
+    for run in runs.iter().chain(std::iter::once(&cert["whole"])) {
+        let parts: f64 =
+            ["decided_fraction", "open_fraction"].iter().map(|k| run[k].as_f64().unwrap()).sum();
+        assert!((parts - 1.0).abs() < 1e-9, "decided and open make the whole: {run}");
+        assert!(run["bound_passes_per_s"].as_f64().unwrap() > 0.0, "{run}");
+    }
+
     let targets = r["targets"].as_array().unwrap();
     let names: Vec<&str> = targets.iter().map(|t| t["what"].as_str().unwrap()).collect();
-    for expected in ["forward pass", "round trip", "verification", "recorder"] {
+    for expected in ["forward pass", "round trip", "verification", "recorder", "certification"] {
         assert!(names.iter().any(|n| n.contains(expected)), "no {expected} target in {names:?}");
     }
     assert!(targets.iter().all(|t| t["met"].is_boolean()));
 
     let text = std::fs::read_to_string(&md).unwrap();
-    for heading in ["## Targets", "## Compute", "## DDS", "## Verifier", "## Recorder"] {
+    for heading in
+        ["## Targets", "## Compute", "## DDS", "## Verifier", "## Recorder", "## Certifier"]
+    {
         assert!(text.contains(heading), "{heading} missing from the report");
     }
     assert!(text.contains("Quick run"), "a quick run says so");

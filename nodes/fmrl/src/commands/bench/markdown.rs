@@ -170,6 +170,33 @@ pub fn render(r: &Report) -> String {
         }
     }
 
+    if let Some(c) = &r.certify {
+        let _ = writeln!(w, "## Certifier\n");
+        let _ = writeln!(
+            w,
+            "`fmrl certify` on the region x0, vx, vy, p0 from {:?} to {:?}, each run stopped after at most {:.0} s; then the trained policy over all of S for {:.0} s.\n",
+            c.region[0], c.region[1], c.region_limit_seconds, c.whole_limit_seconds
+        );
+        let _ = writeln!(w, "| subject | threads | seconds | boxes | bound passes | decided | certified | failing | open |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|");
+        for run in c.runs.iter().chain(std::iter::once(&c.whole)) {
+            let _ = writeln!(
+                w,
+                "| {} | {} | {:.1} | {} | {} | {:.3e} | {:.3e} | {:.3e} | {:.3e} |",
+                run.subject,
+                run.threads,
+                run.seconds,
+                rate(run.boxes_per_s),
+                rate(run.bound_passes_per_s),
+                run.decided_fraction,
+                run.certified_fraction,
+                run.failing_fraction,
+                run.open_fraction
+            );
+        }
+        let _ =
+            writeln!(w, "\nThe last row is all of S; the others are fractions of the region.\n");
+    }
+
     if let Some(v) = &r.verifier {
         let _ = writeln!(w, "## Verifier\n");
         let _ = writeln!(w, "The trained policy and its D of {} pairs, box radius {}; the full verifier on {} threads.\n", v.queries, v.eta, v.threads);

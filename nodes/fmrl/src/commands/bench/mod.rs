@@ -4,6 +4,7 @@
 //! MCAP writes, and the whole pipeline by phase — written to BENCHMARKS.md and, with `--json`,
 //! printed as one JSON object. Each issue-7 target is checked and reported as met or missed.
 
+mod certify;
 mod compute;
 mod dds;
 mod markdown;
@@ -34,13 +35,15 @@ pub enum Section {
     Recorder,
     /// `fmrl launch`: wall time and CPU by phase.
     Pipeline,
+    /// The certifier: boxes and bound passes per second, threads, widths, all of S.
+    Certify,
 }
 
 /// Arguments of `fmrl bench`.
 #[derive(Args)]
 pub struct BenchArgs {
     /// Parts to run, comma-separated (default: all).
-    #[arg(long, value_delimiter = ',', default_values = ["compute", "dds", "verifier", "recorder", "pipeline"])]
+    #[arg(long, value_delimiter = ',', default_values = ["compute", "dds", "verifier", "recorder", "pipeline", "certify"])]
     sections: Vec<Section>,
     /// Shorter timing windows and fewer serves: a smoke run, not figures to quote.
     #[arg(long)]
@@ -115,6 +118,8 @@ pub struct Report {
     pub recorder: Option<recorder::Recorder>,
     /// Pipeline figures.
     pub pipeline: Option<pipeline::Pipeline>,
+    /// Certifier figures.
+    pub certify: Option<certify::Certify>,
     /// The targets.
     pub targets: Vec<Target>,
 }
@@ -192,6 +197,22 @@ fn targets(r: &Report) -> Vec<Target> {
             met: rec.cpu_of_one_core < 0.05 && rec.dropped == 0,
         });
     }
+    if let Some(c) = &r.certify {
+        let w = &c.whole;
+        t.push(Target {
+            what: "certification of all of the serve space, trained policy".into(),
+            goal: "open fraction at most 1e-6 within 10 minutes on 2 cores",
+            measured: format!(
+                "{:.3e} of S decided in {:.0} s ({:.3e} certified, {:.3e} failing){}",
+                w.decided_fraction,
+                w.seconds,
+                w.certified_fraction,
+                w.failing_fraction,
+                if w.timed_out { ", stopped by the time limit" } else { "" }
+            ),
+            met: w.open_fraction <= 1e-6 && w.seconds <= 600.0,
+        });
+    }
     t
 }
 
@@ -247,6 +268,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         verifier: None,
         recorder: None,
         pipeline: None,
+        certify: None,
         targets: Vec::new(),
     };
     if wants(Section::Compute) {
@@ -281,6 +303,9 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     }
     if wants(Section::Pipeline) {
         report.pipeline = Some(pipeline::run(&work.join("pipeline"), domain, &args.launch_args)?);
+    }
+    if wants(Section::Certify) {
+        report.certify = Some(certify::run(&policy, args.quick)?);
     }
     report.targets = targets(&report);
     if args.work_dir.is_none() {

@@ -1,0 +1,124 @@
+//! The certifier: boxes and bound passes per second on a fixed region of the serve space, side
+//! by side with one and with every thread, for networks of three widths and for the oracle; and
+//! a time-limited run over all of `S` with the trained policy, which says how much of `S` that
+//! budget decides.
+
+use fmrl_core::certify::prove::Subject;
+use fmrl_core::certify::search::{certify, certify_region, SearchOptions, SearchResult, Status};
+use fmrl_core::certify::ServeBox;
+use fmrl_core::policy::Policy;
+use fmrl_core::pong::PongConfig;
+use serde::Serialize;
+
+/// The region every timed run certifies: slow serves near the middle, one landing band wide.
+pub const REGION: ServeBox =
+    ServeBox { lo: [0.4, -0.001, -0.0155, 0.05], hi: [0.42, 0.001, -0.015, 0.95] };
+
+/// One timed run.
+#[derive(Serialize)]
+pub struct CertRun {
+    /// What was certified.
+    pub subject: String,
+    /// Worker threads.
+    pub threads: usize,
+    /// Wall seconds.
+    pub seconds: f64,
+    /// Boxes tried per second.
+    pub boxes_per_s: f64,
+    /// Bound passes per second.
+    pub bound_passes_per_s: f64,
+    /// Fraction of the run's region decided (certified or failing).
+    pub decided_fraction: f64,
+    /// Fraction certified.
+    pub certified_fraction: f64,
+    /// Fraction failing.
+    pub failing_fraction: f64,
+    /// Fraction open.
+    pub open_fraction: f64,
+    /// Whether the time limit ended it.
+    pub timed_out: bool,
+}
+
+/// The certifier figures.
+#[derive(Serialize)]
+pub struct Certify {
+    /// The timed region, `[lo, hi]`.
+    pub region: [[f32; 4]; 2],
+    /// Runs on the region.
+    pub runs: Vec<CertRun>,
+    /// Their budget each.
+    pub region_limit_seconds: f64,
+    /// The trained policy over all of `S` within `whole_limit_seconds`.
+    pub whole: CertRun,
+    /// That run's budget.
+    pub whole_limit_seconds: f64,
+}
+
+fn summarise(subject: String, threads: usize, region: &ServeBox, r: &SearchResult) -> CertRun {
+    let volume = region.volume();
+    let share = |s: Status| {
+        0.0 + r.leaves.iter().filter(|l| l.status == s).map(|l| l.serves.volume()).sum::<f64>()
+            / volume
+    };
+    let (certified, failing, open) =
+        (share(Status::Certified), share(Status::Failing), share(Status::Open));
+    let seconds = r.stats.seconds.max(1e-9);
+    CertRun {
+        subject,
+        threads,
+        seconds: r.stats.seconds,
+        boxes_per_s: r.stats.boxes_tried as f64 / seconds,
+        bound_passes_per_s: r.stats.bound_passes as f64 / seconds,
+        decided_fraction: certified + failing,
+        certified_fraction: certified,
+        failing_fraction: failing,
+        open_fraction: open,
+        timed_out: r.stats.timed_out,
+    }
+}
+
+/// Runs the certifier section.
+pub fn run(policy: &Policy, quick: bool) -> anyhow::Result<Certify> {
+    let config = PongConfig::default();
+    let all = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let limit = if quick { 2.0 } else { 20.0 };
+    let mut runs = Vec::new();
+    let mut timed = |name: String, subject: &Subject, threads: usize| {
+        let options =
+            SearchOptions { threads, time_limit_seconds: Some(limit), ..SearchOptions::default() };
+        tracing::info!(subject = %name, threads, "certifier on the bench region");
+        let r = certify_region(&config, subject, &REGION, &options, &|_| {});
+        runs.push(summarise(name, threads, &REGION, &r));
+    };
+    let trained = Subject::policy(policy.clone());
+    let widths = policy.net.layer_sizes();
+    for threads in [1, all] {
+        timed(format!("trained policy {widths:?}"), &trained, threads);
+    }
+    for hidden in [[16, 16], [32, 32], [64, 64]] {
+        let random = Policy::new_random(&config, &hidden, 1)?;
+        timed(
+            format!("random network {:?}", random.net.layer_sizes()),
+            &Subject::policy(random),
+            all,
+        );
+    }
+    timed("oracle".into(), &Subject::Oracle, all);
+    let whole_limit_seconds = if quick { 3.0 } else { 120.0 };
+    tracing::info!(seconds = whole_limit_seconds, "certifier on all of S");
+    let options = SearchOptions {
+        threads: all,
+        time_limit_seconds: Some(whole_limit_seconds),
+        ..SearchOptions::default()
+    };
+    let r = certify(&config, &trained, &options, &|_| {});
+    let space = fmrl_core::certify::ServeSpace::of(&config).bounds;
+    let whole = summarise(format!("trained policy {widths:?}"), all, &space, &r);
+    Ok(Certify {
+        region: [REGION.lo, REGION.hi],
+        runs,
+        region_limit_seconds: limit,
+        whole,
+        whole_limit_seconds,
+    })
+}
