@@ -37,3 +37,37 @@ pub fn actions(config: &PongConfig, paddle: Span, target: [f32; 2]) -> ActionSet
     }
     possible
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::controllers::move_toward;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn every_action_move_toward_takes_over_a_box_is_allowed() {
+        let config = PongConfig::default();
+        let (lo, hi) = config.paddle_range();
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        for _ in 0..2_000 {
+            let width = 10f32.powi(-rng.random_range(1..4));
+            let p0 = lo + (hi - lo) * rng.random::<f32>();
+            let t0 = config.width * rng.random::<f32>();
+            let paddle = [p0, (p0 + width * rng.random::<f32>()).min(hi)];
+            let target = [t0, (t0 + width * rng.random::<f32>()).min(config.width)];
+            let allowed = actions(&config, paddle, target);
+            for _ in 0..50 {
+                let p = (paddle[0] + (paddle[1] - paddle[0]) * rng.random::<f32>())
+                    .clamp(paddle[0], paddle[1]);
+                let t = (target[0] + (target[1] - target[0]) * rng.random::<f32>())
+                    .clamp(target[0], target[1]);
+                let a = move_toward(&config, p, t);
+                assert!(allowed.contains(a), "{a:?} at p {p} t {t} not in {allowed:?}");
+            }
+            // A single point allows exactly the action taken.
+            let a = move_toward(&config, p0, t0);
+            assert_eq!(actions(&config, [p0, p0], [t0, t0]), ActionSet::EMPTY.with(a));
+        }
+    }
+}

@@ -25,6 +25,9 @@ pub enum ExperimentCommand {
     /// Verification of the DAgger policy on D, timing with and without tightening, random
     /// testing for comparison, and Algorithm 3 (writes docs/VERIFICATION.md and figures).
     Verification(super::verification::VerificationArgs),
+    /// The closed-loop certificate of the DAgger policy and of the oracle, re-checked, against
+    /// random testing (writes docs/CERTIFICATION.md and the map).
+    Certification(super::certification::CertificationArgs),
 }
 
 impl ExperimentCommand {
@@ -33,6 +36,7 @@ impl ExperimentCommand {
         match self {
             ExperimentCommand::SampleEfficiency(a) => a.json,
             ExperimentCommand::Verification(a) => a.json,
+            ExperimentCommand::Certification(a) => a.json,
         }
     }
 }
@@ -77,6 +81,7 @@ pub fn run(command: ExperimentCommand, output: &Output) -> anyhow::Result<()> {
     match command {
         ExperimentCommand::SampleEfficiency(args) => run_sample_efficiency(args, output),
         ExperimentCommand::Verification(args) => super::verification::run(args, output),
+        ExperimentCommand::Certification(args) => super::certification::run(args, output),
     }
 }
 

@@ -2,6 +2,7 @@
 
 pub mod bag;
 pub mod bench;
+pub mod certification;
 pub mod certify;
 pub mod diagnose;
 pub mod eval;

@@ -242,6 +242,12 @@ fn versions() -> Vec<(String, String)> {
     out
 }
 
+/// The region the certifier section times (also run to the end by `fmrl experiment
+/// certification`).
+pub fn certify_region() -> fmrl_core::certify::ServeBox {
+    certify::REGION
+}
+
 /// Runs `fmrl bench`.
 pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     let domain = match args.domain_id {

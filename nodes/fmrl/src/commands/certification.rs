@@ -1,0 +1,313 @@
+//! `fmrl experiment certification`: the closed-loop certificate of the trained DAgger policy
+//! over all of the serve space within a time budget, the same on a small region run to the
+//! end, the oracle's certificate, every certificate re-checked by the independent checker, and
+//! random testing on uniform serves for comparison; writes docs/CERTIFICATION.md and the map.
+
+use std::fmt::Write as _;
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::Args;
+use fmrl_core::certify::cert::{policy_id, Certificate, SubjectId};
+use fmrl_core::certify::check::{check, Checked};
+use fmrl_core::certify::prove::Subject;
+use fmrl_core::certify::search::{certify_region, SearchOptions, Status};
+use fmrl_core::certify::{serve_state, ServeBox, ServeSpace};
+use fmrl_core::policy::Policy;
+use fmrl_core::pong::{advance, Outcome, PongConfig};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+use super::bench::certify_region as bench_region;
+use super::{load_policy, positive_u64, print_json};
+use crate::logging::Output;
+use crate::machine;
+
+/// Arguments of `fmrl experiment certification`.
+#[derive(Args)]
+pub struct CertificationArgs {
+    /// The policy to certify.
+    #[arg(long, default_value = "docs/verification/dagger.fmrlpol")]
+    pub policy: PathBuf,
+    /// Budget of each run over all of the serve space, seconds.
+    #[arg(long, default_value_t = 300, value_parser = positive_u64)]
+    pub time_limit: u64,
+    /// Uniform serves of random testing.
+    #[arg(long, default_value_t = 1_000_000, value_parser = positive_u64)]
+    pub random_serves: u64,
+    /// Seed of the random serves.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Directory for CERTIFICATION.md and certification-map.{png,svg}.
+    #[arg(long, default_value = "docs")]
+    pub out_dir: PathBuf,
+    /// Print the result as one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Serialize)]
+struct Run {
+    subject: String,
+    region: [[f32; 4]; 2],
+    boxes: u64,
+    certified: u64,
+    failing: u64,
+    open: u64,
+    certified_fraction: f64,
+    failing_fraction: f64,
+    open_fraction: f64,
+    seconds: f64,
+    timed_out: bool,
+    check_seconds: f64,
+    failing_serves: Vec<[f32; 4]>,
+}
+
+#[derive(Serialize)]
+struct Report {
+    policy: PathBuf,
+    policy_sha256: String,
+    machine: String,
+    measured_at: String,
+    threads: usize,
+    whole: Run,
+    region: Run,
+    oracle: Run,
+    random_serves: u64,
+    random_misses: u64,
+    random_missed: Vec<[f32; 4]>,
+}
+
+/// Certifies `subject` over `region`, checks the certificate, and summarises both.
+fn run_one(
+    config: &PongConfig,
+    subject: &Subject,
+    checked: &Checked<'_>,
+    id: SubjectId,
+    region: &ServeBox,
+    options: &SearchOptions,
+    output: &Output,
+) -> anyhow::Result<(Run, Certificate)> {
+    let bar = output.bar(1_000_000, "ppm decided");
+    let result = certify_region(config, subject, region, options, &|p| {
+        bar.set_position((p.decided * 1e6) as u64)
+    });
+    bar.finish_and_clear();
+    let cert = Certificate::new(id.clone(), config, region, options, &result);
+    tracing::info!(boxes = cert.boxes.len(), "checking the certificate");
+    let started = std::time::Instant::now();
+    check(&cert, checked)
+        .map_err(|flaw| anyhow::anyhow!("the checker refused the prover's certificate: {flaw}"))?;
+    let check_seconds = started.elapsed().as_secs_f64();
+    let h = &cert.header;
+    let run = Run {
+        subject: match id {
+            SubjectId::Policy { layers, .. } => format!("policy {layers:?}"),
+            SubjectId::Oracle => "oracle".into(),
+        },
+        region: [region.lo, region.hi],
+        boxes: h.counts.total(),
+        certified: h.counts.certified,
+        failing: h.counts.failing,
+        open: h.counts.open,
+        certified_fraction: h.fractions.certified,
+        failing_fraction: h.fractions.failing,
+        open_fraction: h.fractions.open,
+        seconds: h.stats.seconds,
+        timed_out: h.stats.timed_out,
+        check_seconds,
+        failing_serves: result
+            .leaves
+            .iter()
+            .filter(|l| l.status == Status::Failing)
+            .filter_map(|l| l.missed)
+            .collect(),
+    };
+    Ok((run, cert))
+}
+
+/// Plays `n` serves drawn uniformly from the serve space's box and returns the missed ones.
+fn random_testing(config: &PongConfig, policy: &Policy, n: u64, seed: u64) -> Vec<[f32; 4]> {
+    let space = ServeSpace::of(config).bounds;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut missed = Vec::new();
+    let mut scratch = fmrl_core::policy::ForwardScratch::default();
+    for _ in 0..n {
+        let serve: [f32; 4] = std::array::from_fn(|d| {
+            (space.lo[d] + (space.hi[d] - space.lo[d]) * rng.random::<f32>())
+                .clamp(space.lo[d], space.hi[d])
+        });
+        let mut state = serve_state(config, &serve);
+        let outcome = loop {
+            let a = policy.act(&state.observation(), &mut scratch);
+            if let Some(o) = advance(config, &mut state, a).outcome {
+                break o;
+            }
+        };
+        if outcome == Outcome::Missed {
+            missed.push(serve);
+        }
+    }
+    missed
+}
+
+/// Runs the experiment.
+pub fn run(args: CertificationArgs, output: &Output) -> anyhow::Result<()> {
+    let config = PongConfig::default();
+    let policy = load_policy(&args.policy)?;
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let whole_options = SearchOptions {
+        threads,
+        time_limit_seconds: Some(args.time_limit as f64),
+        ..SearchOptions::default()
+    };
+    let space = ServeSpace::of(&config).bounds;
+    let subject = Subject::policy(policy.clone());
+    let checked = Checked::Policy(&policy);
+    tracing::info!(seconds = args.time_limit, "the policy over all of the serve space");
+    let (whole, whole_cert) =
+        run_one(&config, &subject, &checked, policy_id(&policy), &space, &whole_options, output)?;
+    tracing::info!("the policy over the bench region, to the end");
+    let region_options = SearchOptions { threads, ..SearchOptions::default() };
+    let (region, _) = run_one(
+        &config,
+        &subject,
+        &checked,
+        policy_id(&policy),
+        &bench_region(),
+        &region_options,
+        output,
+    )?;
+    tracing::info!(seconds = args.time_limit, "the oracle over all of the serve space");
+    let (oracle, _) = run_one(
+        &config,
+        &Subject::Oracle,
+        &Checked::Oracle,
+        SubjectId::Oracle,
+        &space,
+        &whole_options,
+        output,
+    )?;
+    tracing::info!(serves = args.random_serves, "random testing on uniform serves");
+    let random_missed = random_testing(&config, &policy, args.random_serves, args.seed);
+
+    std::fs::create_dir_all(&args.out_dir)
+        .with_context(|| format!("cannot create '{}'", args.out_dir.display()))?;
+    crate::certmap::write(&whole_cert, &args.out_dir.join("certification-map"))?;
+    let report = Report {
+        policy: args.policy.clone(),
+        policy_sha256: fmrl_core::certify::cert::policy_hash(&policy),
+        machine: machine::describe(),
+        measured_at: machine::now_utc(),
+        threads,
+        whole,
+        region,
+        oracle,
+        random_serves: args.random_serves,
+        random_misses: random_missed.len() as u64,
+        random_missed: random_missed.into_iter().take(20).collect(),
+    };
+    let command: Vec<String> = std::env::args().skip(1).collect();
+    let md = markdown(&report, &format!("fmrl {}", command.join(" ")));
+    let path = args.out_dir.join("CERTIFICATION.md");
+    std::fs::write(&path, md).with_context(|| format!("cannot write '{}'", path.display()))?;
+    if args.json {
+        return print_json(&report);
+    }
+    println!("wrote {}", path.display());
+    Ok(())
+}
+
+fn table(md: &mut String, runs: &[(&str, &Run)]) {
+    let _ = writeln!(md, "| run | boxes | certified | failing | open | certified fraction | failing fraction | open fraction | prover | checker |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
+    for (name, r) in runs {
+        let _ = writeln!(
+            md,
+            "| {name} | {} | {} | {} | {} | {:.6e} | {:.3e} | {:.6e} | {:.0} s{} | {:.0} s |",
+            r.boxes,
+            r.certified,
+            r.failing,
+            r.open,
+            r.certified_fraction,
+            r.failing_fraction,
+            r.open_fraction,
+            r.seconds,
+            if r.timed_out { " (budget spent)" } else { "" },
+            r.check_seconds
+        );
+    }
+}
+
+fn markdown(r: &Report, command: &str) -> String {
+    let mut md = String::new();
+    let _ = writeln!(md, "# Certification: does the policy return every serve?\n");
+    let _ = writeln!(md, "Written by `{command}` on {} ({}, {} threads); do not edit by hand. The policy is `{}` (SHA-256 `{}`). The argument for soundness is in `core/src/certify/mod.rs`; every certificate below was re-checked by the independent checker (`fmrl certify check`), whose time is in the last column.\n", r.measured_at, r.machine, r.threads, r.policy.display(), r.policy_sha256);
+    table(
+        &mut md,
+        &[
+            ("policy, all of S", &r.whole),
+            ("policy, bench region", &r.region),
+            ("oracle, all of S", &r.oracle),
+        ],
+    );
+    let w = &r.whole;
+    let _ = writeln!(md);
+    let verdict = if w.open == 0 && w.failing == 0 {
+        "The policy returns every serve of S: the certificate covers all of it.".to_string()
+    } else if w.open == 0 {
+        format!("The policy misses serves in {} boxes of S, covering {:.3e} of its volume; the rest is certified.", w.failing, w.failing_fraction)
+    } else {
+        format!(
+            "Within the budget the prover decided {:.3e} of S ({:.3e} certified, {:.3e} failing); {:.6} of S is still open, so this run proves nothing about most serves.",
+            w.certified_fraction + w.failing_fraction,
+            w.certified_fraction,
+            w.failing_fraction,
+            w.open_fraction
+        )
+    };
+    let _ = writeln!(md, "{verdict}\n");
+    let g = &r.region;
+    let _ = writeln!(md, "The bench region (x0, vx, vy, p0 from {:?} to {:?}, {:.3e} of S) was run to the end: {} of {} boxes certified ({:.6} of its volume), {} failing, {} open, in {:.0} s.\n", g.region[0], g.region[1], region_share(g), g.certified, g.boxes, g.certified_fraction, g.failing, g.open, g.seconds);
+    let o = &r.oracle;
+    let oracle = if o.open == 0 && o.failing == 0 {
+        "The oracle is certified on all of S: a perfect f32 controller exists in this game."
+            .to_string()
+    } else {
+        format!("The oracle's run decided {:.3e} of S within the budget ({} failing boxes); it is not yet certified on all of S.", o.certified_fraction + o.failing_fraction, o.failing)
+    };
+    let _ = writeln!(md, "{oracle}\n");
+    let _ = writeln!(md, "## Failing serves\n");
+    if w.failing_serves.is_empty() {
+        let _ = writeln!(md, "The run over S found no failing box.\n");
+    } else {
+        let _ = writeln!(md, "| x0 | vx | vy | p0 |\n|---:|---:|---:|---:|");
+        for s in w.failing_serves.iter().take(20) {
+            let _ = writeln!(md, "| {} | {} | {} | {} |", s[0], s[1], s[2], s[3]);
+        }
+        let _ = writeln!(md);
+    }
+    let _ = writeln!(md, "## Against random testing\n");
+    let rate = r.random_misses as f64 / r.random_serves as f64;
+    let _ = writeln!(md, "Random testing played {} serves drawn uniformly from S and saw {} misses ({:.2e} per serve).", r.random_serves, r.random_misses, rate);
+    if w.failing_fraction > 0.0 {
+        let _ = writeln!(md, " The failing boxes found so far cover {:.3e} of S: uniform testing needs about {:.0} serves on average to land one serve in them.", w.failing_fraction, 1.0 / w.failing_fraction);
+    }
+    let _ = writeln!(md, "\nThe pointwise check (docs/VERIFICATION.md) perturbs states of D; the certificate instead covers every serve of each certified box, in the f32 arithmetic of the program that runs.\n");
+    if !r.random_missed.is_empty() {
+        let _ =
+            writeln!(md, "| missed by random testing: x0 | vx | vy | p0 |\n|---:|---:|---:|---:|");
+        for s in &r.random_missed {
+            let _ = writeln!(md, "| {} | {} | {} | {} |", s[0], s[1], s[2], s[3]);
+        }
+        let _ = writeln!(md);
+    }
+    let _ = writeln!(md, "![map of the serve space](certification-map.png)\n");
+    let _ = writeln!(md, "The map (`certification-map.svg`, `.png`) shows the run over S: per vy quarter, each x0-vx cell in the colour of the worst box over it (red failing, grey open, green certified), every failing serve circled.");
+    md
+}
+
+fn region_share(run: &Run) -> f64 {
+    let b = ServeBox { lo: run.region[0], hi: run.region[1] };
+    b.volume() / ServeSpace::of(&PongConfig::default()).volume()
+}
