@@ -61,7 +61,7 @@ mod end_to_end {
     use super::super::cert::{policy_id, Certificate};
     use super::super::check::{check, Checked, Flaw};
     use super::super::prove::Subject;
-    use super::super::search::{certify_region, SearchOptions, Status};
+    use super::super::search::{certify_region, SearchOptions, SearchResult, Status};
     use super::super::ServeBox;
     use crate::policy::{BatchScratch, Dense, ForwardScratch, Mlp, Policy};
     use crate::pong::{advance, Action, Outcome, PongConfig, PongState, NUM_ACTIONS};
@@ -226,14 +226,23 @@ mod end_to_end {
         }
     }
 
+    /// The still paddle over the tiny region, cut as deep as single serves, with its
+    /// certificate.
+    fn tiny_certificate(config: &PongConfig) -> (Policy, ServeBox, SearchResult, Certificate) {
+        let policy = stayer(config);
+        let subject = Subject::policy(policy.clone());
+        let region = tiny_region(config);
+        let options = SearchOptions { max_depth: 64, failing_depth: 64, ..options() };
+        let result = certify_region(config, &subject, &region, &options, &|_| {});
+        let cert = Certificate::new(policy_id(&policy), config, &region, &options, &result);
+        (policy, region, result, cert)
+    }
+
     #[test]
     fn on_a_tiny_region_the_certificate_agrees_with_every_serve() {
         let config = PongConfig::default();
-        let policy = stayer(&config);
-        let subject = Subject::policy(policy.clone());
-        let region = tiny_region(&config);
-        let options = SearchOptions { max_depth: 64, failing_depth: 64, ..options() };
-        let result = certify_region(&config, &subject, &region, &options, &|_| {});
+        let (policy, region, result, _) = tiny_certificate(&config);
+        let subject = Subject::policy(policy);
         assert!(result.leaves.iter().all(|l| l.status != Status::Open));
         let step = |v: f32| super::super::from_ordered(super::super::ordered(v) + 1);
         let (mut returned, mut missed) = (0, 0);
@@ -269,12 +278,7 @@ mod end_to_end {
     #[test]
     fn the_checker_accepts_the_prover_and_rejects_tampering() {
         let config = PongConfig::default();
-        let policy = stayer(&config);
-        let subject = Subject::policy(policy.clone());
-        let region = tiny_region(&config);
-        let options = SearchOptions { max_depth: 64, failing_depth: 64, ..options() };
-        let result = certify_region(&config, &subject, &region, &options, &|_| {});
-        let cert = Certificate::new(policy_id(&policy), &config, &region, &options, &result);
+        let (policy, region, _, cert) = tiny_certificate(&config);
         let mut text = Vec::new();
         cert.write(&mut text).unwrap();
         let cert = Certificate::read(&text[..]).unwrap();

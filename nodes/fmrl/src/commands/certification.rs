@@ -11,7 +11,7 @@ use clap::Args;
 use fmrl_core::certify::cert::{policy_id, Certificate, SubjectId};
 use fmrl_core::certify::check::{check, Checked};
 use fmrl_core::certify::prove::Subject;
-use fmrl_core::certify::search::{certify_region, SearchOptions, Status};
+use fmrl_core::certify::search::{certify_region, SearchOptions};
 use fmrl_core::certify::{serve_state, ServeBox, ServeSpace};
 use fmrl_core::policy::Policy;
 use fmrl_core::pong::{advance, Outcome, PongConfig};
@@ -20,6 +20,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
 use super::bench::certify_region as bench_region;
+use super::certify::Summary;
 use super::{load_policy, positive_u64, print_json};
 use crate::logging::Output;
 use crate::machine;
@@ -47,21 +48,20 @@ pub struct CertificationArgs {
     pub json: bool,
 }
 
+/// One certification run and its check.
 #[derive(Serialize)]
 struct Run {
-    subject: String,
+    #[serde(flatten)]
+    summary: Summary,
     region: [[f32; 4]; 2],
-    boxes: u64,
-    certified: u64,
-    failing: u64,
-    open: u64,
-    certified_fraction: f64,
-    failing_fraction: f64,
-    open_fraction: f64,
-    seconds: f64,
-    timed_out: bool,
     check_seconds: f64,
-    failing_serves: Vec<[f32; 4]>,
+}
+
+impl std::ops::Deref for Run {
+    type Target = Summary;
+    fn deref(&self) -> &Summary {
+        &self.summary
+    }
 }
 
 #[derive(Serialize)]
@@ -100,30 +100,7 @@ fn run_one(
     check(&cert, checked)
         .map_err(|flaw| anyhow::anyhow!("the checker refused the prover's certificate: {flaw}"))?;
     let check_seconds = started.elapsed().as_secs_f64();
-    let h = &cert.header;
-    let run = Run {
-        subject: match id {
-            SubjectId::Policy { layers, .. } => format!("policy {layers:?}"),
-            SubjectId::Oracle => "oracle".into(),
-        },
-        region: [region.lo, region.hi],
-        boxes: h.counts.total(),
-        certified: h.counts.certified,
-        failing: h.counts.failing,
-        open: h.counts.open,
-        certified_fraction: h.fractions.certified,
-        failing_fraction: h.fractions.failing,
-        open_fraction: h.fractions.open,
-        seconds: h.stats.seconds,
-        timed_out: h.stats.timed_out,
-        check_seconds,
-        failing_serves: result
-            .leaves
-            .iter()
-            .filter(|l| l.status == Status::Failing)
-            .filter_map(|l| l.missed)
-            .collect(),
-    };
+    let run = Run { summary: Summary::of(&cert), region: [region.lo, region.hi], check_seconds };
     Ok((run, cert))
 }
 

@@ -121,25 +121,77 @@ fn seconds(text: &str) -> Result<f64, String> {
     Ok(v)
 }
 
-/// The summary `--json` prints.
+/// A certificate in numbers.
 #[derive(Serialize)]
-struct Summary {
-    subject: SubjectId,
+pub struct Summary {
+    /// What was certified.
+    pub subject: SubjectId,
+    /// Boxes in all.
+    pub boxes: u64,
+    /// Certified boxes.
+    pub certified: u64,
+    /// Failing boxes.
+    pub failing: u64,
+    /// Open boxes.
+    pub open: u64,
+    /// Certified fraction of the region's volume.
+    pub certified_fraction: f64,
+    /// Failing fraction.
+    pub failing_fraction: f64,
+    /// Open fraction.
+    pub open_fraction: f64,
+    /// Prover's wall seconds.
+    pub seconds: f64,
+    /// Whether the time limit ended the run.
+    pub timed_out: bool,
+    /// Boxes tried.
+    pub boxes_tried: u64,
+    /// Boxes tried per second.
+    pub boxes_per_second: f64,
+    /// Bound passes.
+    pub bound_passes: u64,
+    /// Bound passes per second.
+    pub bound_passes_per_second: f64,
+    /// The serve of every failing box.
+    pub failing_serves: Vec<[f32; 4]>,
+}
+
+impl Summary {
+    /// The summary of a certificate.
+    pub fn of(cert: &Certificate) -> Summary {
+        let h = &cert.header;
+        let seconds = h.stats.seconds.max(1e-9);
+        Summary {
+            subject: h.subject.clone(),
+            boxes: h.counts.total(),
+            certified: h.counts.certified,
+            failing: h.counts.failing,
+            open: h.counts.open,
+            certified_fraction: h.fractions.certified,
+            failing_fraction: h.fractions.failing,
+            open_fraction: h.fractions.open,
+            seconds: h.stats.seconds,
+            timed_out: h.stats.timed_out,
+            boxes_tried: h.stats.boxes_tried,
+            boxes_per_second: h.stats.boxes_tried as f64 / seconds,
+            bound_passes: h.stats.bound_passes,
+            bound_passes_per_second: h.stats.bound_passes as f64 / seconds,
+            failing_serves: cert
+                .boxes
+                .iter()
+                .filter(|b| b.status == Status::Failing)
+                .filter_map(|b| b.serve.map(|s| s.map(|v| v as f32)))
+                .collect(),
+        }
+    }
+}
+
+/// The summary `--json` prints: the certificate's and where it went.
+#[derive(Serialize)]
+struct Written {
+    #[serde(flatten)]
+    summary: Summary,
     out: PathBuf,
-    boxes: u64,
-    certified: u64,
-    failing: u64,
-    open: u64,
-    certified_fraction: f64,
-    failing_fraction: f64,
-    open_fraction: f64,
-    seconds: f64,
-    timed_out: bool,
-    boxes_tried: u64,
-    boxes_per_second: f64,
-    bound_passes: u64,
-    bound_passes_per_second: f64,
-    failing_serves: Vec<[f32; 4]>,
 }
 
 fn subject_of(
@@ -204,42 +256,18 @@ pub fn run(args: CertifyArgs, output: &Output) -> anyhow::Result<()> {
     };
     let result = certify_region(&config, &subject, &region, &options, &report);
     bar.finish_and_clear();
-    let cert = Certificate::new(id.clone(), &config, &region, &options, &result);
+    let cert = Certificate::new(id, &config, &region, &options, &result);
     let mut out = BufWriter::new(file);
     cert.write(&mut out).with_context(|| format!("cannot write '{}'", args.out.display()))?;
     if let Some(plot) = &args.plot {
         crate::certmap::write(&cert, plot)?;
     }
-    let h = &cert.header;
-    let seconds = h.stats.seconds.max(1e-9);
-    let summary = Summary {
-        subject: id,
-        out: args.out.clone(),
-        boxes: h.counts.total(),
-        certified: h.counts.certified,
-        failing: h.counts.failing,
-        open: h.counts.open,
-        certified_fraction: h.fractions.certified,
-        failing_fraction: h.fractions.failing,
-        open_fraction: h.fractions.open,
-        seconds: h.stats.seconds,
-        timed_out: h.stats.timed_out,
-        boxes_tried: h.stats.boxes_tried,
-        boxes_per_second: h.stats.boxes_tried as f64 / seconds,
-        bound_passes: h.stats.bound_passes,
-        bound_passes_per_second: h.stats.bound_passes as f64 / seconds,
-        failing_serves: result
-            .leaves
-            .iter()
-            .filter(|l| l.status == Status::Failing)
-            .filter_map(|l| l.missed)
-            .collect(),
-    };
+    let summary = Summary::of(&cert);
     if args.json {
-        return print_json(&summary);
+        return print_json(&Written { summary, out: args.out.clone() });
     }
     println!("subject      {}", describe(&summary.subject));
-    println!("certificate  {}", summary.out.display());
+    println!("certificate  {}", args.out.display());
     println!(
         "boxes        {} ({} certified, {} failing, {} open)",
         summary.boxes, summary.certified, summary.failing, summary.open
