@@ -21,6 +21,10 @@ const F64_SLACK: f64 = 1e-13;
 /// magnitudes involved), so the checker's outward-rounded bounds reach the same verdict.
 pub const EXCLUSION_MARGIN: f64 = 1e-9;
 
+/// Pre-activations this large might overflow `f32` on the way (its largest value is about
+/// 3.4e38): no action is excluded then.
+const OVERFLOW: f64 = 1e37;
+
 /// `gamma(m) = m u / (1 - m u)` for `f32`.
 pub fn gamma(m: usize) -> f64 {
     let mu = m as f64 * U32;
@@ -146,6 +150,10 @@ impl NetBound {
                 // The f32 pre-activation lies in [c - r - error, c + r + error]; ReLU after.
                 let low = (c - r - error).max(0.0);
                 let high = (c + r + error).max(0.0);
+                if !(c.abs() + r + error < OVERFLOW) {
+                    // The f32 pass may overflow, which the rounding model does not cover.
+                    return ActionSet::ALL;
+                }
                 next_centre[j] = 0.5 * (low + high);
                 next_radius[j] = 0.5 * (high - low);
             }
@@ -163,6 +171,9 @@ impl NetBound {
             let abs_row = &last.abs_w[j * n..(j + 1) * n];
             let s: f64 = last.abs_b[j] + (0..n).map(|k| abs_row[k] * magnitude[k]).sum::<f64>();
             *e = last.gamma * s + (n + 1) as f64 * UNDERFLOW + F64_SLACK * s;
+        }
+        if logit_error.iter().any(|e| !e.is_finite() || *e >= OVERFLOW) {
+            return ActionSet::ALL;
         }
         let mut possible = ActionSet::ALL;
         for (a, b, w, bias, abs_w) in &self.differences {

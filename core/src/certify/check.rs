@@ -364,14 +364,25 @@ impl IntervalNet {
             .collect();
         let last = self.layers.len() - 1;
         for (w, b, n) in &self.layers[..last] {
+            if h.iter().any(|v| !(v[1].abs() < 1e37 && v[0].abs() < 1e37)) {
+                // Beyond here the f32 pass may overflow: nothing can be excluded.
+                return ActionSet::ALL;
+            }
             h = b
                 .iter()
                 .enumerate()
                 .map(|(j, &bj)| {
                     let ([l, u], e) = Self::neuron(&w[j * n..(j + 1) * n], bj, &h);
+                    // Kept as is when huge: the check below then gives up on the box.
+                    if !(l.abs().max(u.abs()) + e < 1e37) {
+                        return [f64::INFINITY, f64::INFINITY];
+                    }
                     [down(l - e).max(0.0), up(u + e).max(0.0)]
                 })
                 .collect();
+        }
+        if h.iter().any(|v| !(v[1].abs() < 1e37 && v[0].abs() < 1e37)) {
+            return ActionSet::ALL;
         }
         let (w, b, n) = &self.layers[last];
         let row = |j: usize| &w[j * n..(j + 1) * n];

@@ -211,7 +211,9 @@ pub fn attempt(
                 }
             }
         }
-        if deciding && spans.len() == 1 && union.len() == 1 {
+        // Only a tick decided in one evaluation of one span: a sub-box's span then lies in
+        // that span, and the checker, bounding it afresh, reaches the same single action.
+        if deciding && spans.len() == 1 && union.len() == 1 && evaluations == 1 {
             decided.extend(union.iter());
         } else {
             deciding = false;
