@@ -150,7 +150,8 @@ impl NetBound {
                 // The f32 pre-activation lies in [c - r - error, c + r + error]; ReLU after.
                 let low = (c - r - error).max(0.0);
                 let high = (c + r + error).max(0.0);
-                if !(c.abs() + r + error < OVERFLOW) {
+                let size = c.abs() + r + error;
+                if size.is_nan() || size >= OVERFLOW {
                     // The f32 pass may overflow, which the rounding model does not cover.
                     return ActionSet::ALL;
                 }

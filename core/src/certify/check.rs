@@ -374,7 +374,8 @@ impl IntervalNet {
                 .map(|(j, &bj)| {
                     let ([l, u], e) = Self::neuron(&w[j * n..(j + 1) * n], bj, &h);
                     // Kept as is when huge: the check below then gives up on the box.
-                    if !(l.abs().max(u.abs()) + e < 1e37) {
+                    let size = l.abs().max(u.abs()) + e;
+                    if size.is_nan() || size >= 1e37 {
                         return [f64::INFINITY, f64::INFINITY];
                     }
                     [down(l - e).max(0.0), up(u + e).max(0.0)]

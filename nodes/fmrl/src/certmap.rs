@@ -1,6 +1,7 @@
-//! The map of a certificate: the serve space's `x0`-`vx` plane in four bands of `vy`, each cell
-//! coloured by the worst label of any box over it (failing over open over certified, across
-//! every paddle start), with every failing serve circled so that a tiny failing region shows.
+//! The map of a certificate: the region's `x0`-`vx` plane in four bands of `vy`, each cell
+//! red where any box over it is failing, else shaded from grey (open) to green by the share of
+//! its volume (over every paddle start and the band's `vy`) that is certified; every failing
+//! serve is circled so that a tiny failing region shows.
 
 use std::path::{Path, PathBuf};
 
@@ -42,21 +43,12 @@ pub fn write(cert: &Certificate, path: &Path) -> anyhow::Result<Vec<PathBuf>> {
     Ok(targets)
 }
 
-/// Cells per panel, each the worst status over it (`None` where no box lies: cannot happen for
-/// a tiling).
+/// Per panel and cell: certified volume, total volume, and whether a failing box lies over it.
 struct Grid {
-    cells: Vec<Vec<Option<Status>>>,
+    cells: Vec<Vec<(f64, f64, bool)>>,
     /// `vy` range per panel.
     bands: Vec<[f64; 2]>,
     failing: Vec<(usize, f64, f64)>,
-}
-
-fn rank(s: Status) -> u8 {
-    match s {
-        Status::Certified => 0,
-        Status::Open => 1,
-        Status::Failing => 2,
-    }
 }
 
 impl Grid {
@@ -70,24 +62,36 @@ impl Grid {
                 [t(i), t(i + 1)]
             })
             .collect();
-        let mut cells = vec![vec![None; COLUMNS * ROWS]; PANELS];
+        let mut cells = vec![vec![(0.0, 0.0, false); COLUMNS * ROWS]; PANELS];
         let (x_lo, x_hi) = span(0);
         let (v_lo, v_hi) = span(1);
-        let column =
-            |x: f64| (((x - x_lo) / (x_hi - x_lo) * COLUMNS as f64) as usize).min(COLUMNS - 1);
-        let row = |v: f64| (((v - v_lo) / (v_hi - v_lo) * ROWS as f64) as usize).min(ROWS - 1);
+        let (cw, rh) = ((x_hi - x_lo) / COLUMNS as f64, (v_hi - v_lo) / ROWS as f64);
+        let column = |x: f64| (((x - x_lo) / cw).max(0.0) as usize).min(COLUMNS - 1);
+        let row = |v: f64| (((v - v_lo) / rh).max(0.0) as usize).min(ROWS - 1);
+        let overlap = |a0: f64, a1: f64, b0: f64, b1: f64| (a1.min(b1) - a0.max(b0)).max(0.0);
         let mut failing = Vec::new();
         for line in &cert.boxes {
             let b = narrow(&line.lo, &line.hi);
+            // Each box as the real cell it stands for (up to the f32 after its upper end).
+            let hi = b.hi.map(|v| f64::from(v.next_up()));
+            let lo = b.lo.map(f64::from);
             for (p, band) in bands.iter().enumerate() {
-                if f64::from(b.hi[2]) < band[0] || f64::from(b.lo[2]) > band[1] {
+                let in_band = overlap(lo[2], hi[2], band[0], band[1]) * (hi[3] - lo[3]);
+                if in_band <= 0.0 {
                     continue;
                 }
-                for c in column(f64::from(b.lo[0]))..=column(f64::from(b.hi[0])) {
-                    for r in row(f64::from(b.lo[1]))..=row(f64::from(b.hi[1])) {
+                for c in column(lo[0])..=column(hi[0]) {
+                    let cx = x_lo + c as f64 * cw;
+                    let wx = overlap(lo[0], hi[0], cx, cx + cw);
+                    for r in row(lo[1])..=row(hi[1]) {
+                        let ry = v_lo + r as f64 * rh;
+                        let volume = wx * overlap(lo[1], hi[1], ry, ry + rh) * in_band;
                         let cell = &mut cells[p][r * COLUMNS + c];
-                        if cell.is_none_or(|s| rank(s) < rank(line.status)) {
-                            *cell = Some(line.status);
+                        cell.1 += volume;
+                        match line.status {
+                            Status::Certified => cell.0 += volume,
+                            Status::Failing => cell.2 = true,
+                            Status::Open => {}
                         }
                     }
                 }
@@ -113,7 +117,8 @@ where
     root.fill(&WHITE).map_err(err)?;
     let h = &cert.header;
     let title = format!(
-        "serve space: {:.7} certified, {:.2e} failing, {:.2e} open ({} boxes)",
+        "{}: {:.7} certified, {:.2e} failing, {:.2e} open ({} boxes)",
+        if h.region == h.serve_space { "serve space" } else { "region" },
         h.fractions.certified,
         h.fractions.failing,
         h.fractions.open,
@@ -144,18 +149,28 @@ where
         let rh = (space.hi[1] - space.lo[1]) / ROWS as f64;
         for r in 0..ROWS {
             // Runs of one colour in a row become one rectangle (a small SVG).
+            let colour = |c: usize| {
+                let (certified, total, failing) = grid.cells[p][r * COLUMNS + c];
+                if failing {
+                    return FAILING;
+                }
+                let share = if total > 0.0 { (certified / total).clamp(0.0, 1.0) } else { 0.0 };
+                let mix = |a: u8, b: u8| {
+                    (f64::from(a) + (f64::from(b) - f64::from(a)) * share).round() as u8
+                };
+                RGBColor(
+                    mix(OPEN.0, CERTIFIED.0),
+                    mix(OPEN.1, CERTIFIED.1),
+                    mix(OPEN.2, CERTIFIED.2),
+                )
+            };
             let mut c = 0;
             while c < COLUMNS {
-                let status = grid.cells[p][r * COLUMNS + c];
+                let color = colour(c);
                 let mut end = c + 1;
-                while end < COLUMNS && grid.cells[p][r * COLUMNS + end] == status {
+                while end < COLUMNS && colour(end) == color {
                     end += 1;
                 }
-                let color = match status {
-                    Some(Status::Certified) => CERTIFIED,
-                    Some(Status::Failing) => FAILING,
-                    Some(Status::Open) | None => OPEN,
-                };
                 let x0 = space.lo[0] + c as f64 * cw;
                 let x1 = space.lo[0] + end as f64 * cw;
                 let y0 = space.lo[1] + r as f64 * rh;
