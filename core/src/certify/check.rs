@@ -99,6 +99,12 @@ pub enum Checked<'a> {
 pub fn check(cert: &Certificate, subject: &Checked<'_>) -> Result<CheckReport, Flaw> {
     let config = &cert.header.game;
     config.validate().map_err(|e| Flaw::BadGame(e.to_string()))?;
+    let resolution = cert.header.method.options.paddle_resolution;
+    if !(resolution.is_finite() && resolution >= config.paddle_speed / 1024.0) {
+        return Err(Flaw::BadGame(format!(
+            "the method's paddle resolution {resolution} is not a width of at least paddle_speed / 1024"
+        )));
+    }
     let given = match subject {
         Checked::Policy(p) => policy_id(p),
         Checked::Oracle => SubjectId::Oracle,

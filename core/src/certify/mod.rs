@@ -36,13 +36,19 @@
 //! * **Paddle.** The only feedback state is the paddle, a union of disjoint intervals
 //!   ([`paddle`]), starting as the box's `p0` interval. Each tick, every interval moves by each
 //!   action the policy may choose on it (against every ball piece), with the simulator's `f32`
-//!   addition and clamp, again exact at the ends; overlapping results merge.
+//!   addition and clamp, again exact at the ends; results that overlap or touch merge. An
+//!   interval on which several actions are possible is first halved, down to a resolution, so
+//!   that the parts on either side of the policy's switching point move toward each other and
+//!   the reachable set can contract. Ticks on which one evaluation of the box's single interval
+//!   allowed one action are replayed, not bounded again, for the boxes cut from it.
 //! * **Landing.** On tick `K`, every ball piece must meet every paddle interval by
 //!   [`crate::pong::reaches`]: `fl(x - p)` is monotone in both, and the paddle's end positions
 //!   are checked apart.
 //!
 //! Every step over-approximates the set of reachable states, so a box whose landing check holds
-//! contains no serve that is missed. A failing box is a concrete serve, replayed by the
+//! contains no serve that is missed. The bounds are inclusion-monotone (a smaller input box
+//! never allows more actions), which is why the checker, bounding each box afresh from the
+//! serve, reaches the prover's verdicts. A failing box is a concrete serve, replayed by the
 //! simulator and the policy's own forward pass. The checker recomputes all of it without this
 //! module's bound code: its interval arithmetic rounds every `f64` operation outward.
 
