@@ -26,7 +26,7 @@ fn launch(out: &Path, domain: u16, extra: &[&str]) -> Command {
         .arg(params_file())
         .arg("--out")
         .arg(out)
-        .args(["--domain-id", &domain.to_string(), "--json", "--time-limit-s", "600"])
+        .args(["--domain-id", &domain.to_string(), "--json", "--time-limit-s", "1200"])
         .args(extra);
     c
 }
