@@ -12,9 +12,8 @@ use fmrl_core::certify::cert::{policy_id, Certificate, SubjectId};
 use fmrl_core::certify::check::{check, Checked};
 use fmrl_core::certify::prove::Subject;
 use fmrl_core::certify::search::{certify_region, SearchOptions};
-use fmrl_core::certify::{serve_state, ServeBox, ServeSpace};
-use fmrl_core::policy::Policy;
-use fmrl_core::pong::{advance, Outcome, PongConfig};
+use fmrl_core::certify::{ServeBox, ServeSpace};
+use fmrl_core::pong::{Outcome, PongConfig};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
@@ -104,29 +103,20 @@ fn run_one(
     Ok((run, cert))
 }
 
-/// Plays `n` serves drawn uniformly from the serve space's box and returns the missed ones.
-fn random_testing(config: &PongConfig, policy: &Policy, n: u64, seed: u64) -> Vec<[f32; 4]> {
+/// Plays `n` serves drawn uniformly from the serve space's box with the certifier's own
+/// replay and returns the missed ones.
+fn random_testing(config: &PongConfig, subject: &Subject, n: u64, seed: u64) -> Vec<[f32; 4]> {
     let space = ServeSpace::of(config).bounds;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut missed = Vec::new();
-    let mut scratch = fmrl_core::policy::ForwardScratch::default();
-    for _ in 0..n {
-        let serve: [f32; 4] = std::array::from_fn(|d| {
-            (space.lo[d] + (space.hi[d] - space.lo[d]) * rng.random::<f32>())
-                .clamp(space.lo[d], space.hi[d])
-        });
-        let mut state = serve_state(config, &serve);
-        let outcome = loop {
-            let a = policy.act(&state.observation(), &mut scratch);
-            if let Some(o) = advance(config, &mut state, a).outcome {
-                break o;
-            }
-        };
-        if outcome == Outcome::Missed {
-            missed.push(serve);
-        }
-    }
-    missed
+    (0..n)
+        .map(|_| {
+            std::array::from_fn(|d| {
+                (space.lo[d] + (space.hi[d] - space.lo[d]) * rng.random::<f32>())
+                    .clamp(space.lo[d], space.hi[d])
+            })
+        })
+        .filter(|serve| subject.replay(config, serve) == Outcome::Missed)
+        .collect()
 }
 
 /// Runs the experiment.
@@ -167,7 +157,7 @@ pub fn run(args: CertificationArgs, output: &Output) -> anyhow::Result<()> {
         output,
     )?;
     tracing::info!(serves = args.random_serves, "random testing on uniform serves");
-    let random_missed = random_testing(&config, &policy, args.random_serves, args.seed);
+    let random_missed = random_testing(&config, &subject, args.random_serves, args.seed);
 
     std::fs::create_dir_all(&args.out_dir)
         .with_context(|| format!("cannot create '{}'", args.out_dir.display()))?;

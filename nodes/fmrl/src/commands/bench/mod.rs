@@ -2,7 +2,7 @@
 //! forward pass against the core's FMA peak, the DDS loop against the same work in one process
 //! and against Cyclone DDS's ddsperf, the verifier's configurations, the recorder against raw
 //! MCAP writes, and the whole pipeline by phase — written to BENCHMARKS.md and, with `--json`,
-//! printed as one JSON object. Each issue-7 target is checked and reported as met or missed.
+//! printed as one JSON object. Each performance target is checked and reported as met or missed.
 
 mod certify;
 mod compute;
@@ -82,7 +82,7 @@ pub struct BenchArgs {
     pub json: bool,
 }
 
-/// One target of issue 7, checked against this run's figures.
+/// One performance target, checked against this run's figures.
 #[derive(Serialize)]
 pub struct Target {
     /// What is measured.
