@@ -18,6 +18,11 @@ pub struct Piece {
     pub x: [f32; 2],
     /// `[lowest, highest]` ball `vx`.
     pub vx: [f32; 2],
+    /// The reflections so far as an affine map of the unreflected real path `u = x0 + k vx`:
+    /// `x = sign u + shift` up to rounding, and `vx = sign * serve vx` exactly.
+    pub sign: f32,
+    /// See `sign`.
+    pub shift: f32,
 }
 
 /// The ball over a box of serves, from the serve (tick 0) to the landing tick.
@@ -84,8 +89,12 @@ impl Tube {
         let landing_tick = low.len() - 1;
         let y = low.iter().zip(&high).map(|(&a, &b)| [a, b]).collect();
         let mut pieces = Vec::with_capacity(landing_tick + 1);
-        let mut current =
-            vec![Piece { x: [serves.lo[0], serves.hi[0]], vx: [serves.lo[1], serves.hi[1]] }];
+        let mut current = vec![Piece {
+            x: [serves.lo[0], serves.hi[0]],
+            vx: [serves.lo[1], serves.hi[1]],
+            sign: 1.0,
+            shift: 0.0,
+        }];
         pieces.push(current.clone());
         for _ in 0..landing_tick {
             let mut next = Vec::with_capacity(current.len() + 1);
@@ -123,7 +132,12 @@ fn step_piece(config: &PongConfig, piece: &Piece, out: &mut Vec<Piece>) {
         let lowest = moved(xl, vl);
         let highest = moved(xh, v_top).min(0.0);
         // Mirrored: x = -x', vx = -vx.
-        out.push(Piece { x: [-highest, -lowest], vx: [-v_top, -vl] });
+        out.push(Piece {
+            x: [-highest, -lowest],
+            vx: [-v_top, -vl],
+            sign: -piece.sign,
+            shift: -piece.shift,
+        });
     }
     // Right wall: x + v > w for some x iff fl(xh + v) > w, a suffix of the velocities.
     if let Some(v_bottom) = first_true(vl, vh, |v| moved(xh, v) > w) {
@@ -131,7 +145,12 @@ fn step_piece(config: &PongConfig, piece: &Piece, out: &mut Vec<Piece>) {
         let lowest = moved(xl, v_bottom).max(w);
         // x = 2w - x' (exact here: Sterbenz), decreasing in x'.
         let double = 2.0 * w;
-        out.push(Piece { x: [double - highest, double - lowest], vx: [-vh, -v_bottom] });
+        out.push(Piece {
+            x: [double - highest, double - lowest],
+            vx: [-vh, -v_bottom],
+            sign: -piece.sign,
+            shift: double - piece.shift,
+        });
     }
     // No reflection: 0 <= fl(x + v) <= w for some x, velocities between the two cuts.
     let from = first_true(vl, vh, |v| moved(xh, v) >= 0.0);
@@ -141,7 +160,7 @@ fn step_piece(config: &PongConfig, piece: &Piece, out: &mut Vec<Piece>) {
             let lowest = moved(xl, a).max(0.0);
             let highest = moved(xh, b).min(w);
             if lowest <= highest {
-                out.push(Piece { x: [lowest, highest], vx: [a, b] });
+                out.push(Piece { x: [lowest, highest], vx: [a, b], ..*piece });
             }
         }
     }
@@ -195,9 +214,17 @@ mod tests {
                     }
                     let mut state = super::super::serve_state(&config, &serve);
                     for k in 0..=tick {
+                        // Inside a piece whose reflection map it follows, within the rounding
+                        // the relational method allows.
                         let inside = tube.pieces[k].iter().any(|p| {
+                            let path = f64::from(p.sign)
+                                * (f64::from(serve[0]) + k as f64 * f64::from(serve[1]))
+                                + f64::from(p.shift);
+                            let error = k as f64 * (1.0 + 0.03) / 16_777_216.0;
                             (p.x[0]..=p.x[1]).contains(&state.ball_x)
                                 && (p.vx[0]..=p.vx[1]).contains(&state.ball_vx)
+                                && state.ball_vx == p.sign * serve[1]
+                                && (f64::from(state.ball_x) - path).abs() <= error
                         });
                         assert!(inside, "serve {serve:?} tick {k}: {state:?} outside the tube");
                         assert!((tube.y[k][0]..=tube.y[k][1]).contains(&state.ball_y));

@@ -23,6 +23,9 @@ use super::{ServeBox, ServeSpace};
 pub const CERT_FORMAT: u32 = 1;
 /// Name of the method this module's prover implements.
 pub const METHOD: &str = "ball tube + paddle spans + f32-sound interval bounds";
+/// The relational method's name in the header.
+pub const RELATIONAL_METHOD: &str =
+    "ball tube + paddle spans relative to the landing map + f32-sound symbolic bounds";
 
 /// Why a certificate could not be read or written.
 #[derive(Debug, thiserror::Error)]
@@ -146,6 +149,9 @@ pub struct BoxLine {
     /// Per-tick action sets (certified boxes).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub actions: Option<String>,
+    /// The landing map `[sign, shift]` relative paddle spans refer to (relational proofs).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub anchor: Option<[f64; 2]>,
 }
 
 /// A certificate in memory.
@@ -234,7 +240,7 @@ impl Certificate {
             serve_space: WireBox { lo: wide(space.bounds.lo), hi: wide(space.bounds.hi) },
             region: WireBox { lo: wide(region.lo), hi: wide(region.hi) },
             method: Method {
-                name: METHOD.into(),
+                name: if options.relational { RELATIONAL_METHOD } else { METHOD }.into(),
                 options: options.clone(),
                 exclusion_margin: super::bound::EXCLUSION_MARGIN,
             },
@@ -314,6 +320,7 @@ fn box_line(leaf: &Leaf) -> BoxLine {
         serve: leaf.missed.map(wide),
         ticks: leaf.proof.as_ref().map(|p| p.landing_tick),
         actions: leaf.proof.as_ref().map(|p| p.actions.iter().map(|a| a.digit()).collect()),
+        anchor: leaf.proof.as_ref().and_then(|p| p.anchor).map(|a| a.map(f64::from)),
     }
 }
 

@@ -59,7 +59,9 @@ pub mod check;
 pub mod oracle;
 pub mod paddle;
 pub mod prove;
+pub mod relational;
 pub mod search;
+pub mod symbolic;
 
 use serde::{Deserialize, Serialize};
 

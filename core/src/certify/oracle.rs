@@ -25,7 +25,13 @@ pub fn actions(config: &PongConfig, paddle: Span, target: [f32; 2]) -> ActionSet
             [0.0, (-g_lo).max(g_hi)]
         }
     };
-    let d = PREFERENCE.map(distance);
+    let d = PREFERENCE.map(|a| distance(a).map(f64::from));
+    nearest(d)
+}
+
+/// The actions that may be strictly nearest (earlier in the preference order on ties), given
+/// each one's range of distances in the order Stay, Left, Right.
+pub fn nearest(d: [[f64; 2]; 3]) -> ActionSet {
     let mut possible = ActionSet::EMPTY;
     for (i, &a) in PREFERENCE.iter().enumerate() {
         // The first strictly nearest wins: an earlier action beats a at equal distance.
@@ -36,6 +42,51 @@ pub fn actions(config: &PongConfig, paddle: Span, target: [f32; 2]) -> ActionSet
         }
     }
     possible
+}
+
+/// The distances `|clamp(p + a speed) - t|` per action (Stay, Left, Right) when `p - t` lies
+/// in `gap`, `p` in `paddle` and `t` in `target`: without the clamp a distance depends on the
+/// gap alone (widened by the two `f32` roundings the oracle adds); where the clamp may act, the
+/// distance from the end of the range to the target joins.
+pub fn relative_distances(
+    config: &PongConfig,
+    gap: [f64; 2],
+    paddle: [f32; 2],
+    target: [f32; 2],
+) -> [[f64; 2]; 3] {
+    let speed = f64::from(config.paddle_speed);
+    let (lo, hi) = config.paddle_range();
+    let magnitude = |a: f64, b: f64| -> [f64; 2] {
+        if a >= 0.0 {
+            [a, b]
+        } else if b <= 0.0 {
+            [-b, -a]
+        } else {
+            [0.0, b.max(-a)]
+        }
+    };
+    let join = |x: [f64; 2], y: [f64; 2]| [x[0].min(y[0]), x[1].max(y[1])];
+    // The distance from an end of the range: fl(end - t) is monotone in t.
+    let from_end = |end: f32| magnitude(f64::from(end - target[1]), f64::from(end - target[0]));
+    PREFERENCE.map(|a| {
+        let step = f64::from(a.direction()) * speed;
+        // fl(p + step) rounds by at most u (w + speed), fl(q - t) by at most u w.
+        let e = (2.0 * f64::from(config.width) + speed) / 16_777_216.0 * 1.000_001;
+        let mut d = magnitude(gap[0] + step - e, gap[1] + step + e);
+        let moved = moved(config, paddle, a);
+        let reach = [f64::from(paddle[0]) + step, f64::from(paddle[1]) + step];
+        if reach[0] <= f64::from(lo) {
+            d = join(d, from_end(lo));
+        }
+        if reach[1] >= f64::from(hi) {
+            d = join(d, from_end(hi));
+        }
+        if reach[0] > f64::from(hi) || reach[1] < f64::from(lo) {
+            // Every position clamps: only the end's distance is possible.
+            d = from_end(moved[0]);
+        }
+        d
+    })
 }
 
 #[cfg(test)]

@@ -8,6 +8,7 @@ use crate::pong::{Action, Outcome, Pong, PongConfig, OBS_DIM};
 use super::ball::Tube;
 use super::bound::{NetBound, Scratch};
 use super::paddle::{lands_on, moved, normalise, Span};
+use super::symbolic::SymbolicNet;
 use super::{oracle, serve_state, ActionSet, ServeBox};
 
 /// What is being certified: a network policy or the analytic oracle.
@@ -17,8 +18,10 @@ pub enum Subject {
     Policy {
         /// The policy.
         policy: Box<Policy>,
-        /// Its bound, prepared once.
+        /// Its interval bound, prepared once.
         bound: Box<NetBound>,
+        /// Its symbolic bound, prepared once.
+        symbolic: Box<SymbolicNet>,
     },
     /// The `oracle` controller.
     Oracle,
@@ -28,7 +31,8 @@ impl Subject {
     /// A network policy.
     pub fn policy(policy: Policy) -> Subject {
         let bound = Box::new(NetBound::new(&policy.net));
-        Subject::Policy { policy: Box::new(policy), bound }
+        let symbolic = Box::new(SymbolicNet::new(&policy.net));
+        Subject::Policy { policy: Box::new(policy), bound, symbolic }
     }
 
     /// Plays the serve with coordinates `serve` to its end with the controller's own
@@ -110,6 +114,8 @@ pub struct Proof {
     pub actions: Vec<ActionSet>,
     /// The most paddle spans on any tick.
     pub widest: usize,
+    /// For a relational proof, the landing map `(sign, shift)` its relative spans refer to.
+    pub anchor: Option<[f32; 2]>,
 }
 
 /// Why a proof attempt failed.
@@ -130,6 +136,8 @@ pub struct Workspace {
     spans: Vec<Span>,
     next: Vec<Span>,
     pending: Vec<Span>,
+    /// The relational attempt's buffers.
+    pub(super) relational: super::relational::RelWorkspace,
 }
 
 /// The two halves of a span at its `f32` midpoint (sharing it), if it holds more than two
@@ -168,7 +176,7 @@ pub fn attempt(
     let fail = |refusal, badness, prefix: Vec<Action>| Failure { refusal, badness, prefix };
     let tube = Tube::new(config, serves)
         .ok_or_else(|| fail(Refusal::NoBand, f64::INFINITY, Vec::new()))?;
-    let Workspace { bound, spans, next, pending } = work;
+    let Workspace { bound, spans, next, pending, .. } = work;
     let mut decided: Vec<Action> = prefix.iter().copied().take(tube.landing_tick).collect();
     let mut single = [serves.lo[3], serves.hi[3]];
     let mut actions = Vec::with_capacity(tube.landing_tick);
@@ -242,7 +250,7 @@ pub fn attempt(
     if missed {
         return Err(fail(Refusal::Landing, excess.clamp(0.0, 1.0), decided));
     }
-    Ok(Proof { landing_tick: tube.landing_tick, actions, widest })
+    Ok(Proof { landing_tick: tube.landing_tick, actions, widest, anchor: None })
 }
 
 /// The serves a failed box is searched for a miss at: its centre and its corners.

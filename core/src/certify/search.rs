@@ -1,5 +1,6 @@
 //! Branch and bound over the serve space: boxes are tried, labelled or cut in two, by a pool
-//! of threads sharing one stack of boxes (depth first, so memory stays small).
+//! of threads sharing one queue of boxes, largest first, so that a run cut short by its time
+//! limit has decided the boxes that weigh most.
 
 use std::sync::{Condvar, Mutex};
 use std::time::{Duration, Instant};
@@ -55,6 +56,11 @@ pub struct SearchOptions {
     pub max_spans: usize,
     /// Width down to which a paddle span with several possible actions is halved.
     pub paddle_resolution: f32,
+    /// Whether proofs track the paddle relative to the landing point ([`super::relational`])
+    /// rather than as positions ([`super::prove::attempt`]). Certificates written before the
+    /// relational method existed lack the field and were made without it.
+    #[serde(default)]
+    pub relational: bool,
 }
 
 impl Default for SearchOptions {
@@ -66,6 +72,7 @@ impl Default for SearchOptions {
             failing_depth: 24,
             max_spans: ProofLimits::for_game(&PongConfig::default()).max_spans,
             paddle_resolution: ProofLimits::for_game(&PongConfig::default()).paddle_resolution,
+            relational: true,
         }
     }
 }
@@ -104,7 +111,7 @@ pub struct SearchResult {
 }
 
 struct Shared {
-    stack: Vec<Job>,
+    queue: std::collections::BinaryHeap<Job>,
     busy: usize,
     leaves: Vec<Leaf>,
     decided: f64,
@@ -134,13 +141,13 @@ pub fn certify_region(
         options.time_limit_seconds.map(|t| start + Duration::from_secs_f64(t.clamp(0.0, 1e9)));
     let volume = region.volume();
     let bands = landing_bands(config, region.lo[2], region.hi[2]);
-    let mut stack: Vec<Job> = Vec::new();
+    let mut queue = std::collections::BinaryHeap::new();
     let mut leaves = Vec::new();
     for (_, [lo, hi]) in bands.iter().rev() {
         let mut b = *region;
         b.lo[2] = *lo;
         b.hi[2] = *hi;
-        stack.push(Job { serves: b, depth: 0, prefix: Vec::new() });
+        queue.push(Job::new(b, 0, Vec::new()));
     }
     if bands.is_empty() {
         leaves.push(Leaf {
@@ -152,7 +159,7 @@ pub fn certify_region(
         });
     }
     let shared =
-        Mutex::new(Shared { stack, busy: 0, leaves, decided: 0.0, stats: SearchStats::default() });
+        Mutex::new(Shared { queue, busy: 0, leaves, decided: 0.0, stats: SearchStats::default() });
     let wake = Condvar::new();
     let limits =
         ProofLimits { max_spans: options.max_spans, paddle_resolution: options.paddle_resolution };
@@ -161,10 +168,10 @@ pub fn certify_region(
             scope.spawn(|| {
                 let mut work = Workspace::default();
                 loop {
-                    let Job { serves, depth, prefix } = {
+                    let Job { serves, depth, prefix, .. } = {
                         let mut s = shared.lock().unwrap_or_else(|e| e.into_inner());
                         loop {
-                            if let Some(job) = s.stack.pop() {
+                            if let Some(job) = s.queue.pop() {
                                 s.busy += 1;
                                 break job;
                             }
@@ -217,7 +224,7 @@ pub fn certify_region(
                                 s.decided += leaf.serves.volume() / volume;
                                 s.leaves.push(leaf);
                             }
-                            s.stack.extend(jobs.into_iter().rev());
+                            s.queue.extend(jobs);
                         }
                     }
                     if s.stats.boxes_tried.is_multiple_of(256) {
@@ -251,7 +258,37 @@ struct Job {
     serves: ServeBox,
     depth: u32,
     prefix: Vec<Action>,
+    volume: f64,
 }
+
+impl Job {
+    fn new(serves: ServeBox, depth: u32, prefix: Vec<Action>) -> Job {
+        Job { volume: serves.volume(), serves, depth, prefix }
+    }
+}
+
+// Ordered by volume (then by position, so the order is total), for the queue.
+impl Ord for Job {
+    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
+        self.volume.total_cmp(&other.volume).then_with(|| {
+            other.serves.lo.map(super::ordered).cmp(&self.serves.lo.map(super::ordered))
+        })
+    }
+}
+
+impl PartialOrd for Job {
+    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(other))
+    }
+}
+
+impl PartialEq for Job {
+    fn eq(&self, other: &Self) -> bool {
+        self.cmp(other).is_eq()
+    }
+}
+
+impl Eq for Job {}
 
 enum Decision {
     Leaf(Leaf),
@@ -272,7 +309,21 @@ fn decide(
     replays: &mut u64,
 ) -> Decision {
     let leaf = |status, missed, proof| Leaf { serves: *serves, status, missed, proof, depth };
-    let (prefix, badness) = match attempt(config, subject, serves, prefix, limits, work, passes) {
+    let attempt = |serves: &ServeBox, prefix: &[Action], work: &mut Workspace, passes: &mut u64| {
+        if options.relational {
+            super::relational::attempt(
+                config,
+                subject,
+                serves,
+                limits,
+                &mut work.relational,
+                passes,
+            )
+        } else {
+            attempt(config, subject, serves, prefix, limits, work, passes)
+        }
+    };
+    let (prefix, badness) = match attempt(serves, prefix, work, passes) {
         Ok(proof) => return Decision::Leaf(leaf(Status::Certified, None, Some(proof))),
         Err(failure) => (failure.prefix, failure.badness),
     };
@@ -292,18 +343,19 @@ fn decide(
     let fallback = split_dimension(config, serves, landing_tick);
     let mut best: Option<Probe> = None;
     // Near the root the static weights decide: a proof attempt on a large box is dear.
-    let candidates: Vec<usize> = if depth < PROBE_DEPTH {
+    // The relational method's attempts on large boxes cost more than a cut saves: it cuts by
+    // the weights alone.
+    let candidates: Vec<usize> = if depth < PROBE_DEPTH || options.relational {
         vec![fallback]
     } else {
         std::iter::once(fallback).chain((0..4).filter(|&d| d != fallback)).collect()
     };
     for d in candidates {
         let Some((a, b)) = serves.split(d) else { continue };
-        let mut score =
-            |half: &ServeBox| match attempt(config, subject, half, &prefix, limits, work, passes) {
-                Ok(proof) => Ok(proof),
-                Err(f) => Err(f.badness),
-            };
+        let mut score = |half: &ServeBox| match attempt(half, &prefix, work, passes) {
+            Ok(proof) => Ok(proof),
+            Err(f) => Err(f.badness),
+        };
         let results = [score(&a), score(&b)];
         let worst =
             results.iter().map(|r| r.as_ref().err().copied().unwrap_or(0.0)).fold(0.0, f64::max);
@@ -331,7 +383,7 @@ fn decide(
                 proof: Some(proof),
                 depth: depth + 1,
             }),
-            Err(_) => jobs.push(Job { serves: half, depth: depth + 1, prefix: prefix.clone() }),
+            Err(_) => jobs.push(Job::new(half, depth + 1, prefix.clone())),
         }
     }
     Decision::Split(leaves, jobs)

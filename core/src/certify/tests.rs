@@ -110,6 +110,11 @@ mod end_to_end {
         SearchOptions { threads: 2, ..SearchOptions::default() }
     }
 
+    /// Both proof methods: paddle spans as positions, and relative to the landing point.
+    fn methods() -> [SearchOptions; 2] {
+        [false, true].map(|relational| SearchOptions { relational, ..options() })
+    }
+
     /// Plays serves to the end with the batched forward pass (games as vector lanes for every
     /// whole chunk of 64) and returns the outcomes.
     fn play_batched(config: &PongConfig, policy: &Policy, serves: &[[f32; 4]]) -> Vec<Outcome> {
@@ -147,10 +152,12 @@ mod end_to_end {
         let [vl, vh] = band(&config, 12);
         let region = ServeBox { lo: [0.685, -0.0002, vl, 0.66], hi: [0.705, 0.0002, vh, 0.74] };
         // The second case sits exactly on its decision boundary.
-        for stay_from in [0.7f32, 0.695] {
+        for (stay_from, options) in
+            [0.7f32, 0.695].into_iter().flat_map(|s| methods().map(|o| (s, o)))
+        {
             let policy = chaser(&config, Some(stay_from));
             let subject = Subject::policy(policy.clone());
-            let result = certify_region(&config, &subject, &region, &options(), &|_| {});
+            let result = certify_region(&config, &subject, &region, &options, &|_| {});
             let failing: Vec<_> =
                 result.leaves.iter().filter(|l| l.status == Status::Failing).collect();
             let certified: Vec<_> =
@@ -205,7 +212,7 @@ mod end_to_end {
                 assert_eq!(outcome, Outcome::Returned, "{s:?}");
             }
             // And the checker agrees.
-            let cert = Certificate::new(policy_id(&policy), &config, &region, &options(), &result);
+            let cert = Certificate::new(policy_id(&policy), &config, &region, &options, &result);
             let report = check(&cert, &Checked::Policy(&policy)).unwrap();
             assert_eq!(report.failing, failing.len() as u64);
         }
@@ -228,11 +235,14 @@ mod end_to_end {
 
     /// The still paddle over the tiny region, cut as deep as single serves, with its
     /// certificate.
-    fn tiny_certificate(config: &PongConfig) -> (Policy, ServeBox, SearchResult, Certificate) {
+    fn tiny_certificate(
+        config: &PongConfig,
+        method: &SearchOptions,
+    ) -> (Policy, ServeBox, SearchResult, Certificate) {
         let policy = stayer(config);
         let subject = Subject::policy(policy.clone());
         let region = tiny_region(config);
-        let options = SearchOptions { max_depth: 64, failing_depth: 64, ..options() };
+        let options = SearchOptions { max_depth: 64, failing_depth: 64, ..method.clone() };
         let result = certify_region(config, &subject, &region, &options, &|_| {});
         let cert = Certificate::new(policy_id(&policy), config, &region, &options, &result);
         (policy, region, result, cert)
@@ -241,7 +251,14 @@ mod end_to_end {
     #[test]
     fn on_a_tiny_region_the_certificate_agrees_with_every_serve() {
         let config = PongConfig::default();
-        let (policy, region, result, _) = tiny_certificate(&config);
+        for method in methods() {
+            every_serve_agrees(&config, &method);
+        }
+    }
+
+    fn every_serve_agrees(config: &PongConfig, method: &SearchOptions) {
+        let config = config.clone();
+        let (policy, region, result, _) = tiny_certificate(&config, method);
         let subject = Subject::policy(policy);
         assert!(result.leaves.iter().all(|l| l.status != Status::Open));
         let step = |v: f32| super::super::from_ordered(super::super::ordered(v) + 1);
@@ -277,8 +294,14 @@ mod end_to_end {
 
     #[test]
     fn the_checker_accepts_the_prover_and_rejects_tampering() {
+        for method in methods() {
+            checker_rejects_tampering(&method);
+        }
+    }
+
+    fn checker_rejects_tampering(method: &SearchOptions) {
         let config = PongConfig::default();
-        let (policy, region, _, cert) = tiny_certificate(&config);
+        let (policy, region, _, cert) = tiny_certificate(&config, method);
         let mut text = Vec::new();
         cert.write(&mut text).unwrap();
         let cert = Certificate::read(&text[..]).unwrap();
@@ -295,6 +318,7 @@ mod end_to_end {
         flipped.boxes[failing].status = Status::Certified;
         flipped.boxes[failing].ticks = cert.boxes[certified].ticks;
         flipped.boxes[failing].actions = cert.boxes[certified].actions.clone();
+        flipped.boxes[failing].anchor = cert.boxes[certified].anchor;
         flipped.boxes[failing].serve = None;
         flipped.header.counts.certified += 1;
         flipped.header.counts.failing -= 1;
@@ -313,6 +337,15 @@ mod end_to_end {
         thin.boxes[certified].actions =
             cert.boxes[certified].actions.as_ref().map(|a| a.replace('2', "1"));
         assert!(matches!(rejected(&thin), Flaw::NotCertified { .. }));
+        if method.relational {
+            // Relative spans without their landing map, or with one that is no reflection.
+            let mut unanchored = cert.clone();
+            unanchored.boxes[certified].anchor = None;
+            assert!(matches!(rejected(&unanchored), Flaw::NotCertified { .. }));
+            let mut bent = cert.clone();
+            bent.boxes[certified].anchor = Some([2.0, 0.0]);
+            assert!(matches!(rejected(&bent), Flaw::NotCertified { .. }));
+        }
         // A certified box widened over its neighbour.
         let mut wide = cert.clone();
         wide.boxes[certified].hi[3] = region.hi[3] as f64;

@@ -64,6 +64,32 @@ fn a_certificate_is_written_checked_and_refused_when_tampered() {
     ]));
     let out = fmrl(&["certify", "check", cert_str, "--policy", policy.to_str().unwrap()]);
     assert!(error_line(&out).contains("not for the policy"));
+
+    // Both proof methods certify the region; the header names the one used and the checker
+    // re-proves each by it.
+    for method in ["relational", "interval"] {
+        let path = dir.path().join(format!("{method}.jsonl"));
+        let path_str = path.to_str().unwrap();
+        let summary = json(&fmrl(&[
+            "certify",
+            "--controller",
+            "oracle",
+            "--region",
+            REGION,
+            "--method",
+            method,
+            "--out",
+            path_str,
+            "--json",
+        ]));
+        assert_eq!(summary["certified_fraction"], 1.0, "{method}: {summary}");
+        let header: serde_json::Value =
+            serde_json::from_str(std::fs::read_to_string(&path).unwrap().lines().next().unwrap())
+                .unwrap();
+        let relational = header["method"]["options"]["relational"].as_bool().unwrap();
+        assert_eq!(relational, method == "relational", "{header}");
+        json(&fmrl(&["certify", "check", path_str, "--controller", "oracle", "--json"]));
+    }
 }
 
 #[test]
@@ -94,4 +120,8 @@ fn bad_arguments_get_one_error_line() {
         "cannot open",
     );
     assert_one_line_error(&fmrl(&["certify"]), "--policy");
+    assert_one_line_error(
+        &fmrl(&["certify", "--controller", "oracle", "--method", "guess"]),
+        "relational",
+    );
 }

@@ -81,6 +81,19 @@ pub struct CertifyArgs {
     /// Cuts after which a box holding a missed serve is labelled failing.
     #[arg(long, value_name = "N", default_value_t = SearchOptions::default().failing_depth)]
     pub failing_depth: u32,
+    /// How the paddle is tracked over a box: relative to the ball's landing point with
+    /// symbolic network bounds, or as absolute positions with interval bounds.
+    #[arg(long, value_enum, default_value_t = ProofMethod::Relational)]
+    pub method: ProofMethod,
+}
+
+/// The proof methods of `fmrl certify`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum ProofMethod {
+    /// Paddle spans relative to the landing map, symbolic (affine) network bounds.
+    Relational,
+    /// Paddle spans as positions, interval network bounds.
+    Interval,
 }
 
 /// `fmrl certify check`.
@@ -223,6 +236,7 @@ pub fn run(args: CertifyArgs, output: &Output) -> anyhow::Result<()> {
         time_limit_seconds: args.time_limit,
         max_depth: args.max_depth,
         failing_depth: args.failing_depth.min(args.max_depth),
+        relational: args.method == ProofMethod::Relational,
         ..defaults
     };
     // Fail on an unwritable path before the work, not after.

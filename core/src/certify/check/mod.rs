@@ -20,6 +20,8 @@ use super::{ActionSet, ServeBox, ServeSpace};
 /// Most paddle intervals the checker follows on one tick before it refuses the box.
 const MAX_INTERVALS: usize = 4096;
 
+mod relational;
+
 /// What the checker found wrong (the first flaw).
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum Flaw {
@@ -148,13 +150,27 @@ pub fn check(cert: &Certificate, subject: &Checked<'_>) -> Result<CheckReport, F
                         reason: "it has no valid evidence".into(),
                     }
                 })?;
-                reprove(
-                    config,
-                    cert.header.method.options.paddle_resolution,
-                    serves,
-                    net.as_ref(),
-                    &evidence,
-                )
+                let resolution = cert.header.method.options.paddle_resolution;
+                if cert.header.method.options.relational {
+                    let anchor = line
+                        .anchor
+                        .filter(|a| a.iter().all(|&v| super::cert::is_f32(v)))
+                        .ok_or_else(|| Flaw::NotCertified {
+                            index,
+                            line: at,
+                            reason: "it records no landing map for its relative spans".into(),
+                        })?;
+                    relational::reprove(
+                        config,
+                        resolution,
+                        serves,
+                        net.as_ref(),
+                        &evidence,
+                        anchor.map(|v| v as f32),
+                    )
+                } else {
+                    reprove(config, resolution, serves, net.as_ref(), &evidence)
+                }
                 .map_err(|reason| Flaw::NotCertified {
                     index,
                     line: at,
@@ -418,6 +434,9 @@ impl IntervalNet {
 struct Ball {
     x: [f32; 2],
     v: [f32; 2],
+    /// `x = sign (x0 + k vx) + shift` up to rounding, `v = sign * serve vx`.
+    sign: f32,
+    shift: f32,
 }
 
 /// Last `v` of `[a, b]` with `p(v)` (p true on a prefix), by bisection over `f32` order.
@@ -459,7 +478,12 @@ fn tick(config: &PongConfig, ball: Ball, out: &mut Vec<Ball>) {
     let [v0, v1] = ball.v;
     // Velocities v for which some x reflects off the left wall: fl(x0 + v) < 0, a prefix.
     if let Some(top) = prefix_end(v0, v1, &|v| x0 + v < 0.0) {
-        out.push(Ball { x: [-(x1 + top).min(0.0), -(x0 + v0)], v: [-top, -v0] });
+        out.push(Ball {
+            x: [-(x1 + top).min(0.0), -(x0 + v0)],
+            v: [-top, -v0],
+            sign: -ball.sign,
+            shift: -ball.shift,
+        });
     }
     // Off the right wall: fl(x1 + v) > w, a suffix: the complement of a prefix.
     let stays_left = prefix_end(v0, v1, &|v| x1 + v <= w);
@@ -470,7 +494,12 @@ fn tick(config: &PongConfig, ball: Ball, out: &mut Vec<Ball>) {
     };
     if let Some(bottom) = right_from {
         let two_w = 2.0 * w;
-        out.push(Ball { x: [two_w - (x1 + v1), two_w - (x0 + bottom).max(w)], v: [-v1, -bottom] });
+        out.push(Ball {
+            x: [two_w - (x1 + v1), two_w - (x0 + bottom).max(w)],
+            v: [-v1, -bottom],
+            sign: -ball.sign,
+            shift: two_w - ball.shift,
+        });
     }
     // Neither: fl(x1 + v) >= 0 (a suffix) and fl(x0 + v) <= w (a prefix).
     let left_end = prefix_end(v0, v1, &|v| x1 + v < 0.0);
@@ -484,20 +513,23 @@ fn tick(config: &PongConfig, ball: Ball, out: &mut Vec<Ball>) {
         if a <= b {
             let x = [(x0 + a).max(0.0), (x1 + b).min(w)];
             if x[0] <= x[1] {
-                out.push(Ball { x, v: [a, b] });
+                out.push(Ball { x, v: [a, b], ..ball });
             }
         }
     }
 }
 
-/// Re-proves one certified box, or says why it cannot.
-fn reprove(
-    config: &PongConfig,
-    resolution: f32,
-    serves: &ServeBox,
-    net: Option<&IntervalNet>,
-    evidence: &[ActionSet],
-) -> Result<(), String> {
+/// The ball over a box, tick by tick: the landing tick, `y` of the slowest and fastest serve
+/// on each tick, and the ball boxes of each tick up to landing.
+struct Track {
+    landing_tick: usize,
+    y_lo: Vec<f32>,
+    y_hi: Vec<f32>,
+    balls: Vec<Vec<Ball>>,
+}
+
+/// Follows the ball of every serve of `serves`, or says why it cannot.
+fn track(config: &PongConfig, serves: &ServeBox, evidence: &[ActionSet]) -> Result<Track, String> {
     // The landing tick: both ends of the vy range must land on the same tick.
     let land = |vy: f32| -> Option<(usize, Vec<f32>)> {
         let mut ys = vec![config.height];
@@ -523,7 +555,12 @@ fn reprove(
             evidence.len()
         ));
     }
-    let mut balls = vec![Ball { x: [serves.lo[0], serves.hi[0]], v: [serves.lo[1], serves.hi[1]] }];
+    let mut balls = vec![Ball {
+        x: [serves.lo[0], serves.hi[0]],
+        v: [serves.lo[1], serves.hi[1]],
+        sign: 1.0,
+        shift: 0.0,
+    }];
     let mut all_balls = vec![balls.clone()];
     for _ in 0..k_lo {
         let mut next = Vec::new();
@@ -533,6 +570,19 @@ fn reprove(
         balls = next;
         all_balls.push(balls.clone());
     }
+    Ok(Track { landing_tick: k_lo, y_lo, y_hi, balls: all_balls })
+}
+
+/// Re-proves one certified box, or says why it cannot.
+fn reprove(
+    config: &PongConfig,
+    resolution: f32,
+    serves: &ServeBox,
+    net: Option<&IntervalNet>,
+    evidence: &[ActionSet],
+) -> Result<(), String> {
+    let Track { landing_tick: _, y_lo, y_hi, balls: all_balls } = track(config, serves, evidence)?;
+    let balls = all_balls.last().cloned().unwrap_or_default();
     let landing: Vec<f32> = balls.iter().flat_map(|b| b.x).collect();
     let target = [
         landing.iter().copied().fold(f32::INFINITY, f32::min),

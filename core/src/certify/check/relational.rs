@@ -1,0 +1,502 @@
+//! The checker's re-proof of a box certified by the relational method: paddle spans relative to
+//! the landing map recorded with the box, network inputs as affine forms over the serve and the
+//! span's offset. Written apart from the prover's [`crate::certify::symbolic`] and
+//! [`crate::certify::relational`], and plainer: every `f64` operation's rounding error is
+//! bounded by one unit in the last place of its result and added to the form's remainder, and
+//! every bound is rounded outward.
+
+use crate::pong::{Action, PongConfig};
+
+use super::{down, meets, oracle_actions, track, up, Ball, IntervalNet, MAX_INTERVALS};
+use crate::certify::ActionSet;
+use crate::certify::ServeBox;
+
+/// One unit in the last place, relative, for `f64`.
+const ULP: f64 = f64::EPSILON;
+/// `f32` unit roundoff.
+const U: f64 = 1.0 / 16_777_216.0;
+/// Half the smallest `f32` subnormal.
+const TINY: f64 = 1.401_298_464_324_817e-45;
+/// Beyond this an `f32` pass may overflow.
+const HUGE: f64 = 1e37;
+
+/// `c + g . e + [-r, r]` for `e` in `[-1, 1]^4`.
+#[derive(Clone, Copy, Debug, Default)]
+struct Aff {
+    c: f64,
+    g: [f64; 4],
+    r: f64,
+}
+
+impl Aff {
+    /// Outward bounds.
+    fn bounds(&self) -> [f64; 2] {
+        let mut s = self.r;
+        for v in self.g {
+            s = up(s + v.abs());
+        }
+        [down(self.c - s), up(self.c + s)]
+    }
+
+    /// The rounding this form's `f64` centre and coefficients may carry, one ulp each.
+    fn own_error(&self) -> f64 {
+        let mut e = self.c.abs();
+        for v in self.g {
+            e = up(e + v.abs());
+        }
+        up(e * ULP)
+    }
+
+    /// `self` with its rounding added to the remainder.
+    fn settled(mut self) -> Aff {
+        self.r = up(self.r + self.own_error());
+        self
+    }
+}
+
+/// `sign (x0 + k vx) + shift` over the box, serve `vx` in `vx`.
+fn path(serves: &ServeBox, vx: [f64; 2], sign: f64, shift: f64, k: f64) -> Aff {
+    let (a, b) = (f64::from(serves.lo[0]), f64::from(serves.hi[0]));
+    let (xc, xr) = ((a + b) * 0.5, up((b - a) * 0.5));
+    let (vc, vr) = ((vx[0] + vx[1]) * 0.5, up((vx[1] - vx[0]) * 0.5));
+    // The centres may be off by an ulp each; the radii are rounded up.
+    let slack = up((xc.abs() + k * vc.abs()) * 4.0 * ULP);
+    Aff { c: sign * (xc + k * vc) + shift, g: [sign * xr, sign * up(k * vr), 0.0, 0.0], r: slack }
+        .settled()
+}
+
+fn serve_vx(ball: &Ball) -> [f64; 2] {
+    let [a, b] = ball.v.map(f64::from);
+    if ball.sign > 0.0 {
+        [a, b]
+    } else {
+        [-b, -a]
+    }
+}
+
+/// A paddle span: positions, or offsets from the landing map.
+#[derive(Clone, Copy, Debug)]
+struct Span {
+    relative: bool,
+    lo: f64,
+    hi: f64,
+}
+
+/// The network's bound over affine inputs.
+fn actions(net: &IntervalNet, inputs: &[Aff; 5]) -> ActionSet {
+    let mut h: Vec<Aff> = Vec::with_capacity(inputs.len());
+    let mut mags: Vec<f64> = Vec::with_capacity(inputs.len());
+    for (d, v) in inputs.iter().enumerate() {
+        let [lo, hi] = v.bounds();
+        if !(lo.abs() < HUGE && hi.abs() < HUGE) {
+            return ActionSet::ALL;
+        }
+        let (o, s) = (f64::from(net.offset[d]), f64::from(net.scale[d]));
+        let far = (lo - o).abs().max((hi - o).abs());
+        // fl(fl(v - o) * s): two roundings of at most u each.
+        let rounding = up(up(up(far * s.abs()) * up(2.0 * U + U * U)) + 2.0 * TINY);
+        let n =
+            Aff { c: (v.c - o) * s, g: v.g.map(|g| g * s), r: up(up(v.r * s.abs()) + rounding) };
+        let n =
+            Aff { r: up(n.r + up(up(v.c.abs() + o.abs()) * s.abs() * 2.0 * ULP)), ..n }.settled();
+        let [a, b] = n.bounds();
+        mags.push(a.abs().max(b.abs()));
+        h.push(n);
+    }
+    let last = net.layers.len() - 1;
+    for (w, b, n) in &net.layers[..last] {
+        let mut next = Vec::with_capacity(b.len());
+        let mut next_mags = Vec::with_capacity(b.len());
+        for (j, &bj) in b.iter().enumerate() {
+            let Some(z) = neuron(&w[j * n..(j + 1) * n], bj, &h, &mags) else {
+                return ActionSet::ALL;
+            };
+            let [l, u] = z.bounds();
+            if l >= 0.0 {
+                next.push(z.form);
+                next_mags.push(u);
+            } else if u <= 0.0 {
+                next.push(Aff::default());
+                next_mags.push(0.0);
+            } else {
+                // relu(z) lies between lambda z and lambda (z - l) for u / (u - l) <= lambda <= 1.
+                let lambda = up(u / down(u - l)).min(1.0);
+                let lift = up(-l * lambda * 0.5);
+                let relaxed = Aff {
+                    c: lambda * z.form.c + lift,
+                    g: z.g.map(|g| lambda * g),
+                    r: up(up(lambda * z.r) + lift),
+                };
+                let relaxed = Aff { r: up(relaxed.r + up(lift * 2.0 * ULP)), ..relaxed }.settled();
+                next.push(relaxed);
+                next_mags.push(u);
+            }
+        }
+        h = next;
+        mags = next_mags;
+    }
+    let (w, b, n) = &net.layers[last];
+    let row = |j: usize| &w[j * n..(j + 1) * n];
+    let mut logit_error = Vec::with_capacity(b.len());
+    for (j, &bj) in b.iter().enumerate() {
+        match neuron(row(j), bj, &h, &mags) {
+            Some(z) => logit_error.push(z.rounding),
+            None => return ActionSet::ALL,
+        }
+    }
+    let mut possible = ActionSet::ALL;
+    for a in 0..b.len() {
+        for other in 0..b.len() {
+            if a == other {
+                continue;
+            }
+            let diff: Vec<f64> = row(a).iter().zip(row(other)).map(|(x, y)| x - y).collect();
+            let Some(z) = neuron(&diff, b[a] - b[other], &h, &mags) else {
+                return ActionSet::ALL;
+            };
+            // The difference of the computed logits: the real one plus both logits' rounding
+            // (the form's own rounding term is that of a single dot product, so it is removed).
+            let upper =
+                up(up(up(z.form.bounds()[1] - z.rounding) + logit_error[a]) + logit_error[other]);
+            let never = if other < a { upper <= 0.0 } else { upper < 0.0 };
+            if never {
+                possible.0 &= !(1 << a);
+            }
+        }
+    }
+    possible
+}
+
+/// A neuron's pre-activation as the `f32` pass computes it, and the `f32` rounding included.
+struct Neuron {
+    form: Aff,
+    rounding: f64,
+}
+
+impl std::ops::Deref for Neuron {
+    type Target = Aff;
+    fn deref(&self) -> &Aff {
+        &self.form
+    }
+}
+
+fn neuron(w: &[f64], b: f64, h: &[Aff], mags: &[f64]) -> Option<Neuron> {
+    let mut z = Aff { c: b, g: [0.0; 4], r: 0.0 };
+    let (mut mag, mut terms) = (b.abs(), b.abs());
+    for ((&wk, hk), &m) in w.iter().zip(h).zip(mags) {
+        z.c += wk * hk.c;
+        for v in 0..4 {
+            z.g[v] += wk * hk.g[v];
+        }
+        z.r = up(z.r + up(wk.abs() * hk.r));
+        mag = up(mag + up(wk.abs() * m));
+        terms = up(terms + up(wk.abs() * hk.own_error() / ULP));
+    }
+    let count = (w.len() + 1) as f64;
+    // f64 rounding of the sums: at most two ulps per term of the magnitudes summed.
+    let f64_error = up(up(2.0 * count * ULP) * terms);
+    let gamma = up(up(count * U) / down(1.0 - up(count * U)));
+    let rounding = up(up(gamma * mag) + count * TINY);
+    z.r = up(up(z.r + f64_error) + rounding);
+    let [l, u] = z.bounds();
+    (l.abs() < HUGE && u.abs() < HUGE).then_some(Neuron { form: z, rounding })
+}
+
+/// Re-proves one box certified by the relational method.
+pub(super) fn reprove(
+    config: &PongConfig,
+    resolution: f32,
+    serves: &ServeBox,
+    net: Option<&IntervalNet>,
+    evidence: &[ActionSet],
+    anchor: [f32; 2],
+) -> Result<(), String> {
+    let track = track(config, serves, evidence)?;
+    let k_land = track.landing_tick;
+    let (lo, hi) = config.paddle_range();
+    let (w, vmax, h) =
+        (f64::from(config.width), f64::from(config.ball_speed_x_max), f64::from(config.height));
+    let speed = f64::from(config.paddle_speed);
+    if !(anchor[0] == 1.0 || anchor[0] == -1.0) || !anchor[1].is_finite() {
+        return Err(format!("its landing map {anchor:?} is not a reflection"));
+    }
+    let (a_sign, a_shift) = (f64::from(anchor[0]), f64::from(anchor[1]));
+    let box_vx = [f64::from(serves.lo[1]), f64::from(serves.hi[1])];
+    let anchor_at = |vx: [f64; 2]| path(serves, vx, a_sign, a_shift, k_land as f64);
+    let a_range = anchor_at(box_vx).bounds();
+    let ball_error = |k: usize| up(up(k as f64 * U) * up(w + vmax) * (1.0 + 1e-9));
+    let landing_x = {
+        let xs: Vec<f32> = track.balls[k_land].iter().flat_map(|b| b.x).collect();
+        [
+            xs.iter().copied().fold(f32::INFINITY, f32::min),
+            xs.iter().copied().fold(f32::NEG_INFINITY, f32::max),
+        ]
+    };
+    let hull = |s: &Span| -> [f32; 2] {
+        if !s.relative {
+            return [s.lo as f32, s.hi as f32];
+        }
+        let a = down(a_range[0] + s.lo);
+        let b = up(a_range[1] + s.hi);
+        let (mut a32, mut b32) = (a as f32, b as f32);
+        if f64::from(a32) > a {
+            a32 = a32.next_down();
+        }
+        if f64::from(b32) < b {
+            b32 = b32.next_up();
+        }
+        [a32.clamp(lo, hi), b32.clamp(lo, hi)]
+    };
+    let relative = |s: Span| -> Span {
+        if s.relative || s.lo == s.hi {
+            return s;
+        }
+        Span { relative: true, lo: down(s.lo - a_range[1]), hi: up(s.hi - a_range[0]) }
+    };
+    let inputs = |k: usize, ball: &Ball, s: &Span| -> [Aff; 5] {
+        let vx = serve_vx(ball);
+        let sign = f64::from(ball.sign);
+        let mut x = path(serves, vx, sign, f64::from(ball.shift), k as f64);
+        x.r = up(x.r + ball_error(k));
+        let (yl, yh) = (f64::from(serves.lo[2]), f64::from(serves.hi[2]));
+        let (yc, yr) = ((yl + yh) * 0.5, up((yh - yl) * 0.5));
+        let kf = k as f64;
+        let y = Aff {
+            c: h + kf * yc,
+            g: [0.0, 0.0, up(kf * yr), 0.0],
+            r: up(up(kf * U) * h * (1.0 + 1e-9)),
+        }
+        .settled();
+        let (vc, vr) = ((vx[0] + vx[1]) * 0.5, up((vx[1] - vx[0]) * 0.5));
+        let bvx = Aff { c: sign * vc, g: [0.0, sign * vr, 0.0, 0.0], r: 0.0 }.settled();
+        let bvy = Aff { c: yc, g: [0.0, 0.0, yr, 0.0], r: 0.0 }.settled();
+        let (dc, dr) = ((s.lo + s.hi) * 0.5, up((s.hi - s.lo) * 0.5));
+        let p = if s.relative {
+            let mut a = anchor_at(vx);
+            a.c += dc;
+            a.g[3] = dr;
+            a.settled()
+        } else {
+            Aff { c: dc, g: [0.0, 0.0, 0.0, dr], r: 0.0 }.settled()
+        };
+        [x, y, bvx, bvy, p]
+    };
+    // The range of x - p on landing for a relative span, over every landing ball box.
+    let landing_gap = |s: &Span| -> [f64; 2] {
+        let mut out = [f64::INFINITY, f64::NEG_INFINITY];
+        for ball in &track.balls[k_land] {
+            let vx = serve_vx(ball);
+            let x = path(serves, vx, f64::from(ball.sign), f64::from(ball.shift), k_land as f64);
+            let a = anchor_at(vx);
+            let gap =
+                Aff { c: x.c - a.c, g: std::array::from_fn(|v| x.g[v] - a.g[v]), r: up(x.r + a.r) }
+                    .settled();
+            let [g_lo, g_hi] = gap.bounds();
+            let e = ball_error(k_land);
+            out[0] = out[0].min(down(down(g_lo - s.hi) - e));
+            out[1] = out[1].max(up(up(g_hi - s.lo) + e));
+        }
+        out
+    };
+    let step_error = up(U * up(w + speed) * (1.0 + 1e-9));
+    let reach = 2.0 * speed;
+    let mut spans =
+        vec![Span { relative: false, lo: f64::from(serves.lo[3]), hi: f64::from(serves.hi[3]) }];
+    for (k, recorded) in evidence.iter().enumerate() {
+        let mut next: Vec<Span> = Vec::new();
+        for &whole in &spans {
+            let mut parts = vec![(whole, whole)];
+            while let Some((part, whole)) = parts.pop() {
+                let possible = match net {
+                    Some(net) => track.balls[k].iter().fold(ActionSet::EMPTY, |acc, b| {
+                        acc.union(actions(net, &inputs(k, b, &part)))
+                    }),
+                    None if part.relative => {
+                        oracle_relative(config, landing_gap(&part), hull(&part), landing_x)
+                    }
+                    None => oracle_actions(config, hull(&part), landing_x),
+                };
+                if possible.len() > 1 && !part.relative {
+                    let converted = relative(part);
+                    if converted.relative {
+                        parts.push((converted, converted));
+                        continue;
+                    }
+                }
+                let inner = part.lo >= whole.lo + reach && part.hi <= whole.hi - reach;
+                if possible.len() > 1 && part.hi - part.lo > f64::from(resolution) && !inner {
+                    let halves = if part.relative {
+                        let m = 0.5 * (part.lo + part.hi);
+                        (part.lo < m && m < part.hi).then_some((m, m))
+                    } else {
+                        let (a, b) = (part.lo as f32, part.hi as f32);
+                        let m = a + (b - a) * 0.5;
+                        (a < m && m < b).then_some((f64::from(m), f64::from(m)))
+                    };
+                    if let Some((m, _)) = halves {
+                        parts.push((Span { lo: m, ..part }, whole));
+                        parts.push((Span { hi: m, ..part }, whole));
+                        continue;
+                    }
+                }
+                if !possible.is_subset(*recorded) {
+                    return Err(format!(
+                        "on tick {k} the controller may choose {:?}, the evidence allows only {:?}",
+                        possible.iter().collect::<Vec<_>>(),
+                        recorded.iter().collect::<Vec<_>>()
+                    ));
+                }
+                for a in possible.iter() {
+                    move_span(config, &part, a, a_range, step_error, &mut next);
+                }
+            }
+        }
+        spans = merge(next);
+        if spans.len() > MAX_INTERVALS {
+            return Err(format!(
+                "on tick {k} the paddle may be in more than {MAX_INTERVALS} places"
+            ));
+        }
+    }
+    let half = f64::from(config.paddle_half_width);
+    for ball in &track.balls[k_land] {
+        for s in &spans {
+            if s.relative {
+                let [g_lo, g_hi] = landing_gap(s);
+                if g_lo >= -half && g_hi <= half {
+                    continue;
+                }
+            }
+            let p = hull(s);
+            if !meets(config, ball.x, p) {
+                return Err(format!(
+                    "on landing the ball may be in {:?} and the paddle in {p:?}",
+                    ball.x
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The oracle's actions when `x - p` on landing lies in `gap`, the paddle in `p` and the
+/// landing point in `t`: it picks the nearest of `clamp(p)`, `clamp(p - speed)`,
+/// `clamp(p + speed)` to the landing point, Stay then Left then Right on ties. Unclamped, a
+/// distance is `|step - gap|` off by at most two `f32` roundings; where the clamp may act the
+/// end of the range's distance joins.
+fn oracle_relative(config: &PongConfig, gap: [f64; 2], p: [f32; 2], t: [f32; 2]) -> ActionSet {
+    let s = f64::from(config.paddle_speed);
+    let (lo, hi) = config.paddle_range();
+    let e = up(up(up(2.0 * f64::from(config.width)) + s) * U * (1.0 + 1e-9));
+    let order = [(Action::Stay, 0.0), (Action::Left, -s), (Action::Right, s)];
+    let abs = |a: f64, b: f64| -> [f64; 2] {
+        if a >= 0.0 {
+            [a, b]
+        } else if b <= 0.0 {
+            [-b, -a]
+        } else {
+            [0.0, b.max(-a)]
+        }
+    };
+    let end = |q: f32| abs(f64::from(q - t[1]), f64::from(q - t[0]));
+    let dist = |step: f64| -> [f64; 2] {
+        // p + step - t = step - (x - p).
+        let mut d = abs(down(down(step - gap[1]) - e), up(up(step - gap[0]) + e));
+        let (low, high) = (down(f64::from(p[0]) + step), up(f64::from(p[1]) + step));
+        if low > f64::from(hi) {
+            return end(hi);
+        }
+        if high < f64::from(lo) {
+            return end(lo);
+        }
+        for (may, q) in [(low <= f64::from(lo), lo), (high >= f64::from(hi), hi)] {
+            if may {
+                let de = end(q);
+                d = [d[0].min(de[0]), d[1].max(de[1])];
+            }
+        }
+        d
+    };
+    let mut out = ActionSet::EMPTY;
+    for (i, &(a, step)) in order.iter().enumerate() {
+        let da = dist(step);
+        let lost = order.iter().enumerate().any(|(j, &(_, other))| {
+            let db = dist(other);
+            (j < i && db[1] <= da[0]) || (j > i && db[1] < da[0])
+        });
+        if !lost {
+            out = out.with(a);
+        }
+    }
+    out
+}
+
+/// The spans after `action` from `span`: absolute ones move exactly; relative ones by the step
+/// with its rounding, joined by the end of the range where the clamp may act.
+fn move_span(
+    config: &PongConfig,
+    span: &Span,
+    action: Action,
+    a_range: [f64; 2],
+    step_error: f64,
+    out: &mut Vec<Span>,
+) {
+    let (lo, hi) = config.paddle_range();
+    let step32 = action.direction() * config.paddle_speed;
+    if !span.relative {
+        let (a, b) = (span.lo as f32, span.hi as f32);
+        out.push(Span {
+            relative: false,
+            lo: f64::from((a + step32).clamp(lo, hi)),
+            hi: f64::from((b + step32).clamp(lo, hi)),
+        });
+        return;
+    }
+    let step = f64::from(step32);
+    if step == 0.0 {
+        out.push(*span);
+        return;
+    }
+    let next = Span {
+        relative: true,
+        lo: down(down(span.lo + step) - step_error),
+        hi: up(up(span.hi + step) + step_error),
+    };
+    let reach = [down(a_range[0] + next.lo), up(a_range[1] + next.hi)];
+    let (lo64, hi64) = (f64::from(lo), f64::from(hi));
+    if step > 0.0 && reach[1] >= hi64 {
+        out.push(Span { relative: false, lo: hi64, hi: hi64 });
+        if reach[0] >= hi64 {
+            return;
+        }
+    }
+    if step < 0.0 && reach[0] <= lo64 {
+        out.push(Span { relative: false, lo: lo64, hi: lo64 });
+        if reach[1] <= lo64 {
+            return;
+        }
+    }
+    out.push(next);
+}
+
+/// Sorted, with overlapping spans of a kind merged (absolute ones also when no `f32` lies
+/// between them).
+fn merge(mut spans: Vec<Span>) -> Vec<Span> {
+    spans.sort_by(|a, b| {
+        a.relative.cmp(&b.relative).then(a.lo.total_cmp(&b.lo)).then(a.hi.total_cmp(&b.hi))
+    });
+    let mut out: Vec<Span> = Vec::with_capacity(spans.len());
+    for s in spans {
+        match out.last_mut() {
+            Some(q)
+                if q.relative == s.relative
+                    && s.lo
+                        <= if s.relative { q.hi } else { f64::from((q.hi as f32).next_up()) } =>
+            {
+                q.hi = q.hi.max(s.hi)
+            }
+            _ => out.push(s),
+        }
+    }
+    out
+}

@@ -1,0 +1,418 @@
+//! The relational proof attempt: the paddle is tracked *relative to the ball's landing point*.
+//!
+//! Over a box of serves the landing point moves with `x0` and `vx`; a policy that tracks it
+//! ends near it for every serve, but an interval of absolute paddle positions cannot say so: it
+//! must hold every landing point at once. Here a paddle span is either *absolute*, positions
+//! `[lo, hi]`, or *relative*, positions `A(s) + [lo, hi]` for every serve `s` of the box, where
+//! `A` is the real affine landing map `sign (x0 + K vx) + shift` of one landing piece of the
+//! tube. The span's offset is exact: `d = p - A(s)` for the `f32` paddle `p`. Network inputs are
+//! affine forms over the serve's coordinates and the span's offset ([`super::symbolic`]):
+//! ball `x` after `k` ticks is `sign (x0 + k vx) + shift` within `k u (w + vmax)` (each `f32`
+//! addition rounds by at most `u |x + vx|`; reflections `-x` and `2w - x` are exact), `y` is
+//! `h + k vy` within `k u h`, and `vx`, `vy` are exact.
+//!
+//! A relative span moves by `+-paddle_speed` with the addition's rounding `u (w + speed)`
+//! widening it; where the clamp may act, the clamped paddle joins as the absolute span at the
+//! end of the range. Absolute spans strictly inside the range become relative after each tick.
+//! On landing, a relative span is returned when `x - p` lies within the half width for every
+//! serve of each landing piece (an affine form again: `fl` is monotone and the half width is an
+//! `f32`); otherwise, and for absolute spans, the check of [`super::paddle::lands_on`] applies
+//! to the span's hull.
+
+use crate::pong::{Action, PongConfig, OBS_DIM};
+
+use super::ball::{Piece, Tube};
+use super::paddle::{lands_on, moved};
+use super::prove::{Failure, ProofLimits, Refusal, Subject};
+use super::symbolic::{Form, SymScratch, U32};
+use super::{ActionSet, ServeBox};
+
+/// A set of paddle positions over a box of serves.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Position {
+    /// Whether `lo`, `hi` are offsets from the landing map rather than positions.
+    pub relative: bool,
+    /// Lowest position or offset.
+    pub lo: f64,
+    /// Highest position or offset.
+    pub hi: f64,
+}
+
+/// The real affine map `sign (x0 + k vx) + shift` over a box: `(centre, coefficient of the x0
+/// variable, of the vx variable)` with the serve's `vx` in `vx`.
+fn path(serves: &ServeBox, vx: [f64; 2], sign: f64, shift: f64, k: f64) -> Form {
+    let (x_lo, x_hi) = (f64::from(serves.lo[0]), f64::from(serves.hi[0]));
+    let (xc, xr) = (0.5 * (x_lo + x_hi), 0.5 * (x_hi - x_lo));
+    let (vc, vr) = (0.5 * (vx[0] + vx[1]), 0.5 * (vx[1] - vx[0]));
+    Form { c: sign * (xc + k * vc) + shift, g: [sign * xr, sign * k * vr, 0.0, 0.0], r: 0.0 }
+}
+
+/// The serve `vx` range that leads into `piece` (its `vx` is `sign` times the serve's).
+fn serve_vx(piece: &Piece) -> [f64; 2] {
+    let [a, b] = piece.vx.map(f64::from);
+    if piece.sign > 0.0 {
+        [a, b]
+    } else {
+        [-b, -a]
+    }
+}
+
+/// Everything about one box the attempt needs besides the spans.
+struct Frame<'a> {
+    config: &'a PongConfig,
+    serves: &'a ServeBox,
+    tube: &'a Tube,
+    /// The landing map's sign and shift.
+    anchor: (f64, f64),
+    /// Range of the landing map over the whole box.
+    anchor_range: [f64; 2],
+}
+
+impl Frame<'_> {
+    /// The landing map over serves with `vx` in `vx`.
+    fn anchor(&self, vx: [f64; 2]) -> Form {
+        path(self.serves, vx, self.anchor.0, self.anchor.1, self.tube.landing_tick as f64)
+    }
+
+    /// The network's five inputs on `tick` for ball `piece` and paddle `span`.
+    fn inputs(&self, tick: usize, piece: &Piece, span: &Position) -> [Form; OBS_DIM] {
+        let c = self.config;
+        let k = tick as f64;
+        let vx = serve_vx(piece);
+        let sign = f64::from(piece.sign);
+        let mut x = path(self.serves, vx, sign, f64::from(piece.shift), k);
+        x.r = k * U32 * (f64::from(c.width) + f64::from(c.ball_speed_x_max)) * 1.000_001;
+        let [vy_lo, vy_hi] = self.tube.vy.map(f64::from);
+        let (vyc, vyr) = (0.5 * (vy_lo + vy_hi), 0.5 * (vy_hi - vy_lo));
+        let h = f64::from(c.height);
+        let y = Form { c: h + k * vyc, g: [0.0, 0.0, k * vyr, 0.0], r: k * U32 * h * 1.000_001 };
+        let (vc, vr) = (0.5 * (vx[0] + vx[1]), 0.5 * (vx[1] - vx[0]));
+        let ball_vx = Form { c: sign * vc, g: [0.0, sign * vr, 0.0, 0.0], r: 0.0 };
+        let ball_vy = Form { c: vyc, g: [0.0, 0.0, vyr, 0.0], r: 0.0 };
+        let (dc, dr) = (0.5 * (span.lo + span.hi), 0.5 * (span.hi - span.lo));
+        let paddle = if span.relative {
+            let mut a = self.anchor(vx);
+            a.c += dc;
+            a.g[3] = dr;
+            a
+        } else {
+            Form { c: dc, g: [0.0, 0.0, 0.0, dr], r: 0.0 }
+        };
+        [x, y, ball_vx, ball_vy, paddle]
+    }
+
+    /// The hull of the positions of `span`, as `f32` values, within the paddle range.
+    fn hull(&self, span: &Position) -> [f32; 2] {
+        let (lo, hi) = self.config.paddle_range();
+        if !span.relative {
+            return [span.lo as f32, span.hi as f32];
+        }
+        let a = down32(self.anchor_range[0] + span.lo).clamp(lo, hi);
+        let b = up32(self.anchor_range[1] + span.hi).clamp(lo, hi);
+        [a, b]
+    }
+
+    /// The spans after `action` from `span`, appended to `out`.
+    fn moved(&self, span: &Position, action: Action, out: &mut Vec<Position>) {
+        let c = self.config;
+        let (lo, hi) = c.paddle_range();
+        if !span.relative {
+            let [a, b] = moved(c, [span.lo as f32, span.hi as f32], action);
+            out.push(Position { relative: false, lo: f64::from(a), hi: f64::from(b) });
+            return;
+        }
+        let step = f64::from(action.direction() * c.paddle_speed);
+        if step == 0.0 {
+            out.push(*span);
+            return;
+        }
+        // fl(p + step) = p + step + e, |e| <= u |p + step| <= u (w + speed).
+        let e = U32 * (f64::from(c.width) + f64::from(c.paddle_speed)) * 1.000_001;
+        let next = Position { relative: true, lo: span.lo + step - e, hi: span.hi + step + e };
+        let reach = [self.anchor_range[0] + next.lo, self.anchor_range[1] + next.hi];
+        let (lo64, hi64) = (f64::from(lo), f64::from(hi));
+        // Which serves clamp is not tracked: the unclamped offsets stay (a superset of the
+        // serves that do not clamp) and the end of the range joins.
+        if step > 0.0 && reach[1] >= hi64 {
+            out.push(Position { relative: false, lo: hi64, hi: hi64 });
+            if reach[0] >= hi64 {
+                return;
+            }
+        }
+        if step < 0.0 && reach[0] <= lo64 {
+            out.push(Position { relative: false, lo: lo64, hi: lo64 });
+            if reach[1] <= lo64 {
+                return;
+            }
+        }
+        out.push(next);
+    }
+
+    /// `span` made relative if it is absolute and holds more than one position (a paddle
+    /// clamped at an end stays a position: the wall rule of the landing check needs it).
+    fn relative(&self, span: Position) -> Position {
+        if span.relative || span.lo == span.hi {
+            return span;
+        }
+        let slack = 1e-12;
+        Position {
+            relative: true,
+            lo: span.lo - self.anchor_range[1] - slack,
+            hi: span.hi - self.anchor_range[0] + slack,
+        }
+    }
+
+    /// The range of `x - p` on landing over every landing piece, for a relative span.
+    fn landing_gap(&self, span: &Position) -> [f64; 2] {
+        let c = self.config;
+        let k = self.tube.landing_tick as f64;
+        let ball_error = k * U32 * (f64::from(c.width) + f64::from(c.ball_speed_x_max)) * 1.000_001;
+        let mut out = [f64::INFINITY, f64::NEG_INFINITY];
+        for piece in &self.tube.pieces[self.tube.landing_tick] {
+            let vx = serve_vx(piece);
+            let x = path(self.serves, vx, f64::from(piece.sign), f64::from(piece.shift), k);
+            let [g_lo, g_hi] = x.combine(1.0, &self.anchor(vx), -1.0).range();
+            out[0] = out[0].min(g_lo - span.hi - ball_error - 1e-12);
+            out[1] = out[1].max(g_hi - span.lo + ball_error + 1e-12);
+        }
+        out
+    }
+
+    /// The oracle's actions: it moves toward the serve's own landing point, so relative to
+    /// the landing map its choice depends on the span's offset alone, where no clamp acts.
+    fn oracle_actions(&self, span: &Position) -> ActionSet {
+        let (hull, target) = (self.hull(span), self.tube.landing_x());
+        if !span.relative {
+            return super::oracle::actions(self.config, hull, target);
+        }
+        // The oracle's distances are of p - t, the negated gap.
+        let [g_lo, g_hi] = self.landing_gap(span);
+        let d = super::oracle::relative_distances(self.config, [-g_hi, -g_lo], hull, target);
+        super::oracle::nearest(d)
+    }
+
+    /// Whether every serve of the box whose paddle lies in `span` is returned.
+    fn lands(&self, span: &Position) -> bool {
+        let c = self.config;
+        let landing = &self.tube.pieces[self.tube.landing_tick];
+        let k = self.tube.landing_tick as f64;
+        let half = f64::from(c.paddle_half_width);
+        let ball_error = k * U32 * (f64::from(c.width) + f64::from(c.ball_speed_x_max)) * 1.000_001;
+        landing.iter().all(|piece| {
+            if span.relative {
+                let vx = serve_vx(piece);
+                let x = path(self.serves, vx, f64::from(piece.sign), f64::from(piece.shift), k);
+                let gap = x.combine(1.0, &self.anchor(vx), -1.0);
+                let [g_lo, g_hi] = gap.range();
+                let slack = 1e-12;
+                if g_lo - span.hi - ball_error - slack >= -half
+                    && g_hi - span.lo + ball_error + slack <= half
+                {
+                    return true;
+                }
+            }
+            lands_on(c, piece.x, self.hull(span))
+        })
+    }
+}
+
+fn down32(x: f64) -> f32 {
+    let v = x as f32;
+    if f64::from(v) > x {
+        v.next_down()
+    } else {
+        v
+    }
+}
+
+fn up32(x: f64) -> f32 {
+    let v = x as f32;
+    if f64::from(v) < x {
+        v.next_up()
+    } else {
+        v
+    }
+}
+
+/// Merges relative spans that overlap and absolute ones by [`super::paddle::normalise`]'s rule.
+fn normalise(spans: &mut Vec<Position>) {
+    spans.sort_by(|a, b| {
+        a.relative.cmp(&b.relative).then(a.lo.total_cmp(&b.lo)).then(a.hi.total_cmp(&b.hi))
+    });
+    let mut merged: Vec<Position> = Vec::with_capacity(spans.len());
+    for &s in spans.iter() {
+        match merged.last_mut() {
+            Some(last)
+                if last.relative == s.relative
+                    && s.lo
+                        <= if s.relative {
+                            last.hi
+                        } else {
+                            f64::from((last.hi as f32).next_up())
+                        } =>
+            {
+                last.hi = last.hi.max(s.hi)
+            }
+            _ => merged.push(s),
+        }
+    }
+    *spans = merged;
+}
+
+/// The halves of a span that holds more than one position, sharing the midpoint.
+fn halve(span: &Position) -> Option<(Position, Position)> {
+    if span.relative {
+        let m = 0.5 * (span.lo + span.hi);
+        (span.lo < m && m < span.hi)
+            .then_some((Position { hi: m, ..*span }, Position { lo: m, ..*span }))
+    } else {
+        super::prove::halve([span.lo as f32, span.hi as f32]).map(|(a, b)| {
+            (
+                Position { relative: false, lo: f64::from(a[0]), hi: f64::from(a[1]) },
+                Position { relative: false, lo: f64::from(b[0]), hi: f64::from(b[1]) },
+            )
+        })
+    }
+}
+
+/// Reusable buffers of [`attempt`].
+#[derive(Clone, Debug, Default)]
+pub struct RelWorkspace {
+    scratch: SymScratch,
+    spans: Vec<Position>,
+    next: Vec<Position>,
+    /// Parts still to bound, each with the span it was cut from.
+    pending: Vec<(Position, Position)>,
+}
+
+/// Tries to prove that every serve of `serves` is returned, tracking the paddle relative to the
+/// landing point. Counts the bound passes.
+pub fn attempt(
+    config: &PongConfig,
+    subject: &Subject,
+    serves: &ServeBox,
+    limits: ProofLimits,
+    work: &mut RelWorkspace,
+    bound_passes: &mut u64,
+) -> Result<super::prove::Proof, Failure> {
+    let fail = |refusal, badness| Failure { refusal, badness, prefix: Vec::new() };
+    let tube = Tube::new(config, serves).ok_or_else(|| fail(Refusal::NoBand, f64::INFINITY))?;
+    let landing = &tube.pieces[tube.landing_tick];
+    // The landing piece with the widest velocity range anchors the relative spans.
+    let anchor_piece = landing
+        .iter()
+        .max_by(|a, b| (a.vx[1] - a.vx[0]).total_cmp(&(b.vx[1] - b.vx[0])))
+        .copied()
+        .ok_or_else(|| fail(Refusal::NoBand, f64::INFINITY))?;
+    let anchor = (f64::from(anchor_piece.sign), f64::from(anchor_piece.shift));
+    let whole_vx = [f64::from(serves.lo[1]), f64::from(serves.hi[1])];
+    let range = path(serves, whole_vx, anchor.0, anchor.1, tube.landing_tick as f64).range();
+    let frame = Frame { config, serves, tube: &tube, anchor, anchor_range: range };
+    let RelWorkspace { scratch, spans, next, pending } = work;
+    spans.clear();
+    spans.push(Position {
+        relative: false,
+        lo: f64::from(serves.lo[3]),
+        hi: f64::from(serves.hi[3]),
+    });
+    let resolution = f64::from(limits.paddle_resolution);
+    let half = f64::from(config.paddle_half_width);
+    let reach = 2.0 * f64::from(config.paddle_speed);
+    let mut actions = Vec::with_capacity(tube.landing_tick);
+    let mut widest = 1;
+    let mut total = 0;
+    for tick in 0..tube.landing_tick {
+        let mut union = ActionSet::EMPTY;
+        let mut evaluations = 0;
+        next.clear();
+        for &span in spans.iter() {
+            pending.clear();
+            pending.push((span, span));
+            while let Some((part, whole)) = pending.pop() {
+                let possible = match subject {
+                    Subject::Policy { symbolic, .. } => {
+                        let mut possible = ActionSet::EMPTY;
+                        for piece in &tube.pieces[tick] {
+                            let inputs = frame.inputs(tick, piece, &part);
+                            possible = possible.union(symbolic.actions(&inputs, scratch));
+                            if possible == ActionSet::ALL {
+                                break;
+                            }
+                        }
+                        possible
+                    }
+                    Subject::Oracle => frame.oracle_actions(&part),
+                };
+                *bound_passes += tube.pieces[tick].len() as u64;
+                evaluations += 1;
+                total += 1;
+                if evaluations > limits.max_spans * 16 || total > limits.max_spans * 256 {
+                    let late = tick as f64 / tube.landing_tick as f64;
+                    return Err(fail(Refusal::TooManySpans(tick), 2.0 - late));
+                }
+                // An absolute span is made relative only when it cannot decide: positions are
+                // exact where the actions agree, offsets keep the correlation where they differ.
+                if possible.len() > 1 && !part.relative {
+                    let relative = frame.relative(part);
+                    if relative.relative {
+                        pending.push((relative, relative));
+                        continue;
+                    }
+                }
+                // Only the parts near the ends of the span they were cut from decide how far
+                // its image reaches: a part two steps inside moves within the ends' images.
+                let inner = part.lo >= whole.lo + reach && part.hi <= whole.hi - reach;
+                if possible.len() > 1 && part.hi - part.lo > resolution && !inner {
+                    if let Some((a, b)) = halve(&part) {
+                        pending.push((b, whole));
+                        pending.push((a, whole));
+                        continue;
+                    }
+                }
+                union = union.union(possible);
+                for a in possible.iter() {
+                    frame.moved(&part, a, next);
+                }
+            }
+        }
+        normalise(next);
+        if next.len() > limits.max_spans {
+            let late = tick as f64 / tube.landing_tick as f64;
+            return Err(fail(Refusal::TooManySpans(tick), 2.0 - late));
+        }
+        // Each end of a span moves by at most one step a tick: a set of offsets wider than the
+        // paddle plus what the remaining ticks can take off will not land.
+        let left = (tube.landing_tick - tick - 1) as f64;
+        let (d_lo, d_hi) = next
+            .iter()
+            .filter(|s| s.relative)
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), s| (a.min(s.lo), b.max(s.hi)));
+        let spare = d_hi - d_lo - 2.0 * left * f64::from(config.paddle_speed) - 2.0 * half;
+        if spare > 0.0 {
+            return Err(fail(Refusal::Landing, (spare / 2.0).clamp(0.0, 1.0)));
+        }
+        widest = widest.max(next.len());
+        std::mem::swap(spans, next);
+        actions.push(union);
+    }
+    let mut excess: f64 = 0.0;
+    let mut missed = false;
+    for span in spans.iter() {
+        if !frame.lands(span) {
+            missed = true;
+            let [p_lo, p_hi] = frame.hull(span);
+            let x = tube.landing_x();
+            let far = f64::from(x[1] - p_lo).max(f64::from(p_hi - x[0]));
+            excess = excess.max(far - f64::from(config.paddle_half_width));
+        }
+    }
+    if missed {
+        return Err(fail(Refusal::Landing, excess.clamp(0.0, 1.0)));
+    }
+    Ok(super::prove::Proof {
+        landing_tick: tube.landing_tick,
+        actions,
+        widest,
+        anchor: Some([anchor_piece.sign, anchor_piece.shift]),
+    })
+}

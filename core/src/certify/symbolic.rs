@@ -1,0 +1,347 @@
+//! The relational prover's bound on the actions the `f32` network can choose: every value is an
+//! affine form over the box's free variables plus an interval remainder (symbolic interval
+//! propagation with the linear ReLU relaxation of Wong and Kolter / Neurify), so inputs that
+//! move together, such as the ball's `x` and a paddle that follows the ball's landing point,
+//! keep their correlation through the network.
+//!
+//! A form `c + g . e + [-r, r]` over `e` in `[-1, 1]^VARS` holds, for every point of the box,
+//! the value there. Sums and scalings of forms are exact in real arithmetic; this module's own
+//! `f64` rounding is covered by [`F64_SLACK`]; the `f32` forward pass's rounding by the same
+//! `gamma(n + 1)` bound as [`super::bound`], added to each neuron's remainder.
+
+use crate::policy::Mlp;
+use crate::pong::{NUM_ACTIONS, OBS_DIM};
+
+use super::bound::{gamma, EXCLUSION_MARGIN};
+use super::ActionSet;
+
+/// Free variables of a form: ball `x0`, `vx`, `vy` and the paddle's variable.
+pub const VARS: usize = 4;
+
+/// Unit roundoff of `f32`.
+pub const U32: f64 = 1.0 / 16_777_216.0;
+/// Absolute error an `f32` operation may add by underflow.
+const UNDERFLOW: f64 = 1.401_298_464_324_817e-45;
+/// Relative slack for this module's own `f64` rounding.
+const F64_SLACK: f64 = 1e-12;
+/// Values this large might overflow `f32` on the way: no action is excluded then.
+const OVERFLOW: f64 = 1e37;
+
+/// `c + g . e + [-r, r]`.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Form {
+    /// Centre.
+    pub c: f64,
+    /// Coefficients of the variables.
+    pub g: [f64; VARS],
+    /// Radius of the remainder.
+    pub r: f64,
+}
+
+impl Form {
+    /// A constant.
+    pub fn constant(c: f64) -> Form {
+        Form { c, g: [0.0; VARS], r: 0.0 }
+    }
+
+    /// Half the width of the range, without the remainder.
+    pub fn spread(&self) -> f64 {
+        self.g.iter().map(|v| v.abs()).sum()
+    }
+
+    /// `[lowest, highest]` over the box (outward by the `f64` slack).
+    pub fn range(&self) -> [f64; 2] {
+        let s = self.spread() + self.r;
+        let slack = F64_SLACK * (self.c.abs() + s);
+        [self.c - s - slack, self.c + s + slack]
+    }
+
+    /// `a * self + b * other`.
+    pub fn combine(&self, a: f64, other: &Form, b: f64) -> Form {
+        Form {
+            c: a * self.c + b * other.c,
+            g: std::array::from_fn(|i| a * self.g[i] + b * other.g[i]),
+            r: a.abs() * self.r + b.abs() * other.r,
+        }
+    }
+}
+
+/// The network prepared for symbolic bounds.
+#[derive(Clone, Debug)]
+pub struct SymbolicNet {
+    offset: [f64; OBS_DIM],
+    scale: [f64; OBS_DIM],
+    layers: Vec<Layer>,
+    /// `(a, b, w_a - w_b, b_a - b_b)` of the last layer.
+    differences: Vec<(usize, usize, Vec<f64>, f64)>,
+}
+
+#[derive(Clone, Debug)]
+struct Layer {
+    inputs: usize,
+    outputs: usize,
+    w: Vec<f64>,
+    /// `w` transposed, `(inputs, outputs)` row-major, and its magnitudes: the inner loop runs
+    /// over outputs, contiguous, so it vectorises.
+    wt: Vec<f64>,
+    abs_wt: Vec<f64>,
+    b: Vec<f64>,
+    gamma: f64,
+}
+
+/// Reusable buffers of [`SymbolicNet::actions`].
+#[derive(Clone, Debug, Default)]
+pub struct SymScratch {
+    forms: Vec<Form>,
+    magnitude: Vec<f64>,
+    next: Vec<Form>,
+    next_magnitude: Vec<f64>,
+    sums: Sums,
+}
+
+impl SymbolicNet {
+    /// Prepares `net`, which must map the Pong observation to the Pong actions.
+    pub fn new(net: &Mlp) -> SymbolicNet {
+        let layers: Vec<Layer> = net
+            .layers()
+            .iter()
+            .map(|l| {
+                let wt: Vec<f64> = l.weights.t().iter().map(|&v| f64::from(v)).collect();
+                Layer {
+                    inputs: l.weights.ncols(),
+                    outputs: l.weights.nrows(),
+                    w: l.weights.iter().map(|&v| f64::from(v)).collect(),
+                    abs_wt: wt.iter().map(|v| v.abs()).collect(),
+                    wt,
+                    b: l.bias.iter().map(|&v| f64::from(v)).collect(),
+                    gamma: gamma(l.weights.ncols() + 1),
+                }
+            })
+            .collect();
+        let last = layers.last().expect("a network has layers");
+        let mut differences = Vec::new();
+        for a in 0..last.outputs {
+            for b in 0..last.outputs {
+                if a != b {
+                    let row = |j: usize| &last.w[j * last.inputs..(j + 1) * last.inputs];
+                    let w = row(a).iter().zip(row(b)).map(|(x, y)| x - y).collect();
+                    differences.push((a, b, w, last.b[a] - last.b[b]));
+                }
+            }
+        }
+        SymbolicNet {
+            offset: std::array::from_fn(|d| f64::from(net.input_offset()[d])),
+            scale: std::array::from_fn(|d| f64::from(net.input_scale()[d])),
+            layers,
+            differences,
+        }
+    }
+
+    /// The actions the `f32` network may choose (argmax, lowest index on ties) at some point
+    /// of the box, where raw observation `d` (the `f32` value the network is given) lies in
+    /// `inputs[d]`.
+    pub fn actions(&self, inputs: &[Form; OBS_DIM], scratch: &mut SymScratch) -> ActionSet {
+        let SymScratch { forms, magnitude, next, next_magnitude, sums } = scratch;
+        forms.clear();
+        magnitude.clear();
+        // Normalised input fl(fl(v - o) * s) = (v - o) s + error, |error| <= (2u + u^2)|v - o||s|.
+        for (d, input) in inputs.iter().enumerate() {
+            let [lo, hi] = input.range();
+            if !(lo.is_finite() && hi.is_finite()) {
+                return ActionSet::ALL;
+            }
+            let s = self.scale[d];
+            let shifted = (lo - self.offset[d]).abs().max((hi - self.offset[d]).abs());
+            let rounding = (2.0 * U32 + U32 * U32) * shifted * s.abs() + 2.0 * UNDERFLOW;
+            let mut form = Form {
+                c: (input.c - self.offset[d]) * s,
+                g: input.g.map(|v| v * s),
+                r: input.r * s.abs() + rounding,
+            };
+            form.r += F64_SLACK * (form.c.abs() + form.spread() + form.r);
+            let [a, b] = form.range();
+            magnitude.push(a.abs().max(b.abs()));
+            forms.push(form);
+        }
+        let hidden = self.layers.len() - 1;
+        for layer in &self.layers[..hidden] {
+            let n = layer.outputs;
+            let acc = &mut *sums;
+            acc.resize(n);
+            layer_forms(layer, forms, magnitude, acc);
+            next.clear();
+            next_magnitude.clear();
+            for j in 0..n {
+                let mut z = Form {
+                    c: acc.c[j],
+                    g: [acc.g[0][j], acc.g[1][j], acc.g[2][j], acc.g[3][j]],
+                    r: acc.r[j],
+                };
+                let s = acc.s[j];
+                z.r += layer.gamma * s
+                    + (layer.inputs + 1) as f64 * UNDERFLOW
+                    + F64_SLACK * (s + z.spread() + z.r);
+                let size = z.c.abs() + z.spread() + z.r;
+                if !(size.is_finite() && size < OVERFLOW) {
+                    return ActionSet::ALL;
+                }
+                let [l, u] = z.range();
+                // ReLU: exact where stable; else between lambda z and the chord lambda (z - l).
+                let (h, top) = if l >= 0.0 {
+                    (z, u)
+                } else if u <= 0.0 {
+                    (Form::default(), 0.0)
+                } else {
+                    let lambda = u / (u - l);
+                    let mut h = z.combine(lambda, &Form::default(), 0.0);
+                    h.c -= 0.5 * lambda * l;
+                    h.r -= 0.5 * lambda * l;
+                    h.r += F64_SLACK * (h.c.abs() + h.spread() + h.r);
+                    (h, u)
+                };
+                next.push(h);
+                next_magnitude.push(top.max(0.0));
+            }
+            std::mem::swap(forms, next);
+            std::mem::swap(magnitude, next_magnitude);
+        }
+        let last = &self.layers[hidden];
+        let mut logit_error = [0.0f64; NUM_ACTIONS];
+        for (j, e) in logit_error.iter_mut().enumerate().take(last.outputs) {
+            let row = &last.w[j * last.inputs..(j + 1) * last.inputs];
+            let s: f64 = last.b[j].abs()
+                + row.iter().zip(magnitude.iter()).map(|(w, m)| w.abs() * m).sum::<f64>();
+            *e = last.gamma * s + (last.inputs + 1) as f64 * UNDERFLOW + F64_SLACK * s;
+        }
+        if logit_error.iter().any(|e| !e.is_finite() || *e >= OVERFLOW) {
+            return ActionSet::ALL;
+        }
+        let mut possible = ActionSet::ALL;
+        for (a, b, w, bias) in &self.differences {
+            let (a, b) = (*a, *b);
+            let mut diff = Form::constant(*bias);
+            let mut s = bias.abs();
+            for (k, &wk) in w.iter().enumerate() {
+                let h = &forms[k];
+                diff.c += wk * h.c;
+                for v in 0..VARS {
+                    diff.g[v] += wk * h.g[v];
+                }
+                diff.r += wk.abs() * h.r;
+                s += wk.abs() * magnitude[k];
+            }
+            let upper = diff.range()[1] + logit_error[a] + logit_error[b] + F64_SLACK * s;
+            let margin = EXCLUSION_MARGIN * (1.0 + s);
+            let excluded = if b < a { upper + margin <= 0.0 } else { upper + margin < 0.0 };
+            if excluded {
+                possible.0 &= !(1 << a);
+            }
+        }
+        possible
+    }
+}
+
+/// Per-output sums of one layer, one array per part of the form.
+#[derive(Clone, Debug, Default)]
+struct Sums {
+    c: Vec<f64>,
+    g: [Vec<f64>; VARS],
+    r: Vec<f64>,
+    s: Vec<f64>,
+}
+
+impl Sums {
+    fn resize(&mut self, n: usize) {
+        for v in [&mut self.c, &mut self.r, &mut self.s].into_iter().chain(self.g.iter_mut()) {
+            v.clear();
+            v.resize(n, 0.0);
+        }
+    }
+}
+
+/// `b + W h` of `layer` over the forms `h` of magnitudes at most `magnitude`: centres,
+/// coefficients, remainders, and `|b| + |W| magnitude` for the rounding bound.
+fn layer_forms(layer: &Layer, forms: &[Form], magnitude: &[f64], acc: &mut Sums) {
+    let n = layer.outputs;
+    acc.c.copy_from_slice(&layer.b);
+    for (s, b) in acc.s.iter_mut().zip(&layer.b) {
+        *s = b.abs();
+    }
+    for (k, h) in forms.iter().enumerate() {
+        let w = &layer.wt[k * n..(k + 1) * n];
+        let aw = &layer.abs_wt[k * n..(k + 1) * n];
+        let m = magnitude[k];
+        for j in 0..n {
+            acc.c[j] += w[j] * h.c;
+            acc.r[j] += aw[j] * h.r;
+            acc.s[j] += aw[j] * m;
+        }
+        for v in 0..VARS {
+            let g = h.g[v];
+            if g != 0.0 {
+                for (a, &wj) in acc.g[v].iter_mut().zip(w) {
+                    *a += wj * g;
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::policy::{ForwardScratch, Policy};
+    use crate::pong::PongConfig;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// Inputs as random affine forms over four variables; every point drawn from them, rounded
+    /// to `f32` (the remainder covers that rounding), must have its action allowed.
+    #[test]
+    fn every_action_the_network_takes_over_affine_inputs_is_allowed() {
+        let config = PongConfig::default();
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let mut decided = 0;
+        for seed in 0..6 {
+            let policy = Policy::new_random(&config, &[32, 32], seed).unwrap();
+            let net = SymbolicNet::new(&policy.net);
+            let mut scratch = SymScratch::default();
+            let mut forward = ForwardScratch::default();
+            for _ in 0..60 {
+                let centre: [f64; OBS_DIM] = [
+                    rng.random(),
+                    rng.random(),
+                    0.06 * rng.random::<f64>() - 0.03,
+                    -0.015,
+                    rng.random(),
+                ];
+                let size = 10f64.powi(-rng.random_range(1..5));
+                let inputs: [Form; OBS_DIM] = std::array::from_fn(|d| {
+                    let scale = if d == 2 || d == 3 { 0.01 } else { 1.0 };
+                    Form {
+                        c: centre[d],
+                        g: std::array::from_fn(|_| (rng.random::<f64>() - 0.5) * size * scale),
+                        r: 1e-7 + rng.random::<f64>() * size * scale * 0.1,
+                    }
+                });
+                let allowed = net.actions(&inputs, &mut scratch);
+                assert!(!allowed.is_empty());
+                if allowed.len() == 1 {
+                    decided += 1;
+                }
+                for _ in 0..256 {
+                    let e: [f64; VARS] = std::array::from_fn(|_| rng.random_range(-1.0..=1.0));
+                    let point: [f32; OBS_DIM] = std::array::from_fn(|d| {
+                        let f = &inputs[d];
+                        let noise = rng.random_range(-1.0..=1.0) * (f.r - 1e-7);
+                        let v = f.c + (0..VARS).map(|v| f.g[v] * e[v]).sum::<f64>() + noise;
+                        v as f32
+                    });
+                    let a = policy.act(&point, &mut forward);
+                    assert!(allowed.contains(a), "{a:?} at {point:?} not in {allowed:?}");
+                }
+            }
+        }
+        assert!(decided > 0, "some boxes are decided, so the test can fail");
+    }
+}
