@@ -45,12 +45,28 @@
 //!   [`crate::pong::reaches`]: `fl(x - p)` is monotone in both, and the paddle's end positions
 //!   are checked apart.
 //!
+//! * **Relational method** ([`relational`], the default). The same ball tube, but a paddle
+//!   span may hold *offsets* `d = p - A(s)` from the real affine landing map `A(s) = sign (x0 +
+//!   K vx) + shift` of one landing piece, for every serve `s` of the box, instead of positions.
+//!   The network's inputs are affine forms over the serve's coordinates and the offset
+//!   ([`symbolic`]): ball `x` after `k` ticks is its piece's reflection map of `x0 + k vx`
+//!   within `k u (w + vmax)` (one rounding of at most `u |x + vx|` per tick, reflections exact),
+//!   `y` is `h + k vy` within `k u h`, velocities exact. Each layer maps forms exactly in real
+//!   arithmetic, adds the same `gamma(n + 1)` rounding bound to the remainder, and relaxes an
+//!   unstable ReLU between `lambda z` and `lambda (z - l)`, `lambda = u / (u - l)`, which holds
+//!   for every `z` in `[l, u]`. An offset moves by the step with its addition's rounding;
+//!   where the clamp may act the end of the range joins as a position. On landing, `x - p` is an
+//!   affine form again, checked against the half width (an `f32`, and `fl` is monotone). The
+//!   landing map may be any affine map: the representation is a change of variable, exact
+//!   whatever `A` is; the map chosen only decides how tight the bounds are.
+//!
 //! Every step over-approximates the set of reachable states, so a box whose landing check holds
 //! contains no serve that is missed. The bounds are inclusion-monotone (a smaller input box
 //! never allows more actions), which is why the checker, bounding each box afresh from the
 //! serve, reaches the prover's verdicts. A failing box is a concrete serve, replayed by the
 //! simulator and the policy's own forward pass. The checker recomputes all of it without this
-//! module's bound code: its interval arithmetic rounds every `f64` operation outward.
+//! module's bound code: its interval arithmetic rounds every `f64` operation outward, and for
+//! relational certificates its affine forms add one ulp per `f64` operation to the remainder.
 
 pub mod ball;
 pub mod bound;

@@ -148,10 +148,11 @@ impl Frame<'_> {
         out.push(next);
     }
 
-    /// `span` made relative if it is absolute and holds more than one position (a paddle
-    /// clamped at an end stays a position: the wall rule of the landing check needs it).
+    /// `span` made relative if it is absolute and strictly inside the paddle range (at an end
+    /// the clamp and the wall rule of the landing check need positions).
     fn relative(&self, span: Position) -> Position {
-        if span.relative || span.lo == span.hi {
+        let (lo, hi) = self.config.paddle_range();
+        if span.relative || span.lo <= f64::from(lo) || span.hi >= f64::from(hi) {
             return span;
         }
         let slack = 1e-12;
@@ -275,6 +276,16 @@ fn halve(span: &Position) -> Option<(Position, Position)> {
     }
 }
 
+/// Whether the box's spans become offsets (from the start, and after every tick for spans
+/// strictly inside the paddle range): when its landing points spread wider than the paddle
+/// resolution. A narrower box keeps exact positions throughout. The checker applies the same
+/// rule, computed from the box's `f32` corners by the same `f64` operations.
+pub fn uses_offsets(serves: &ServeBox, landing_tick: usize, resolution: f32) -> bool {
+    let spread = (f64::from(serves.hi[0]) - f64::from(serves.lo[0]))
+        + landing_tick as f64 * (f64::from(serves.hi[1]) - f64::from(serves.lo[1]));
+    spread > f64::from(resolution)
+}
+
 /// Reusable buffers of [`attempt`].
 #[derive(Clone, Debug, Default)]
 pub struct RelWorkspace {
@@ -310,11 +321,10 @@ pub fn attempt(
     let frame = Frame { config, serves, tube: &tube, anchor, anchor_range: range };
     let RelWorkspace { scratch, spans, next, pending } = work;
     spans.clear();
-    spans.push(Position {
-        relative: false,
-        lo: f64::from(serves.lo[3]),
-        hi: f64::from(serves.hi[3]),
-    });
+    let start =
+        Position { relative: false, lo: f64::from(serves.lo[3]), hi: f64::from(serves.hi[3]) };
+    let offsets = uses_offsets(serves, tube.landing_tick, limits.paddle_resolution);
+    spans.push(if offsets { frame.relative(start) } else { start });
     let resolution = f64::from(limits.paddle_resolution);
     let half = f64::from(config.paddle_half_width);
     let reach = 2.0 * f64::from(config.paddle_speed);
@@ -350,15 +360,6 @@ pub fn attempt(
                     let late = tick as f64 / tube.landing_tick as f64;
                     return Err(fail(Refusal::TooManySpans(tick), 2.0 - late));
                 }
-                // An absolute span is made relative only when it cannot decide: positions are
-                // exact where the actions agree, offsets keep the correlation where they differ.
-                if possible.len() > 1 && !part.relative {
-                    let relative = frame.relative(part);
-                    if relative.relative {
-                        pending.push((relative, relative));
-                        continue;
-                    }
-                }
                 // Only the parts near the ends of the span they were cut from decide how far
                 // its image reaches: a part two steps inside moves within the ends' images.
                 let inner = part.lo >= whole.lo + reach && part.hi <= whole.hi - reach;
@@ -373,6 +374,11 @@ pub fn attempt(
                 for a in possible.iter() {
                     frame.moved(&part, a, next);
                 }
+            }
+        }
+        if offsets {
+            for s in next.iter_mut() {
+                *s = frame.relative(*s);
             }
         }
         normalise(next);

@@ -98,7 +98,13 @@ fn the_quick_bench_measures_every_section_but_the_pipeline() {
 
     let cert = &r["certify"];
     let runs = cert["runs"].as_array().unwrap();
-    assert_eq!(runs.len(), 6, "two thread counts, three widths, the oracle: {cert}");
+    assert_eq!(
+        runs.len(),
+        7,
+        "two thread counts, the other method, three widths, the oracle: {cert}"
+    );
+    let methods: Vec<&str> = runs.iter().map(|r| r["method"].as_str().unwrap()).collect();
+    assert!(methods.contains(&"relational") && methods.contains(&"interval"), "{methods:?}");
     for run in runs.iter().chain(std::iter::once(&cert["whole"])) {
         let parts: f64 =
             ["decided_fraction", "open_fraction"].iter().map(|k| run[k].as_f64().unwrap()).sum();

@@ -248,7 +248,7 @@ pub(super) fn reprove(
         [a32.clamp(lo, hi), b32.clamp(lo, hi)]
     };
     let relative = |s: Span| -> Span {
-        if s.relative || s.lo == s.hi {
+        if s.relative || s.lo <= f64::from(lo) || s.hi >= f64::from(hi) {
             return s;
         }
         Span { relative: true, lo: down(s.lo - a_range[1]), hi: up(s.hi - a_range[0]) }
@@ -300,8 +300,13 @@ pub(super) fn reprove(
     };
     let step_error = up(U * up(w + speed) * (1.0 + 1e-9));
     let reach = 2.0 * speed;
-    let mut spans =
-        vec![Span { relative: false, lo: f64::from(serves.lo[3]), hi: f64::from(serves.hi[3]) }];
+    let start = Span { relative: false, lo: f64::from(serves.lo[3]), hi: f64::from(serves.hi[3]) };
+    // Offsets, from the start and for spans inside the range after every tick, when the
+    // landing points spread wider than the resolution (the prover's rule, on the box's corners).
+    let spread = (f64::from(serves.hi[0]) - f64::from(serves.lo[0]))
+        + k_land as f64 * (f64::from(serves.hi[1]) - f64::from(serves.lo[1]));
+    let offsets = spread > f64::from(resolution);
+    let mut spans = vec![if offsets { relative(start) } else { start }];
     for (k, recorded) in evidence.iter().enumerate() {
         let mut next: Vec<Span> = Vec::new();
         for &whole in &spans {
@@ -316,13 +321,6 @@ pub(super) fn reprove(
                     }
                     None => oracle_actions(config, hull(&part), landing_x),
                 };
-                if possible.len() > 1 && !part.relative {
-                    let converted = relative(part);
-                    if converted.relative {
-                        parts.push((converted, converted));
-                        continue;
-                    }
-                }
                 let inner = part.lo >= whole.lo + reach && part.hi <= whole.hi - reach;
                 if possible.len() > 1 && part.hi - part.lo > f64::from(resolution) && !inner {
                     let halves = if part.relative {
@@ -350,6 +348,9 @@ pub(super) fn reprove(
                     move_span(config, &part, a, a_range, step_error, &mut next);
                 }
             }
+        }
+        if offsets {
+            next = next.into_iter().map(relative).collect();
         }
         spans = merge(next);
         if spans.len() > MAX_INTERVALS {

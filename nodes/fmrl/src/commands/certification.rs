@@ -1,7 +1,8 @@
 //! `fmrl experiment certification`: the closed-loop certificate of the trained DAgger policy
 //! over all of the serve space within a time budget, the same on a small region run to the
-//! end, the oracle's certificate, every certificate re-checked by the independent checker, and
-//! random testing on uniform serves for comparison; writes docs/CERTIFICATION.md and the map.
+//! end by both proof methods, the oracle's certificate, every certificate re-checked by the
+//! independent checker, serves drawn inside the certified boxes played out, and random testing
+//! on uniform serves for comparison; writes docs/CERTIFICATION.md and the map.
 
 use std::fmt::Write as _;
 use std::path::PathBuf;
@@ -33,7 +34,7 @@ pub struct CertificationArgs {
     /// Budget of each run over all of the serve space, seconds.
     #[arg(long, default_value_t = 300, value_parser = positive_u64)]
     pub time_limit: u64,
-    /// Uniform serves of random testing.
+    /// Uniform serves of random testing, and serves drawn inside the certified boxes.
     #[arg(long, default_value_t = 1_000_000, value_parser = positive_u64)]
     pub random_serves: u64,
     /// Seed of the random serves.
@@ -72,7 +73,14 @@ struct Report {
     threads: usize,
     whole: Run,
     region: Run,
+    region_interval: Run,
     oracle: Run,
+    /// Serves drawn uniformly (by volume) inside the whole run's certified boxes, played with
+    /// the batched forward pass, and those of them missed (a soundness failure if any).
+    inside_certified: u64,
+    inside_certified_missed: Vec<[f32; 4]>,
+    /// Serves missed by random testing that lie in a certified box (a soundness failure if any).
+    random_missed_in_certified: u64,
     random_serves: u64,
     random_misses: u64,
     random_missed: Vec<[f32; 4]>,
@@ -101,6 +109,72 @@ fn run_one(
     let check_seconds = started.elapsed().as_secs_f64();
     let run = Run { summary: Summary::of(&cert), region: [region.lo, region.hi], check_seconds };
     Ok((run, cert))
+}
+
+/// Plays `n` serves drawn uniformly by volume inside the certified boxes of `cert` with the
+/// policy's batched forward pass (vector lanes) and returns the missed ones; none if there are
+/// no certified boxes.
+fn inside_certified(
+    config: &PongConfig,
+    policy: &fmrl_core::policy::Policy,
+    cert: &Certificate,
+    n: u64,
+    seed: u64,
+) -> (u64, Vec<[f32; 4]>) {
+    use fmrl_core::certify::search::Status;
+    let boxes: Vec<ServeBox> = cert
+        .boxes
+        .iter()
+        .filter(|b| b.status == Status::Certified)
+        .map(|b| fmrl_core::certify::cert::narrow(&b.lo, &b.hi))
+        .collect();
+    if boxes.is_empty() {
+        return (0, Vec::new());
+    }
+    let mut cumulative = Vec::with_capacity(boxes.len());
+    let mut total = 0.0;
+    for b in &boxes {
+        total += b.volume();
+        cumulative.push(total);
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut missed = Vec::new();
+    let (mut scratch, mut logits, mut actions) =
+        (fmrl_core::policy::BatchScratch::default(), Vec::new(), Vec::new());
+    let mut left = n;
+    while left > 0 {
+        let chunk = left.min(4096) as usize;
+        left -= chunk as u64;
+        let serves: Vec<[f32; 4]> = (0..chunk)
+            .map(|_| {
+                let pick = rng.random::<f64>() * total;
+                let b = &boxes[cumulative.partition_point(|&c| c < pick).min(boxes.len() - 1)];
+                std::array::from_fn(|d| {
+                    (b.lo[d] + (b.hi[d] - b.lo[d]) * rng.random::<f32>()).clamp(b.lo[d], b.hi[d])
+                })
+            })
+            .collect();
+        let mut states: Vec<_> =
+            serves.iter().map(|s| fmrl_core::certify::serve_state(config, s)).collect();
+        let mut outcome: Vec<Option<Outcome>> = vec![None; chunk];
+        while outcome.iter().any(Option::is_none) {
+            let observations: Vec<_> = states.iter().map(|s| s.observation()).collect();
+            policy.act_rows(&observations, &mut scratch, &mut logits, &mut actions);
+            for (i, state) in states.iter_mut().enumerate() {
+                if outcome[i].is_none() {
+                    outcome[i] = fmrl_core::pong::advance(config, state, actions[i]).outcome;
+                }
+            }
+        }
+        missed.extend(
+            serves
+                .iter()
+                .zip(&outcome)
+                .filter(|(_, o)| **o != Some(Outcome::Returned))
+                .map(|(s, _)| *s),
+        );
+    }
+    (n, missed)
 }
 
 /// Plays `n` serves drawn uniformly from the serve space's box with the certifier's own
@@ -146,6 +220,16 @@ pub fn run(args: CertificationArgs, output: &Output) -> anyhow::Result<()> {
         &region_options,
         output,
     )?;
+    tracing::info!("the policy over the bench region by the interval method, to the end");
+    let (region_interval, _) = run_one(
+        &config,
+        &subject,
+        &checked,
+        policy_id(&policy),
+        &bench_region(),
+        &SearchOptions { relational: false, ..region_options.clone() },
+        output,
+    )?;
     tracing::info!(seconds = args.time_limit, "the oracle over all of the serve space");
     let (oracle, _) = run_one(
         &config,
@@ -158,6 +242,18 @@ pub fn run(args: CertificationArgs, output: &Output) -> anyhow::Result<()> {
     )?;
     tracing::info!(serves = args.random_serves, "random testing on uniform serves");
     let random_missed = random_testing(&config, &subject, args.random_serves, args.seed);
+    let certified_boxes: Vec<ServeBox> = whole_cert
+        .boxes
+        .iter()
+        .filter(|b| b.status == fmrl_core::certify::search::Status::Certified)
+        .map(|b| fmrl_core::certify::cert::narrow(&b.lo, &b.hi))
+        .collect();
+    let random_missed_in_certified =
+        random_missed.iter().filter(|s| certified_boxes.iter().any(|b| b.contains(s))).count()
+            as u64;
+    tracing::info!(serves = args.random_serves, "serves inside the certified boxes");
+    let (inside, inside_missed) =
+        inside_certified(&config, &policy, &whole_cert, args.random_serves, args.seed + 1);
 
     std::fs::create_dir_all(&args.out_dir)
         .with_context(|| format!("cannot create '{}'", args.out_dir.display()))?;
@@ -170,7 +266,11 @@ pub fn run(args: CertificationArgs, output: &Output) -> anyhow::Result<()> {
         threads,
         whole,
         region,
+        region_interval,
         oracle,
+        inside_certified: inside,
+        inside_certified_missed: inside_missed.into_iter().take(20).collect(),
+        random_missed_in_certified,
         random_serves: args.random_serves,
         random_misses: random_missed.len() as u64,
         random_missed: random_missed.into_iter().take(20).collect(),
@@ -215,6 +315,7 @@ fn markdown(r: &Report, command: &str) -> String {
         &[
             ("policy, all of S", &r.whole),
             ("policy, bench region", &r.region),
+            ("policy, bench region, interval method", &r.region_interval),
             ("oracle, all of S", &r.oracle),
         ],
     );
@@ -235,7 +336,12 @@ fn markdown(r: &Report, command: &str) -> String {
     };
     let _ = writeln!(md, "{verdict}\n");
     let g = &r.region;
-    let _ = writeln!(md, "The bench region (x0, vx, vy, p0 from {:?} to {:?}, {:.3e} of S) was run to the end: {} of {} boxes certified ({:.6} of its volume), {} failing, {} open, in {:.0} s.\n", g.region[0], g.region[1], region_share(g), g.certified, g.boxes, g.certified_fraction, g.failing, g.open, g.seconds);
+    let _ = writeln!(md, "The bench region (x0, vx, vy, p0 from {:?} to {:?}, {:.3e} of S) was run to the end: {} of {} boxes certified ({:.6} of its volume), {} failing, {} open, in {:.1} s.\n", g.region[0], g.region[1], region_share(g), g.certified, g.boxes, g.certified_fraction, g.failing, g.open, g.seconds);
+    let gi = &r.region_interval;
+    let _ = writeln!(md, "The same region by the interval method (absolute paddle positions, interval network bounds): {} boxes, {:.6} certified, in {:.1} s, {:.0} times the relational method's time and {:.0} times its bound passes ({} against {}).\n", gi.boxes, gi.certified_fraction, gi.seconds, gi.seconds / g.seconds.max(1e-9), gi.bound_passes as f64 / (g.bound_passes as f64).max(1.0), gi.bound_passes, g.bound_passes);
+    if r.inside_certified > 0 {
+        let _ = writeln!(md, "{} serves drawn uniformly by volume inside the certified boxes of the run over S were played with the policy's batched forward pass: {} missed{}.\n", r.inside_certified, r.inside_certified_missed.len(), if r.inside_certified_missed.is_empty() { ", as the certificate says" } else { ": the certificate is WRONG about them" });
+    }
     let o = &r.oracle;
     let oracle = if o.open == 0 && o.failing == 0 {
         "The oracle is certified on all of S: a perfect f32 controller exists in this game."
@@ -256,7 +362,7 @@ fn markdown(r: &Report, command: &str) -> String {
     }
     let _ = writeln!(md, "## Against random testing\n");
     let rate = r.random_misses as f64 / r.random_serves as f64;
-    let _ = writeln!(md, "Random testing played {} serves drawn uniformly from S and saw {} misses ({:.2e} per serve).", r.random_serves, r.random_misses, rate);
+    let _ = writeln!(md, "Random testing played {} serves drawn uniformly from S and saw {} misses ({:.2e} per serve); {} of them lie in a certified box.", r.random_serves, r.random_misses, rate, r.random_missed_in_certified);
     if w.failing_fraction > 0.0 {
         let _ = writeln!(md, " The failing boxes found so far cover {:.3e} of S: uniform testing needs about {:.0} serves on average to land one serve in them.", w.failing_fraction, 1.0 / w.failing_fraction);
     }

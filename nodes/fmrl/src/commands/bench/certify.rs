@@ -19,6 +19,8 @@ pub const REGION: ServeBox =
 pub struct CertRun {
     /// What was certified.
     pub subject: String,
+    /// The proof method: `relational` or `interval`.
+    pub method: &'static str,
     /// Worker threads.
     pub threads: usize,
     /// Wall seconds.
@@ -54,7 +56,13 @@ pub struct Certify {
     pub whole_limit_seconds: f64,
 }
 
-fn summarise(subject: String, threads: usize, region: &ServeBox, r: &SearchResult) -> CertRun {
+fn summarise(
+    subject: String,
+    options: &SearchOptions,
+    region: &ServeBox,
+    r: &SearchResult,
+) -> CertRun {
+    let threads = options.threads;
     let volume = region.volume();
     let share = |s: Status| {
         0.0 + r.leaves.iter().filter(|l| l.status == s).map(|l| l.serves.volume()).sum::<f64>()
@@ -65,6 +73,7 @@ fn summarise(subject: String, threads: usize, region: &ServeBox, r: &SearchResul
     let seconds = r.stats.seconds.max(1e-9);
     CertRun {
         subject,
+        method: if options.relational { "relational" } else { "interval" },
         threads,
         seconds: r.stats.seconds,
         boxes_per_s: r.stats.boxes_tried as f64 / seconds,
@@ -83,27 +92,34 @@ pub fn run(policy: &Policy, quick: bool) -> anyhow::Result<Certify> {
     let all = std::thread::available_parallelism().map_or(1, |n| n.get());
     let limit = if quick { 2.0 } else { 20.0 };
     let mut runs = Vec::new();
-    let mut timed = |name: String, subject: &Subject, threads: usize| {
-        let options =
-            SearchOptions { threads, time_limit_seconds: Some(limit), ..SearchOptions::default() };
-        tracing::info!(subject = %name, threads, "certifier on the bench region");
+    let mut timed = |name: String, subject: &Subject, threads: usize, relational: bool| {
+        let options = SearchOptions {
+            threads,
+            time_limit_seconds: Some(limit),
+            relational,
+            ..SearchOptions::default()
+        };
+        tracing::info!(subject = %name, threads, relational, "certifier on the bench region");
         let r = certify_region(&config, subject, &REGION, &options, &|_| {});
-        runs.push(summarise(name, threads, &REGION, &r));
+        runs.push(summarise(name, &options, &REGION, &r));
     };
     let trained = Subject::policy(policy.clone());
     let widths = policy.net.layer_sizes();
     for threads in [1, all] {
-        timed(format!("trained policy {widths:?}"), &trained, threads);
+        timed(format!("trained policy {widths:?}"), &trained, threads, true);
     }
+    // Both methods side by side on one machine state.
+    timed(format!("trained policy {widths:?}"), &trained, all, false);
     for hidden in [[16, 16], [32, 32], [64, 64]] {
         let random = Policy::new_random(&config, &hidden, 1)?;
         timed(
             format!("random network {:?}", random.net.layer_sizes()),
             &Subject::policy(random),
             all,
+            true,
         );
     }
-    timed("oracle".into(), &Subject::Oracle, all);
+    timed("oracle".into(), &Subject::Oracle, all, true);
     let whole_limit_seconds = if quick { 3.0 } else { 120.0 };
     tracing::info!(seconds = whole_limit_seconds, "certifier on all of S");
     let options = SearchOptions {
@@ -113,7 +129,7 @@ pub fn run(policy: &Policy, quick: bool) -> anyhow::Result<Certify> {
     };
     let r = certify(&config, &trained, &options, &|_| {});
     let space = fmrl_core::certify::ServeSpace::of(&config).bounds;
-    let whole = summarise(format!("trained policy {widths:?}"), all, &space, &r);
+    let whole = summarise(format!("trained policy {widths:?}"), &options, &space, &r);
     Ok(Certify {
         region: [REGION.lo, REGION.hi],
         runs,
