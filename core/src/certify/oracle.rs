@@ -16,17 +16,20 @@ pub fn actions(config: &PongConfig, paddle: Span, target: [f32; 2]) -> ActionSet
     // Range of |clamp(p + step) - t| per action: fl(q - t) is monotone in both.
     let distance = |a: Action| {
         let q = moved(config, paddle, a);
-        let (g_lo, g_hi) = (q[0] - target[1], q[1] - target[0]);
-        if g_lo >= 0.0 {
-            [g_lo, g_hi]
-        } else if g_hi <= 0.0 {
-            [-g_hi, -g_lo]
-        } else {
-            [0.0, (-g_lo).max(g_hi)]
-        }
+        magnitude(f64::from(q[0] - target[1]), f64::from(q[1] - target[0]))
     };
-    let d = PREFERENCE.map(|a| distance(a).map(f64::from));
-    nearest(d)
+    nearest(PREFERENCE.map(distance))
+}
+
+/// `{|v| : v in [a, b]}`.
+fn magnitude(a: f64, b: f64) -> [f64; 2] {
+    if a >= 0.0 {
+        [a, b]
+    } else if b <= 0.0 {
+        [-b, -a]
+    } else {
+        [0.0, b.max(-a)]
+    }
 }
 
 /// The actions that may be strictly nearest (earlier in the preference order on ties), given
@@ -45,47 +48,23 @@ pub fn nearest(d: [[f64; 2]; 3]) -> ActionSet {
 }
 
 /// The distances `|clamp(p + a speed) - t|` per action (Stay, Left, Right) when `p - t` lies
-/// in `gap`, `p` in `paddle` and `t` in `target`: without the clamp a distance depends on the
-/// gap alone (widened by the two `f32` roundings the oracle adds); where the clamp may act, the
-/// distance from the end of the range to the target joins.
-pub fn relative_distances(
-    config: &PongConfig,
-    gap: [f64; 2],
-    paddle: [f32; 2],
-    target: [f32; 2],
-) -> [[f64; 2]; 3] {
+/// in `gap` and `p` in `paddle`: without the clamp, `p + step - t` is the gap moved by the step
+/// (widened by the two `f32` roundings the oracle adds); where the clamp may act, the clamped
+/// position lies between `p` and `p + step`, so its distance lies between theirs.
+pub fn relative_distances(config: &PongConfig, gap: [f64; 2], paddle: [f32; 2]) -> [[f64; 2]; 3] {
     let speed = f64::from(config.paddle_speed);
     let (lo, hi) = config.paddle_range();
-    let magnitude = |a: f64, b: f64| -> [f64; 2] {
-        if a >= 0.0 {
-            [a, b]
-        } else if b <= 0.0 {
-            [-b, -a]
-        } else {
-            [0.0, b.max(-a)]
-        }
-    };
-    let join = |x: [f64; 2], y: [f64; 2]| [x[0].min(y[0]), x[1].max(y[1])];
-    // The distance from an end of the range: fl(end - t) is monotone in t.
-    let from_end = |end: f32| magnitude(f64::from(end - target[1]), f64::from(end - target[0]));
+    // fl(p + step) rounds by at most u (w + speed), fl(q - t) by at most u w.
+    let e = (2.0 * f64::from(config.width) + speed) / 16_777_216.0 * 1.000_001;
     PREFERENCE.map(|a| {
-        let step = f64::from(a.direction()) * speed;
-        // fl(p + step) rounds by at most u (w + speed), fl(q - t) by at most u w.
-        let e = (2.0 * f64::from(config.width) + speed) / 16_777_216.0 * 1.000_001;
-        let mut d = magnitude(gap[0] + step - e, gap[1] + step + e);
-        let moved = moved(config, paddle, a);
-        let reach = [f64::from(paddle[0]) + step, f64::from(paddle[1]) + step];
-        if reach[0] <= f64::from(lo) {
-            d = join(d, from_end(lo));
+        let step32 = a.direction() * config.paddle_speed;
+        let step = f64::from(step32);
+        let clamps = paddle[0] + step32 < lo || paddle[1] + step32 > hi;
+        let (mut low, mut high) = (gap[0] + step, gap[1] + step);
+        if clamps {
+            (low, high) = (low.min(gap[0]), high.max(gap[1]));
         }
-        if reach[1] >= f64::from(hi) {
-            d = join(d, from_end(hi));
-        }
-        if reach[0] > f64::from(hi) || reach[1] < f64::from(lo) {
-            // Every position clamps: only the end's distance is possible.
-            d = from_end(moved[0]);
-        }
-        d
+        magnitude(low - e, high + e)
     })
 }
 
@@ -119,6 +98,20 @@ mod tests {
             // A single point allows exactly the action taken.
             let a = move_toward(&config, p0, t0);
             assert_eq!(actions(&config, [p0, p0], [t0, t0]), ActionSet::EMPTY.with(a));
+            // By the gap alone (the relational method): the set holds the action taken, clamp
+            // or no clamp, and is that action alone where no tie is near.
+            let p = paddle[1];
+            let gap = f64::from(p) - f64::from(t0);
+            let d = relative_distances(&config, [gap, gap], [p, p]);
+            let by_gap = nearest(d);
+            let a = move_toward(&config, p, t0);
+            assert!(by_gap.contains(a), "{a:?} at p {p} t {t0} not in {by_gap:?}");
+            let ties = [0.0, 1.0, -1.0].map(|k| (gap + k * f64::from(config.paddle_speed)).abs());
+            let near_tie = (0..3).any(|i| (0..i).any(|j| (ties[i] - ties[j]).abs() < 1e-5));
+            let clamps = p - config.paddle_speed < lo || p + config.paddle_speed > hi;
+            if !near_tie && !clamps {
+                assert_eq!(by_gap, ActionSet::EMPTY.with(a), "p {p} t {t0}");
+            }
         }
     }
 }

@@ -36,6 +36,17 @@ pub struct Position {
     pub lo: f64,
     /// Highest position or offset.
     pub hi: f64,
+    /// Lowest and highest position, tracked for relative spans too (for absolute ones, `lo`
+    /// and `hi`): offsets hold the correlation with the ball, positions the distance to the
+    /// walls, and the paddle lies in both.
+    pub p: [f32; 2],
+}
+
+impl Position {
+    /// Positions `[lo, hi]`.
+    fn absolute(lo: f32, hi: f32) -> Position {
+        Position { relative: false, lo: f64::from(lo), hi: f64::from(hi), p: [lo, hi] }
+    }
 }
 
 /// The real affine map `sign (x0 + k vx) + shift` over a box: `(centre, coefficient of the x0
@@ -103,13 +114,16 @@ impl Frame<'_> {
 
     /// The hull of the positions of `span`, as `f32` values, within the paddle range.
     fn hull(&self, span: &Position) -> [f32; 2] {
-        let (lo, hi) = self.config.paddle_range();
         if !span.relative {
-            return [span.lo as f32, span.hi as f32];
+            return span.p;
         }
-        let a = down32(self.anchor_range[0] + span.lo).clamp(lo, hi);
-        let b = up32(self.anchor_range[1] + span.hi).clamp(lo, hi);
-        [a, b]
+        let a = down32(self.anchor_range[0] + span.lo).max(span.p[0]);
+        let b = up32(self.anchor_range[1] + span.hi).min(span.p[1]);
+        if a <= b {
+            [a, b]
+        } else {
+            span.p
+        }
     }
 
     /// The spans after `action` from `span`, appended to `out`.
@@ -117,35 +131,46 @@ impl Frame<'_> {
         let c = self.config;
         let (lo, hi) = c.paddle_range();
         if !span.relative {
-            let [a, b] = moved(c, [span.lo as f32, span.hi as f32], action);
-            out.push(Position { relative: false, lo: f64::from(a), hi: f64::from(b) });
+            let [a, b] = moved(c, span.p, action);
+            out.push(Position::absolute(a, b));
             return;
         }
-        let step = f64::from(action.direction() * c.paddle_speed);
+        let step32 = action.direction() * c.paddle_speed;
+        let step = f64::from(step32);
         if step == 0.0 {
             out.push(*span);
             return;
         }
         // fl(p + step) = p + step + e, |e| <= u |p + step| <= u (w + speed).
         let e = U32 * (f64::from(c.width) + f64::from(c.paddle_speed)) * 1.000_001;
-        let next = Position { relative: true, lo: span.lo + step - e, hi: span.hi + step + e };
-        let reach = [self.anchor_range[0] + next.lo, self.anchor_range[1] + next.hi];
-        let (lo64, hi64) = (f64::from(lo), f64::from(hi));
+        let p = self.hull(span);
+        // The simulator clamps where fl(p + step) leaves the range: exact at the hull's ends.
+        let (first, last) = (p[0] + step32, p[1] + step32);
+        let q = moved(c, p, action);
+        // Offsets no position of the hull can have are empty: d = p - A(s) with p in q.
+        let next = Position {
+            relative: true,
+            lo: (span.lo + step - e).max(f64::from(q[0]) - self.anchor_range[1] - 1e-12),
+            hi: (span.hi + step + e).min(f64::from(q[1]) - self.anchor_range[0] + 1e-12),
+            p: q,
+        };
         // Which serves clamp is not tracked: the unclamped offsets stay (a superset of the
         // serves that do not clamp) and the end of the range joins.
-        if step > 0.0 && reach[1] >= hi64 {
-            out.push(Position { relative: false, lo: hi64, hi: hi64 });
-            if reach[0] >= hi64 {
+        if last > hi {
+            out.push(Position::absolute(hi, hi));
+            if first >= hi {
                 return;
             }
         }
-        if step < 0.0 && reach[0] <= lo64 {
-            out.push(Position { relative: false, lo: lo64, hi: lo64 });
-            if reach[1] <= lo64 {
+        if first < lo {
+            out.push(Position::absolute(lo, lo));
+            if last <= lo {
                 return;
             }
         }
-        out.push(next);
+        if next.lo <= next.hi {
+            out.push(next);
+        }
     }
 
     /// `span` made relative if it is absolute and strictly inside the paddle range (at an end
@@ -160,6 +185,7 @@ impl Frame<'_> {
             relative: true,
             lo: span.lo - self.anchor_range[1] - slack,
             hi: span.hi - self.anchor_range[0] + slack,
+            p: span.p,
         }
     }
 
@@ -188,7 +214,7 @@ impl Frame<'_> {
         }
         // The oracle's distances are of p - t, the negated gap.
         let [g_lo, g_hi] = self.landing_gap(span);
-        let d = super::oracle::relative_distances(self.config, [-g_hi, -g_lo], hull, target);
+        let d = super::oracle::relative_distances(self.config, [-g_hi, -g_lo], hull);
         super::oracle::nearest(d)
     }
 
@@ -252,7 +278,8 @@ fn normalise(spans: &mut Vec<Position>) {
                             f64::from((last.hi as f32).next_up())
                         } =>
             {
-                last.hi = last.hi.max(s.hi)
+                last.hi = last.hi.max(s.hi);
+                last.p = [last.p[0].min(s.p[0]), last.p[1].max(s.p[1])];
             }
             _ => merged.push(s),
         }
@@ -267,12 +294,8 @@ fn halve(span: &Position) -> Option<(Position, Position)> {
         (span.lo < m && m < span.hi)
             .then_some((Position { hi: m, ..*span }, Position { lo: m, ..*span }))
     } else {
-        super::prove::halve([span.lo as f32, span.hi as f32]).map(|(a, b)| {
-            (
-                Position { relative: false, lo: f64::from(a[0]), hi: f64::from(a[1]) },
-                Position { relative: false, lo: f64::from(b[0]), hi: f64::from(b[1]) },
-            )
-        })
+        super::prove::halve(span.p)
+            .map(|(a, b)| (Position::absolute(a[0], a[1]), Position::absolute(b[0], b[1])))
     }
 }
 
@@ -321,8 +344,7 @@ pub fn attempt(
     let frame = Frame { config, serves, tube: &tube, anchor, anchor_range: range };
     let RelWorkspace { scratch, spans, next, pending } = work;
     spans.clear();
-    let start =
-        Position { relative: false, lo: f64::from(serves.lo[3]), hi: f64::from(serves.hi[3]) };
+    let start = Position::absolute(serves.lo[3], serves.hi[3]);
     let offsets = uses_offsets(serves, tube.landing_tick, limits.paddle_resolution);
     spans.push(if offsets { frame.relative(start) } else { start });
     let resolution = f64::from(limits.paddle_resolution);
@@ -398,6 +420,7 @@ pub fn attempt(
             return Err(fail(Refusal::Landing, (spare / 2.0).clamp(0.0, 1.0)));
         }
         widest = widest.max(next.len());
+
         std::mem::swap(spans, next);
         actions.push(union);
     }

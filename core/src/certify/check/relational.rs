@@ -80,6 +80,14 @@ struct Span {
     relative: bool,
     lo: f64,
     hi: f64,
+    /// The positions' hull, kept for relative spans too.
+    p: [f32; 2],
+}
+
+impl Span {
+    fn at(lo: f32, hi: f32) -> Span {
+        Span { relative: false, lo: f64::from(lo), hi: f64::from(hi), p: [lo, hi] }
+    }
 }
 
 /// The network's bound over affine inputs.
@@ -234,7 +242,7 @@ pub(super) fn reprove(
     };
     let hull = |s: &Span| -> [f32; 2] {
         if !s.relative {
-            return [s.lo as f32, s.hi as f32];
+            return s.p;
         }
         let a = down(a_range[0] + s.lo);
         let b = up(a_range[1] + s.hi);
@@ -245,13 +253,18 @@ pub(super) fn reprove(
         if f64::from(b32) < b {
             b32 = b32.next_up();
         }
-        [a32.clamp(lo, hi), b32.clamp(lo, hi)]
+        let (a32, b32) = (a32.max(s.p[0]), b32.min(s.p[1]));
+        if a32 <= b32 {
+            [a32, b32]
+        } else {
+            s.p
+        }
     };
     let relative = |s: Span| -> Span {
         if s.relative || s.lo <= f64::from(lo) || s.hi >= f64::from(hi) {
             return s;
         }
-        Span { relative: true, lo: down(s.lo - a_range[1]), hi: up(s.hi - a_range[0]) }
+        Span { relative: true, lo: down(s.lo - a_range[1]), hi: up(s.hi - a_range[0]), p: s.p }
     };
     let inputs = |k: usize, ball: &Ball, s: &Span| -> [Aff; 5] {
         let vx = serve_vx(ball);
@@ -300,7 +313,7 @@ pub(super) fn reprove(
     };
     let step_error = up(U * up(w + speed) * (1.0 + 1e-9));
     let reach = 2.0 * speed;
-    let start = Span { relative: false, lo: f64::from(serves.lo[3]), hi: f64::from(serves.hi[3]) };
+    let start = Span::at(serves.lo[3], serves.hi[3]);
     // Offsets, from the start and for spans inside the range after every tick, when the
     // landing points spread wider than the resolution (the prover's rule, on the box's corners).
     let spread = (f64::from(serves.hi[0]) - f64::from(serves.lo[0]))
@@ -317,7 +330,7 @@ pub(super) fn reprove(
                         acc.union(actions(net, &inputs(k, b, &part)))
                     }),
                     None if part.relative => {
-                        oracle_relative(config, landing_gap(&part), hull(&part), landing_x)
+                        oracle_relative(config, landing_gap(&part), hull(&part))
                     }
                     None => oracle_actions(config, hull(&part), landing_x),
                 };
@@ -332,8 +345,13 @@ pub(super) fn reprove(
                         (a < m && m < b).then_some((f64::from(m), f64::from(m)))
                     };
                     if let Some((m, _)) = halves {
-                        parts.push((Span { lo: m, ..part }, whole));
-                        parts.push((Span { hi: m, ..part }, whole));
+                        let (low, high) = if part.relative {
+                            (Span { hi: m, ..part }, Span { lo: m, ..part })
+                        } else {
+                            (Span::at(part.p[0], m as f32), Span::at(m as f32, part.p[1]))
+                        };
+                        parts.push((high, whole));
+                        parts.push((low, whole));
                         continue;
                     }
                 }
@@ -345,7 +363,7 @@ pub(super) fn reprove(
                     ));
                 }
                 for a in possible.iter() {
-                    move_span(config, &part, a, a_range, step_error, &mut next);
+                    move_span(config, &part, hull(&part), a, a_range, step_error, &mut next);
                 }
             }
         }
@@ -380,16 +398,20 @@ pub(super) fn reprove(
     Ok(())
 }
 
-/// The oracle's actions when `x - p` on landing lies in `gap`, the paddle in `p` and the
-/// landing point in `t`: it picks the nearest of `clamp(p)`, `clamp(p - speed)`,
-/// `clamp(p + speed)` to the landing point, Stay then Left then Right on ties. Unclamped, a
-/// distance is `|step - gap|` off by at most two `f32` roundings; where the clamp may act the
-/// end of the range's distance joins.
-fn oracle_relative(config: &PongConfig, gap: [f64; 2], p: [f32; 2], t: [f32; 2]) -> ActionSet {
+/// The oracle's actions when `x - p` on landing lies in `gap` and the paddle in `p`: it picks
+/// the nearest of `clamp(p)`, `clamp(p - speed)`, `clamp(p + speed)` to the landing point,
+/// Stay then Left then Right on ties. Unclamped, `p + step - t` is `step - gap`; clamped, the
+/// position lies between `p` and `p + step`, so the distance lies between theirs; each is off
+/// by at most two `f32` roundings.
+fn oracle_relative(config: &PongConfig, gap: [f64; 2], p: [f32; 2]) -> ActionSet {
     let s = f64::from(config.paddle_speed);
     let (lo, hi) = config.paddle_range();
     let e = up(up(up(2.0 * f64::from(config.width)) + s) * U * (1.0 + 1e-9));
-    let order = [(Action::Stay, 0.0), (Action::Left, -s), (Action::Right, s)];
+    let order = [
+        (Action::Stay, 0.0f32),
+        (Action::Left, -config.paddle_speed),
+        (Action::Right, config.paddle_speed),
+    ];
     let abs = |a: f64, b: f64| -> [f64; 2] {
         if a >= 0.0 {
             [a, b]
@@ -399,24 +421,14 @@ fn oracle_relative(config: &PongConfig, gap: [f64; 2], p: [f32; 2], t: [f32; 2])
             [0.0, b.max(-a)]
         }
     };
-    let end = |q: f32| abs(f64::from(q - t[1]), f64::from(q - t[0]));
-    let dist = |step: f64| -> [f64; 2] {
-        // p + step - t = step - (x - p).
-        let mut d = abs(down(down(step - gap[1]) - e), up(up(step - gap[0]) + e));
-        let (low, high) = (down(f64::from(p[0]) + step), up(f64::from(p[1]) + step));
-        if low > f64::from(hi) {
-            return end(hi);
+    let dist = |step32: f32| -> [f64; 2] {
+        let step = f64::from(step32);
+        let (mut a, mut b) = (down(step - gap[1]), up(step - gap[0]));
+        if p[0] + step32 < lo || p[1] + step32 > hi {
+            a = a.min(-gap[1]);
+            b = b.max(-gap[0]);
         }
-        if high < f64::from(lo) {
-            return end(lo);
-        }
-        for (may, q) in [(low <= f64::from(lo), lo), (high >= f64::from(hi), hi)] {
-            if may {
-                let de = end(q);
-                d = [d[0].min(de[0]), d[1].max(de[1])];
-            }
-        }
-        d
+        abs(down(a - e), up(b + e))
     };
     let mut out = ActionSet::EMPTY;
     for (i, &(a, step)) in order.iter().enumerate() {
@@ -432,11 +444,13 @@ fn oracle_relative(config: &PongConfig, gap: [f64; 2], p: [f32; 2], t: [f32; 2])
     out
 }
 
-/// The spans after `action` from `span`: absolute ones move exactly; relative ones by the step
-/// with its rounding, joined by the end of the range where the clamp may act.
+/// The spans after `action` from `span` (whose positions lie in `hull`): absolute ones move
+/// exactly; relative ones by the step with its rounding, cut to the offsets the moved positions
+/// allow, joined by the end of the range where the clamp may act.
 fn move_span(
     config: &PongConfig,
     span: &Span,
+    hull: [f32; 2],
     action: Action,
     a_range: [f64; 2],
     step_error: f64,
@@ -444,13 +458,9 @@ fn move_span(
 ) {
     let (lo, hi) = config.paddle_range();
     let step32 = action.direction() * config.paddle_speed;
+    let moved = [(hull[0] + step32).clamp(lo, hi), (hull[1] + step32).clamp(lo, hi)];
     if !span.relative {
-        let (a, b) = (span.lo as f32, span.hi as f32);
-        out.push(Span {
-            relative: false,
-            lo: f64::from((a + step32).clamp(lo, hi)),
-            hi: f64::from((b + step32).clamp(lo, hi)),
-        });
+        out.push(Span::at(moved[0], moved[1]));
         return;
     }
     let step = f64::from(step32);
@@ -460,24 +470,26 @@ fn move_span(
     }
     let next = Span {
         relative: true,
-        lo: down(down(span.lo + step) - step_error),
-        hi: up(up(span.hi + step) + step_error),
+        lo: down(down(span.lo + step) - step_error).max(down(f64::from(moved[0]) - a_range[1])),
+        hi: up(up(span.hi + step) + step_error).min(up(f64::from(moved[1]) - a_range[0])),
+        p: moved,
     };
-    let reach = [down(a_range[0] + next.lo), up(a_range[1] + next.hi)];
-    let (lo64, hi64) = (f64::from(lo), f64::from(hi));
-    if step > 0.0 && reach[1] >= hi64 {
-        out.push(Span { relative: false, lo: hi64, hi: hi64 });
-        if reach[0] >= hi64 {
+    let (first, last) = (hull[0] + step32, hull[1] + step32);
+    if last > hi {
+        out.push(Span::at(hi, hi));
+        if first >= hi {
             return;
         }
     }
-    if step < 0.0 && reach[0] <= lo64 {
-        out.push(Span { relative: false, lo: lo64, hi: lo64 });
-        if reach[1] <= lo64 {
+    if first < lo {
+        out.push(Span::at(lo, lo));
+        if last <= lo {
             return;
         }
     }
-    out.push(next);
+    if next.lo <= next.hi {
+        out.push(next);
+    }
 }
 
 /// Sorted, with overlapping spans of a kind merged (absolute ones also when no `f32` lies
@@ -494,7 +506,8 @@ fn merge(mut spans: Vec<Span>) -> Vec<Span> {
                     && s.lo
                         <= if s.relative { q.hi } else { f64::from((q.hi as f32).next_up()) } =>
             {
-                q.hi = q.hi.max(s.hi)
+                q.hi = q.hi.max(s.hi);
+                q.p = [q.p[0].min(s.p[0]), q.p[1].max(s.p[1])];
             }
             _ => out.push(s),
         }
