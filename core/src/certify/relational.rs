@@ -11,13 +11,20 @@
 //! addition rounds by at most `u |x + vx|`; reflections `-x` and `2w - x` are exact), `y` is
 //! `h + k vy` within `k u h`, and `vx`, `vy` are exact.
 //!
-//! A relative span moves by `+-paddle_speed` with the addition's rounding `u (w + speed)`
-//! widening it; where the clamp may act, the clamped paddle joins as the absolute span at the
-//! end of the range. Absolute spans strictly inside the range become relative after each tick.
-//! On landing, a relative span is returned when `x - p` lies within the half width for every
-//! serve of each landing piece (an affine form again: `fl` is monotone and the half width is an
-//! `f32`); otherwise, and for absolute spans, the check of [`super::paddle::lands_on`] applies
-//! to the span's hull.
+//! A relative span also keeps the hull of its positions, moved exactly like an absolute span:
+//! the clamp is judged on it, and offsets that no position of the hull allows are cut. It
+//! moves by `+-paddle_speed` with the addition's rounding `u (w + speed)` widening it; where the
+//! clamp may act, the clamped paddle joins as the absolute span at the end of the range. In a
+//! box whose landing points spread wider than the paddle resolution ([`uses_offsets`]), spans
+//! start relative and absolute spans strictly inside the range become relative after each
+//! tick; a narrower box keeps exact positions. On landing, a relative span is returned when
+//! `x - p` lies within the half width for every serve of each landing piece (an affine form
+//! again: `fl` is monotone and the half width is an `f32`); otherwise, and for absolute spans,
+//! the check of [`super::paddle::lands_on`] applies to the span's hull. A part of a span is
+//! halved, where several actions are possible, only within two steps of the ends of the span
+//! it was cut from: a part further inside moves within the hull of the ends' images, so halving
+//! it cannot narrow the reachable set's hull (it is bounded whole, which only costs precision
+//! inside the hull).
 
 use crate::pong::{Action, PongConfig, OBS_DIM};
 
