@@ -99,7 +99,7 @@ impl Frame<'_> {
         let vx = serve_vx(piece);
         let sign = f64::from(piece.sign);
         let mut x = path(self.serves, vx, sign, f64::from(piece.shift), k);
-        x.r = k * U32 * (f64::from(c.width) + f64::from(c.ball_speed_x_max)) * 1.000_001;
+        x.r = self.ball_error(tick);
         let [vy_lo, vy_hi] = self.tube.vy.map(f64::from);
         let (vyc, vyr) = (0.5 * (vy_lo + vy_hi), 0.5 * (vy_hi - vy_lo));
         let h = f64::from(c.height);
@@ -196,20 +196,32 @@ impl Frame<'_> {
         }
     }
 
+    /// How far the `f32` ball `x` after `k` ticks may lie from its piece's real reflection map:
+    /// one rounding of at most `u |x + vx| <= u (w + vmax)` per tick.
+    fn ball_error(&self, k: usize) -> f64 {
+        let c = self.config;
+        k as f64 * U32 * (f64::from(c.width) + f64::from(c.ball_speed_x_max)) * 1.000_001
+    }
+
+    /// The range of `x - p` on landing over the serves of landing `piece`, for a relative span.
+    fn piece_gap(&self, piece: &Piece, span: &Position) -> [f64; 2] {
+        let k = self.tube.landing_tick;
+        let vx = serve_vx(piece);
+        let x = path(self.serves, vx, f64::from(piece.sign), f64::from(piece.shift), k as f64);
+        let [g_lo, g_hi] = x.combine(1.0, &self.anchor(vx), -1.0).range();
+        let e = self.ball_error(k) + 1e-12;
+        [g_lo - span.hi - e, g_hi - span.lo + e]
+    }
+
     /// The range of `x - p` on landing over every landing piece, for a relative span.
     fn landing_gap(&self, span: &Position) -> [f64; 2] {
-        let c = self.config;
-        let k = self.tube.landing_tick as f64;
-        let ball_error = k * U32 * (f64::from(c.width) + f64::from(c.ball_speed_x_max)) * 1.000_001;
-        let mut out = [f64::INFINITY, f64::NEG_INFINITY];
-        for piece in &self.tube.pieces[self.tube.landing_tick] {
-            let vx = serve_vx(piece);
-            let x = path(self.serves, vx, f64::from(piece.sign), f64::from(piece.shift), k);
-            let [g_lo, g_hi] = x.combine(1.0, &self.anchor(vx), -1.0).range();
-            out[0] = out[0].min(g_lo - span.hi - ball_error - 1e-12);
-            out[1] = out[1].max(g_hi - span.lo + ball_error + 1e-12);
-        }
-        out
+        self.tube.pieces[self.tube.landing_tick].iter().fold(
+            [f64::INFINITY, f64::NEG_INFINITY],
+            |[lo, hi], piece| {
+                let [a, b] = self.piece_gap(piece, span);
+                [lo.min(a), hi.max(b)]
+            },
+        )
     }
 
     /// The oracle's actions: it moves toward the serve's own landing point, so relative to
@@ -227,25 +239,15 @@ impl Frame<'_> {
 
     /// Whether every serve of the box whose paddle lies in `span` is returned.
     fn lands(&self, span: &Position) -> bool {
-        let c = self.config;
-        let landing = &self.tube.pieces[self.tube.landing_tick];
-        let k = self.tube.landing_tick as f64;
-        let half = f64::from(c.paddle_half_width);
-        let ball_error = k * U32 * (f64::from(c.width) + f64::from(c.ball_speed_x_max)) * 1.000_001;
-        landing.iter().all(|piece| {
+        let half = f64::from(self.config.paddle_half_width);
+        self.tube.pieces[self.tube.landing_tick].iter().all(|piece| {
             if span.relative {
-                let vx = serve_vx(piece);
-                let x = path(self.serves, vx, f64::from(piece.sign), f64::from(piece.shift), k);
-                let gap = x.combine(1.0, &self.anchor(vx), -1.0);
-                let [g_lo, g_hi] = gap.range();
-                let slack = 1e-12;
-                if g_lo - span.hi - ball_error - slack >= -half
-                    && g_hi - span.lo + ball_error + slack <= half
-                {
+                let [g_lo, g_hi] = self.piece_gap(piece, span);
+                if g_lo >= -half && g_hi <= half {
                     return true;
                 }
             }
-            lands_on(c, piece.x, self.hull(span))
+            lands_on(self.config, piece.x, self.hull(span))
         })
     }
 }

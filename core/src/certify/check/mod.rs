@@ -674,23 +674,31 @@ fn meets(config: &PongConfig, ball: [f32; 2], paddle: [f32; 2]) -> bool {
 
 /// The actions of `move_toward` for paddles in `p` and targets in `t`, by interval distances.
 fn oracle_actions(config: &PongConfig, p: [f32; 2], t: [f32; 2]) -> ActionSet {
-    // The preference order of move_toward on ties, checked against the controller itself.
-    let order = [Action::Stay, Action::Left, Action::Right];
-    debug_assert_eq!(move_toward(config, 0.5, 0.5), Action::Stay);
     let (lo, hi) = config.paddle_range();
-    let dist = |a: Action| -> [f32; 2] {
+    nearest(|a| {
         let s = a.direction() * config.paddle_speed;
         let q = [(p[0] + s).clamp(lo, hi), (p[1] + s).clamp(lo, hi)];
-        let g = [q[0] - t[1], q[1] - t[0]];
-        let (near, far) = if g[0] >= 0.0 {
-            (g[0], g[1])
-        } else if g[1] <= 0.0 {
-            (-g[1], -g[0])
-        } else {
-            (0.0, g[1].max(-g[0]))
-        };
-        [near, far]
-    };
+        magnitude(f64::from(q[0] - t[1]), f64::from(q[1] - t[0]))
+    })
+}
+
+/// `[min |v|, max |v|]` over `v` in `[a, b]`.
+fn magnitude(a: f64, b: f64) -> [f64; 2] {
+    if a >= 0.0 {
+        [a, b]
+    } else if b <= 0.0 {
+        [-b, -a]
+    } else {
+        [0.0, b.max(-a)]
+    }
+}
+
+/// The actions of `move_toward` given each action's range of distances: the first strictly
+/// nearest in the order Stay, Left, Right wins.
+fn nearest(dist: impl Fn(Action) -> [f64; 2]) -> ActionSet {
+    // The preference order of move_toward on ties, checked against the controller itself.
+    let order = [Action::Stay, Action::Left, Action::Right];
+    debug_assert_eq!(move_toward(&PongConfig::default(), 0.5, 0.5), Action::Stay);
     let mut out = ActionSet::EMPTY;
     for (i, &a) in order.iter().enumerate() {
         let da = dist(a);

@@ -7,7 +7,9 @@
 
 use crate::pong::{Action, PongConfig};
 
-use super::{down, meets, oracle_actions, track, up, Ball, IntervalNet, MAX_INTERVALS};
+use super::{
+    down, magnitude, meets, nearest, oracle_actions, track, up, Ball, IntervalNet, MAX_INTERVALS,
+};
 use crate::certify::ActionSet;
 use crate::certify::ServeBox;
 
@@ -295,21 +297,24 @@ pub(super) fn reprove(
         [x, y, bvx, bvy, p]
     };
     // The range of x - p on landing for a relative span, over every landing ball box.
+    // The range of x - p on landing for a relative span, over one landing ball box, and over
+    // all of them.
+    let ball_gap = |ball: &Ball, s: &Span| -> [f64; 2] {
+        let vx = serve_vx(ball);
+        let x = path(serves, vx, f64::from(ball.sign), f64::from(ball.shift), k_land as f64);
+        let a = anchor_at(vx);
+        let gap =
+            Aff { c: x.c - a.c, g: std::array::from_fn(|v| x.g[v] - a.g[v]), r: up(x.r + a.r) }
+                .settled();
+        let [g_lo, g_hi] = gap.bounds();
+        let e = ball_error(k_land);
+        [down(down(g_lo - s.hi) - e), up(up(g_hi - s.lo) + e)]
+    };
     let landing_gap = |s: &Span| -> [f64; 2] {
-        let mut out = [f64::INFINITY, f64::NEG_INFINITY];
-        for ball in &track.balls[k_land] {
-            let vx = serve_vx(ball);
-            let x = path(serves, vx, f64::from(ball.sign), f64::from(ball.shift), k_land as f64);
-            let a = anchor_at(vx);
-            let gap =
-                Aff { c: x.c - a.c, g: std::array::from_fn(|v| x.g[v] - a.g[v]), r: up(x.r + a.r) }
-                    .settled();
-            let [g_lo, g_hi] = gap.bounds();
-            let e = ball_error(k_land);
-            out[0] = out[0].min(down(down(g_lo - s.hi) - e));
-            out[1] = out[1].max(up(up(g_hi - s.lo) + e));
-        }
-        out
+        track.balls[k_land].iter().fold([f64::INFINITY, f64::NEG_INFINITY], |[lo, hi], ball| {
+            let [a, b] = ball_gap(ball, s);
+            [lo.min(a), hi.max(b)]
+        })
     };
     let step_error = up(U * up(w + speed) * (1.0 + 1e-9));
     let reach = 2.0 * speed;
@@ -338,18 +343,14 @@ pub(super) fn reprove(
                 if possible.len() > 1 && part.hi - part.lo > f64::from(resolution) && !inner {
                     let halves = if part.relative {
                         let m = 0.5 * (part.lo + part.hi);
-                        (part.lo < m && m < part.hi).then_some((m, m))
+                        (part.lo < m && m < part.hi)
+                            .then_some((Span { hi: m, ..part }, Span { lo: m, ..part }))
                     } else {
-                        let (a, b) = (part.lo as f32, part.hi as f32);
+                        let [a, b] = part.p;
                         let m = a + (b - a) * 0.5;
-                        (a < m && m < b).then_some((f64::from(m), f64::from(m)))
+                        (a < m && m < b).then_some((Span::at(a, m), Span::at(m, b)))
                     };
-                    if let Some((m, _)) = halves {
-                        let (low, high) = if part.relative {
-                            (Span { hi: m, ..part }, Span { lo: m, ..part })
-                        } else {
-                            (Span::at(part.p[0], m as f32), Span::at(m as f32, part.p[1]))
-                        };
+                    if let Some((low, high)) = halves {
                         parts.push((high, whole));
                         parts.push((low, whole));
                         continue;
@@ -381,7 +382,7 @@ pub(super) fn reprove(
     for ball in &track.balls[k_land] {
         for s in &spans {
             if s.relative {
-                let [g_lo, g_hi] = landing_gap(s);
+                let [g_lo, g_hi] = ball_gap(ball, s);
                 if g_lo >= -half && g_hi <= half {
                     continue;
                 }
@@ -407,41 +408,16 @@ fn oracle_relative(config: &PongConfig, gap: [f64; 2], p: [f32; 2]) -> ActionSet
     let s = f64::from(config.paddle_speed);
     let (lo, hi) = config.paddle_range();
     let e = up(up(up(2.0 * f64::from(config.width)) + s) * U * (1.0 + 1e-9));
-    let order = [
-        (Action::Stay, 0.0f32),
-        (Action::Left, -config.paddle_speed),
-        (Action::Right, config.paddle_speed),
-    ];
-    let abs = |a: f64, b: f64| -> [f64; 2] {
-        if a >= 0.0 {
-            [a, b]
-        } else if b <= 0.0 {
-            [-b, -a]
-        } else {
-            [0.0, b.max(-a)]
-        }
-    };
-    let dist = |step32: f32| -> [f64; 2] {
+    nearest(|action| {
+        let step32 = action.direction() * config.paddle_speed;
         let step = f64::from(step32);
         let (mut a, mut b) = (down(step - gap[1]), up(step - gap[0]));
         if p[0] + step32 < lo || p[1] + step32 > hi {
             a = a.min(-gap[1]);
             b = b.max(-gap[0]);
         }
-        abs(down(a - e), up(b + e))
-    };
-    let mut out = ActionSet::EMPTY;
-    for (i, &(a, step)) in order.iter().enumerate() {
-        let da = dist(step);
-        let lost = order.iter().enumerate().any(|(j, &(_, other))| {
-            let db = dist(other);
-            (j < i && db[1] <= da[0]) || (j > i && db[1] < da[0])
-        });
-        if !lost {
-            out = out.with(a);
-        }
-    }
-    out
+        magnitude(down(a - e), up(b + e))
+    })
 }
 
 /// The spans after `action` from `span` (whose positions lie in `hull`): absolute ones move

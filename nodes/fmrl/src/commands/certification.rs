@@ -111,29 +111,22 @@ fn run_one(
     Ok((run, cert))
 }
 
-/// Plays `n` serves drawn uniformly by volume inside the certified boxes of `cert` with the
-/// policy's batched forward pass (vector lanes) and returns the missed ones; none if there are
-/// no certified boxes.
+/// Plays `n` serves drawn uniformly by volume inside `boxes` (certified ones) with the
+/// policy's batched forward pass (vector lanes) and returns how many were played and the missed
+/// ones; none if there are no boxes.
 fn inside_certified(
     config: &PongConfig,
     policy: &fmrl_core::policy::Policy,
-    cert: &Certificate,
+    boxes: &[ServeBox],
     n: u64,
     seed: u64,
 ) -> (u64, Vec<[f32; 4]>) {
-    use fmrl_core::certify::search::Status;
-    let boxes: Vec<ServeBox> = cert
-        .boxes
-        .iter()
-        .filter(|b| b.status == Status::Certified)
-        .map(|b| fmrl_core::certify::cert::narrow(&b.lo, &b.hi))
-        .collect();
     if boxes.is_empty() {
         return (0, Vec::new());
     }
     let mut cumulative = Vec::with_capacity(boxes.len());
     let mut total = 0.0;
-    for b in &boxes {
+    for b in boxes {
         total += b.volume();
         cumulative.push(total);
     }
@@ -253,7 +246,7 @@ pub fn run(args: CertificationArgs, output: &Output) -> anyhow::Result<()> {
             as u64;
     tracing::info!(serves = args.random_serves, "serves inside the certified boxes");
     let (inside, inside_missed) =
-        inside_certified(&config, &policy, &whole_cert, args.random_serves, args.seed + 1);
+        inside_certified(&config, &policy, &certified_boxes, args.random_serves, args.seed + 1);
 
     std::fs::create_dir_all(&args.out_dir)
         .with_context(|| format!("cannot create '{}'", args.out_dir.display()))?;
