@@ -1,6 +1,12 @@
 //! Branch and bound over the serve space: boxes are tried, labelled or cut in two, by a pool
 //! of threads sharing one queue of boxes, largest first, so that a run cut short by its time
 //! limit has decided the boxes that weigh most.
+//!
+//! Proof attempts on boxes much larger than any the controller's proofs can cover are nearly
+//! always refused, and cost about as much as one that succeeds. The run keeps an [`Outlook`]:
+//! per size class (the spread of the box's landing points, in half octaves), how many attempts
+//! succeeded and failed. A box of a class that has failed often and almost never succeeded is
+//! cut without an attempt. This only orders work: a box is certified by a proof alone.
 
 use std::sync::{Condvar, Mutex};
 use std::time::{Duration, Instant};
@@ -110,8 +116,66 @@ pub struct SearchResult {
     pub stats: SearchStats,
 }
 
+/// Size classes of [`Outlook`].
+const CLASSES: usize = 64;
+
+/// Per size class, the proof attempts that succeeded and failed so far in a run.
+#[derive(Clone, Copy, Debug)]
+pub struct Outlook {
+    record: [(u32, u32); CLASSES],
+}
+
+impl Default for Outlook {
+    fn default() -> Self {
+        Outlook { record: [(0, 0); CLASSES] }
+    }
+}
+
+impl Outlook {
+    /// Attempts of a class before its record counts.
+    const EVIDENCE: u32 = 16;
+    /// A class is skipped at least while fewer than one attempt in this many succeeds.
+    const ODDS: f64 = 20.0;
+
+    /// The size class of a box: half octaves of the spread of its landing points, the width
+    /// of `x0` plus the landing tick times the width of `vx`.
+    pub fn class(config: &PongConfig, serves: &ServeBox) -> usize {
+        let ticks = super::ball::landing_tick(config, serves.lo[2]).unwrap_or(0) as f64;
+        let width = |d: usize| f64::from(serves.hi[d]) - f64::from(serves.lo[d]);
+        let spread = width(0) + ticks * width(1);
+        if spread > 0.0 {
+            (2.0 * spread.log2() + 48.0).clamp(0.0, (CLASSES - 1) as f64) as usize
+        } else {
+            0
+        }
+    }
+
+    /// Whether an attempt on a box of `class` is worth its cost. Attempts cost about the same
+    /// whatever the size: one that succeeds with odds `p` saves the two halves' work, at least
+    /// `1 / q` attempts each for the next smaller class's odds `q`, so it pays while `p >= q / 2`.
+    pub fn worth_trying(&self, class: usize) -> bool {
+        let odds = |(ok, failed): (u32, u32)| {
+            (ok + failed >= Self::EVIDENCE).then(|| f64::from(ok) / f64::from(ok + failed))
+        };
+        let Some(p) = odds(self.record[class]) else { return true };
+        let q = class.checked_sub(1).and_then(|c| odds(self.record[c])).unwrap_or(0.0);
+        p >= (q / 2.0).max(1.0 / Self::ODDS)
+    }
+
+    /// Counts an attempt's outcome.
+    pub fn count(&mut self, class: usize, proved: bool) {
+        let entry = &mut self.record[class];
+        if proved {
+            entry.0 += 1;
+        } else {
+            entry.1 += 1;
+        }
+    }
+}
+
 struct Shared {
     queue: std::collections::BinaryHeap<Job>,
+    outlook: Outlook,
     busy: usize,
     leaves: Vec<Leaf>,
     decided: f64,
@@ -147,7 +211,7 @@ pub fn certify_region(
         let mut b = *region;
         b.lo[2] = *lo;
         b.hi[2] = *hi;
-        queue.push(Job::new(b, 0, Vec::new()));
+        queue.push(Job::new(b, 0, Vec::new(), None));
     }
     if bands.is_empty() {
         leaves.push(Leaf {
@@ -158,8 +222,14 @@ pub fn certify_region(
             depth: 0,
         });
     }
-    let shared =
-        Mutex::new(Shared { queue, busy: 0, leaves, decided: 0.0, stats: SearchStats::default() });
+    let shared = Mutex::new(Shared {
+        queue,
+        outlook: Outlook::default(),
+        busy: 0,
+        leaves,
+        decided: 0.0,
+        stats: SearchStats::default(),
+    });
     let wake = Condvar::new();
     let limits =
         ProofLimits { max_spans: options.max_spans, paddle_resolution: options.paddle_resolution };
@@ -168,12 +238,12 @@ pub fn certify_region(
             scope.spawn(|| {
                 let mut work = Workspace::default();
                 loop {
-                    let Job { serves, depth, prefix, .. } = {
+                    let (Job { serves, depth, prefix, refused, .. }, outlook) = {
                         let mut s = shared.lock().unwrap_or_else(|e| e.into_inner());
                         loop {
                             if let Some(job) = s.queue.pop() {
                                 s.busy += 1;
-                                break job;
+                                break (job, s.outlook);
                             }
                             if s.busy == 0 {
                                 return;
@@ -184,6 +254,7 @@ pub fn certify_region(
                     let out_of_time = deadline.is_some_and(|d| Instant::now() >= d);
                     let mut passes = 0;
                     let mut replays = 0;
+                    let mut outcomes = Vec::new();
                     let decision = if out_of_time {
                         Decision::Leaf(Leaf {
                             serves,
@@ -193,18 +264,13 @@ pub fn certify_region(
                             depth,
                         })
                     } else {
-                        decide(
-                            config,
-                            subject,
-                            &serves,
-                            depth,
-                            &prefix,
-                            options,
-                            limits,
-                            &mut work,
-                            &mut passes,
-                            &mut replays,
-                        )
+                        let job = Tried { serves: &serves, depth, prefix: &prefix, refused };
+                        let counters = Counters {
+                            passes: &mut passes,
+                            replays: &mut replays,
+                            outcomes: &mut outcomes,
+                        };
+                        decide(config, subject, job, options, limits, &outlook, &mut work, counters)
                     };
                     let mut s = shared.lock().unwrap_or_else(|e| e.into_inner());
                     s.busy -= 1;
@@ -214,6 +280,9 @@ pub fn certify_region(
                     s.stats.timed_out |= out_of_time;
                     s.stats.bound_passes += passes;
                     s.stats.replays += replays;
+                    for (class, proved) in outcomes {
+                        s.outlook.count(class, proved);
+                    }
                     match decision {
                         Decision::Leaf(leaf) => {
                             s.decided += leaf.serves.volume() / volume;
@@ -247,8 +316,9 @@ pub fn certify_region(
     SearchResult { leaves: shared.leaves, stats: shared.stats }
 }
 
-/// A tried cut: the worse half's badness, the dimension, both halves' results, the halves.
-type Probe = (f64, usize, [Result<Proof, f64>; 2], (ServeBox, ServeBox));
+/// A tried cut: the worse half's badness, the dimension, both halves' results (a refusal's
+/// badness and prefix; `None` if not tried), the halves.
+type Probe = (f64, usize, [Option<Result<Proof, (f64, Vec<Action>)>>; 2], (ServeBox, ServeBox));
 
 /// Boxes at least this many cuts deep choose their cut by trying every dimension.
 const PROBE_DEPTH: u32 = 10;
@@ -258,13 +328,31 @@ struct Job {
     serves: ServeBox,
     depth: u32,
     prefix: Vec<Action>,
+    /// The badness of a proof attempt on this very box that already failed (when its parent
+    /// was cut); `prefix` is then that attempt's.
+    refused: Option<f64>,
     volume: f64,
 }
 
 impl Job {
-    fn new(serves: ServeBox, depth: u32, prefix: Vec<Action>) -> Job {
-        Job { volume: serves.volume(), serves, depth, prefix }
+    fn new(serves: ServeBox, depth: u32, prefix: Vec<Action>, refused: Option<f64>) -> Job {
+        Job { volume: serves.volume(), serves, depth, prefix, refused }
     }
+}
+
+/// The box [`decide`] works on.
+struct Tried<'a> {
+    serves: &'a ServeBox,
+    depth: u32,
+    prefix: &'a [Action],
+    refused: Option<f64>,
+}
+
+/// What [`decide`] counts: bound passes, replays, and each attempt's size class and outcome.
+struct Counters<'a> {
+    passes: &'a mut u64,
+    replays: &'a mut u64,
+    outcomes: &'a mut Vec<(usize, bool)>,
 }
 
 // Ordered by volume (then by position, so the order is total), for the queue.
@@ -299,18 +387,26 @@ enum Decision {
 fn decide(
     config: &PongConfig,
     subject: &Subject,
-    serves: &ServeBox,
-    depth: u32,
-    prefix: &[Action],
+    job: Tried<'_>,
     options: &SearchOptions,
     limits: ProofLimits,
+    outlook: &Outlook,
     work: &mut Workspace,
-    passes: &mut u64,
-    replays: &mut u64,
+    counters: Counters<'_>,
 ) -> Decision {
+    let Tried { serves, depth, prefix, refused } = job;
+    let Counters { passes, replays, outcomes } = counters;
     let leaf = |status, missed, proof| Leaf { serves: *serves, status, missed, proof, depth };
-    let attempt = |serves: &ServeBox, prefix: &[Action], work: &mut Workspace, passes: &mut u64| {
-        if options.relational {
+    // An attempt, unless the box's size class says it would almost surely fail (`None`). A box
+    // that will not be cut again (as deep as a leaf may be, or a single serve) is always tried.
+    let last = options.failing_depth.min(options.max_depth);
+    let mut attempt = |serves: &ServeBox, prefix: &[Action], work: &mut Workspace, depth: u32| {
+        let class = Outlook::class(config, serves);
+        let final_cut = depth >= last || (0..4).all(|d| serves.split(d).is_none());
+        if !final_cut && !outlook.worth_trying(class) {
+            return None;
+        }
+        let result = if options.relational {
             super::relational::attempt(
                 config,
                 subject,
@@ -321,11 +417,17 @@ fn decide(
             )
         } else {
             attempt(config, subject, serves, prefix, limits, work, passes)
-        }
+        };
+        outcomes.push((class, result.is_ok()));
+        Some(result)
     };
-    let (prefix, badness) = match attempt(serves, prefix, work, passes) {
-        Ok(proof) => return Decision::Leaf(leaf(Status::Certified, None, Some(proof))),
-        Err(failure) => (failure.prefix, failure.badness),
+    let (prefix, badness) = match refused {
+        Some(badness) => (prefix.to_vec(), badness),
+        None => match attempt(serves, prefix, work, depth) {
+            Some(Ok(proof)) => return Decision::Leaf(leaf(Status::Certified, None, Some(proof))),
+            Some(Err(failure)) => (failure.prefix, failure.badness),
+            None => (prefix.to_vec(), 1.0),
+        },
     };
     *replays += super::prove::probes(serves).len() as u64;
     let missed = find_miss(config, subject, serves);
@@ -352,13 +454,18 @@ fn decide(
     };
     for d in candidates {
         let Some((a, b)) = serves.split(d) else { continue };
-        let mut score = |half: &ServeBox| match attempt(half, &prefix, work, passes) {
-            Ok(proof) => Ok(proof),
-            Err(f) => Err(f.badness),
+        let mut score = |half: &ServeBox| {
+            attempt(half, &prefix, work, depth + 1).map(|r| r.map_err(|f| (f.badness, f.prefix)))
         };
         let results = [score(&a), score(&b)];
-        let worst =
-            results.iter().map(|r| r.as_ref().err().copied().unwrap_or(0.0)).fold(0.0, f64::max);
+        let worst = results
+            .iter()
+            .map(|r| match r {
+                Some(Ok(_)) => 0.0,
+                Some(Err((badness, _))) => *badness,
+                None => 1.0,
+            })
+            .fold(0.0, f64::max);
         if best.as_ref().is_none_or(|(w, ..)| worst < *w) {
             best = Some((worst, d, results, (a, b)));
         }
@@ -376,15 +483,58 @@ fn decide(
     let mut jobs = Vec::new();
     for (half, result) in [a, b].into_iter().zip(results) {
         match result {
-            Ok(proof) => leaves.push(Leaf {
+            Some(Ok(proof)) => leaves.push(Leaf {
                 serves: half,
                 status: Status::Certified,
                 missed: None,
                 proof: Some(proof),
                 depth: depth + 1,
             }),
-            Err(_) => jobs.push(Job::new(half, depth + 1, prefix.clone())),
+            Some(Err((badness, prefix))) => {
+                jobs.push(Job::new(half, depth + 1, prefix, Some(badness)))
+            }
+            None => jobs.push(Job::new(half, depth + 1, prefix.clone(), None)),
         }
     }
     Decision::Split(leaves, jobs)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_size_class_is_skipped_only_on_evidence_that_it_rarely_pays() {
+        let config = PongConfig::default();
+        let s = ServeSpace::of(&config).bounds;
+        // One landing band, one vx: the spread is the width of x0, and halving it takes the
+        // box down one octave, two classes.
+        let mut band = s;
+        band.lo[2] = -0.0155;
+        band.hi[2] = -0.0155;
+        band.lo[1] = 0.0;
+        band.hi[1] = 0.0;
+        let (a, b) = band.split(0).unwrap();
+        let (big, small) = (Outlook::class(&config, &band), Outlook::class(&config, &a));
+        assert_eq!(big - small, 2, "{big} {small}");
+        assert_eq!(Outlook::class(&config, &a), Outlook::class(&config, &b));
+        let mut outlook = Outlook::default();
+        let class = 40;
+        for _ in 0..Outlook::EVIDENCE - 1 {
+            outlook.count(class, false);
+        }
+        assert!(outlook.worth_trying(class), "too little evidence to skip");
+        outlook.count(class, false);
+        assert!(!outlook.worth_trying(class), "no success in {} attempts", Outlook::EVIDENCE);
+        // One success in 16 beats the floor of one in 20 while the smaller class is unknown...
+        outlook.count(class, true);
+        assert!(outlook.worth_trying(class));
+        // ...but not when the smaller class succeeds far more often (half of its odds needed).
+        for _ in 0..Outlook::EVIDENCE {
+            outlook.count(class - 1, true);
+        }
+        assert!(!outlook.worth_trying(class));
+        assert!(outlook.worth_trying(class - 1));
+        assert!(outlook.worth_trying(class + 1), "other classes keep their own record");
+    }
 }
