@@ -31,7 +31,7 @@ use crate::pong::{Action, PongConfig, OBS_DIM};
 use super::ball::{Piece, Tube};
 use super::paddle::{lands_on, moved};
 use super::prove::{Failure, ProofLimits, Refusal, Subject};
-use super::symbolic::{Form, SymScratch, U32};
+use super::symbolic::{Constraint, Form, SymScratch, U32};
 use super::{ActionSet, ServeBox};
 
 /// A set of paddle positions over a box of serves.
@@ -117,6 +117,22 @@ impl Frame<'_> {
             Form { c: dc, g: [0.0, 0.0, 0.0, dr], r: 0.0 }
         };
         [x, y, ball_vx, ball_vy, paddle]
+    }
+
+    /// For a relative span, the constraint that its positions `A(s) + d` (the `paddle` input)
+    /// lie in their hull, where that cuts the box of serves and offsets: it holds pairs that
+    /// no state has.
+    fn within(&self, paddle: &Form, span: &Position) -> Option<Constraint> {
+        if !span.relative {
+            return None;
+        }
+        let [lo, hi] = self.hull(span).map(f64::from);
+        let [a, b] = paddle.range();
+        if lo <= a && b <= hi {
+            return None;
+        }
+        let slack = 1e-12 * (paddle.c.abs() + paddle.spread() + 1.0);
+        Some(Constraint { a: paddle.g, lo: lo - paddle.c - slack, hi: hi - paddle.c + slack })
     }
 
     /// The hull of the positions of `span`, as `f32` values, within the paddle range.
@@ -375,7 +391,12 @@ pub fn attempt(
                         let mut possible = ActionSet::EMPTY;
                         for piece in &tube.pieces[tick] {
                             let inputs = frame.inputs(tick, piece, &part);
-                            possible = possible.union(symbolic.actions(&inputs, scratch));
+                            let within = frame.within(&inputs[4], &part);
+                            possible = possible.union(symbolic.actions_within(
+                                &inputs,
+                                within.as_ref(),
+                                scratch,
+                            ));
                             if possible == ActionSet::ALL {
                                 break;
                             }

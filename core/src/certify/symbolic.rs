@@ -8,6 +8,13 @@
 //! the value there. Sums and scalings of forms are exact in real arithmetic; this module's own
 //! `f64` rounding is covered by [`F64_SLACK`]; the `f32` forward pass's rounding by the same
 //! `gamma(n + 1)` bound as [`super::bound`], added to each neuron's remainder.
+//!
+//! A box of variables may hold points no state has: a relative paddle span pairs every serve
+//! with every offset, though the positions `A(s) + d` lie in the span's hull. A [`Constraint`]
+//! `lo <= a . e <= hi` says so; the first layer's neuron bounds and the logit differences are
+//! then bounded over the box cut by it (weak duality of the linear program, so any multiplier
+//! gives a sound bound). Deeper layers are bounded over the whole box: sound, as every
+//! relaxation holds over a superset of the points.
 
 use crate::policy::Mlp;
 use crate::pong::{NUM_ACTIONS, OBS_DIM};
@@ -56,6 +63,16 @@ impl Form {
         [self.c - s - slack, self.c + s + slack]
     }
 
+    /// `[lowest, highest]` over the part of the box where `constraint` holds (the whole box
+    /// without one).
+    pub fn range_within(&self, constraint: Option<&Constraint>) -> [f64; 2] {
+        let Some(k) = constraint else { return self.range() };
+        let neg = self.g.map(|v| -v);
+        let (up, down) = (k.max_of(&self.g), k.max_of(&neg));
+        let slack = F64_SLACK * (self.c.abs() + up.abs() + down.abs() + self.r);
+        [self.c - down - self.r - slack, self.c + up + self.r + slack]
+    }
+
     /// `a * self + b * other`.
     pub fn combine(&self, a: f64, other: &Form, b: f64) -> Form {
         Form {
@@ -63,6 +80,45 @@ impl Form {
             g: std::array::from_fn(|i| a * self.g[i] + b * other.g[i]),
             r: a.abs() * self.r + b.abs() * other.r,
         }
+    }
+}
+
+/// A linear constraint `lo <= a . e <= hi` on the variables: the part of the box that holds
+/// reachable states (for a relative paddle span, the positions lie in their hull).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Constraint {
+    /// Coefficients.
+    pub a: [f64; VARS],
+    /// Lowest value of `a . e`.
+    pub lo: f64,
+    /// Highest value of `a . e`.
+    pub hi: f64,
+}
+
+impl Constraint {
+    /// An upper bound of `g . e` over `e` in `[-1, 1]^VARS` with `lo <= a . e <= hi`, by weak
+    /// duality: for every `t`, `g . e = (g - t a) . e + t a . e <= sum |g - t a| + t (hi or lo)`.
+    /// The least such bound lies at `t = 0` or where a term `|g_i - t a_i|` vanishes. The
+    /// bound's own `f64` rounding is covered by a slack on the terms' magnitudes.
+    pub fn max_of(&self, g: &[f64; VARS]) -> f64 {
+        let value = |t: f64| {
+            let mut spread = 0.0;
+            let mut mag = 0.0;
+            for (&gi, &ai) in g.iter().zip(&self.a) {
+                spread += (gi - t * ai).abs();
+                mag += gi.abs() + (t * ai).abs();
+            }
+            let end = if t >= 0.0 { t * self.hi } else { t * self.lo };
+            spread + end + F64_SLACK * (mag + end.abs())
+        };
+        let mut best = value(0.0);
+        for (&gi, &ai) in g.iter().zip(&self.a) {
+            let t = gi / ai;
+            if ai != 0.0 && t.is_finite() {
+                best = best.min(value(t));
+            }
+        }
+        best
     }
 }
 
@@ -141,6 +197,16 @@ impl SymbolicNet {
     /// of the box, where raw observation `d` (the `f32` value the network is given) lies in
     /// `inputs[d]`.
     pub fn actions(&self, inputs: &[Form; OBS_DIM], scratch: &mut SymScratch) -> ActionSet {
+        self.actions_within(inputs, None, scratch)
+    }
+
+    /// [`Self::actions`] over the part of the box where `constraint` holds.
+    pub fn actions_within(
+        &self,
+        inputs: &[Form; OBS_DIM],
+        constraint: Option<&Constraint>,
+        scratch: &mut SymScratch,
+    ) -> ActionSet {
         let SymScratch { forms, magnitude, next, next_magnitude, sums } = scratch;
         forms.clear();
         magnitude.clear();
@@ -164,7 +230,9 @@ impl SymbolicNet {
             forms.push(form);
         }
         let hidden = self.layers.len() - 1;
-        for layer in &self.layers[..hidden] {
+        for (depth, layer) in self.layers[..hidden].iter().enumerate() {
+            // Deeper layers gain too little from the constraint to pay for it.
+            let constraint = if depth == 0 { constraint } else { None };
             let n = layer.outputs;
             let acc = &mut *sums;
             acc.resize(n);
@@ -185,7 +253,7 @@ impl SymbolicNet {
                 if !(size.is_finite() && size < OVERFLOW) {
                     return ActionSet::ALL;
                 }
-                let [l, u] = z.range();
+                let [l, u] = z.range_within(constraint);
                 // ReLU: exact where stable; else between lambda z and the chord lambda (z - l).
                 let (h, top) = if l >= 0.0 {
                     (z, u)
@@ -230,7 +298,8 @@ impl SymbolicNet {
                 diff.r += wk.abs() * h.r;
                 s += wk.abs() * magnitude[k];
             }
-            let upper = diff.range()[1] + logit_error[a] + logit_error[b] + F64_SLACK * s;
+            let upper =
+                diff.range_within(constraint)[1] + logit_error[a] + logit_error[b] + F64_SLACK * s;
             let margin = EXCLUSION_MARGIN * (1.0 + s);
             let excluded = if b < a { upper + margin <= 0.0 } else { upper + margin < 0.0 };
             if excluded {
@@ -343,5 +412,88 @@ mod tests {
             }
         }
         assert!(decided > 0, "some boxes are decided, so the test can fail");
+    }
+
+    /// The bound over a box cut by a constraint holds at every point of the cut box, never
+    /// exceeds the box's own bound, and is strictly tighter where the cut removes the corner
+    /// that attains the box's maximum.
+    #[test]
+    fn the_bound_under_a_constraint_holds_on_the_cut_box_and_is_tighter() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut tighter = 0;
+        for _ in 0..2_000 {
+            let g: [f64; VARS] = std::array::from_fn(|_| rng.random_range(-1.0..1.0));
+            let a: [f64; VARS] = std::array::from_fn(|_| rng.random_range(-1.0..1.0));
+            let reach: f64 = a.iter().map(|v| v.abs()).sum();
+            let lo = rng.random_range(-reach..reach);
+            let hi = rng.random_range(lo..=reach);
+            let k = Constraint { a, lo, hi };
+            let bound = k.max_of(&g);
+            let whole: f64 = g.iter().map(|v| v.abs()).sum();
+            assert!(bound <= whole * (1.0 + 1e-9) + 1e-12, "{bound} above the box's {whole}");
+            let corner = g.map(|v| v.signum());
+            let at_corner: f64 = (0..VARS).map(|i| a[i] * corner[i]).sum();
+            if at_corner > hi + 1e-6 || at_corner < lo - 1e-6 {
+                tighter += usize::from(bound < whole - 1e-9);
+            }
+            for _ in 0..200 {
+                let e: [f64; VARS] = std::array::from_fn(|_| rng.random_range(-1.0..=1.0));
+                let ae: f64 = (0..VARS).map(|i| a[i] * e[i]).sum();
+                if lo <= ae && ae <= hi {
+                    let ge: f64 = (0..VARS).map(|i| g[i] * e[i]).sum();
+                    assert!(ge <= bound + 1e-12, "{ge} at {e:?} above {bound}");
+                }
+            }
+        }
+        assert!(tighter > 100, "the cut tightens the bound ({tighter} cases)");
+    }
+
+    /// The network's actions over the points of affine inputs where a constraint holds: every
+    /// such point's action is allowed, and the cut box never allows more than the whole box.
+    #[test]
+    fn every_action_the_network_takes_where_a_constraint_holds_is_allowed() {
+        let config = PongConfig::default();
+        let mut rng = ChaCha8Rng::seed_from_u64(12);
+        let policy = Policy::new_random(&config, &[32, 32], 3).unwrap();
+        let net = SymbolicNet::new(&policy.net);
+        let mut scratch = SymScratch::default();
+        let mut forward = ForwardScratch::default();
+        let mut narrower = 0;
+        for _ in 0..300 {
+            let size = 10f64.powi(-rng.random_range(1..3));
+            let centre: [f64; OBS_DIM] = [rng.random(), rng.random(), 0.0, -0.015, rng.random()];
+            let inputs: [Form; OBS_DIM] = std::array::from_fn(|d| {
+                let scale = if d == 2 || d == 3 { 0.01 } else { 1.0 };
+                Form {
+                    c: centre[d],
+                    g: std::array::from_fn(|_| (rng.random::<f64>() - 0.5) * size * scale),
+                    r: 1e-7,
+                }
+            });
+            // The paddle input confined to the middle half of its range.
+            let p = &inputs[4];
+            let half = p.spread() * 0.25;
+            let k = Constraint { a: p.g, lo: -half, hi: half };
+            let whole = net.actions(&inputs, &mut scratch);
+            let cut = net.actions_within(&inputs, Some(&k), &mut scratch);
+            assert!(cut.is_subset(whole), "{cut:?} not within {whole:?}");
+            narrower += usize::from(cut.len() < whole.len());
+            let mut kept = 0;
+            while kept < 64 {
+                let e: [f64; VARS] = std::array::from_fn(|_| rng.random_range(-1.0..=1.0));
+                let ae: f64 = (0..VARS).map(|i| k.a[i] * e[i]).sum();
+                if ae < k.lo || ae > k.hi {
+                    continue;
+                }
+                kept += 1;
+                let point: [f32; OBS_DIM] = std::array::from_fn(|d| {
+                    let f = &inputs[d];
+                    (f.c + (0..VARS).map(|v| f.g[v] * e[v]).sum::<f64>()) as f32
+                });
+                let a = policy.act(&point, &mut forward);
+                assert!(cut.contains(a), "{a:?} at {point:?} not in {cut:?}");
+            }
+        }
+        assert!(narrower > 0, "the constraint decides some boxes the whole box does not");
     }
 }

@@ -3,7 +3,9 @@
 //! span's offset. Written apart from the prover's [`crate::certify::symbolic`] and
 //! [`crate::certify::relational`], and plainer: every `f64` operation's rounding error is
 //! bounded by one unit in the last place of its result and added to the form's remainder, and
-//! every bound is rounded outward.
+//! every bound is rounded outward. Like the prover, it bounds the first layer and the logit
+//! differences only where a relative span's positions lie in their hull, by weak duality with
+//! its own multipliers and rounding.
 
 use crate::pong::{Action, PongConfig};
 
@@ -40,6 +42,14 @@ impl Aff {
         [down(self.c - s), up(self.c + s)]
     }
 
+    /// Outward bounds over the part of the box where `cut` holds.
+    fn bounds_within(&self, cut: Option<&Cut>) -> [f64; 2] {
+        let Some(cut) = cut else { return self.bounds() };
+        let high = cut.most(&self.g);
+        let low = cut.most(&self.g.map(|v| -v));
+        [down(down(self.c - low) - self.r), up(up(self.c + high) + self.r)]
+    }
+
     /// The rounding this form's `f64` centre and coefficients may carry, one ulp each.
     fn own_error(&self) -> f64 {
         let mut e = self.c.abs();
@@ -53,6 +63,53 @@ impl Aff {
     fn settled(mut self) -> Aff {
         self.r = up(self.r + self.own_error());
         self
+    }
+}
+
+/// The states of a relative span: `lo <= a . e <= hi`, where `a . e` is the variable part of
+/// the paddle input and `[lo, hi]` the span's positions less its centre.
+#[derive(Clone, Copy, Debug)]
+struct Cut {
+    a: [f64; 4],
+    lo: f64,
+    hi: f64,
+}
+
+impl Cut {
+    /// Where the paddle input `p`'s positions lie in `hull`, unless that cuts nothing.
+    fn of(p: &Aff, hull: [f32; 2]) -> Option<Cut> {
+        let [a, b] = p.bounds();
+        let [lo, hi] = hull.map(f64::from);
+        (a < lo || b > hi).then(|| Cut {
+            a: p.g,
+            lo: down(down(lo - p.c) - p.r),
+            hi: up(up(hi - p.c) + p.r),
+        })
+    }
+
+    /// An upper bound of `g . e` over the box where the cut holds: for any real `t`,
+    /// `g . e = (g - t a) . e + t (a . e) <= sum |g - t a| + t hi` (`t lo` for `t < 0`). Tried at
+    /// `t = 0` and where a term vanishes; each `f64` operation rounded up.
+    fn most(&self, g: &[f64; 4]) -> f64 {
+        let at = |t: f64| {
+            let mut total = if t >= 0.0 { up(t * self.hi) } else { up(t * self.lo) };
+            for (&gi, &ai) in g.iter().zip(&self.a) {
+                let m = t * ai;
+                let d = gi - m;
+                // |g - t a| <= |d| plus the roundings of the product and the difference.
+                let term = up(d.abs() + up(up(m.abs() + d.abs()) * 2.0 * ULP));
+                total = up(total + term);
+            }
+            total
+        };
+        let mut best = at(0.0);
+        for (&gi, &ai) in g.iter().zip(&self.a) {
+            let t = gi / ai;
+            if ai != 0.0 && t.is_finite() {
+                best = best.min(at(t));
+            }
+        }
+        best
     }
 }
 
@@ -92,8 +149,9 @@ impl Span {
     }
 }
 
-/// The network's bound over affine inputs.
-fn actions(net: &IntervalNet, inputs: &[Aff; 5]) -> ActionSet {
+/// The network's bound over affine inputs, where `cut` holds (it bounds the first layer and
+/// the logit differences; deeper layers bound over the box).
+fn actions(net: &IntervalNet, inputs: &[Aff; 5], cut: Option<&Cut>) -> ActionSet {
     let mut h: Vec<Aff> = Vec::with_capacity(inputs.len());
     let mut mags: Vec<f64> = Vec::with_capacity(inputs.len());
     for (d, v) in inputs.iter().enumerate() {
@@ -114,14 +172,15 @@ fn actions(net: &IntervalNet, inputs: &[Aff; 5]) -> ActionSet {
         h.push(n);
     }
     let last = net.layers.len() - 1;
-    for (w, b, n) in &net.layers[..last] {
+    for (depth, (w, b, n)) in net.layers[..last].iter().enumerate() {
+        let cut = if depth == 0 { cut } else { None };
         let mut next = Vec::with_capacity(b.len());
         let mut next_mags = Vec::with_capacity(b.len());
         for (j, &bj) in b.iter().enumerate() {
             let Some(z) = neuron(&w[j * n..(j + 1) * n], bj, &h, &mags) else {
                 return ActionSet::ALL;
             };
-            let [l, u] = z.bounds();
+            let [l, u] = z.bounds_within(cut);
             if l >= 0.0 {
                 next.push(z.form);
                 next_mags.push(u);
@@ -166,8 +225,8 @@ fn actions(net: &IntervalNet, inputs: &[Aff; 5]) -> ActionSet {
             };
             // The difference of the computed logits: the real one plus both logits' rounding
             // (the form's own rounding term is that of a single dot product, so it is removed).
-            let upper =
-                up(up(up(z.form.bounds()[1] - z.rounding) + logit_error[a]) + logit_error[other]);
+            let upper = up(up(up(z.form.bounds_within(cut)[1] - z.rounding) + logit_error[a])
+                + logit_error[other]);
             let never = if other < a { upper <= 0.0 } else { upper < 0.0 };
             if never {
                 possible.0 &= !(1 << a);
@@ -332,7 +391,10 @@ pub(super) fn reprove(
             while let Some((part, whole)) = parts.pop() {
                 let possible = match net {
                     Some(net) => track.balls[k].iter().fold(ActionSet::EMPTY, |acc, b| {
-                        acc.union(actions(net, &inputs(k, b, &part)))
+                        let inputs = inputs(k, b, &part);
+                        let cut =
+                            if part.relative { Cut::of(&inputs[4], hull(&part)) } else { None };
+                        acc.union(actions(net, &inputs, cut.as_ref()))
                     }),
                     None if part.relative => {
                         oracle_relative(config, landing_gap(&part), hull(&part))
