@@ -52,10 +52,8 @@ pub fn nearest(d: [[f64; 2]; 3]) -> ActionSet {
 /// (widened by the two `f32` roundings the oracle adds); where the clamp may act, the clamped
 /// position lies between `p` and `p + step`, so its distance lies between theirs.
 pub fn relative_distances(config: &PongConfig, gap: [f64; 2], paddle: [f32; 2]) -> [[f64; 2]; 3] {
-    let speed = f64::from(config.paddle_speed);
     let (lo, hi) = config.paddle_range();
-    // fl(p + step) rounds by at most u (w + speed), fl(q - t) by at most u w.
-    let e = (2.0 * f64::from(config.width) + speed) / 16_777_216.0 * 1.000_001;
+    let e = rounding(config);
     PREFERENCE.map(|a| {
         let step32 = a.direction() * config.paddle_speed;
         let step = f64::from(step32);
@@ -66,6 +64,43 @@ pub fn relative_distances(config: &PongConfig, gap: [f64; 2], paddle: [f32; 2]) 
         }
         magnitude(low - e, high + e)
     })
+}
+
+/// The actions `move_toward(p, t)` may return when `g = p - t` lies in `offset` and `p` in
+/// `paddle`. The three distances move together with `g`, so they are judged jointly rather
+/// than apart (apart, as [`nearest`] does, Stay would stay possible on any span wider than a
+/// step):
+/// * Left moves the paddle to `q <= p` (`fl` is monotone and the clamp only raises it to the
+///   end of the range, `<= p`), so where `p <= t` its distance `|fl(q - t)|` is at least
+///   Stay's, and Stay wins the tie: Left needs some `g > 0`; unclamped, `|g - s|` beats `|g|`
+///   (each off by at most the rounding `e` of [`relative_distances`]) only for `g > s/2 - e`.
+/// * Right likewise needs some `g < 0`, and unclamped `g < -(s/2 - e)`.
+/// * Stay is surely beaten where `|g| > s/2 + e` and the move toward `t` cannot clamp.
+pub fn relative_actions(config: &PongConfig, offset: [f64; 2], paddle: [f32; 2]) -> ActionSet {
+    let (lo, hi) = config.paddle_range();
+    let speed = config.paddle_speed;
+    let (left_clamps, right_clamps) = (paddle[0] - speed < lo, paddle[1] + speed > hi);
+    let half = f64::from(speed) / 2.0;
+    let e = rounding(config);
+    let [g_lo, g_hi] = offset;
+    let mut possible = ActionSet::EMPTY;
+    let near = g_lo <= half + e && g_hi >= -(half + e);
+    if near || (left_clamps && g_hi > 0.0) || (right_clamps && g_lo < 0.0) {
+        possible = possible.with(Action::Stay);
+    }
+    if g_hi > 0.0 && (g_hi > half - e || left_clamps) {
+        possible = possible.with(Action::Left);
+    }
+    if g_lo < 0.0 && (g_lo < -(half - e) || right_clamps) {
+        possible = possible.with(Action::Right);
+    }
+    possible
+}
+
+/// How far the oracle's computed distance `|fl(fl(p + step) - t)|` may lie from the real
+/// `|p + step - t|`: `fl(p + step)` rounds by at most `u (w + speed)`, `fl(q - t)` by `u w`.
+fn rounding(config: &PongConfig) -> f64 {
+    (2.0 * f64::from(config.width) + f64::from(config.paddle_speed)) / 16_777_216.0 * 1.000_001
 }
 
 #[cfg(test)]
@@ -113,5 +148,47 @@ mod tests {
                 assert_eq!(by_gap, ActionSet::EMPTY.with(a), "p {p} t {t0}");
             }
         }
+    }
+
+    /// Over a span of offsets, the joint bound allows every action taken at its points, never
+    /// more than the distances bounded apart, and a single action on spans away from the
+    /// switching points.
+    #[test]
+    fn the_joint_bound_over_offsets_allows_every_action_taken_and_no_more() {
+        let config = PongConfig::default();
+        let (lo, hi) = config.paddle_range();
+        let s = config.paddle_speed;
+        let mut rng = ChaCha8Rng::seed_from_u64(13);
+        let mut single = 0;
+        for _ in 0..3_000 {
+            let t = config.width * rng.random::<f32>();
+            let width = 10f32.powi(-rng.random_range(1..4));
+            let p0 = lo + (hi - lo) * rng.random::<f32>();
+            let paddle = [p0, (p0 + width * rng.random::<f32>()).min(hi)];
+            // Half the cases at an end of the range, where the clamp acts.
+            let paddle = match rng.random_range(0..4) {
+                0 => [lo, paddle[1]],
+                1 => [paddle[0], hi],
+                _ => paddle,
+            };
+            let offset = [f64::from(paddle[0]) - f64::from(t), f64::from(paddle[1]) - f64::from(t)];
+            let joint = relative_actions(&config, offset, paddle);
+            let apart = nearest(relative_distances(&config, offset, paddle));
+            assert!(joint.is_subset(apart), "{joint:?} beyond {apart:?} on {offset:?}");
+            for _ in 0..50 {
+                let p = (paddle[0] + (paddle[1] - paddle[0]) * rng.random::<f32>())
+                    .clamp(paddle[0], paddle[1]);
+                let a = move_toward(&config, p, t);
+                assert!(joint.contains(a), "{a:?} at p {p} t {t} not in {joint:?}");
+            }
+            let clamps = paddle[0] - s < lo || paddle[1] + s > hi;
+            let h = f64::from(s) / 2.0;
+            let switch = |v: f64| (offset[0]..=offset[1]).contains(&v);
+            if !clamps && !switch(h) && !switch(-h) {
+                assert_eq!(joint.len(), 1, "{joint:?} on {offset:?}");
+                single += 1;
+            }
+        }
+        assert!(single > 100, "{single} spans away from the switching points");
     }
 }

@@ -244,13 +244,14 @@ impl Frame<'_> {
     /// the landing map its choice depends on the span's offset alone, where no clamp acts.
     fn oracle_actions(&self, span: &Position) -> ActionSet {
         let (hull, target) = (self.hull(span), self.tube.landing_x());
-        if !span.relative {
-            return super::oracle::actions(self.config, hull, target);
-        }
-        // The oracle's distances are of p - t, the negated gap.
-        let [g_lo, g_hi] = self.landing_gap(span);
-        let d = super::oracle::relative_distances(self.config, [-g_hi, -g_lo], hull);
-        super::oracle::nearest(d)
+        // The oracle judges p - t: the negated gap, or the positions less the landing hull.
+        let offset = if span.relative {
+            let [g_lo, g_hi] = self.landing_gap(span);
+            [-g_hi, -g_lo]
+        } else {
+            [f64::from(hull[0]) - f64::from(target[1]), f64::from(hull[1]) - f64::from(target[0])]
+        };
+        super::oracle::relative_actions(self.config, offset, hull)
     }
 
     /// Whether every serve of the box whose paddle lies in `span` is returned.

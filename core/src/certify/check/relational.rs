@@ -9,9 +9,7 @@
 
 use crate::pong::{Action, PongConfig};
 
-use super::{
-    down, magnitude, meets, nearest, oracle_actions, track, up, Ball, IntervalNet, MAX_INTERVALS,
-};
+use super::{down, meets, track, up, Ball, IntervalNet, MAX_INTERVALS};
 use crate::certify::ActionSet;
 use crate::certify::ServeBox;
 
@@ -399,7 +397,14 @@ pub(super) fn reprove(
                     None if part.relative => {
                         oracle_relative(config, landing_gap(&part), hull(&part))
                     }
-                    None => oracle_actions(config, hull(&part), landing_x),
+                    None => {
+                        let p = hull(&part);
+                        let gap = [
+                            f64::from(landing_x[0]) - f64::from(p[1]),
+                            f64::from(landing_x[1]) - f64::from(p[0]),
+                        ];
+                        oracle_relative(config, gap, p)
+                    }
                 };
                 let inner = part.lo >= whole.lo + reach && part.hi <= whole.hi - reach;
                 if possible.len() > 1 && part.hi - part.lo > f64::from(resolution) && !inner {
@@ -462,24 +467,33 @@ pub(super) fn reprove(
 }
 
 /// The oracle's actions when `x - p` on landing lies in `gap` and the paddle in `p`: it picks
-/// the nearest of `clamp(p)`, `clamp(p - speed)`, `clamp(p + speed)` to the landing point,
-/// Stay then Left then Right on ties. Unclamped, `p + step - t` is `step - gap`; clamped, the
-/// position lies between `p` and `p + step`, so the distance lies between theirs; each is off
-/// by at most two `f32` roundings.
+/// the nearest of `clamp(p)`, `clamp(p - speed)`, `clamp(p + speed)` to the landing point `t`,
+/// Stay then Left then Right on ties. With `d = p - t = -gap` the three distances are `|d|`,
+/// `|d - s|`, `|d + s|`, each computed within two `f32` roundings `e`:
+/// * Left never lands nearer than Stay where `d <= 0` (its position is `<= p`, and `fl` is
+///   monotone), and unclamped beats it only where `d > s/2 - e`; Right mirrors it;
+/// * Stay loses for sure where `|d| > s/2 + e` and the move toward `t` cannot clamp.
 fn oracle_relative(config: &PongConfig, gap: [f64; 2], p: [f32; 2]) -> ActionSet {
     let s = f64::from(config.paddle_speed);
     let (lo, hi) = config.paddle_range();
     let e = up(up(up(2.0 * f64::from(config.width)) + s) * U * (1.0 + 1e-9));
-    nearest(|action| {
-        let step32 = action.direction() * config.paddle_speed;
-        let step = f64::from(step32);
-        let (mut a, mut b) = (down(step - gap[1]), up(step - gap[0]));
-        if p[0] + step32 < lo || p[1] + step32 > hi {
-            a = a.min(-gap[1]);
-            b = b.max(-gap[0]);
-        }
-        magnitude(down(a - e), up(b + e))
-    })
+    let speed = config.paddle_speed;
+    let (left_clamps, right_clamps) = (p[0] - speed < lo, p[1] + speed > hi);
+    let (d_lo, d_hi) = (-gap[1], -gap[0]);
+    // Thresholds rounded to let more actions through.
+    let (inner, outer) = (down(s * 0.5 - e), up(s * 0.5 + e));
+    let mut out = ActionSet::EMPTY;
+    let stay_stands = d_lo <= outer && d_hi >= -outer;
+    if stay_stands || (left_clamps && d_hi > 0.0) || (right_clamps && d_lo < 0.0) {
+        out = out.with(Action::Stay);
+    }
+    if d_hi > 0.0 && (left_clamps || d_hi > inner) {
+        out = out.with(Action::Left);
+    }
+    if d_lo < 0.0 && (right_clamps || d_lo < -inner) {
+        out = out.with(Action::Right);
+    }
+    out
 }
 
 /// The spans after `action` from `span` (whose positions lie in `hull`): absolute ones move
