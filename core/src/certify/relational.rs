@@ -244,13 +244,14 @@ impl Frame<'_> {
     /// the landing map its choice depends on the span's offset alone, where no clamp acts.
     fn oracle_actions(&self, span: &Position) -> ActionSet {
         let (hull, target) = (self.hull(span), self.tube.landing_x());
-        // The oracle judges p - t: the negated gap, or the positions less the landing hull.
-        let offset = if span.relative {
+        // The oracle judges p - t: the positions less the landing hull and, for a relative span,
+        // the negated gap too.
+        let mut offset =
+            [f64::from(hull[0]) - f64::from(target[1]), f64::from(hull[1]) - f64::from(target[0])];
+        if span.relative {
             let [g_lo, g_hi] = self.landing_gap(span);
-            [-g_hi, -g_lo]
-        } else {
-            [f64::from(hull[0]) - f64::from(target[1]), f64::from(hull[1]) - f64::from(target[0])]
-        };
+            offset = [offset[0].max(-g_hi), offset[1].min(-g_lo)];
+        }
         super::oracle::relative_actions(self.config, offset, hull)
     }
 

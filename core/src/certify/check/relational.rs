@@ -394,15 +394,18 @@ pub(super) fn reprove(
                             if part.relative { Cut::of(&inputs[4], hull(&part)) } else { None };
                         acc.union(actions(net, &inputs, cut.as_ref()))
                     }),
-                    None if part.relative => {
-                        oracle_relative(config, landing_gap(&part), hull(&part))
-                    }
                     None => {
+                        // x - p from the positions and the landing hull; for a relative span
+                        // also from the offsets; both hold.
                         let p = hull(&part);
-                        let gap = [
+                        let mut gap = [
                             f64::from(landing_x[0]) - f64::from(p[1]),
                             f64::from(landing_x[1]) - f64::from(p[0]),
                         ];
+                        if part.relative {
+                            let [g_lo, g_hi] = landing_gap(&part);
+                            gap = [gap[0].max(g_lo), gap[1].min(g_hi)];
+                        }
                         oracle_relative(config, gap, p)
                     }
                 };
