@@ -151,9 +151,11 @@ mod end_to_end {
         let config = PongConfig::default();
         let [vl, vh] = band(&config, 12);
         let region = ServeBox { lo: [0.685, -0.0002, vl, 0.66], hi: [0.705, 0.0002, vh, 0.74] };
-        // The second case sits exactly on its decision boundary.
+        // The second case sits exactly on its decision boundary. Failing regions are narrowed
+        // down 16 cuts deep rather than the default's 24: the claims checked are the same.
+        let methods = methods().map(|o| SearchOptions { failing_depth: 16, max_depth: 32, ..o });
         for (stay_from, options) in
-            [0.7f32, 0.695].into_iter().flat_map(|s| methods().map(|o| (s, o)))
+            [0.7f32, 0.695].into_iter().flat_map(|s| methods.clone().map(|o| (s, o)))
         {
             let policy = chaser(&config, Some(stay_from));
             let subject = Subject::policy(policy.clone());
@@ -181,20 +183,19 @@ mod end_to_end {
             }
             assert!(planted_misses > 10, "the plant bites: {planted_misses}");
             // Uniform serves inside certified boxes are all returned, by both kernels.
-            let weights: Vec<f64> = certified.iter().map(|l| l.serves.volume()).collect();
-            let total: f64 = weights.iter().sum();
+            let cumulative: Vec<f64> = certified
+                .iter()
+                .scan(0.0, |sum, l| {
+                    *sum += l.serves.volume();
+                    Some(*sum)
+                })
+                .collect();
+            let total = cumulative.last().copied().unwrap_or(0.0);
             let serves: Vec<[f32; 4]> = (0..50_000)
                 .map(|_| {
-                    let mut pick = rng.random::<f64>() * total;
-                    let leaf = certified
-                        .iter()
-                        .zip(&weights)
-                        .find(|(_, w)| {
-                            pick -= **w;
-                            pick <= 0.0
-                        })
-                        .map_or(certified[0], |(l, _)| *l);
-                    sample(&mut rng, &leaf.serves)
+                    let pick = rng.random::<f64>() * total;
+                    let i = cumulative.partition_point(|&c| c < pick).min(certified.len() - 1);
+                    sample(&mut rng, &certified[i].serves)
                 })
                 .collect();
             assert!(play_batched(&config, &policy, &serves)
