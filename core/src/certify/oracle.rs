@@ -75,8 +75,18 @@ pub fn relative_distances(config: &PongConfig, gap: [f64; 2], paddle: [f32; 2]) 
 ///   Stay's, and Stay wins the tie: Left needs some `g > 0`; unclamped, `|g - s|` beats `|g|`
 ///   (each off by at most the rounding `e` of [`relative_distances`]) only for `g > s/2 - e`.
 /// * Right likewise needs some `g < 0`, and unclamped `g < -(s/2 - e)`.
-/// * Stay is surely beaten where `|g| > s/2 + e` and the move toward `t` cannot clamp.
-pub fn relative_actions(config: &PongConfig, offset: [f64; 2], paddle: [f32; 2]) -> ActionSet {
+/// * Stay is surely beaten where `|g| > s/2 + e` by the move toward `t` if that moves the
+///   paddle by more than `2 e`: unclamped it moves a step; clamped, it moves to the end of the
+///   range, which is more than `2 e` away unless the paddle already stands within `2 e` of it.
+///
+/// The second value holds, apart from the actions, the positions at an end of the range where
+/// Stay may still be chosen though `|g| > s/2 + e` everywhere (Stay then keeps those positions
+/// only). Stay is in the set only where the offsets allow it near `g = 0`.
+pub fn relative_actions(
+    config: &PongConfig,
+    offset: [f64; 2],
+    paddle: [f32; 2],
+) -> (ActionSet, [Option<[f32; 2]>; 2]) {
     let (lo, hi) = config.paddle_range();
     let speed = config.paddle_speed;
     let (left_clamps, right_clamps) = (paddle[0] - speed < lo, paddle[1] + speed > hi);
@@ -85,8 +95,21 @@ pub fn relative_actions(config: &PongConfig, offset: [f64; 2], paddle: [f32; 2])
     let [g_lo, g_hi] = offset;
     let mut possible = ActionSet::EMPTY;
     let near = g_lo <= half + e && g_hi >= -(half + e);
-    if near || (left_clamps && g_hi > 0.0) || (right_clamps && g_lo < 0.0) {
+    let mut walls = [None, None];
+    if near {
         possible = possible.with(Action::Stay);
+    } else {
+        // Paddles within 2 e of an end, toward which the oracle would move.
+        let band = 2.0 * e;
+        let top = (f64::from(hi) - band) as f32;
+        let bottom = (f64::from(lo) + band) as f32;
+        let (top, bottom) = (top.next_down(), bottom.next_up());
+        if right_clamps && g_lo < 0.0 && paddle[1] >= top {
+            walls[1] = Some([paddle[0].max(top), paddle[1]]);
+        }
+        if left_clamps && g_hi > 0.0 && paddle[0] <= bottom {
+            walls[0] = Some([paddle[0], paddle[1].min(bottom)]);
+        }
     }
     if g_hi > 0.0 && (g_hi > half - e || left_clamps) {
         possible = possible.with(Action::Left);
@@ -94,7 +117,7 @@ pub fn relative_actions(config: &PongConfig, offset: [f64; 2], paddle: [f32; 2])
     if g_lo < 0.0 && (g_lo < -(half - e) || right_clamps) {
         possible = possible.with(Action::Right);
     }
-    possible
+    (possible, walls)
 }
 
 /// How far the oracle's computed distance `|fl(fl(p + step) - t)|` may lie from the real
@@ -172,14 +195,18 @@ mod tests {
                 _ => paddle,
             };
             let offset = [f64::from(paddle[0]) - f64::from(t), f64::from(paddle[1]) - f64::from(t)];
-            let joint = relative_actions(&config, offset, paddle);
+            let (joint, walls) = relative_actions(&config, offset, paddle);
             let apart = nearest(relative_distances(&config, offset, paddle));
             assert!(joint.is_subset(apart), "{joint:?} beyond {apart:?} on {offset:?}");
-            for _ in 0..50 {
+            let at_wall = |p: f32| walls.iter().flatten().any(|w| w[0] <= p && p <= w[1]);
+            for k in 0..50 {
                 let p = (paddle[0] + (paddle[1] - paddle[0]) * rng.random::<f32>())
                     .clamp(paddle[0], paddle[1]);
+                // The ends of the span too, where the walls are.
+                let p = [paddle[0], paddle[1]].get(k).copied().unwrap_or(p);
                 let a = move_toward(&config, p, t);
-                assert!(joint.contains(a), "{a:?} at p {p} t {t} not in {joint:?}");
+                let allowed = joint.contains(a) || (a == Action::Stay && at_wall(p));
+                assert!(allowed, "{a:?} at p {p} t {t} not in {joint:?} or {walls:?}");
             }
             let clamps = paddle[0] - s < lo || paddle[1] + s > hi;
             let h = f64::from(s) / 2.0;

@@ -242,7 +242,7 @@ impl Frame<'_> {
 
     /// The oracle's actions: it moves toward the serve's own landing point, so relative to
     /// the landing map its choice depends on the span's offset alone, where no clamp acts.
-    fn oracle_actions(&self, span: &Position) -> ActionSet {
+    fn oracle_actions(&self, span: &Position) -> (ActionSet, [Option<[f32; 2]>; 2]) {
         let (hull, target) = (self.hull(span), self.tube.landing_x());
         // The oracle judges p - t: the positions less the landing hull and, for a relative span,
         // the negated gap too.
@@ -388,6 +388,8 @@ pub fn attempt(
             pending.clear();
             pending.push((span, span));
             while let Some((part, whole)) = pending.pop() {
+                // Positions at an end of the range where the oracle may still stand.
+                let mut walls = [None, None];
                 let possible = match subject {
                     Subject::Policy { symbolic, .. } => {
                         let mut possible = ActionSet::EMPTY;
@@ -405,7 +407,11 @@ pub fn attempt(
                         }
                         possible
                     }
-                    Subject::Oracle => frame.oracle_actions(&part),
+                    Subject::Oracle => {
+                        let (possible, at_walls) = frame.oracle_actions(&part);
+                        walls = at_walls;
+                        possible
+                    }
                 };
                 *bound_passes += tube.pieces[tick].len() as u64;
                 evaluations += 1;
@@ -427,6 +433,10 @@ pub fn attempt(
                 union = union.union(possible);
                 for a in possible.iter() {
                     frame.moved(&part, a, next);
+                }
+                for [a, b] in walls.into_iter().flatten() {
+                    union = union.with(Action::Stay);
+                    next.push(Position::absolute(a, b));
                 }
             }
         }

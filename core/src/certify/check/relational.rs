@@ -387,6 +387,7 @@ pub(super) fn reprove(
         for &whole in &spans {
             let mut parts = vec![(whole, whole)];
             while let Some((part, whole)) = parts.pop() {
+                let mut held = Vec::new();
                 let possible = match net {
                     Some(net) => track.balls[k].iter().fold(ActionSet::EMPTY, |acc, b| {
                         let inputs = inputs(k, b, &part);
@@ -406,7 +407,9 @@ pub(super) fn reprove(
                             let [g_lo, g_hi] = landing_gap(&part);
                             gap = [gap[0].max(g_lo), gap[1].min(g_hi)];
                         }
-                        oracle_relative(config, gap, p)
+                        let (possible, at_ends) = oracle_relative(config, gap, p);
+                        held = at_ends;
+                        possible
                     }
                 };
                 let inner = part.lo >= whole.lo + reach && part.hi <= whole.hi - reach;
@@ -426,16 +429,18 @@ pub(super) fn reprove(
                         continue;
                     }
                 }
-                if !possible.is_subset(*recorded) {
+                let chosen = if held.is_empty() { possible } else { possible.with(Action::Stay) };
+                if !chosen.is_subset(*recorded) {
                     return Err(format!(
                         "on tick {k} the controller may choose {:?}, the evidence allows only {:?}",
-                        possible.iter().collect::<Vec<_>>(),
+                        chosen.iter().collect::<Vec<_>>(),
                         recorded.iter().collect::<Vec<_>>()
                     ));
                 }
                 for a in possible.iter() {
                     move_span(config, &part, hull(&part), a, a_range, step_error, &mut next);
                 }
+                next.extend(held.iter().map(|&[a, b]| Span::at(a, b)));
             }
         }
         if offsets {
@@ -475,8 +480,10 @@ pub(super) fn reprove(
 /// `|d - s|`, `|d + s|`, each computed within two `f32` roundings `e`:
 /// * Left never lands nearer than Stay where `d <= 0` (its position is `<= p`, and `fl` is
 ///   monotone), and unclamped beats it only where `d > s/2 - e`; Right mirrors it;
-/// * Stay loses for sure where `|d| > s/2 + e` and the move toward `t` cannot clamp.
-fn oracle_relative(config: &PongConfig, gap: [f64; 2], p: [f32; 2]) -> ActionSet {
+/// * Stay loses for sure where `|d| > s/2 + e` to the move toward `t`, unless that moves the
+///   paddle by `2 e` or less: only where the clamp holds it within `2 e` of an end. Those
+///   positions come back apart: Stay keeps them where they are.
+fn oracle_relative(config: &PongConfig, gap: [f64; 2], p: [f32; 2]) -> (ActionSet, Vec<[f32; 2]>) {
     let s = f64::from(config.paddle_speed);
     let (lo, hi) = config.paddle_range();
     let e = up(up(up(2.0 * f64::from(config.width)) + s) * U * (1.0 + 1e-9));
@@ -486,9 +493,20 @@ fn oracle_relative(config: &PongConfig, gap: [f64; 2], p: [f32; 2]) -> ActionSet
     // Thresholds rounded to let more actions through.
     let (inner, outer) = (down(s * 0.5 - e), up(s * 0.5 + e));
     let mut out = ActionSet::EMPTY;
-    let stay_stands = d_lo <= outer && d_hi >= -outer;
-    if stay_stands || (left_clamps && d_hi > 0.0) || (right_clamps && d_lo < 0.0) {
+    let mut held = Vec::new();
+    if d_lo <= outer && d_hi >= -outer {
         out = out.with(Action::Stay);
+    } else {
+        let band = up(2.0 * e);
+        // The f32 values within the band of each end, widened by one.
+        let top = ((f64::from(hi) - band) as f32).next_down();
+        let bottom = ((f64::from(lo) + band) as f32).next_up();
+        if right_clamps && d_lo < 0.0 && p[1] >= top {
+            held.push([p[0].max(top), p[1]]);
+        }
+        if left_clamps && d_hi > 0.0 && p[0] <= bottom {
+            held.push([p[0], p[1].min(bottom)]);
+        }
     }
     if d_hi > 0.0 && (left_clamps || d_hi > inner) {
         out = out.with(Action::Left);
@@ -496,7 +514,7 @@ fn oracle_relative(config: &PongConfig, gap: [f64; 2], p: [f32; 2]) -> ActionSet
     if d_lo < 0.0 && (right_clamps || d_lo < -inner) {
         out = out.with(Action::Right);
     }
-    out
+    (out, held)
 }
 
 /// The spans after `action` from `span` (whose positions lie in `hull`): absolute ones move
