@@ -56,8 +56,9 @@
 //!   unstable ReLU between `lambda z` and `lambda (z - l)`, `lambda = u / (u - l)`, which holds
 //!   for every `z` in `[l, u]`. The first layer's bounds and the logit differences are taken
 //!   only over the serve-offset pairs whose positions `A(s) + d` lie in the span's hull (a
-//!   linear constraint, bounded by weak duality: [`symbolic::Constraint`]). An offset moves by the step with its addition's rounding;
-//!   where the clamp may act the end of the range joins as a position. On landing, `x - p` is an
+//!   linear constraint, bounded by weak duality: [`symbolic::Constraint`]). An offset moves
+//!   by the step with its addition's rounding; where the clamp may act the end of the range
+//!   joins as a position. On landing, `x - p` is an
 //!   affine form again, checked against the half width (an `f32`, and `fl` is monotone). The
 //!   landing map may be any affine map: the representation is a change of variable, exact
 //!   whatever `A` is; the map chosen only decides how tight the bounds are.

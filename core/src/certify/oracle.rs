@@ -47,33 +47,14 @@ pub fn nearest(d: [[f64; 2]; 3]) -> ActionSet {
     possible
 }
 
-/// The distances `|clamp(p + a speed) - t|` per action (Stay, Left, Right) when `p - t` lies
-/// in `gap` and `p` in `paddle`: without the clamp, `p + step - t` is the gap moved by the step
-/// (widened by the two `f32` roundings the oracle adds); where the clamp may act, the clamped
-/// position lies between `p` and `p + step`, so its distance lies between theirs.
-pub fn relative_distances(config: &PongConfig, gap: [f64; 2], paddle: [f32; 2]) -> [[f64; 2]; 3] {
-    let (lo, hi) = config.paddle_range();
-    let e = rounding(config);
-    PREFERENCE.map(|a| {
-        let step32 = a.direction() * config.paddle_speed;
-        let step = f64::from(step32);
-        let clamps = paddle[0] + step32 < lo || paddle[1] + step32 > hi;
-        let (mut low, mut high) = (gap[0] + step, gap[1] + step);
-        if clamps {
-            (low, high) = (low.min(gap[0]), high.max(gap[1]));
-        }
-        magnitude(low - e, high + e)
-    })
-}
-
 /// The actions `move_toward(p, t)` may return when `g = p - t` lies in `offset` and `p` in
 /// `paddle`. The three distances move together with `g`, so they are judged jointly rather
-/// than apart (apart, as [`nearest`] does, Stay would stay possible on any span wider than a
+/// than apart (bounded apart and compared by [`nearest`], Stay would stay possible on any span wider than a
 /// step):
 /// * Left moves the paddle to `q <= p` (`fl` is monotone and the clamp only raises it to the
 ///   end of the range, `<= p`), so where `p <= t` its distance `|fl(q - t)|` is at least
 ///   Stay's, and Stay wins the tie: Left needs some `g > 0`; unclamped, `|g - s|` beats `|g|`
-///   (each off by at most the rounding `e` of [`relative_distances`]) only for `g > s/2 - e`.
+///   (each off by at most the `f32` rounding `e` of the two operations) only for `g > s/2 - e`.
 /// * Right likewise needs some `g < 0`, and unclamped `g < -(s/2 - e)`.
 /// * Stay is surely beaten where `|g| > s/2 + e` by the move toward `t` if that moves the
 ///   paddle by more than `2 e`: unclamped it moves a step; clamped, it moves to the end of the
@@ -132,6 +113,26 @@ mod tests {
     use crate::controllers::move_toward;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
+
+    /// The reference the joint bound is checked against: the distances `|clamp(p + a speed) -
+    /// t|` per action (Stay, Left, Right) bounded apart, when `p - t` lies in `gap` and `p` in
+    /// `paddle`. Without the clamp, `p + step - t` is the gap moved by the step (widened by the
+    /// two `f32` roundings the oracle adds); where the clamp may act, the clamped position lies
+    /// between `p` and `p + step`, so its distance lies between theirs.
+    fn relative_distances(config: &PongConfig, gap: [f64; 2], paddle: [f32; 2]) -> [[f64; 2]; 3] {
+        let (lo, hi) = config.paddle_range();
+        let e = rounding(config);
+        PREFERENCE.map(|a| {
+            let step32 = a.direction() * config.paddle_speed;
+            let step = f64::from(step32);
+            let clamps = paddle[0] + step32 < lo || paddle[1] + step32 > hi;
+            let (mut low, mut high) = (gap[0] + step, gap[1] + step);
+            if clamps {
+                (low, high) = (low.min(gap[0]), high.max(gap[1]));
+            }
+            magnitude(low - e, high + e)
+        })
+    }
 
     #[test]
     fn every_action_move_toward_takes_over_a_box_is_allowed() {

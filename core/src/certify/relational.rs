@@ -240,8 +240,10 @@ impl Frame<'_> {
         )
     }
 
-    /// The oracle's actions: it moves toward the serve's own landing point, so relative to
-    /// the landing map its choice depends on the span's offset alone, where no clamp acts.
+    /// The oracle's actions, and the positions at the ends of the range where it may still
+    /// stand ([`super::oracle::relative_actions`]): it moves toward the serve's own landing
+    /// point, so its choice depends on `p - t`, bounded by the positions less the landing hull
+    /// and, for a relative span, by the offsets.
     fn oracle_actions(&self, span: &Position) -> (ActionSet, [Option<[f32; 2]>; 2]) {
         let (hull, target) = (self.hull(span), self.tube.landing_x());
         // The oracle judges p - t: the positions less the landing hull and, for a relative span,
