@@ -15,10 +15,13 @@ pub trait Controller {
     fn act_batch(&mut self, states: &[PongState], out: &mut [Action]);
 }
 
-/// The action whose clamped paddle position ends nearest `target`; ties keep the paddle still
-/// (then prefer left), so a controller settles instead of jittering.
+/// The action whose clamped paddle position ends nearest `target`, itself clamped into the
+/// paddle range (the nearest point the paddle can reach: beyond an end, only standing exactly
+/// at that end ties with moving there, so the paddle goes all the way); ties keep the paddle
+/// still (then prefer left), so a controller settles instead of jittering.
 pub fn move_toward(config: &PongConfig, paddle_x: f32, target: f32) -> Action {
     let (lo, hi) = config.paddle_range();
+    let target = target.clamp(lo, hi);
     let distance =
         |a: Action| ((paddle_x + a.direction() * config.paddle_speed).clamp(lo, hi) - target).abs();
     [Action::Stay, Action::Left, Action::Right]

@@ -13,12 +13,20 @@ const PREFERENCE: [Action; 3] = [Action::Stay, Action::Left, Action::Right];
 
 /// The actions `move_toward(p, t)` may return for `p` in `paddle` and `t` in `target`.
 pub fn actions(config: &PongConfig, paddle: Span, target: [f32; 2]) -> ActionSet {
+    let target = clamped(config, target);
     // Range of |clamp(p + step) - t| per action: fl(q - t) is monotone in both.
     let distance = |a: Action| {
         let q = moved(config, paddle, a);
         magnitude(f64::from(q[0] - target[1]), f64::from(q[1] - target[0]))
     };
     nearest(PREFERENCE.map(distance))
+}
+
+/// The targets `move_toward` aims at for landing points in `target`: clamped into the paddle
+/// range (monotone, so exact at the ends).
+fn clamped(config: &PongConfig, target: [f32; 2]) -> [f32; 2] {
+    let (lo, hi) = config.paddle_range();
+    target.map(|t| t.clamp(lo, hi))
 }
 
 /// `{|v| : v in [a, b]}`.
@@ -47,50 +55,60 @@ pub fn nearest(d: [[f64; 2]; 3]) -> ActionSet {
     possible
 }
 
-/// The actions `move_toward(p, t)` may return when `g = p - t` lies in `offset` and `p` in
-/// `paddle`. The three distances move together with `g`, so they are judged jointly rather
-/// than apart (bounded apart and compared by [`nearest`], Stay would stay possible on any span wider than a
-/// step):
+/// The actions `move_toward(p, t)` may return when `p - x` lies in `offset`, `p` in `paddle`
+/// and the landing point `x` in `target`. The oracle aims at `t = clamp(x)`, within the paddle
+/// range, and its three distances move together with `g = p - t`, so they are judged jointly
+/// rather than apart (bounded apart and compared by [`nearest`], Stay would stay possible on
+/// any span wider than a step):
+/// * `g = median(p - hi, p - x, p - lo)`, monotone in all three, so bounded at their ends.
 /// * Left moves the paddle to `q <= p` (`fl` is monotone and the clamp only raises it to the
 ///   end of the range, `<= p`), so where `p <= t` its distance `|fl(q - t)|` is at least
 ///   Stay's, and Stay wins the tie: Left needs some `g > 0`; unclamped, `|g - s|` beats `|g|`
 ///   (each off by at most the `f32` rounding `e` of the two operations) only for `g > s/2 - e`.
 /// * Right likewise needs some `g < 0`, and unclamped `g < -(s/2 - e)`.
-/// * Stay is surely beaten where `|g| > s/2 + e` by the move toward `t` if that moves the
-///   paddle by more than `2 e`: unclamped it moves a step; clamped, it moves to the end of the
-///   range, which is more than `2 e` away unless the paddle already stands within `2 e` of it.
+/// * Stay is surely beaten where `|g| > s/2 + e` by the move toward `t`: unclamped by the
+///   argument above; clamped, the move stops at the end of the range, on the same side of `t`
+///   as the unclamped one would be and no further from it (`t` lies in the range).
+/// * Where every landing point lies at or beyond an end, `t` is that end for every serve:
+///   every position short of it moves toward it (the move gets strictly nearer, and distance
+///   `0` ties only with `0`, since `fl(a - b) = 0` only for `a = b`), and the paddle stands
+///   still only at the end itself.
 ///
-/// The second value holds, apart from the actions, the positions at an end of the range where
-/// Stay may still be chosen though `|g| > s/2 + e` everywhere (Stay then keeps those positions
-/// only). Stay is in the set only where the offsets allow it near `g = 0`.
+/// The second value holds, apart from the actions, the positions where the paddle stands still
+/// though Stay is not in the set: the end of the range in that last case.
 pub fn relative_actions(
     config: &PongConfig,
     offset: [f64; 2],
     paddle: [f32; 2],
+    target: [f32; 2],
 ) -> (ActionSet, [Option<[f32; 2]>; 2]) {
     let (lo, hi) = config.paddle_range();
+    let mut possible = ActionSet::EMPTY;
+    let mut ends = [None, None];
+    if target[0] >= hi {
+        if paddle[0] < hi {
+            possible = possible.with(Action::Right);
+        }
+        ends[1] = (paddle[1] >= hi).then_some([hi, hi]);
+        return (possible, ends);
+    }
+    if target[1] <= lo {
+        if paddle[1] > lo {
+            possible = possible.with(Action::Left);
+        }
+        ends[0] = (paddle[0] <= lo).then_some([lo, lo]);
+        return (possible, ends);
+    }
     let speed = config.paddle_speed;
     let (left_clamps, right_clamps) = (paddle[0] - speed < lo, paddle[1] + speed > hi);
     let half = f64::from(speed) / 2.0;
     let e = rounding(config);
-    let [g_lo, g_hi] = offset;
-    let mut possible = ActionSet::EMPTY;
-    let near = g_lo <= half + e && g_hi >= -(half + e);
-    let mut walls = [None, None];
-    if near {
+    let [p_lo, p_hi] = paddle.map(f64::from);
+    let (lo, hi) = (f64::from(lo), f64::from(hi));
+    let g_lo = (p_lo - hi).max(offset[0].min(p_lo - lo));
+    let g_hi = (p_hi - hi).max(offset[1].min(p_hi - lo));
+    if g_lo <= half + e && g_hi >= -(half + e) {
         possible = possible.with(Action::Stay);
-    } else {
-        // Paddles within 2 e of an end, toward which the oracle would move.
-        let band = 2.0 * e;
-        let top = (f64::from(hi) - band) as f32;
-        let bottom = (f64::from(lo) + band) as f32;
-        let (top, bottom) = (top.next_down(), bottom.next_up());
-        if right_clamps && g_lo < 0.0 && paddle[1] >= top {
-            walls[1] = Some([paddle[0].max(top), paddle[1]]);
-        }
-        if left_clamps && g_hi > 0.0 && paddle[0] <= bottom {
-            walls[0] = Some([paddle[0], paddle[1].min(bottom)]);
-        }
     }
     if g_hi > 0.0 && (g_hi > half - e || left_clamps) {
         possible = possible.with(Action::Left);
@@ -98,7 +116,7 @@ pub fn relative_actions(
     if g_lo < 0.0 && (g_lo < -(half - e) || right_clamps) {
         possible = possible.with(Action::Right);
     }
-    (possible, walls)
+    (possible, ends)
 }
 
 /// How far the oracle's computed distance `|fl(fl(p + step) - t)|` may lie from the real
@@ -185,7 +203,9 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(13);
         let mut single = 0;
         for _ in 0..3_000 {
-            let t = config.width * rng.random::<f32>();
+            // The landing point, and the oracle's target within the range.
+            let x = config.width * rng.random::<f32>();
+            let t = x.clamp(lo, hi);
             let width = 10f32.powi(-rng.random_range(1..4));
             let p0 = lo + (hi - lo) * rng.random::<f32>();
             let paddle = [p0, (p0 + width * rng.random::<f32>()).min(hi)];
@@ -195,28 +215,54 @@ mod tests {
                 1 => [paddle[0], hi],
                 _ => paddle,
             };
-            let offset = [f64::from(paddle[0]) - f64::from(t), f64::from(paddle[1]) - f64::from(t)];
-            let (joint, walls) = relative_actions(&config, offset, paddle);
-            let apart = nearest(relative_distances(&config, offset, paddle));
-            assert!(joint.is_subset(apart), "{joint:?} beyond {apart:?} on {offset:?}");
-            let at_wall = |p: f32| walls.iter().flatten().any(|w| w[0] <= p && p <= w[1]);
+            let by =
+                |v: f32| [f64::from(paddle[0]) - f64::from(v), f64::from(paddle[1]) - f64::from(v)];
+            let (joint, ends) = relative_actions(&config, by(x), paddle, [x, x]);
+            let apart = nearest(relative_distances(&config, by(t), paddle));
+            assert!(joint.is_subset(apart), "{joint:?} beyond {apart:?} at x {x} on {paddle:?}");
+            let at_end = |p: f32| ends.iter().flatten().any(|w| w[0] <= p && p <= w[1]);
             for k in 0..50 {
                 let p = (paddle[0] + (paddle[1] - paddle[0]) * rng.random::<f32>())
                     .clamp(paddle[0], paddle[1]);
                 // The ends of the span too, where the walls are.
                 let p = [paddle[0], paddle[1]].get(k).copied().unwrap_or(p);
-                let a = move_toward(&config, p, t);
-                let allowed = joint.contains(a) || (a == Action::Stay && at_wall(p));
-                assert!(allowed, "{a:?} at p {p} t {t} not in {joint:?} or {walls:?}");
+                let a = move_toward(&config, p, x);
+                let allowed = joint.contains(a) || (a == Action::Stay && at_end(p));
+                assert!(allowed, "{a:?} at p {p} x {x} not in {joint:?} or {ends:?}");
             }
             let clamps = paddle[0] - s < lo || paddle[1] + s > hi;
             let h = f64::from(s) / 2.0;
-            let switch = |v: f64| (offset[0]..=offset[1]).contains(&v);
+            let g = by(t);
+            let switch = |v: f64| (g[0]..=g[1]).contains(&v);
             if !clamps && !switch(h) && !switch(-h) {
-                assert_eq!(joint.len(), 1, "{joint:?} on {offset:?}");
+                assert_eq!(joint.len(), 1, "{joint:?} on {g:?}");
                 single += 1;
             }
         }
         assert!(single > 100, "{single} spans away from the switching points");
+    }
+
+    /// A ball landing beyond an end of the range: every position short of that end moves
+    /// toward it and only the end itself stands still, in the bound and in the controller,
+    /// however close to the end the paddle is.
+    #[test]
+    fn beyond_an_end_the_paddle_goes_all_the_way_to_it() {
+        let config = PongConfig::default();
+        let (lo, hi) = config.paddle_range();
+        for (end, toward, x) in [(hi, Action::Right, config.width), (lo, Action::Left, 0.0)] {
+            let mut near = end;
+            for _ in 0..64 {
+                near = if end == hi { near.next_down() } else { near.next_up() };
+                assert_eq!(move_toward(&config, near, x), toward, "at {near}");
+            }
+            assert_eq!(move_toward(&config, end, x), Action::Stay);
+            let paddle = if end == hi { [near, end] } else { [end, near] };
+            let offset = paddle.map(|p| f64::from(p) - f64::from(x));
+            let (joint, ends) = relative_actions(&config, offset, paddle, [x, x]);
+            assert_eq!(joint, ActionSet::EMPTY.with(toward));
+            let still = if end == hi { ends[1] } else { ends[0] };
+            assert_eq!(still, Some([end, end]));
+            assert_eq!(ends.iter().flatten().count(), 1);
+        }
     }
 }

@@ -240,21 +240,19 @@ impl Frame<'_> {
         )
     }
 
-    /// The oracle's actions, and the positions at the ends of the range where it may still
-    /// stand ([`super::oracle::relative_actions`]): it moves toward the serve's own landing
-    /// point, so its choice depends on `p - t`, bounded by the positions less the landing hull
-    /// and, for a relative span, by the offsets.
+    /// The oracle's actions, and the end of the range where it stands still though Stay is
+    /// not among them ([`super::oracle::relative_actions`]): it moves toward the serve's own
+    /// landing point, so its choice depends on `p - x`, bounded by the positions less the
+    /// landing hull and, for a relative span, by the offsets.
     fn oracle_actions(&self, span: &Position) -> (ActionSet, [Option<[f32; 2]>; 2]) {
         let (hull, target) = (self.hull(span), self.tube.landing_x());
-        // The oracle judges p - t: the positions less the landing hull and, for a relative span,
-        // the negated gap too.
         let mut offset =
             [f64::from(hull[0]) - f64::from(target[1]), f64::from(hull[1]) - f64::from(target[0])];
         if span.relative {
             let [g_lo, g_hi] = self.landing_gap(span);
             offset = [offset[0].max(-g_hi), offset[1].min(-g_lo)];
         }
-        super::oracle::relative_actions(self.config, offset, hull)
+        super::oracle::relative_actions(self.config, offset, hull, target)
     }
 
     /// Whether every serve of the box whose paddle lies in `span` is returned.
@@ -390,7 +388,7 @@ pub fn attempt(
             pending.clear();
             pending.push((span, span));
             while let Some((part, whole)) = pending.pop() {
-                // Positions at an end of the range where the oracle may still stand.
+                // The end of the range where the oracle may stand still apart from Stay.
                 let mut walls = [None, None];
                 let possible = match subject {
                     Subject::Policy { symbolic, .. } => {

@@ -672,9 +672,12 @@ fn meets(config: &PongConfig, ball: [f32; 2], paddle: [f32; 2]) -> bool {
     ok
 }
 
-/// The actions of `move_toward` for paddles in `p` and targets in `t`, by interval distances.
+/// The actions of `move_toward` for paddles in `p` and landing points in `t`, by interval
+/// distances.
 fn oracle_actions(config: &PongConfig, p: [f32; 2], t: [f32; 2]) -> ActionSet {
     let (lo, hi) = config.paddle_range();
+    // It aims at the landing point clamped into the range.
+    let t = [t[0].clamp(lo, hi), t[1].clamp(lo, hi)];
     nearest(|a| {
         let s = a.direction() * config.paddle_speed;
         let q = [(p[0] + s).clamp(lo, hi), (p[1] + s).clamp(lo, hi)];

@@ -407,7 +407,7 @@ pub(super) fn reprove(
                             let [g_lo, g_hi] = landing_gap(&part);
                             gap = [gap[0].max(g_lo), gap[1].min(g_hi)];
                         }
-                        let (possible, at_ends) = oracle_relative(config, gap, p);
+                        let (possible, at_ends) = oracle_relative(config, gap, p, landing_x);
                         held = at_ends;
                         possible
                     }
@@ -474,39 +474,53 @@ pub(super) fn reprove(
     Ok(())
 }
 
-/// The oracle's actions when `x - p` on landing lies in `gap` and the paddle in `p`: it picks
-/// the nearest of `clamp(p)`, `clamp(p - speed)`, `clamp(p + speed)` to the landing point `t`,
-/// Stay then Left then Right on ties. With `d = p - t = -gap` the three distances are `|d|`,
-/// `|d - s|`, `|d + s|`, each computed within two `f32` roundings `e`:
+/// The oracle's actions when `x - p` on landing lies in `gap`, the paddle in `p` and the
+/// landing point `x` in `x`: it picks the nearest of `clamp(p)`, `clamp(p - speed)`,
+/// `clamp(p + speed)` to `t = clamp(x)`, Stay then Left then Right on ties. With `d = p - t`
+/// the three distances are `|d|`, `|d - s|`, `|d + s|`, each computed within two `f32`
+/// roundings `e`:
+/// * `d` is the median of `p - hi`, `p - x` and `p - lo`;
 /// * Left never lands nearer than Stay where `d <= 0` (its position is `<= p`, and `fl` is
 ///   monotone), and unclamped beats it only where `d > s/2 - e`; Right mirrors it;
-/// * Stay loses for sure where `|d| > s/2 + e` to the move toward `t`, unless that moves the
-///   paddle by `2 e` or less: only where the clamp holds it within `2 e` of an end. Those
-///   positions come back apart: Stay keeps them where they are.
-fn oracle_relative(config: &PongConfig, gap: [f64; 2], p: [f32; 2]) -> (ActionSet, Vec<[f32; 2]>) {
-    let s = f64::from(config.paddle_speed);
+/// * Stay loses for sure where `|d| > s/2 + e` to the move toward `t` (a clamped move ends
+///   between `p` and where the unclamped one would, on the same side of `t`);
+/// * with every `x` at or beyond an end, `t` is that end: positions short of it move toward
+///   it (distance `0` ties only with `0`), and only the end itself stands still. That position
+///   comes back apart from the actions.
+fn oracle_relative(
+    config: &PongConfig,
+    gap: [f64; 2],
+    p: [f32; 2],
+    x: [f32; 2],
+) -> (ActionSet, Vec<[f32; 2]>) {
     let (lo, hi) = config.paddle_range();
+    let mut out = ActionSet::EMPTY;
+    let mut held = Vec::new();
+    if x[0] >= hi || x[1] <= lo {
+        let (end, toward, short) =
+            if x[0] >= hi { (hi, Action::Right, p[0] < hi) } else { (lo, Action::Left, p[1] > lo) };
+        if short {
+            out = out.with(toward);
+        }
+        if p[0] <= end && end <= p[1] {
+            held.push([end, end]);
+        }
+        return (out, held);
+    }
+    let s = f64::from(config.paddle_speed);
     let e = up(up(up(2.0 * f64::from(config.width)) + s) * U * (1.0 + 1e-9));
     let speed = config.paddle_speed;
     let (left_clamps, right_clamps) = (p[0] - speed < lo, p[1] + speed > hi);
-    let (d_lo, d_hi) = (-gap[1], -gap[0]);
+    let median = |a: f64, b: f64, c: f64| a.max(b.min(c));
+    let (p_lo, p_hi) = (f64::from(p[0]), f64::from(p[1]));
+    let (lo, hi) = (f64::from(lo), f64::from(hi));
+    // f32 differences are exact in f64.
+    let d_lo = median(p_lo - hi, -gap[1], p_lo - lo);
+    let d_hi = median(p_hi - hi, -gap[0], p_hi - lo);
     // Thresholds rounded to let more actions through.
     let (inner, outer) = (down(s * 0.5 - e), up(s * 0.5 + e));
-    let mut out = ActionSet::EMPTY;
-    let mut held = Vec::new();
     if d_lo <= outer && d_hi >= -outer {
         out = out.with(Action::Stay);
-    } else {
-        let band = up(2.0 * e);
-        // The f32 values within the band of each end, widened by one.
-        let top = ((f64::from(hi) - band) as f32).next_down();
-        let bottom = ((f64::from(lo) + band) as f32).next_up();
-        if right_clamps && d_lo < 0.0 && p[1] >= top {
-            held.push([p[0].max(top), p[1]]);
-        }
-        if left_clamps && d_hi > 0.0 && p[0] <= bottom {
-            held.push([p[0], p[1].min(bottom)]);
-        }
     }
     if d_hi > 0.0 && (left_clamps || d_hi > inner) {
         out = out.with(Action::Left);
