@@ -276,12 +276,23 @@ pub fn find_miss(config: &PongConfig, subject: &Subject, serves: &ServeBox) -> O
 /// The dimension to cut a box along: the one whose width moves the ball's landing point or the
 /// network's inputs most, in field units (`x0` directly, `vx` by the landing tick, `vy` by its
 /// effect on `y` over the serve and on its own scaled input). The paddle start weighs little:
-/// spans are halved inside a proof, so the paddle's reachable set contracts by itself.
-pub fn split_dimension(config: &PongConfig, serves: &ServeBox, landing_tick: usize) -> usize {
+/// spans are halved inside a proof, so the paddle's reachable set contracts by itself. Within
+/// a landing band `vy` moves neither the landing point nor anything the oracle reads, so for
+/// the oracle it is cut last.
+pub fn split_dimension(
+    config: &PongConfig,
+    subject: &Subject,
+    serves: &ServeBox,
+    landing_tick: usize,
+) -> usize {
     let ticks = landing_tick.max(1) as f64;
     let vy_half = f64::from(config.ball_speed_y_max - config.ball_speed_y_min).max(1e-9) / 2.0;
     let w = f64::from(config.width);
-    let weights = [1.0, ticks, ticks.max(w / vy_half / 2.0), 1.0 / 16.0];
+    let vy_weight = match subject {
+        Subject::Policy { .. } => ticks.max(w / vy_half / 2.0),
+        Subject::Oracle => 1e-9,
+    };
+    let weights = [1.0, ticks, vy_weight, 1.0 / 16.0];
     let mut best = 0;
     let mut best_score = -1.0;
     for (d, weight) in weights.iter().enumerate() {

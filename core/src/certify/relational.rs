@@ -178,16 +178,37 @@ impl Frame<'_> {
             p: q,
         };
         // Which serves clamp is not tracked: the unclamped offsets stay (a superset of the
-        // serves that do not clamp) and the end of the range joins.
-        if last > hi {
-            out.push(Position::absolute(hi, hi));
-            if first >= hi {
-                return;
-            }
+        // serves that do not clamp) and the clamped ones join at the end of the range. Their
+        // offsets `end - A(s)` lie between the old ones and the moved ones (the clamp stops the
+        // paddle between `p` and `fl(p + step)`), and within the end less the landing map's
+        // range. A paddle already at that end stays there, offsets and all.
+        let (end, held, some_clamp, all_clamp) = if step > 0.0 {
+            (hi, p[0] >= hi, last > hi, first >= hi)
+        } else {
+            (lo, p[1] <= lo, first < lo, last <= lo)
+        };
+        if held {
+            out.push(*span);
+            return;
         }
-        if first < lo {
-            out.push(Position::absolute(lo, lo));
-            if last <= lo {
+        if some_clamp {
+            let (nearer, further) = if step > 0.0 {
+                (span.lo, span.hi + step + e)
+            } else {
+                (span.hi, span.lo + step - e)
+            };
+            let (lowest, highest) = (nearer.min(further), nearer.max(further));
+            let at = f64::from(end);
+            let clamped = Position {
+                relative: true,
+                lo: lowest.max(at - self.anchor_range[1] - 1e-12),
+                hi: highest.min(at - self.anchor_range[0] + 1e-12),
+                p: [end, end],
+            };
+            if clamped.lo <= clamped.hi {
+                out.push(clamped);
+            }
+            if all_clamp {
                 return;
             }
         }

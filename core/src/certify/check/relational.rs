@@ -533,7 +533,7 @@ fn oracle_relative(
 
 /// The spans after `action` from `span` (whose positions lie in `hull`): absolute ones move
 /// exactly; relative ones by the step with its rounding, cut to the offsets the moved positions
-/// allow, joined by the end of the range where the clamp may act.
+/// allow, joined by the paddles at the end of the range where the clamp may act.
 fn move_span(
     config: &PongConfig,
     span: &Span,
@@ -562,15 +562,34 @@ fn move_span(
         p: moved,
     };
     let (first, last) = (hull[0] + step32, hull[1] + step32);
-    if last > hi {
-        out.push(Span::at(hi, hi));
-        if first >= hi {
-            return;
-        }
+    // A paddle at the end it moves toward stays there; paddles the clamp stops there end with
+    // offsets `end - A(s)`, between their old ones and the moved ones.
+    let (end, held, some, all) = if step > 0.0 {
+        (hi, hull[0] >= hi, last > hi, first >= hi)
+    } else {
+        (lo, hull[1] <= lo, first < lo, last <= lo)
+    };
+    if held {
+        out.push(*span);
+        return;
     }
-    if first < lo {
-        out.push(Span::at(lo, lo));
-        if last <= lo {
+    if some {
+        let (a, b) = if step > 0.0 {
+            (span.lo, up(up(span.hi + step) + step_error))
+        } else {
+            (down(down(span.lo + step) - step_error), span.hi)
+        };
+        let at = f64::from(end);
+        let clamped = Span {
+            relative: true,
+            lo: a.max(down(at - a_range[1])),
+            hi: b.min(up(at - a_range[0])),
+            p: [end, end],
+        };
+        if clamped.lo <= clamped.hi {
+            out.push(clamped);
+        }
+        if all {
             return;
         }
     }
