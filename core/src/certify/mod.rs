@@ -57,10 +57,10 @@
 //!   for every `z` in `[l, u]`. The first layer's bounds and the logit differences are taken
 //!   only over the serve-offset pairs whose positions `A(s) + d` lie in the span's hull (a
 //!   linear constraint, bounded by weak duality: [`symbolic::Constraint`]). An offset moves
-//!   by the step with its addition's rounding; where the clamp may act the end of the range
-//!   joins as a position. On landing, `x - p` is an
-//!   affine form again, checked against the half width (an `f32`, and `fl` is monotone). The
-//!   landing map may be any affine map: the representation is a change of variable, exact
+//!   by the step with its addition's rounding; where the clamp may act the paddles it stops
+//!   join at the end of the range, their offsets between the old and the moved ones. On
+//!   landing, `x - p` is an affine form again, checked against the half width (an `f32`, and
+//!   `fl` is monotone). The landing map may be any affine map: the representation is a change of variable, exact
 //!   whatever `A` is; the map chosen only decides how tight the bounds are.
 //!
 //! Every step over-approximates the set of reachable states, so a box whose landing check holds

@@ -14,10 +14,11 @@
 //! A relative span also keeps the hull of its positions, moved exactly like an absolute span:
 //! the clamp is judged on it, and offsets that no position of the hull allows are cut. It
 //! moves by `+-paddle_speed` with the addition's rounding `u (w + speed)` widening it; where the
-//! clamp may act, the clamped paddle joins as the absolute span at the end of the range. In a
-//! box whose landing points spread wider than the paddle resolution ([`uses_offsets`]), spans
-//! start relative and absolute spans strictly inside the range become relative after each
-//! tick; a narrower box keeps exact positions. On landing, a relative span is returned when
+//! clamp may act, the clamped paddles join as a span at the end of the range whose offsets
+//! `end - A(s)` lie between the old and the moved ones. In a box whose landing points spread
+//! wider than the paddle resolution ([`uses_offsets`]), spans start relative and absolute
+//! spans (the oracle's, standing still at an end) become relative after each tick, keeping
+//! their positions as the hull; a narrower box keeps exact positions. On landing, a relative span is returned when
 //! `x - p` lies within the half width for every serve of each landing piece (an affine form
 //! again: `fl` is monotone and the half width is an `f32`); otherwise, and for absolute spans,
 //! the check of [`super::paddle::lands_on`] applies to the span's hull. A part of a span is
@@ -217,11 +218,10 @@ impl Frame<'_> {
         }
     }
 
-    /// `span` made relative if it is absolute and strictly inside the paddle range (at an end
-    /// the clamp and the wall rule of the landing check need positions).
+    /// `span` made relative if it is absolute: it keeps its positions as its hull, which the
+    /// clamp and the wall rule of the landing check are judged on.
     fn relative(&self, span: Position) -> Position {
-        let (lo, hi) = self.config.paddle_range();
-        if span.relative || span.lo <= f64::from(lo) || span.hi >= f64::from(hi) {
+        if span.relative {
             return span;
         }
         let slack = 1e-12;
@@ -347,8 +347,7 @@ fn halve(span: &Position) -> Option<(Position, Position)> {
     }
 }
 
-/// Whether the box's spans become offsets (from the start, and after every tick for spans
-/// strictly inside the paddle range): when its landing points spread wider than the paddle
+/// Whether the box's spans become offsets (from the start, and after every tick): when its landing points spread wider than the paddle
 /// resolution. A narrower box keeps exact positions throughout. The checker applies the same
 /// rule, computed from the box's `f32` corners by the same `f64` operations.
 pub fn uses_offsets(serves: &ServeBox, landing_tick: usize, resolution: f32) -> bool {

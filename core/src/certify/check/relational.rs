@@ -280,7 +280,6 @@ pub(super) fn reprove(
 ) -> Result<(), String> {
     let track = track(config, serves, evidence)?;
     let k_land = track.landing_tick;
-    let (lo, hi) = config.paddle_range();
     let (w, vmax, h) =
         (f64::from(config.width), f64::from(config.ball_speed_x_max), f64::from(config.height));
     let speed = f64::from(config.paddle_speed);
@@ -320,7 +319,7 @@ pub(super) fn reprove(
         }
     };
     let relative = |s: Span| -> Span {
-        if s.relative || s.lo <= f64::from(lo) || s.hi >= f64::from(hi) {
+        if s.relative {
             return s;
         }
         Span { relative: true, lo: down(s.lo - a_range[1]), hi: up(s.hi - a_range[0]), p: s.p }
