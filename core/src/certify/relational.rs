@@ -276,6 +276,33 @@ impl Frame<'_> {
         super::oracle::relative_actions(self.config, offset, hull, target)
     }
 
+    /// The actions the subject may choose on `tick` with the paddle in `part`, and the end of
+    /// the range where the oracle stands still apart from them.
+    fn bound(
+        &self,
+        subject: &Subject,
+        tick: usize,
+        part: &Position,
+        scratch: &mut SymScratch,
+    ) -> Bounded {
+        match subject {
+            Subject::Policy { symbolic, .. } => {
+                let mut possible = ActionSet::EMPTY;
+                for piece in &self.tube.pieces[tick] {
+                    let inputs = self.inputs(tick, piece, part);
+                    let within = self.within(&inputs[4], part);
+                    possible =
+                        possible.union(symbolic.actions_within(&inputs, within.as_ref(), scratch));
+                    if possible == ActionSet::ALL {
+                        break;
+                    }
+                }
+                (possible, [None, None])
+            }
+            Subject::Oracle => self.oracle_actions(part),
+        }
+    }
+
     /// Whether every serve of the box whose paddle lies in `span` is returned.
     fn lands(&self, span: &Position) -> bool {
         let half = f64::from(self.config.paddle_half_width);
@@ -356,14 +383,21 @@ pub fn uses_offsets(serves: &ServeBox, landing_tick: usize, resolution: f32) -> 
     spread > f64::from(resolution)
 }
 
+/// Cuts of a part in a row that narrow no half's actions after which it is no longer halved.
+pub const STALLED_CUTS: u32 = 2;
+
+/// A part's possible actions, and the end of the range where the oracle stands still apart
+/// from them.
+type Bounded = (ActionSet, [Option<[f32; 2]>; 2]);
+
 /// Reusable buffers of [`attempt`].
 #[derive(Clone, Debug, Default)]
 pub struct RelWorkspace {
     scratch: SymScratch,
     spans: Vec<Position>,
     next: Vec<Position>,
-    /// Parts still to bound, each with the span it was cut from.
-    pending: Vec<(Position, Position)>,
+    /// Parts bounded but not yet moved, with how many cuts since one last narrowed the actions.
+    pending: Vec<(Position, Bounded, u32)>,
 }
 
 /// Tries to prove that every serve of `serves` is returned, tracking the paddle relative to the
@@ -406,33 +440,7 @@ pub fn attempt(
         next.clear();
         for &span in spans.iter() {
             pending.clear();
-            pending.push((span, span));
-            while let Some((part, whole)) = pending.pop() {
-                // The end of the range where the oracle may stand still apart from Stay.
-                let mut walls = [None, None];
-                let possible = match subject {
-                    Subject::Policy { symbolic, .. } => {
-                        let mut possible = ActionSet::EMPTY;
-                        for piece in &tube.pieces[tick] {
-                            let inputs = frame.inputs(tick, piece, &part);
-                            let within = frame.within(&inputs[4], &part);
-                            possible = possible.union(symbolic.actions_within(
-                                &inputs,
-                                within.as_ref(),
-                                scratch,
-                            ));
-                            if possible == ActionSet::ALL {
-                                break;
-                            }
-                        }
-                        possible
-                    }
-                    Subject::Oracle => {
-                        let (possible, at_walls) = frame.oracle_actions(&part);
-                        walls = at_walls;
-                        possible
-                    }
-                };
+            let mut bound = |part: &Position| {
                 *bound_passes += tube.pieces[tick].len() as u64;
                 evaluations += 1;
                 total += 1;
@@ -440,13 +448,27 @@ pub fn attempt(
                     let late = tick as f64 / tube.landing_tick as f64;
                     return Err(fail(Refusal::TooManySpans(tick), 2.0 - late));
                 }
+                Ok(frame.bound(subject, tick, part, scratch))
+            };
+            pending.push((span, bound(&span)?, 0));
+            while let Some((part, (possible, walls), stalls)) = pending.pop() {
                 // Only the parts near the ends of the span they were cut from decide how far
                 // its image reaches: a part two steps inside moves within the ends' images.
-                let inner = part.lo >= whole.lo + reach && part.hi <= whole.hi - reach;
-                if possible.len() > 1 && part.hi - part.lo > resolution && !inner {
+                // Halving goes on while it narrows the actions of a half, or did so within the
+                // last few cuts: where the box of serves, not the offsets, leaves several
+                // actions possible, finer parts cost bound passes and gain nothing.
+                let inner = part.lo >= span.lo + reach && part.hi <= span.hi - reach;
+                if possible.len() > 1
+                    && part.hi - part.lo > resolution
+                    && !inner
+                    && stalls < STALLED_CUTS
+                {
                     if let Some((a, b)) = halve(&part) {
-                        pending.push((b, whole));
-                        pending.push((a, whole));
+                        let (in_a, in_b) = (bound(&a)?, bound(&b)?);
+                        let narrowed = in_a.0 != possible || in_b.0 != possible;
+                        let stalls = if narrowed { 0 } else { stalls + 1 };
+                        pending.push((b, in_b, stalls));
+                        pending.push((a, in_a, stalls));
                         continue;
                     }
                 }

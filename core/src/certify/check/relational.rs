@@ -10,6 +10,7 @@
 use crate::pong::{Action, PongConfig};
 
 use super::{down, meets, track, up, Ball, IntervalNet, MAX_INTERVALS};
+use crate::certify::relational::STALLED_CUTS;
 use crate::certify::ActionSet;
 use crate::certify::ServeBox;
 
@@ -383,36 +384,46 @@ pub(super) fn reprove(
     let mut spans = vec![if offsets { relative(start) } else { start }];
     for (k, recorded) in evidence.iter().enumerate() {
         let mut next: Vec<Span> = Vec::new();
-        for &whole in &spans {
-            let mut parts = vec![(whole, whole)];
-            while let Some((part, whole)) = parts.pop() {
-                let mut held = Vec::new();
-                let possible = match net {
-                    Some(net) => track.balls[k].iter().fold(ActionSet::EMPTY, |acc, b| {
-                        let inputs = inputs(k, b, &part);
+        // The actions on a part, and the end of the range where the oracle stands still.
+        let bound = |part: &Span| -> (ActionSet, Vec<[f32; 2]>) {
+            match net {
+                Some(net) => {
+                    let possible = track.balls[k].iter().fold(ActionSet::EMPTY, |acc, b| {
+                        let inputs = inputs(k, b, part);
                         let cut =
-                            if part.relative { Cut::of(&inputs[4], hull(&part)) } else { None };
+                            if part.relative { Cut::of(&inputs[4], hull(part)) } else { None };
                         acc.union(actions(net, &inputs, cut.as_ref()))
-                    }),
-                    None => {
-                        // x - p from the positions and the landing hull; for a relative span
-                        // also from the offsets; both hold.
-                        let p = hull(&part);
-                        let mut gap = [
-                            f64::from(landing_x[0]) - f64::from(p[1]),
-                            f64::from(landing_x[1]) - f64::from(p[0]),
-                        ];
-                        if part.relative {
-                            let [g_lo, g_hi] = landing_gap(&part);
-                            gap = [gap[0].max(g_lo), gap[1].min(g_hi)];
-                        }
-                        let (possible, at_ends) = oracle_relative(config, gap, p, landing_x);
-                        held = at_ends;
-                        possible
+                    });
+                    (possible, Vec::new())
+                }
+                None => {
+                    // x - p from the positions and the landing hull; for a relative span also
+                    // from the offsets; both hold.
+                    let p = hull(part);
+                    let mut gap = [
+                        f64::from(landing_x[0]) - f64::from(p[1]),
+                        f64::from(landing_x[1]) - f64::from(p[0]),
+                    ];
+                    if part.relative {
+                        let [g_lo, g_hi] = landing_gap(part);
+                        gap = [gap[0].max(g_lo), gap[1].min(g_hi)];
                     }
-                };
+                    oracle_relative(config, gap, p, landing_x)
+                }
+            }
+        };
+        for &whole in &spans {
+            // Each part with its bound and how many cuts in a row narrowed no half's actions
+            // (the prover's rule: after STALLED_CUTS such cuts a part is not halved again).
+            let (possible, held) = bound(&whole);
+            let mut parts = vec![(whole, possible, held, 0)];
+            while let Some((part, possible, held, stalls)) = parts.pop() {
                 let inner = part.lo >= whole.lo + reach && part.hi <= whole.hi - reach;
-                if possible.len() > 1 && part.hi - part.lo > f64::from(resolution) && !inner {
+                if possible.len() > 1
+                    && part.hi - part.lo > f64::from(resolution)
+                    && !inner
+                    && stalls < STALLED_CUTS
+                {
                     let halves = if part.relative {
                         let m = 0.5 * (part.lo + part.hi);
                         (part.lo < m && m < part.hi)
@@ -423,8 +434,11 @@ pub(super) fn reprove(
                         (a < m && m < b).then_some((Span::at(a, m), Span::at(m, b)))
                     };
                     if let Some((low, high)) = halves {
-                        parts.push((high, whole));
-                        parts.push((low, whole));
+                        let (in_low, in_high) = (bound(&low), bound(&high));
+                        let narrowed = in_low.0 != possible || in_high.0 != possible;
+                        let stalls = if narrowed { 0 } else { stalls + 1 };
+                        parts.push((high, in_high.0, in_high.1, stalls));
+                        parts.push((low, in_low.0, in_low.1, stalls));
                         continue;
                     }
                 }
