@@ -49,13 +49,18 @@ impl Aff {
         [down(down(self.c - low) - self.r), up(up(self.c + high) + self.r)]
     }
 
-    /// The rounding this form's `f64` centre and coefficients may carry, one ulp each.
-    fn own_error(&self) -> f64 {
+    /// `|c| + sum |g|`, rounded up.
+    fn size(&self) -> f64 {
         let mut e = self.c.abs();
         for v in self.g {
             e = up(e + v.abs());
         }
-        up(e * ULP)
+        e
+    }
+
+    /// The rounding this form's `f64` centre and coefficients may carry, one ulp each.
+    fn own_error(&self) -> f64 {
+        up(self.size() * ULP)
     }
 
     /// `self` with its rounding added to the remainder.
@@ -151,8 +156,7 @@ impl Span {
 /// The network's bound over affine inputs, where `cut` holds (it bounds the first layer and
 /// the logit differences; deeper layers bound over the box).
 fn actions(net: &IntervalNet, inputs: &[Aff; 5], cut: Option<&Cut>) -> ActionSet {
-    let mut h: Vec<Aff> = Vec::with_capacity(inputs.len());
-    let mut mags: Vec<f64> = Vec::with_capacity(inputs.len());
+    let mut layer = Layer::with_capacity(inputs.len());
     for (d, v) in inputs.iter().enumerate() {
         let [lo, hi] = v.bounds();
         if !(lo.abs() < HUGE && hi.abs() < HUGE) {
@@ -167,25 +171,21 @@ fn actions(net: &IntervalNet, inputs: &[Aff; 5], cut: Option<&Cut>) -> ActionSet
         let n =
             Aff { r: up(n.r + up(up(v.c.abs() + o.abs()) * s.abs() * 2.0 * ULP)), ..n }.settled();
         let [a, b] = n.bounds();
-        mags.push(a.abs().max(b.abs()));
-        h.push(n);
+        layer.push(n, a.abs().max(b.abs()));
     }
     let last = net.layers.len() - 1;
     for (depth, (w, b, n)) in net.layers[..last].iter().enumerate() {
         let cut = if depth == 0 { cut } else { None };
-        let mut next = Vec::with_capacity(b.len());
-        let mut next_mags = Vec::with_capacity(b.len());
+        let mut next = Layer::with_capacity(b.len());
         for (j, &bj) in b.iter().enumerate() {
-            let Some(z) = neuron(&w[j * n..(j + 1) * n], bj, &h, &mags) else {
+            let Some(z) = neuron(&w[j * n..(j + 1) * n], bj, &layer) else {
                 return ActionSet::ALL;
             };
             let [l, u] = z.bounds_within(cut);
             if l >= 0.0 {
-                next.push(z.form);
-                next_mags.push(u);
+                next.push(z.form, u);
             } else if u <= 0.0 {
-                next.push(Aff::default());
-                next_mags.push(0.0);
+                next.push(Aff::default(), 0.0);
             } else {
                 // relu(z) lies between lambda z and lambda (z - l) for u / (u - l) <= lambda <= 1.
                 let lambda = up(u / down(u - l)).min(1.0);
@@ -196,18 +196,16 @@ fn actions(net: &IntervalNet, inputs: &[Aff; 5], cut: Option<&Cut>) -> ActionSet
                     r: up(up(lambda * z.r) + lift),
                 };
                 let relaxed = Aff { r: up(relaxed.r + up(lift * 2.0 * ULP)), ..relaxed }.settled();
-                next.push(relaxed);
-                next_mags.push(u);
+                next.push(relaxed, u);
             }
         }
-        h = next;
-        mags = next_mags;
+        layer = next;
     }
     let (w, b, n) = &net.layers[last];
     let row = |j: usize| &w[j * n..(j + 1) * n];
     let mut logit_error = Vec::with_capacity(b.len());
     for (j, &bj) in b.iter().enumerate() {
-        match neuron(row(j), bj, &h, &mags) {
+        match neuron(row(j), bj, &layer) {
             Some(z) => logit_error.push(z.rounding),
             None => return ActionSet::ALL,
         }
@@ -219,7 +217,7 @@ fn actions(net: &IntervalNet, inputs: &[Aff; 5], cut: Option<&Cut>) -> ActionSet
                 continue;
             }
             let diff: Vec<f64> = row(a).iter().zip(row(other)).map(|(x, y)| x - y).collect();
-            let Some(z) = neuron(&diff, b[a] - b[other], &h, &mags) else {
+            let Some(z) = neuron(&diff, b[a] - b[other], &layer) else {
                 return ActionSet::ALL;
             };
             // The difference of the computed logits: the real one plus both logits' rounding
@@ -248,24 +246,59 @@ impl std::ops::Deref for Neuron {
     }
 }
 
-fn neuron(w: &[f64], b: f64, h: &[Aff], mags: &[f64]) -> Option<Neuron> {
+/// A layer's inputs: their forms, the largest magnitude of each, and each form's size
+/// ([`Aff::size`]).
+struct Layer {
+    h: Vec<Aff>,
+    mags: Vec<f64>,
+    sizes: Vec<f64>,
+}
+
+impl Layer {
+    fn with_capacity(n: usize) -> Layer {
+        Layer {
+            h: Vec::with_capacity(n),
+            mags: Vec::with_capacity(n),
+            sizes: Vec::with_capacity(n),
+        }
+    }
+
+    fn push(&mut self, form: Aff, mag: f64) {
+        self.sizes.push(form.size());
+        self.h.push(form);
+        self.mags.push(mag);
+    }
+}
+
+/// An upper bound of a sum of `n` nonnegative products computed in `f64` (round to nearest,
+/// any order): the real sum is within `gamma(n) < 2 n ULP / 2` of it relatively (Higham,
+/// *Accuracy and Stability of Numerical Algorithms*, 2nd ed., section 3.1), plus at most the
+/// smallest subnormal per product for underflow.
+fn widened(sum: f64, n: f64) -> f64 {
+    up(up(sum * up(1.0 + 2.0 * n * ULP)) + n * f64::from_bits(1))
+}
+
+fn neuron(w: &[f64], b: f64, layer: &Layer) -> Option<Neuron> {
     let mut z = Aff { c: b, g: [0.0; 4], r: 0.0 };
-    let (mut mag, mut terms) = (b.abs(), b.abs());
-    for ((&wk, hk), &m) in w.iter().zip(h).zip(mags) {
+    // Sums of nonnegative products, bounded by `widened`.
+    let (mut r, mut mag, mut terms) = (0.0, b.abs(), b.abs());
+    for (((&wk, hk), &m), &size) in w.iter().zip(&layer.h).zip(&layer.mags).zip(&layer.sizes) {
         z.c += wk * hk.c;
         for v in 0..4 {
             z.g[v] += wk * hk.g[v];
         }
-        z.r = up(z.r + up(wk.abs() * hk.r));
-        mag = up(mag + up(wk.abs() * m));
-        terms = up(terms + up(wk.abs() * hk.own_error() / ULP));
+        let a = wk.abs();
+        r += a * hk.r;
+        mag += a * m;
+        terms += a * size;
     }
     let count = (w.len() + 1) as f64;
-    // f64 rounding of the sums: at most two ulps per term of the magnitudes summed.
+    let (r, mag, terms) = (widened(r, count), widened(mag, count), widened(terms, count));
+    // f64 rounding of the form's own sums: at most two ulps per term of the magnitudes summed.
     let f64_error = up(up(2.0 * count * ULP) * terms);
     let gamma = up(up(count * U) / down(1.0 - up(count * U)));
     let rounding = up(up(gamma * mag) + count * TINY);
-    z.r = up(up(z.r + f64_error) + rounding);
+    z.r = up(up(r + f64_error) + rounding);
     let [l, u] = z.bounds();
     (l.abs() < HUGE && u.abs() < HUGE).then_some(Neuron { form: z, rounding })
 }
