@@ -362,10 +362,30 @@ fn normalise(spans: &mut Vec<Position>) {
     *spans = merged;
 }
 
-/// The halves of a span that holds more than one position, sharing the midpoint.
-fn halve(span: &Position) -> Option<(Position, Position)> {
+/// The offsets where the oracle's choice may switch on a relative span: its thresholds
+/// `+-s/2` on `p - t` ([`super::oracle::relative_actions`]), each widened both ways by twice
+/// the rounding of its distances and of the ball's path to landing on `landing_tick`. The
+/// oracle's spans are cut there rather than halved, so that every part but the narrow ones
+/// around them has one action. Prover and checker cut alike.
+pub fn oracle_switches(config: &PongConfig, landing_tick: usize) -> [f64; 4] {
+    let (w, s) = (f64::from(config.width), f64::from(config.paddle_speed));
+    let path = landing_tick as f64 * (w + f64::from(config.ball_speed_x_max));
+    let slack = 2.0 * U32 * (path + 2.0 * w + s);
+    let half = s / 2.0;
+    [-(half + slack), -(half - slack), half - slack, half + slack]
+}
+
+/// The parts of a span that holds more than one position: cut at the switching offset nearest
+/// its middle if one lies inside (relative spans), else halved; they share the cut.
+fn halve(span: &Position, switches: &[f64]) -> Option<(Position, Position)> {
     if span.relative {
-        let m = 0.5 * (span.lo + span.hi);
+        let mid = 0.5 * (span.lo + span.hi);
+        let m = switches
+            .iter()
+            .copied()
+            .filter(|&v| span.lo < v && v < span.hi)
+            .min_by(|a, b| (a - mid).abs().total_cmp(&(b - mid).abs()))
+            .unwrap_or(mid);
         (span.lo < m && m < span.hi)
             .then_some((Position { hi: m, ..*span }, Position { lo: m, ..*span }))
     } else {
@@ -374,8 +394,8 @@ fn halve(span: &Position) -> Option<(Position, Position)> {
     }
 }
 
-/// Whether the box's spans become offsets (from the start, and after every tick): when its landing points spread wider than the paddle
-/// resolution. A narrower box keeps exact positions throughout. The checker applies the same
+/// Whether the box's spans become offsets (from the start, and after every tick): when its
+/// landing points spread wider than the paddle resolution. A narrower box keeps exact positions throughout. The checker applies the same
 /// rule, computed from the box's `f32` corners by the same `f64` operations.
 pub fn uses_offsets(serves: &ServeBox, landing_tick: usize, resolution: f32) -> bool {
     let spread = (f64::from(serves.hi[0]) - f64::from(serves.lo[0]))
@@ -429,6 +449,11 @@ pub fn attempt(
     let offsets = uses_offsets(serves, tube.landing_tick, limits.paddle_resolution);
     spans.push(if offsets { frame.relative(start) } else { start });
     let resolution = f64::from(limits.paddle_resolution);
+    let oracle_cuts = oracle_switches(config, tube.landing_tick);
+    let switches: &[f64] = match subject {
+        Subject::Oracle => &oracle_cuts,
+        Subject::Policy { .. } => &[],
+    };
     let half = f64::from(config.paddle_half_width);
     let reach = 2.0 * f64::from(config.paddle_speed);
     let mut actions = Vec::with_capacity(tube.landing_tick);
@@ -463,7 +488,7 @@ pub fn attempt(
                     && !inner
                     && stalls < STALLED_CUTS
                 {
-                    if let Some((a, b)) = halve(&part) {
+                    if let Some((a, b)) = halve(&part, switches) {
                         let (in_a, in_b) = (bound(&a)?, bound(&b)?);
                         let narrowed = in_a.0 != possible || in_b.0 != possible;
                         let stalls = if narrowed { 0 } else { stalls + 1 };

@@ -10,7 +10,7 @@
 use crate::pong::{Action, PongConfig};
 
 use super::{down, meets, track, up, Ball, IntervalNet, MAX_INTERVALS};
-use crate::certify::relational::STALLED_CUTS;
+use crate::certify::relational::{oracle_switches, STALLED_CUTS};
 use crate::certify::ActionSet;
 use crate::certify::ServeBox;
 
@@ -415,6 +415,8 @@ pub(super) fn reprove(
         + k_land as f64 * (f64::from(serves.hi[1]) - f64::from(serves.lo[1]));
     let offsets = spread > f64::from(resolution);
     let mut spans = vec![if offsets { relative(start) } else { start }];
+    let oracle_cuts = oracle_switches(config, k_land);
+    let switches: &[f64] = if net.is_none() { &oracle_cuts } else { &[] };
     for (k, recorded) in evidence.iter().enumerate() {
         let mut next: Vec<Span> = Vec::new();
         // The actions on a part, and the end of the range where the oracle stands still.
@@ -458,7 +460,15 @@ pub(super) fn reprove(
                     && stalls < STALLED_CUTS
                 {
                     let halves = if part.relative {
-                        let m = 0.5 * (part.lo + part.hi);
+                        // The oracle's spans are cut at its switching offsets (the prover's
+                        // rule), other spans halved.
+                        let mid = 0.5 * (part.lo + part.hi);
+                        let m = switches
+                            .iter()
+                            .copied()
+                            .filter(|&v| part.lo < v && v < part.hi)
+                            .min_by(|a, b| (a - mid).abs().total_cmp(&(b - mid).abs()))
+                            .unwrap_or(mid);
                         (part.lo < m && m < part.hi)
                             .then_some((Span { hi: m, ..part }, Span { lo: m, ..part }))
                     } else {
