@@ -364,4 +364,28 @@ mod end_to_end {
         );
         assert!(Certificate::read(bad.as_bytes()).is_err());
     }
+
+    /// A perfect controller exists in `f32` and fmrl proves it: the oracle is certified on every
+    /// serve of the serve space, with no box open or failing, and the independent checker
+    /// re-proves every box of that certificate.
+    #[test]
+    fn the_oracle_is_certified_on_all_of_the_serve_space_and_the_checker_agrees() {
+        let config = PongConfig::default();
+        let options = SearchOptions::default();
+        let result = super::super::search::certify(&config, &Subject::Oracle, &options, &|_| {});
+        let open = result.leaves.iter().filter(|l| l.status != Status::Certified).count();
+        assert_eq!(open, 0, "boxes not certified, of {}", result.leaves.len());
+        let space = super::super::ServeSpace::of(&config).bounds;
+        let cert = Certificate::new(
+            super::super::cert::SubjectId::Oracle,
+            &config,
+            &space,
+            &options,
+            &result,
+        );
+        let report = check(&cert, &Checked::Oracle).unwrap();
+        assert!(report.whole_serve_space);
+        assert_eq!(report.certified, result.leaves.len() as u64);
+        assert!((report.certified_fraction - 1.0).abs() < 1e-9, "{}", report.certified_fraction);
+    }
 }
