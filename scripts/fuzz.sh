@@ -2,10 +2,12 @@
 # The cargo-fuzz targets in fuzz/ (every decoder of untrusted input: CDR messages, policy and
 # dataset files, MCAP bags), each started from the real inputs of fuzz_seeds.
 #   scripts/fuzz.sh            1,000,000 executions per target (the documented full run)
-#   scripts/fuzz.sh --quick    10 s per target (the README's test command runs this)
+#   scripts/fuzz.sh --quick    10 s per target, unoptimised (the README's test command runs
+#                              this: a smoke run, where building dominates)
 #   scripts/fuzz.sh --runs N   N executions per target
 # Installs the pinned cargo-fuzz if it is missing. Builds on stable Rust without a sanitizer
-# (-s none; libFuzzer with coverage), optimised with debug assertions (integer overflow panics).
+# (-s none; libFuzzer with coverage), with debug assertions (integer overflow panics),
+# optimised except for --quick.
 # A crash leaves its input in fuzz/artifacts/<target>/ and fails the run: fix it, then move the
 # input to fuzz/regressions/<target>/, where `cargo test` replays it.
 set -euo pipefail
@@ -13,9 +15,11 @@ cd "$(dirname "$0")/.."
 CARGO_FUZZ_VERSION=0.13.1
 runs=1000000
 seconds=0
+profile=(-O)
+profile_dir=release
 case "${1:-}" in
   "") ;;
-  --quick) runs=0; seconds=10 ;;
+  --quick) runs=0; seconds=10; profile=(--dev); profile_dir=debug ;;
   --runs)
     [[ "${2:-}" =~ ^[0-9]+$ && "$2" -gt 0 ]] || { echo "fuzz.sh: --runs needs a positive count" >&2; exit 2; }
     runs=$2 ;;
@@ -29,8 +33,8 @@ echo "== seed inputs (fuzz_seeds)"
 cargo build --locked --quiet -p fmrl-e2e --bin fuzz_seeds
 target/debug/fuzz_seeds fuzz/corpus >/dev/null
 echo "== building the fuzz targets"
-(cd fuzz && cargo fuzz build -s none -O -a)
-bin_dir=fuzz/target/x86_64-unknown-linux-gnu/release
+(cd fuzz && cargo fuzz build -s none "${profile[@]}" -a)
+bin_dir=fuzz/target/x86_64-unknown-linux-gnu/$profile_dir
 status=0
 for target in cdr_messages policy_file dataset_file mcap_file; do
   mkdir -p "fuzz/artifacts/$target"
