@@ -18,14 +18,19 @@
 //! `end - A(s)` lie between the old and the moved ones. In a box whose landing points spread
 //! wider than the paddle resolution ([`uses_offsets`]), spans start relative and absolute
 //! spans (the oracle's, standing still at an end) become relative after each tick, keeping
-//! their positions as the hull; a narrower box keeps exact positions. On landing, a relative span is returned when
-//! `x - p` lies within the half width for every serve of each landing piece (an affine form
-//! again: `fl` is monotone and the half width is an `f32`); otherwise, and for absolute spans,
-//! the check of [`super::paddle::lands_on`] applies to the span's hull. A part of a span is
-//! halved, where several actions are possible, only within two steps of the ends of the span
-//! it was cut from: a part further inside moves within the hull of the ends' images, so halving
-//! it cannot narrow the reachable set's hull (it is bounded whole, which only costs precision
-//! inside the hull).
+//! their positions as the hull; a narrower box keeps exact positions. On landing, a relative
+//! span is returned when `x - p` lies within the half width for every serve of each landing
+//! piece (an affine form again: `fl` is monotone and the half width is an `f32`); otherwise,
+//! and for absolute spans, the check of [`super::paddle::lands_on`] applies to the span's hull.
+//!
+//! A part of a span is cut, where several actions are possible, only within two steps of the
+//! ends of the span it was cut from: a part further inside moves within the hull of the ends'
+//! images, so cutting it cannot narrow the reachable set's hull (it is bounded whole, which
+//! only costs precision inside the hull). Cutting stops at the paddle resolution, and after
+//! [`STALLED_CUTS`] cuts in a row that narrowed neither half's actions: there the box of
+//! serves, not the offsets, leaves several actions possible. Policy spans are halved; the
+//! oracle's are cut where its choice switches ([`oracle_switches`]). How a span is cut only
+//! decides precision, never soundness.
 
 use crate::pong::{Action, PongConfig, OBS_DIM};
 
@@ -395,8 +400,9 @@ fn halve(span: &Position, switches: &[f64]) -> Option<(Position, Position)> {
 }
 
 /// Whether the box's spans become offsets (from the start, and after every tick): when its
-/// landing points spread wider than the paddle resolution. A narrower box keeps exact positions throughout. The checker applies the same
-/// rule, computed from the box's `f32` corners by the same `f64` operations.
+/// landing points spread wider than the paddle resolution. A narrower box keeps exact
+/// positions throughout. The checker applies the same rule, computed from the box's `f32`
+/// corners by the same `f64` operations.
 pub fn uses_offsets(serves: &ServeBox, landing_tick: usize, resolution: f32) -> bool {
     let spread = (f64::from(serves.hi[0]) - f64::from(serves.lo[0]))
         + landing_tick as f64 * (f64::from(serves.hi[1]) - f64::from(serves.lo[1]));
@@ -477,11 +483,8 @@ pub fn attempt(
             };
             pending.push((span, bound(&span)?, 0));
             while let Some((part, (possible, walls), stalls)) = pending.pop() {
-                // Only the parts near the ends of the span they were cut from decide how far
-                // its image reaches: a part two steps inside moves within the ends' images.
-                // Halving goes on while it narrows the actions of a half, or did so within the
-                // last few cuts: where the box of serves, not the offsets, leaves several
-                // actions possible, finer parts cost bound passes and gain nothing.
+                // Cut only near the ends, down to the resolution, while cuts narrow actions
+                // (see the module docs).
                 let inner = part.lo >= span.lo + reach && part.hi <= span.hi - reach;
                 if possible.len() > 1
                     && part.hi - part.lo > resolution

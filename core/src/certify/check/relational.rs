@@ -2,8 +2,9 @@
 //! the landing map recorded with the box, network inputs as affine forms over the serve and the
 //! span's offset. Written apart from the prover's [`crate::certify::symbolic`] and
 //! [`crate::certify::relational`], and plainer: every `f64` operation's rounding error is
-//! bounded by one unit in the last place of its result and added to the form's remainder, and
-//! every bound is rounded outward. Like the prover, it bounds the first layer and the logit
+//! bounded by one unit in the last place of its result and added to the form's remainder (a
+//! sum of nonnegative products at once, by the dot-product error bound), and every bound is
+//! rounded outward. It cuts paddle spans by the prover's rule (which only decides precision). Like the prover, it bounds the first layer and the logit
 //! differences only where a relative span's positions lie in their hull, by weak duality with
 //! its own multipliers and rounding.
 
