@@ -34,10 +34,8 @@ fn a_certificate_is_written_checked_and_refused_when_tampered() {
     let fractions = ["certified_fraction", "failing_fraction", "open_fraction"]
         .map(|k| summary[k].as_f64().unwrap());
     assert!((fractions.iter().sum::<f64>() - 1.0).abs() < 1e-9, "{summary}");
-    assert_eq!(
-        summary["certified_fraction"], 1.0,
-        "the oracle returns every serve here: {summary}"
-    );
+    assert_eq!(parts[0], boxes, "the oracle returns every serve here: {summary}");
+    assert!((fractions[0] - 1.0).abs() < 1e-9, "{summary}");
     assert!(map.with_extension("png").exists() && map.with_extension("svg").exists());
     let text = std::fs::read_to_string(&cert).unwrap();
     assert_eq!(text.lines().count() as u64, boxes + 1, "a header and one line per box");
@@ -82,7 +80,9 @@ fn a_certificate_is_written_checked_and_refused_when_tampered() {
             path_str,
             "--json",
         ]));
-        assert_eq!(summary["certified_fraction"], 1.0, "{method}: {summary}");
+        assert_eq!(summary["certified"], summary["boxes"], "{method}: {summary}");
+        let fraction = summary["certified_fraction"].as_f64().unwrap();
+        assert!((fraction - 1.0).abs() < 1e-9, "{method}: {summary}");
         let header: serde_json::Value =
             serde_json::from_str(std::fs::read_to_string(&path).unwrap().lines().next().unwrap())
                 .unwrap();

@@ -320,7 +320,7 @@ fn markdown(r: &Report, command: &str) -> String {
         format!("The policy misses serves in {} boxes of S, covering {:.3e} of its volume; the rest is certified.", w.failing, w.failing_fraction)
     } else {
         format!(
-            "Within the budget the prover decided {:.3e} of S ({:.3e} certified, {:.3e} failing); {:.6} of S is still open, so this run proves nothing about most serves.",
+            "Within the budget the prover decided {:.3e} of S ({:.3e} certified, {:.3e} failing); {:.6} of S is still open, and about the serves there this run proves nothing.",
             w.certified_fraction + w.failing_fraction,
             w.certified_fraction,
             w.failing_fraction,
