@@ -270,7 +270,7 @@ impl Frame<'_> {
     /// not among them ([`super::oracle::relative_actions`]): it moves toward the serve's own
     /// landing point, so its choice depends on `p - x`, bounded by the positions less the
     /// landing hull and, for a relative span, by the offsets.
-    fn oracle_actions(&self, span: &Position) -> (ActionSet, [Option<[f32; 2]>; 2]) {
+    fn oracle_actions(&self, span: &Position) -> Bounded {
         let (hull, target) = (self.hull(span), self.tube.landing_x());
         let mut offset =
             [f64::from(hull[0]) - f64::from(target[1]), f64::from(hull[1]) - f64::from(target[0])];
