@@ -57,9 +57,12 @@ impl Gate {
         }
     }
 
-    /// Whether misses go out as failure events (diagnosis is wanted only in DAgger).
-    pub fn reports_failures(&self) -> bool {
-        self.directive.is_none_or(|d| d.phase == Phase::Dagger)
+    /// Whether a miss of a serve played with `policy_version` goes out as a failure event.
+    /// Diagnosis is wanted only in DAgger and only for the version the learner waits on: a serve
+    /// still in flight from an older version (REINFORCE's last, or the previous iteration's) is
+    /// one the learner neither counts nor waits for.
+    pub fn reports_failure(&self, policy_version: u64) -> bool {
+        self.directive.is_none_or(|d| d.phase == Phase::Dagger && d.policy_version == policy_version)
     }
 
     /// Counts a finished serve played with `policy_version`.
@@ -87,14 +90,15 @@ mod tests {
     #[test]
     fn quotas_pause_play_until_the_next_version() {
         let mut g = Gate::new();
-        assert!(g.may_play() && g.reports_failures());
+        assert!(g.may_play() && g.reports_failure(0));
         g.apply(Directive { phase: Phase::Reinforce, failures_per_version: 0, ..dagger(1) });
-        assert!(g.may_play() && !g.reports_failures());
+        assert!(g.may_play() && !g.reports_failure(1));
         for _ in 0..3 {
             g.record(1, true);
         }
         assert!(!g.may_play(), "REINFORCE plays one update's worth of serves per version");
         g.apply(dagger(2));
+        assert!(g.reports_failure(2) && !g.reports_failure(1), "REINFORCE's last serves are not DAgger's");
         g.record(1, true); // an older version's serve does not count
         g.record(2, true);
         assert!(g.may_play());
@@ -109,6 +113,6 @@ mod tests {
         }
         assert!(!g.may_play(), "three serves played");
         g.apply(Directive { phase: Phase::Verify, ..dagger(4) });
-        assert!(!g.may_play() && !g.reports_failures());
+        assert!(!g.may_play() && !g.reports_failure(4));
     }
 }

@@ -11,8 +11,8 @@
 //! `failures` (out), `pipeline_status` (in), `view` (out, visualization_msgs/MarkerArray).
 //! Following the learner's status (`fmrl_core::pipeline::Gate`), it plays each policy version
 //! up to the serve (and, in DAgger, failure) quotas the status gives, reports misses as
-//! failures only in DAgger, and waits during verification. Without a status it
-//! plays and reports every miss. On finishing it prints one JSON summary on stdout.
+//! failures only in DAgger and only for the version the status names, and waits during
+//! verification. Without a status it plays and reports every miss. On finishing it prints one JSON summary on stdout.
 
 use std::time::Duration;
 
@@ -387,7 +387,7 @@ async fn run() -> anyhow::Result<()> {
             );
             traj_seq += 1;
             gate.record(reply.policy_version, outcome == Outcome::Missed);
-            if outcome == Outcome::Missed && gate.reports_failures() {
+            if outcome == Outcome::Missed && gate.reports_failure(reply.policy_version) {
                 pending.failures.push(FailureEvent {
                     id: MessageId { producer: producer.clone(), sequence: fail_seq },
                     trajectory: msg.clone(),
