@@ -253,8 +253,15 @@ pub fn attempt(
     Ok(Proof { landing_tick: tube.landing_tick, actions, widest, anchor: None })
 }
 
-/// The serves a failed box is searched for a miss at: its centre and its corners.
+/// Serves drawn at random from a failed box, besides its centre and corners, when it is
+/// searched for a miss: a policy's misses fill regions whose corners are rarely among them.
+pub const RANDOM_PROBES: usize = 16;
+
+/// The serves a failed box is searched for a miss at: its centre, its corners, and
+/// [`RANDOM_PROBES`] serves drawn uniformly from it by a generator seeded with the box's
+/// corners, so that a run is reproducible.
 pub fn probes(serves: &ServeBox) -> Vec<[f32; 4]> {
+    use rand::{Rng, SeedableRng};
     let mut out = vec![serves.centre()];
     for corner in 0..16u32 {
         out.push(std::array::from_fn(|d| {
@@ -262,6 +269,20 @@ pub fn probes(serves: &ServeBox) -> Vec<[f32; 4]> {
                 serves.hi[d]
             } else {
                 serves.lo[d]
+            }
+        }));
+    }
+    let seed = serves.lo.iter().chain(&serves.hi).fold(0u64, |h, v| {
+        (h ^ u64::from(v.to_bits())).wrapping_mul(0x0100_0000_01b3).rotate_left(17)
+    });
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    for _ in 0..RANDOM_PROBES {
+        out.push(std::array::from_fn(|d| {
+            let (lo, hi) = (serves.lo[d], serves.hi[d]);
+            if lo < hi {
+                rng.random_range(lo..=hi)
+            } else {
+                lo
             }
         }));
     }
@@ -273,10 +294,16 @@ pub fn find_miss(config: &PongConfig, subject: &Subject, serves: &ServeBox) -> O
     probes(serves).into_iter().find(|s| subject.replay(config, s) == Outcome::Missed)
 }
 
+/// Field units per unit of paddle-start width when choosing the dimension to cut: the paddle
+/// start is cut only once every other dimension is this much narrower.
+pub const PADDLE_START_WEIGHT: f64 = 1.0 / 256.0;
+
 /// The dimension to cut a box along: the one whose width moves the ball's landing point or the
 /// network's inputs most, in field units (`x0` directly, `vx` by the landing tick, `vy` by its
-/// effect on `y` over the serve and on its own scaled input). The paddle start weighs little:
-/// spans are halved inside a proof, so the paddle's reachable set contracts by itself. Within
+/// effect on `y` over the serve and on its own scaled input). The paddle start weighs little
+/// ([`PADDLE_START_WEIGHT`]): spans are halved inside a proof, so the paddle's reachable set
+/// contracts by itself, and a proof over every start costs far fewer bound passes than proofs
+/// over its parts. Within
 /// a landing band `vy` moves neither the landing point nor anything the oracle reads, so for
 /// the oracle it is cut last.
 pub fn split_dimension(
@@ -292,7 +319,7 @@ pub fn split_dimension(
         Subject::Policy { .. } => ticks.max(w / vy_half / 2.0),
         Subject::Oracle => 1e-9,
     };
-    let weights = [1.0, ticks, vy_weight, 1.0 / 16.0];
+    let weights = [1.0, ticks, vy_weight, PADDLE_START_WEIGHT];
     let mut best = 0;
     let mut best_score = -1.0;
     for (d, weight) in weights.iter().enumerate() {

@@ -211,7 +211,7 @@ pub fn certify_region(
         let mut b = *region;
         b.lo[2] = *lo;
         b.hi[2] = *hi;
-        queue.push(Job::new(b, 0, Vec::new(), None));
+        queue.push(Job::new(b, 0, Vec::new(), None, None));
     }
     if bands.is_empty() {
         leaves.push(Leaf {
@@ -238,7 +238,7 @@ pub fn certify_region(
             scope.spawn(|| {
                 let mut work = Workspace::default();
                 loop {
-                    let (Job { serves, depth, prefix, refused, .. }, outlook) = {
+                    let (Job { serves, depth, prefix, refused, missed, .. }, outlook) = {
                         let mut s = shared.lock().unwrap_or_else(|e| e.into_inner());
                         loop {
                             if let Some(job) = s.queue.pop() {
@@ -264,7 +264,8 @@ pub fn certify_region(
                             depth,
                         })
                     } else {
-                        let job = Tried { serves: &serves, depth, prefix: &prefix, refused };
+                        let job =
+                            Tried { serves: &serves, depth, prefix: &prefix, refused, missed };
                         let counters = Counters {
                             passes: &mut passes,
                             replays: &mut replays,
@@ -331,12 +332,20 @@ struct Job {
     /// The badness of a proof attempt on this very box that already failed (when its parent
     /// was cut); `prefix` is then that attempt's.
     refused: Option<f64>,
+    /// A serve of the box already known to be missed (found in the box it was cut from).
+    missed: Option<[f32; 4]>,
     volume: f64,
 }
 
 impl Job {
-    fn new(serves: ServeBox, depth: u32, prefix: Vec<Action>, refused: Option<f64>) -> Job {
-        Job { volume: serves.volume(), serves, depth, prefix, refused }
+    fn new(
+        serves: ServeBox,
+        depth: u32,
+        prefix: Vec<Action>,
+        refused: Option<f64>,
+        missed: Option<[f32; 4]>,
+    ) -> Job {
+        Job { volume: serves.volume(), serves, depth, prefix, refused, missed }
     }
 }
 
@@ -346,6 +355,7 @@ struct Tried<'a> {
     depth: u32,
     prefix: &'a [Action],
     refused: Option<f64>,
+    missed: Option<[f32; 4]>,
 }
 
 /// What [`decide`] counts: bound passes, replays, and each attempt's size class and outcome.
@@ -394,7 +404,7 @@ fn decide(
     work: &mut Workspace,
     counters: Counters<'_>,
 ) -> Decision {
-    let Tried { serves, depth, prefix, refused } = job;
+    let Tried { serves, depth, prefix, refused, missed: known } = job;
     let Counters { passes, replays, outcomes } = counters;
     let leaf = |status, missed, proof| Leaf { serves: *serves, status, missed, proof, depth };
     // An attempt, unless the box's size class says it would almost surely fail (`None`). A box
@@ -421,16 +431,20 @@ fn decide(
         outcomes.push((class, result.is_ok()));
         Some(result)
     };
-    let (prefix, badness) = match refused {
-        Some(badness) => (prefix.to_vec(), badness),
-        None => match attempt(serves, prefix, work, depth) {
+    // A box holding a known miss cannot be proved: it is only cut, toward the failing depth.
+    let (prefix, badness) = match (refused, known) {
+        (Some(badness), _) => (prefix.to_vec(), badness),
+        (None, Some(_)) => (prefix.to_vec(), 1.0),
+        (None, None) => match attempt(serves, prefix, work, depth) {
             Some(Ok(proof)) => return Decision::Leaf(leaf(Status::Certified, None, Some(proof))),
             Some(Err(failure)) => (failure.prefix, failure.badness),
             None => (prefix.to_vec(), 1.0),
         },
     };
-    *replays += super::prove::probes(serves).len() as u64;
-    let missed = find_miss(config, subject, serves);
+    let missed = known.or_else(|| {
+        *replays += super::prove::probes(serves).len() as u64;
+        find_miss(config, subject, serves)
+    });
     let stop = if missed.is_some() { options.failing_depth } else { options.max_depth };
     if depth >= stop {
         return match missed {
@@ -455,6 +469,9 @@ fn decide(
     for d in candidates {
         let Some((a, b)) = serves.split(d) else { continue };
         let mut score = |half: &ServeBox| {
+            if missed.is_some_and(|serve| half.contains(&serve)) {
+                return None;
+            }
             attempt(half, &prefix, work, depth + 1).map(|r| r.map_err(|f| (f.badness, f.prefix)))
         };
         let results = [score(&a), score(&b)];
@@ -491,9 +508,12 @@ fn decide(
                 depth: depth + 1,
             }),
             Some(Err((badness, prefix))) => {
-                jobs.push(Job::new(half, depth + 1, prefix, Some(badness)))
+                jobs.push(Job::new(half, depth + 1, prefix, Some(badness), None))
             }
-            None => jobs.push(Job::new(half, depth + 1, prefix.clone(), None)),
+            None => {
+                let inside = missed.filter(|serve| half.contains(serve));
+                jobs.push(Job::new(half, depth + 1, prefix.clone(), None, inside))
+            }
         }
     }
     Decision::Split(leaves, jobs)

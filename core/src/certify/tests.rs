@@ -39,6 +39,25 @@ fn halves_share_no_serve_and_fill_the_box() {
 }
 
 #[test]
+fn a_failed_box_is_searched_at_its_corners_and_inside_the_same_way_every_run() {
+    use super::prove::{probes, RANDOM_PROBES};
+    let b = ServeBox { lo: [0.1, -0.01, -0.02, 0.3], hi: [0.2, 0.01, -0.015, 0.4] };
+    let serves = probes(&b);
+    assert_eq!(serves.len(), 1 + 16 + RANDOM_PROBES);
+    assert!(serves.iter().all(|s| b.contains(s)));
+    assert_eq!(serves, probes(&b), "reproducible");
+    // The random probes lie strictly inside (no coordinate at a face), so they reach serves
+    // that the centre and corners do not, and another box gets other draws.
+    let inside = &serves[17..];
+    assert!(inside.iter().all(|s| (0..4).all(|d| b.lo[d] < s[d] && s[d] < b.hi[d])));
+    let (half, _) = b.split(0).unwrap();
+    assert_ne!(probes(&half)[17..], *inside);
+    // A box of one serve is searched at that serve only.
+    let point = ServeBox { lo: b.lo, hi: b.lo };
+    assert!(probes(&point).iter().all(|s| *s == b.lo));
+}
+
+#[test]
 fn bisection_finds_the_ends_of_monotone_predicates() {
     let cut = 0.0123f32;
     assert_eq!(last_true(-1.0, 1.0, |v| v <= cut), Some(cut));

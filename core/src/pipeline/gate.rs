@@ -62,7 +62,8 @@ impl Gate {
     /// still in flight from an older version (REINFORCE's last, or the previous iteration's) is
     /// one the learner neither counts nor waits for.
     pub fn reports_failure(&self, policy_version: u64) -> bool {
-        self.directive.is_none_or(|d| d.phase == Phase::Dagger && d.policy_version == policy_version)
+        self.directive
+            .is_none_or(|d| d.phase == Phase::Dagger && d.policy_version == policy_version)
     }
 
     /// Counts a finished serve played with `policy_version`.
@@ -98,7 +99,10 @@ mod tests {
         }
         assert!(!g.may_play(), "REINFORCE plays one update's worth of serves per version");
         g.apply(dagger(2));
-        assert!(g.reports_failure(2) && !g.reports_failure(1), "REINFORCE's last serves are not DAgger's");
+        assert!(
+            g.reports_failure(2) && !g.reports_failure(1),
+            "REINFORCE's last serves are not DAgger's"
+        );
         g.record(1, true); // an older version's serve does not count
         g.record(2, true);
         assert!(g.may_play());

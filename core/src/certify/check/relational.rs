@@ -387,7 +387,6 @@ pub(super) fn reprove(
         };
         [x, y, bvx, bvy, p]
     };
-    // The range of x - p on landing for a relative span, over every landing ball box.
     // The range of x - p on landing for a relative span, over one landing ball box, and over
     // all of them.
     let ball_gap = |ball: &Ball, s: &Span| -> [f64; 2] {

@@ -213,14 +213,24 @@ pub fn run(args: CertificationArgs, output: &Output) -> anyhow::Result<()> {
         &region_options,
         output,
     )?;
-    tracing::info!("the policy over the bench region by the interval method, to the end");
+    // The interval method may need hours where the relational one needs seconds: it gets ten
+    // times the relational method's time (at least 10 s, at most the experiment's budget).
+    let interval_budget = (10.0 * region.seconds).clamp(10.0, args.time_limit.max(10) as f64);
+    tracing::info!(
+        seconds = interval_budget,
+        "the policy over the bench region by the interval method"
+    );
     let (region_interval, _) = run_one(
         &config,
         &subject,
         &checked,
         policy_id(&policy),
         &bench_region(),
-        &SearchOptions { relational: false, ..region_options.clone() },
+        &SearchOptions {
+            relational: false,
+            time_limit_seconds: Some(interval_budget),
+            ..region_options.clone()
+        },
         output,
     )?;
     tracing::info!(seconds = args.time_limit, "the oracle over all of the serve space");
@@ -331,7 +341,12 @@ fn markdown(r: &Report, command: &str) -> String {
     let g = &r.region;
     let _ = writeln!(md, "The bench region (x0, vx, vy, p0 from {:?} to {:?}, {:.3e} of S) was run to the end: {} of {} boxes certified ({:.6} of its volume), {} failing, {} open, in {:.1} s.\n", g.region[0], g.region[1], region_share(g), g.certified, g.boxes, g.certified_fraction, g.failing, g.open, g.seconds);
     let gi = &r.region_interval;
-    let _ = writeln!(md, "The same region by the interval method (absolute paddle positions, interval network bounds): {} boxes, {:.6} certified, in {:.1} s, {:.0} times the relational method's time and {:.0} times its bound passes ({} against {}).\n", gi.boxes, gi.certified_fraction, gi.seconds, gi.seconds / g.seconds.max(1e-9), gi.bound_passes as f64 / (g.bound_passes as f64).max(1.0), gi.bound_passes, g.bound_passes);
+    let passes = format!("{} bound passes against {}", gi.bound_passes, g.bound_passes);
+    if gi.timed_out {
+        let _ = writeln!(md, "The same region by the interval method (absolute paddle positions, interval network bounds), stopped after {:.1} s ({:.0} times the relational method's time): {} boxes, {:.6} of the volume certified, {:.6} open ({passes}).\n", gi.seconds, gi.seconds / g.seconds.max(1e-9), gi.boxes, gi.certified_fraction, gi.open_fraction);
+    } else {
+        let _ = writeln!(md, "The same region by the interval method (absolute paddle positions, interval network bounds): {} boxes, {:.6} certified, in {:.1} s, {:.0} times the relational method's time and {:.0} times its bound passes ({passes}).\n", gi.boxes, gi.certified_fraction, gi.seconds, gi.seconds / g.seconds.max(1e-9), gi.bound_passes as f64 / (g.bound_passes as f64).max(1.0));
+    }
     if r.inside_certified > 0 {
         let _ = writeln!(md, "{} serves drawn uniformly by volume inside the certified boxes of the run over S were played with the policy's batched forward pass: {} missed{}.\n", r.inside_certified, r.inside_certified_missed.len(), if r.inside_certified_missed.is_empty() { ", as the certificate says" } else { ": the certificate is WRONG about them" });
     }

@@ -10,9 +10,10 @@ use fmrl_core::policy::Policy;
 use fmrl_core::pong::PongConfig;
 use serde::Serialize;
 
-/// The region every timed run certifies: slow serves near the middle, one landing band wide.
+/// The region every timed run certifies: the fastest descents (three landing bands) from the
+/// right half, slow to the right, so that some land beyond the right wall's reflection.
 pub const REGION: ServeBox =
-    ServeBox { lo: [0.4, -0.001, -0.0155, 0.05], hi: [0.42, 0.001, -0.015, 0.95] };
+    ServeBox { lo: [0.5, 0.0, -0.02, 0.05], hi: [0.95, 0.012, -0.0196, 0.95] };
 
 /// One timed run.
 #[derive(Serialize)]
