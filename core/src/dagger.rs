@@ -119,7 +119,7 @@ pub enum DaggerError {
 }
 
 /// Why the run ended.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub enum StopReason {
     /// The current policy missed none of the serves played in an iteration.
     NoFailuresFound,
@@ -156,11 +156,24 @@ pub struct IterationReport {
     pub simulator_steps_so_far: u64,
 }
 
+/// The rollout that ended a run by finding no failure: it trains nothing, so no
+/// [`IterationReport`] holds it, but its ticks count.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct CleanRollout {
+    /// Serves played.
+    pub serves: u64,
+    /// Their ticks.
+    pub rollout_steps: u64,
+}
+
 /// The result of a run.
 #[derive(Clone, Debug)]
 pub struct DaggerOutcome {
     /// The best policy on validation.
     pub policy: Policy,
+    /// The iteration whose retrained policy `policy` is (0: the initial policy). It can be
+    /// earlier than the last: a later retraining may validate worse.
+    pub returned_iteration: usize,
     /// D at the end.
     pub dataset: Dataset,
     /// Per-iteration figures.
@@ -171,7 +184,9 @@ pub struct DaggerOutcome {
     pub best_validation: EvalReport,
     /// Why the run ended.
     pub stop: StopReason,
-    /// Sample accounting over the whole run.
+    /// The rollout that found no failure, when that ended the run.
+    pub clean_rollout: Option<CleanRollout>,
+    /// Sample accounting over the whole run: the iterations' figures plus the clean rollout.
     pub totals: Totals,
 }
 
@@ -244,12 +259,13 @@ pub fn train(
     let mut totals = Totals::default();
     let initial_validation = validate(&init)?;
     totals.validation_steps += initial_validation.steps;
-    let mut best = (init.clone(), initial_validation.clone());
+    let mut best = (init.clone(), initial_validation.clone(), 0);
     let mut policy = init;
     let mut dataset = Dataset::new();
     let mut iterations = Vec::new();
     let mut next_serve = 0u64;
     let mut stop = StopReason::IterationLimit;
+    let mut clean_rollout = None;
     for iteration in 1..=config.max_iterations {
         // 1. Roll out the current policy on fresh serves, keeping the misses.
         let (mut failures, mut played, mut rollout_steps) = (Vec::new(), 0u64, 0u64);
@@ -269,6 +285,7 @@ pub fn train(
         totals.rollout_steps += rollout_steps;
         if failures.is_empty() {
             stop = StopReason::NoFailuresFound;
+            clean_rollout = Some(CleanRollout { serves: played, rollout_steps });
             break;
         }
         // 2. Diagnose every failure; 3. aggregate.
@@ -307,7 +324,7 @@ pub fn train(
         totals.validation_steps += report.steps;
         let is_best = added > 0 && report.misses <= best.1.misses;
         if is_best {
-            best = (policy.clone(), report.clone());
+            best = (policy.clone(), report.clone(), iteration);
         }
         let summary = IterationReport {
             iteration,
@@ -330,16 +347,18 @@ pub fn train(
         }
     }
     totals.labels = dataset.len();
-    let (mut policy, best_validation) = best;
+    let (mut policy, best_validation, returned_iteration) = best;
     policy.info.insert("trained_by".into(), "dagger".into());
     policy.info.insert("expert_labels".into(), dataset.len().into());
     Ok(DaggerOutcome {
         policy,
+        returned_iteration,
         dataset,
         iterations,
         initial_validation,
         best_validation,
         stop,
+        clean_rollout,
         totals,
     })
 }

@@ -85,6 +85,11 @@ pub struct SampleEfficiencyResult {
     pub dagger_init: CurvePoint,
     /// DAgger after each iteration.
     pub dagger: Vec<CurvePoint>,
+    /// The policy DAgger returned (best on validation), charged with every tick of the run
+    /// (the last iteration's and the clean rollout's) and every label of D.
+    pub dagger_returned: CurvePoint,
+    /// The iteration whose policy that is (0: DAgger's starting policy).
+    pub dagger_returned_iteration: usize,
     /// DAgger's sample accounting (without the warm-up).
     pub dagger_totals: Totals,
     /// DAgger wall time, seconds.
@@ -208,6 +213,9 @@ pub fn sample_efficiency(
     if let Some(e) = failure {
         return Err(e.into());
     }
+    let labels = outcome.dataset.len() as u64;
+    let dagger_returned =
+        measure(&outcome.policy, labels, warm_up + outcome.totals.all_steps(), labels)?;
     let dagger_seconds = started.elapsed().as_secs_f64();
     Ok(SampleEfficiencyResult {
         config: config.clone(),
@@ -216,6 +224,8 @@ pub fn sample_efficiency(
         reinforce_seconds,
         dagger_init,
         dagger: dagger_curve,
+        dagger_returned,
+        dagger_returned_iteration: outcome.returned_iteration,
         dagger_totals: outcome.totals,
         dagger_seconds,
         dagger_stop: format!("{:?}", outcome.stop),

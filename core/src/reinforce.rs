@@ -12,8 +12,7 @@
 //! * Update: one Adam step on `(1/N) sum_t -A_t log pi(a_t | s_t) - beta H(pi(. | s_t))` after every
 //!   `episodes_per_update` finished serves, collected from `envs` games stepped as a batch. The
 //!   entropy bonus `beta` (0.01) is the usual guard against the policy collapsing onto one
-//!   action: without it, runs here collapsed to always-the-same-action (90% misses) between
-//!   1e7 and 3e7 steps.
+//!   action: without it, long runs here collapsed to always choosing the same action.
 //!
 //! Serves come from the [`Purpose::Training`] stream of the seed, actions are sampled from the
 //! softmax with a ChaCha8 generator from the [`Purpose::Noise`] stream: a run is a pure

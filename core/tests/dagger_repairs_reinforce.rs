@@ -1,9 +1,11 @@
 //! The paper's pipeline on fmrl's Pong, as a test: a poor REINFORCE policy (at least 10% of
 //! held-out serves missed) is repaired by DAgger with the diagnosis expert until it misses none
-//! of the 10,000 held-out serves, with at most 5,000 expert labels; then every pair of its D gets
-//! a verdict at the default eta (none unknown), verification finds genuine counterexamples that
-//! the held-out serves did not show, and Algorithm 3 reduces their number. Default settings
-//! throughout; the held-out serves are never seen by training or validation.
+//! of the 10,000 held-out serves, with at most 5,000 expert labels. The run stops on a rollout
+//! that found no failure, and its totals are the sum of its iterations' and that rollout's.
+//! Then every pair of its D gets a verdict at the default eta (none unknown), verification finds
+//! genuine counterexamples that the held-out serves did not show, and Algorithm 3 reduces their
+//! number. Default settings throughout; the held-out serves are never seen by training or
+//! validation.
 
 use fmrl_core::controllers::PolicyController;
 use fmrl_core::dagger::{self, DaggerConfig};
@@ -28,7 +30,23 @@ fn dagger_repairs_reinforce_and_verification_guides_a_further_repair() {
     );
 
     let config = DaggerConfig::default();
-    let outcome = dagger::train(&pong, &config, poor, &mut |_, _| {}).unwrap();
+    let mut iterations = Vec::new();
+    let outcome =
+        dagger::train(&pong, &config, poor, &mut |it, _| iterations.push(it.clone())).unwrap();
+    // The run ends on a rollout that found no failure, and its totals are the sum of the
+    // iterations' figures and that rollout's.
+    assert_eq!(outcome.stop, dagger::StopReason::NoFailuresFound, "{:?}", outcome.iterations);
+    let clean = outcome.clean_rollout.expect("the rollout that ended the run");
+    assert_eq!(clean.serves, config.max_serves_per_iteration);
+    let t = &outcome.totals;
+    let sum = |f: fn(&dagger::IterationReport) -> u64| iterations.iter().map(f).sum::<u64>();
+    assert_eq!(t.serves, sum(|i| i.serves) + clean.serves);
+    assert_eq!(t.rollout_steps, sum(|i| i.rollout_steps) + clean.rollout_steps);
+    assert_eq!(t.diagnosis_steps, sum(|i| i.diagnosis.sim_steps));
+    assert_eq!(t.failures, sum(|i| i.failures as u64));
+    let last = iterations.last().unwrap();
+    assert_eq!(t.all_steps(), last.simulator_steps_so_far + clean.rollout_steps);
+    assert!(outcome.returned_iteration <= iterations.len());
     let after =
         evaluate(&pong, &mut PolicyController::new(&outcome.policy), held_out, 10_000).unwrap();
     println!(

@@ -1,8 +1,10 @@
 //! The whole pipeline as separate processes over DDS, started by `fmrl launch` on a private
 //! domain with the repository's parameters file: a simulator/actor pair, the learner, two
-//! diagnosers and two verifiers. It must end with a policy that misses none of the 10,000
-//! held-out serves and a verification report, with every failure and every verification query
-//! handled exactly once (none twice, none lost). Smaller runs kill one node of each kind but the
+//! diagnosers and two verifiers. DAgger must stop on a serve quota played without a miss, and
+//! both its policy and the final one must miss at most 3 of the 10,000 held-out serves (the
+//! stopping rule is statistical: the certificate, not this test, is the proof). The run ends
+//! with a verification report, every failure and every verification query handled exactly once
+//! (none twice, none lost). Smaller runs kill one node of each kind but the
 //! learner with SIGKILL in DAgger: the launcher must restart it and the pipeline still finish.
 
 use std::io::{BufRead, BufReader};
@@ -50,16 +52,15 @@ fn the_pipeline_reaches_a_policy_that_passes_held_out_serves_and_shares_work_exa
     let summary: serde_json::Value = serde_json::from_slice(&run.stdout).unwrap();
     println!("{summary}");
     assert_eq!(summary["held_out"]["serves"], 10_000);
-    // DAgger hands on a version that played 100,000 serves without a miss and 0 of 50,000
-    // validation serves: that bounds its miss rate near 3e-5 (95%). So 0 of 10,000 held-out
-    // serves is the usual outcome, but 1 happens (2026-12-15: 1 after a clean validation);
-    // more than 3 would mean the stopping rule let a worse policy through (under 0.4% at that
-    // bound).
-    let held_out_misses = summary["held_out"]["misses"].as_u64().expect("held-out misses");
-    assert!(
-        held_out_misses <= 3,
-        "the final policy misses {held_out_misses} of 10,000 held-out serves"
-    );
+    // DAgger hands on a version that played a whole serve quota without a miss and validated
+    // no worse than the best: with the parameters file's quotas that bounds its miss rate near
+    // 3e-5 (95%). At that rate 0 or 1 of 10,000 held-out misses is usual; more than 3 would
+    // mean the stopping rule let a worse policy through (under 0.4% at that bound).
+    for (which, key) in [("DAgger's", "dagger_held_out"), ("the final", "held_out")] {
+        let misses = summary[key]["misses"].as_u64().expect("held-out misses");
+        assert_eq!(summary[key]["serves"], 10_000);
+        assert!(misses <= 3, "{which} policy misses {misses} of 10,000 held-out serves");
+    }
     let learner = &summary["learner"];
     assert_eq!(learner["phase"], "done");
     // Wall and CPU per phase, from the launcher's sampling: each phase the learner went through,
@@ -77,6 +78,8 @@ fn the_pipeline_reaches_a_policy_that_passes_held_out_serves_and_shares_work_exa
         &std::fs::read_to_string(dir.path().join("learner/report.json")).unwrap(),
     )
     .unwrap();
+    assert_eq!(report["dagger_stop"], "NoFailuresFound", "{}", report["iterations"]);
+    assert!(report["dagger_handed_on"].is_string(), "{report}");
     // Every failure the simulator reported was diagnosed once, none twice.
     assert!(report["failures_seen"].as_u64().unwrap() > 0);
     assert_eq!(report["failures_seen"], report["dagger_totals"]["failures"]);

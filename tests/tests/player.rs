@@ -1,7 +1,7 @@
 //! The player republishes a bag onto DDS with its recorded timing: a recorder (a real DDS
 //! subscriber in its own process) records what the player plays, and the recording must hold
 //! the same messages, byte for byte and in order, with the gaps between them within 25 ms of
-//! the recorded ones at rate 1.0 (the tolerance the README states); the recorder stopped with
+//! the recorded ones at rate 1.0 (the player's timing promise); the recorder stopped with
 //! SIGINT leaves a fully indexed bag. Then a bag that does not exist is refused with a clear
 //! error.
 

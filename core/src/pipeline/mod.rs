@@ -22,8 +22,8 @@
 //!    fitted and the next round starts. As in [`crate::verify::repair`], the last round verifies
 //!    the policy that is returned. One guard goes beyond the paper: a repaired policy that
 //!    misses more validation serves than DAgger's policy is refused and the run ends with the
-//!    policy of the round (measured here: removing 96 benign pairs and refitting took a policy
-//!    from 0 to 25 held-out misses out of 10,000).
+//!    policy of the round: removing the benign pairs (the labels nearest the decision
+//!    boundaries) and refitting can make a policy miss serves it returned.
 //!
 //! A late answer (one about an older version) still contributes its labels but does not
 //! count toward the current iteration; a duplicate (same producer and sequence) is dropped.
@@ -40,7 +40,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::controllers::PolicyController;
-use crate::dagger::{fit, DaggerConfig, Totals};
+use crate::dagger::{fit, DaggerConfig, StopReason, Totals};
 use crate::dataset::{Dataset, ExpertLabel, LabelSource};
 use crate::delivery::{Arrival, MessageKey, SequenceTracker};
 use crate::eval::{evaluate, EvalReport};
@@ -234,6 +234,16 @@ pub struct RoundRecord {
     pub repair_rejected: bool,
 }
 
+/// The policy DAgger hands to verification.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum HandedOn {
+    /// The version that played a whole serve quota without a miss.
+    Clean,
+    /// The best on validation (no version played clean, or one validated better than it).
+    BestOnValidation,
+}
+
 /// Everything a run measured, for the learner's report file.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct PipelineReport {
@@ -249,6 +259,12 @@ pub struct PipelineReport {
     pub dagger_totals: Totals,
     /// Validation of the policy DAgger handed to verification.
     pub dagger_validation: Option<EvalReport>,
+    /// Why DAgger ended (absent until it has).
+    #[serde(default)]
+    pub dagger_stop: Option<StopReason>,
+    /// Which policy DAgger handed to verification (absent until it has).
+    #[serde(default)]
+    pub dagger_handed_on: Option<HandedOn>,
     /// Verification rounds.
     pub rounds: Vec<RoundRecord>,
     /// Validation of the final policy.
@@ -375,6 +391,8 @@ impl Learner {
                 iterations: Vec::new(),
                 dagger_totals: Totals::default(),
                 dagger_validation: None,
+                dagger_stop: None,
+                dagger_handed_on: None,
                 rounds: Vec::new(),
                 final_validation: None,
                 verified: false,
@@ -444,8 +462,8 @@ impl Learner {
 
     /// Serves and misses a simulator may play and report per policy version (0: no limit).
     /// In REINFORCE, one update's worth of serves per version keeps the data on-policy: without
-    /// it, simulators outrun the learner and play policies many updates old (measured here:
-    /// 90% validation misses after 3e6 steps against 27% in process).
+    /// it, simulators outrun the learner and play policies many updates old, and REINFORCE
+    /// learns far less per step than in process.
     pub fn quotas(&self) -> (u64, u32) {
         match self.phase {
             Phase::Reinforce => (self.config.reinforce.episodes_per_update as u64, 0),
@@ -755,7 +773,7 @@ impl Learner {
         if self.misses_at_version.is_empty() {
             if self.missed_serves_at_version == 0 {
                 // A whole serve quota without a miss: Algorithm 1's stopping point.
-                return self.enter_verification(true);
+                return self.enter_verification(StopReason::NoFailuresFound);
             }
             // The misses' failure events are still on their way.
             if !forced {
@@ -791,15 +809,20 @@ impl Learner {
         self.missed_serves_at_version = 0;
         self.misses_at_version.clear();
         let full = self.dataset.len() >= self.config.dagger.max_labels;
-        if self.iteration > self.config.dagger.max_iterations || full {
-            return self.enter_verification(false);
+        if full {
+            return self.enter_verification(StopReason::DatasetFull);
+        }
+        if self.iteration > self.config.dagger.max_iterations {
+            return self.enter_verification(StopReason::IterationLimit);
         }
         Ok(vec![Command::PublishPolicy])
     }
 
-    /// `clean`: the current version just played its serve quota without a miss; it goes on
-    /// unless the best policy on validation did better there. Otherwise the best goes on.
-    fn enter_verification(&mut self, clean: bool) -> Result<Vec<Command>, PipelineError> {
+    /// After `NoFailuresFound` the current version just played its serve quota without a
+    /// miss; it goes on unless the best policy on validation did better there. Otherwise the
+    /// best goes on.
+    fn enter_verification(&mut self, stop: StopReason) -> Result<Vec<Command>, PipelineError> {
+        let clean = stop == StopReason::NoFailuresFound;
         let version = self.policy.version;
         let current = self.validate(&self.policy.clone())?;
         // The version that played its quota clean goes on unless the best policy on
@@ -814,6 +837,9 @@ impl Learner {
             _ => current,
         };
         self.report.dagger_validation = Some(validation);
+        self.report.dagger_stop = Some(stop);
+        self.report.dagger_handed_on =
+            Some(if keep_current { HandedOn::Clean } else { HandedOn::BestOnValidation });
         self.policy.version = version + 1;
         self.policy.info.insert("trained_by".into(), "dagger".into());
         self.policy.info.insert("expert_labels".into(), self.dataset.len().into());

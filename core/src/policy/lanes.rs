@@ -1,8 +1,8 @@
 //! The batched forward pass with games as vector lanes. A chunk of [`CHUNK`] games is stored
 //! feature-major (`x[k * CHUNK + g]` is feature k of game g), so each weight is broadcast once
 //! and multiplied into a whole register of games. Unlike the row kernel (`kernel`), whose lanes
-//! are a layer's outputs, this fills every lane however narrow the layer: the policy's 5-input
-//! and 3-output layers ran at 29% and 9% of peak row-wise.
+//! are a layer's outputs, this fills every lane however narrow the layer: row-wise, the policy's
+//! 5-input and 3-output layers leave most lanes of a register idle.
 //!
 //! The arithmetic is the row kernel's: every output is its bias, then one multiply-add per
 //! input in input order. Lanes are independent, so a game's logits are bit-identical whichever

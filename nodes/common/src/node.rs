@@ -52,6 +52,38 @@ pub struct Param {
     pub check: Check,
 }
 
+/// The JSON description of `params` as the command line `ros` sets them
+/// ([`DESCRIBE_PARAMETERS`]).
+pub fn describe(node: &str, params: &[Param], ros: &RosArgs) -> serde_json::Value {
+    let described: Vec<serde_json::Value> = params
+        .iter()
+        .map(|p| {
+            let value = ros.params.get(p.name);
+            serde_json::json!({
+                "name": p.name,
+                "type": p.default.type_name(),
+                "default": p.default.to_string(),
+                "value": value.unwrap_or(&p.default).to_string(),
+                "description": p.description,
+                "accepts": p.check.to_string(),
+            })
+        })
+        .collect();
+    let undeclared: Vec<&str> = ros
+        .params
+        .keys()
+        .map(String::as_str)
+        .filter(|n| !params.iter().any(|p| p.name == *n))
+        .collect();
+    let set: Vec<&String> = ros.params.keys().collect();
+    serde_json::json!({
+        "node": node,
+        "parameters": described,
+        "set": set,
+        "undeclared": undeclared,
+    })
+}
+
 /// The values a parameter accepts (its type is always checked).
 #[derive(Clone, Copy, Debug)]
 pub enum Check {
@@ -67,6 +99,19 @@ pub enum Check {
     NonNegativeReal,
     /// One of these strings.
     OneOf(&'static [&'static str]),
+}
+
+impl std::fmt::Display for Check {
+    /// The accepted values, as the parameter table shows them.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Check::Any => write!(f, "any"),
+            Check::NonNegative | Check::NonNegativeReal => write!(f, ">= 0"),
+            Check::Positive => write!(f, ">= 1"),
+            Check::PositiveReal => write!(f, "> 0"),
+            Check::OneOf(options) => write!(f, "{}", options.join(", ")),
+        }
+    }
 }
 
 impl Check {
@@ -247,11 +292,21 @@ pub fn init_logging(ros: &RosArgs) {
         .try_init();
 }
 
+/// The flag (before `--ros-args`) that makes a node print its declared parameters as JSON
+/// and exit, without joining DDS: name, type, default, the value the rest of the command line
+/// gives it, description and accepted values; the names `-p` and parameters files set, and
+/// those of them it does not declare. `fmrl interfaces --parameters` builds the parameter table from it.
+pub const DESCRIBE_PARAMETERS: &str = "--describe-parameters";
+
 /// Parses the command line, starts logging and DDS, and creates the node `default_name`
 /// (namespace `/` unless remapped) with `params` declared.
 pub fn start(default_name: &str, params: &[Param]) -> Result<Started, StartError> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let (own_args, ros) = ros_args::split(&args, default_name)?;
+    if own_args.iter().any(|a| a == DESCRIBE_PARAMETERS) {
+        println!("{}", describe(default_name, params, &ros));
+        std::process::exit(0);
+    }
     init_logging(&ros);
     let mut values = BTreeMap::new();
     for p in params {

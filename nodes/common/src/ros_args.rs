@@ -31,6 +31,49 @@ pub enum ParamValue {
     StringArray(Vec<String>),
 }
 
+impl ParamValue {
+    /// The ROS 2 type name (`integer`, `double[]`, ...).
+    pub fn type_name(&self) -> &'static str {
+        match self {
+            ParamValue::Bool(_) => "bool",
+            ParamValue::Integer(_) => "integer",
+            ParamValue::Double(_) => "double",
+            ParamValue::String(_) => "string",
+            ParamValue::BoolArray(_) => "bool[]",
+            ParamValue::IntegerArray(_) => "integer[]",
+            ParamValue::DoubleArray(_) => "double[]",
+            ParamValue::StringArray(_) => "string[]",
+        }
+    }
+}
+
+impl std::fmt::Display for ParamValue {
+    /// As in a parameters file: `3`, `0.5`, `true`, `text`, `[a, b]` (an empty string shows
+    /// as `''`; a double that is an `f32`, such as a default taken from an `f32` setting, in
+    /// `f32`'s shortest form).
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        fn list<T: std::fmt::Display>(
+            f: &mut std::fmt::Formatter<'_>,
+            v: &[T],
+        ) -> std::fmt::Result {
+            let items: Vec<String> = v.iter().map(|x| x.to_string()).collect();
+            write!(f, "[{}]", items.join(", "))
+        }
+        match self {
+            ParamValue::Bool(b) => write!(f, "{b}"),
+            ParamValue::Integer(i) => write!(f, "{i}"),
+            ParamValue::Double(d) if f64::from(*d as f32) == *d => write!(f, "{:?}", *d as f32),
+            ParamValue::Double(d) => write!(f, "{d:?}"),
+            ParamValue::String(s) if s.is_empty() => write!(f, "''"),
+            ParamValue::String(s) => write!(f, "{s}"),
+            ParamValue::BoolArray(v) => list(f, v),
+            ParamValue::IntegerArray(v) => list(f, v),
+            ParamValue::DoubleArray(v) => list(f, v),
+            ParamValue::StringArray(v) => list(f, v),
+        }
+    }
+}
+
 /// What `--ros-args` said.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct RosArgs {

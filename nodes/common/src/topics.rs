@@ -212,9 +212,9 @@ pub fn from_cdr<M: DeserializeOwned>(bytes: &[u8]) -> Result<M, CdrError> {
 /// The largest sample fmrl publishes when it batches on a loss-sensitive topic. RustDDS splits
 /// a sample bigger than its path's datagram budget (1,372 payload bytes on a 1500-byte MTU:
 /// 1500 - 48 - 32 - 48) into 256-byte DATA_FRAGs, and a reliable reader then waits for every
-/// fragment of every sample in order. One clean-clone CI run whose trajectories went out as
-/// whole 10 ms batches (about 27 kB, 107 fragments each) stalled past its 600 s limit. That
-/// fragments caused it is not proven; samples that fit a datagram take the question away.
+/// fragment of every sample in order. A CI run whose trajectories went out as whole batches of
+/// about a hundred fragments each stalled past its time limit. That fragments caused it is not
+/// proven; samples that fit a datagram take the question away.
 pub const MAX_BATCHED_SAMPLE_BYTES: usize = 1_300;
 
 /// Bytes a sample's DATA needs in a datagram beyond its payload: IPv4, UDP and RTPS headers

@@ -188,6 +188,22 @@ fn the_experiment_writes_its_table_json_and_plots() {
     assert_eq!(result["reinforce"].as_array().unwrap().len(), 2);
     assert!(!result["dagger"].as_array().unwrap().is_empty());
     assert!(result["dagger_totals"]["labels"].as_u64().unwrap() <= 300);
+    // Every total is the sum of its parts: the returned policy is charged with the warm-up and
+    // every tick DAgger simulated, the clean rollout that ended it included.
+    let totals = &result["dagger_totals"];
+    let part = |k: &str| totals[k].as_u64().unwrap();
+    let returned = &result["dagger_returned"];
+    assert_eq!(
+        returned["simulator_steps"].as_u64().unwrap(),
+        result["dagger_init"]["simulator_steps"].as_u64().unwrap()
+            + part("rollout_steps")
+            + part("diagnosis_steps")
+            + part("validation_steps"),
+        "{result}"
+    );
+    assert_eq!(returned["labels"], totals["labels"]);
+    let last = result["dagger"].as_array().unwrap().last().unwrap();
+    assert!(last["simulator_steps"].as_u64() <= returned["simulator_steps"].as_u64());
     for file in ["RESULTS.md", "sample-efficiency.json", "learning-curve.svg", "learning-curve.png"]
     {
         assert!(out.join(file).metadata().unwrap().len() > 100, "{file}");

@@ -404,6 +404,8 @@ fn save(learner: &Learner, dir: &std::path::Path) -> anyhow::Result<serde_json::
         "labels": learner.dataset().len(),
         "reinforce_env_steps": report.reinforce.env_steps,
         "dagger_iterations": report.iterations.len(),
+        "dagger_stop": report.dagger_stop,
+        "dagger_handed_on": report.dagger_handed_on,
         "verification_rounds": report.rounds.len(),
         "verified": report.verified,
         "genuine_counterexamples": last_round.map(|r| r.summary.genuine),

@@ -186,12 +186,12 @@ pub fn learning_curve(
         },
         Series {
             name: "DAgger + diagnosis (x = expert labels)".into(),
-            points: result.dagger.iter().map(|p| (p.labels as f64, pct(p))).collect(),
+            points: dagger_points(result).map(|p| (p.labels as f64, pct(p))).collect(),
             color: RGBColor(40, 90, 200),
         },
         Series {
             name: "DAgger + diagnosis (x = all simulator steps, warm-up included)".into(),
-            points: result.dagger.iter().map(|p| (p.simulator_steps as f64, pct(p))).collect(),
+            points: dagger_points(result).map(|p| (p.simulator_steps as f64, pct(p))).collect(),
             color: RGBColor(40, 160, 90),
         },
     ];
@@ -208,6 +208,11 @@ pub fn learning_curve(
         y_floor: floor,
     }
     .write(svg, png)
+}
+
+/// DAgger's curve: each iteration, then the returned policy charged with the whole run.
+fn dagger_points(r: &SampleEfficiencyResult) -> impl Iterator<Item = &CurvePoint> {
+    r.dagger.iter().chain(std::iter::once(&r.dagger_returned))
 }
 
 fn sci(x: u64) -> String {
@@ -234,14 +239,45 @@ fn table(r: &SampleEfficiencyResult) -> String {
         );
     }
     let init = &r.dagger_init;
-    if let Some(last) = r.dagger.last() {
-        let _ = writeln!(
-            t,
-            "| DAgger + diagnosis, from REINFORCE at {} steps ({:.2}% misses) | {} | {} | {} | {} | {:.2}% |",
-            sci(init.simulator_steps), 100.0 * init.miss_rate, last.labels, sci(last.training_samples), sci(last.simulator_steps), last.misses, 100.0 * last.miss_rate
-        );
-    }
+    let last = &r.dagger_returned;
+    let _ = writeln!(
+        t,
+        "| DAgger + diagnosis, from REINFORCE at {} steps ({:.2}% misses); {} | {} | {} | {} | {} | {:.2}% |",
+        sci(init.simulator_steps), 100.0 * init.miss_rate, returned(r), last.labels, sci(last.training_samples), sci(last.simulator_steps), last.misses, 100.0 * last.miss_rate
+    );
     t
+}
+
+/// Which policy DAgger's figures describe.
+fn returned(r: &SampleEfficiencyResult) -> String {
+    let n = r.dagger.len();
+    match r.dagger_returned_iteration {
+        0 => "the returned policy is the starting one (no retraining validated better)".into(),
+        i if i == n => format!("the returned policy is iteration {i}'s, the last"),
+        i => format!("the returned policy is iteration {i}'s of {n}, the best on validation"),
+    }
+}
+
+/// How REINFORCE's held-out miss rate moved over its last two budgets, in words.
+fn reinforce_trend(curve: &[CurvePoint]) -> String {
+    match curve {
+        [.., a, b] => {
+            let (x, y) = (100.0 * a.miss_rate, 100.0 * b.miss_rate);
+            let how = if b.misses == 0 {
+                "down to none"
+            } else if b.miss_rate <= 0.5 * a.miss_rate {
+                "still falling fast"
+            } else if b.miss_rate < 0.9 * a.miss_rate {
+                "still falling"
+            } else if b.miss_rate <= 1.1 * a.miss_rate {
+                "about level"
+            } else {
+                "rising"
+            };
+            format!("from {x:.2}% at {} steps to {y:.2}%, {how}", sci(a.simulator_steps))
+        }
+        _ => "a single budget was measured".into(),
+    }
 }
 
 fn results_markdown(r: &SampleEfficiencyResult, command: &str) -> String {
@@ -262,15 +298,17 @@ fn results_markdown(r: &SampleEfficiencyResult, command: &str) -> String {
     md.push_str(&table(r));
     md.push('\n');
     let _ = writeln!(md, "Training samples are the state-action pairs a learner trains on: environment steps for REINFORCE, expert labels for DAgger. All simulator steps count every tick either method simulated; for DAgger that is the REINFORCE warm-up that made its starting policy, the rollouts that found failures, every tick of the diagnosis search and the validation serves.\n");
-    if let (Some(best_r), Some(last_d)) = (r.reinforce.last(), r.dagger.last()) {
+    if let Some(best_r) = r.reinforce.last() {
+        let last_d = &r.dagger_returned;
         let _ = writeln!(md, "## What the numbers say\n");
         let d = &r.dagger_totals;
-        let _ = writeln!(md, "- DAgger stopped with `{}` after {} iterations: {} labels from {} diagnosed failures ({} unavoidable), {} Z3 checks, and {} held-out misses ({:.2}%).", r.dagger_stop, r.dagger.len(), last_d.labels, d.failures, d.unavoidable, d.smt_checks, last_d.misses, 100.0 * last_d.miss_rate);
+        let _ = writeln!(md, "- DAgger stopped with `{}` after {} iterations: {} labels from {} diagnosed failures ({} unavoidable), {} Z3 checks of the program's actuator rule (with the default box each comes down to comparing the paddle with the ends of its range); {}, and it misses {} held-out serves ({:.2}%).", r.dagger_stop, r.dagger.len(), last_d.labels, d.failures, d.unavoidable, d.smt_checks, returned(r), last_d.misses, 100.0 * last_d.miss_rate);
         let _ = writeln!(
             md,
-            "- REINFORCE after {} environment steps misses {:.2}% of the held-out serves.",
+            "- REINFORCE after {} environment steps misses {:.2}% of the held-out serves; {}.",
             sci(best_r.simulator_steps),
-            100.0 * best_r.miss_rate
+            100.0 * best_r.miss_rate,
+            reinforce_trend(&r.reinforce)
         );
         match r.reinforce.iter().find(|p| p.miss_rate <= last_d.miss_rate) {
             Some(p) => {
@@ -284,7 +322,15 @@ fn results_markdown(r: &SampleEfficiencyResult, command: &str) -> String {
         let by_steps = best_r.simulator_steps as f64 / last_d.simulator_steps.max(1) as f64;
         let _ = writeln!(md, "- Samples, counted as the paper does (REINFORCE's state-action pairs against DAgger's expert labels): {:.3e} / {} = {by_labels:.3e}, about 10^{:.1} (the paper: 5·10^8 / 5·10^3 = 10^5).", best_r.training_samples as f64, last_d.labels, by_labels.log10());
         let _ = writeln!(md, "- Counted as all simulator steps (the fair count): {:.3e} / {:.3e} = {by_steps:.2}; {}.", best_r.simulator_steps as f64, last_d.simulator_steps as f64, if by_steps >= 1.0 { "DAgger still used fewer steps than this REINFORCE budget" } else { "by this count DAgger used more simulator steps than REINFORCE" });
-        let _ = writeln!(md, "- Of DAgger's {} simulator steps, {} were the REINFORCE warm-up, {} failure-finding rollouts, {} diagnosis and {} validation.", sci(last_d.simulator_steps), sci(r.dagger_init.simulator_steps), sci(d.rollout_steps), sci(d.diagnosis_steps), sci(d.validation_steps));
+        let parts = [
+            ("the REINFORCE warm-up", r.dagger_init.simulator_steps),
+            ("failure-finding rollouts", d.rollout_steps),
+            ("diagnosis", d.diagnosis_steps),
+            ("validation", d.validation_steps),
+        ];
+        let largest = parts.iter().max_by_key(|(_, n)| *n).map_or("", |(name, _)| name);
+        let _ = writeln!(md, "- Of DAgger's {} simulator steps, {} were the REINFORCE warm-up, {} failure-finding rollouts, {} diagnosis and {} validation; the largest part is {largest}.", sci(last_d.simulator_steps), sci(parts[0].1), sci(parts[1].1), sci(parts[2].1), sci(parts[3].1));
+        let _ = writeln!(md, "\nReading this against the paper: its policy gradient learnt Pong from pixels and stayed poor after 5·10^8 samples. fmrl's learners see the five-number state (ball position and velocity, paddle position), which makes policy gradient far easier: here REINFORCE reaches {:.2}% misses at {} steps, while the diagnosis expert's {} labels bring DAgger to {:.2}%.", 100.0 * best_r.miss_rate, sci(best_r.simulator_steps), last_d.labels, 100.0 * last_d.miss_rate);
     }
     let seconds = r.reinforce_seconds + r.dagger_seconds;
     let duration = if seconds < 120.0 {
@@ -292,9 +338,6 @@ fn results_markdown(r: &SampleEfficiencyResult, command: &str) -> String {
     } else {
         format!("{:.0} minutes", seconds / 60.0)
     };
-    if let Some(best_r) = r.reinforce.last() {
-        let _ = writeln!(md, "\nReading this against the paper: its policy gradient learnt Pong from pixels and stayed poor after 5·10^8 samples. fmrl's learners see the five-number state (ball position and velocity, paddle position), which makes policy gradient far easier: here REINFORCE reaches {:.2}% misses at {} steps. What carries over is the shape: the diagnosis expert needs about a thousand labels where policy gradient needs 10^7 to 10^8 samples, and it drives the misses to zero where REINFORCE plateaus. Counted in simulator steps, most of DAgger's cost is finding the rare remaining failures (the failure-finding rollouts), not the diagnosis itself.", 100.0 * best_r.miss_rate, sci(best_r.simulator_steps));
-    }
     let _ = writeln!(md, "\nReproduce with `{command}` (about {duration} on this machine). The raw figures are in `sample-efficiency.json`.");
     md
 }

@@ -1,6 +1,9 @@
 //! `fmrl interfaces`: the pong_msgs message types as the Rust side defines them (like
-//! `ros2 interface show`), for users and for the schema check against the `.msg` files.
+//! `ros2 interface show`), for users and for the schema check against the `.msg` files; and
+//! with `--parameters`, every node's declared parameters, asked of the node binaries
+//! themselves (`fmrl_node::node::DESCRIBE_PARAMETERS`), as the table ARCHITECTURE.md holds.
 
+use anyhow::Context as _;
 use clap::Args;
 
 use super::print_json;
@@ -8,13 +11,79 @@ use super::print_json;
 /// Arguments of `fmrl interfaces`.
 #[derive(Args)]
 pub struct InterfacesArgs {
-    /// Print one JSON array of message schemas.
+    /// Print one JSON array (of message schemas, or of the nodes' parameters).
     #[arg(long)]
     pub json: bool,
+    /// The nodes' declared parameters instead of the message types: a Markdown table, or with
+    /// `--json` each node's description.
+    #[arg(long)]
+    pub parameters: bool,
+}
+
+/// Every node binary, in the order of the table.
+pub const NODES: [&str; 7] =
+    ["pong_sim", "policy_actor", "learner", "diagnoser", "verifier", "recorder", "player"];
+
+/// Each node's parameter description, from its binary beside `fmrl`.
+pub fn node_parameters() -> anyhow::Result<Vec<serde_json::Value>> {
+    let exe = std::env::current_exe().context("cannot locate the fmrl executable")?;
+    let dir = exe.parent().context("the fmrl executable has no directory")?;
+    NODES
+        .iter()
+        .map(|node| {
+            let path = dir.join(node);
+            anyhow::ensure!(
+                path.exists(),
+                "{node} is missing beside {}: build the nodes with `cargo build --workspace --bins`",
+                exe.display()
+            );
+            let out = std::process::Command::new(&path)
+                .arg(fmrl_node::node::DESCRIBE_PARAMETERS)
+                .output()
+                .with_context(|| format!("cannot run {node}"))?;
+            anyhow::ensure!(
+                out.status.success(),
+                "{node} {} failed: {}",
+                fmrl_node::node::DESCRIBE_PARAMETERS,
+                String::from_utf8_lossy(&out.stderr)
+            );
+            serde_json::from_slice(&out.stdout)
+                .with_context(|| format!("{node} printed no parameter description"))
+        })
+        .collect()
+}
+
+/// The parameter table: one row per node and parameter.
+pub fn parameter_table(nodes: &[serde_json::Value]) -> String {
+    let mut t = String::from("| node | parameter | type | default | accepts | meaning |\n");
+    t.push_str("|---|---|---|---|---|---|\n");
+    for node in nodes {
+        let name = node["node"].as_str().unwrap_or("?");
+        for p in node["parameters"].as_array().into_iter().flatten() {
+            let cell = |k: &str| p[k].as_str().unwrap_or("").replace('|', "\\|");
+            t.push_str(&format!(
+                "| {name} | `{}` | {} | `{}` | {} | {} |\n",
+                cell("name"),
+                cell("type"),
+                cell("default"),
+                cell("accepts"),
+                cell("description")
+            ));
+        }
+    }
+    t
 }
 
 /// Runs `fmrl interfaces`.
 pub fn run(args: InterfacesArgs) -> anyhow::Result<()> {
+    if args.parameters {
+        let nodes = node_parameters()?;
+        if args.json {
+            return print_json(&nodes);
+        }
+        print!("{}", parameter_table(&nodes));
+        return Ok(());
+    }
     let schema = pong_msgs::schema();
     if args.json {
         return print_json(&schema);

@@ -117,6 +117,13 @@ struct VerificationReport {
     repair_rounds: Vec<fmrl_core::verify::repair::RoundReport>,
     after: VerifySummary,
     labels_after: usize,
+    /// The repaired policy verified on the original D (the repair changed D).
+    after_on_original: VerifySummary,
+    /// Why DAgger stopped, and the serves of the rollout that found no failure if that did.
+    dagger_stop: String,
+    dagger_clean_serves: Option<u64>,
+    /// Hidden ReLUs of the policy.
+    relus: usize,
 }
 
 /// Runs the experiment.
@@ -134,7 +141,11 @@ pub fn run(args: VerificationArgs, output: &Output) -> anyhow::Result<()> {
     tracing::info!("DAgger");
     let dagger_config = DaggerConfig { seed: args.seed, ..DaggerConfig::default() };
     let trained = dagger::train(&pong, &dagger_config, poor, &mut |_, _| {})?;
+    let (dagger_stop, dagger_clean_serves) =
+        (format!("{:?}", trained.stop), trained.clean_rollout.map(|c| c.serves));
     let (policy, dataset) = (trained.policy, trained.dataset);
+    let sizes = policy.net.layer_sizes();
+    let relus: usize = sizes[1..sizes.len() - 1].iter().sum();
     save_policy(&policy, &dir.join("dagger.fmrlpol"))?;
     save_dataset(&dataset, &dir.join("dataset.jsonl"))?;
 
@@ -181,6 +192,8 @@ pub fn run(args: VerificationArgs, output: &Output) -> anyhow::Result<()> {
         );
     })?;
     save_policy(&outcome.policy, &dir.join("repaired.fmrlpol"))?;
+    tracing::info!(queries = dataset.len(), "verifying the repaired policy on the original D");
+    let on_original = verify_dataset(&pong, &outcome.policy, &dataset, &config, &|_| {})?;
     let after_eval = held_out(&pong, &outcome.policy, 10_000)?;
     let results =
         RepairResults { eta: args.eta, before: full.clone(), after: outcome.after.clone() };
@@ -202,6 +215,10 @@ pub fn run(args: VerificationArgs, output: &Output) -> anyhow::Result<()> {
         repair_rounds: outcome.rounds.clone(),
         after: VerifySummary::of(&outcome.after),
         labels_after: outcome.dataset.len(),
+        after_on_original: VerifySummary::of(&on_original),
+        dagger_stop,
+        dagger_clean_serves,
+        relus,
     };
     let command = format!(
         "fmrl experiment verification --seed {} --warm-up-steps {} --eta {} --timing-sample {} --sample-timeout-ms {} --random-test-serves {} --rounds {} --out-dir {}",
@@ -263,9 +280,17 @@ fn markdown(r: &VerificationReport, full: &[QueryResult], command: &str) -> Stri
             1e3 * s.timing.p95_seconds
         );
     }
-    let _ = writeln!(md, "\nWith tightening most queries never reach Z3: the CROWN bounds prove them outright in microseconds, and the bounds fix most ReLUs of the rest. The plain encoding leaves all 64 ReLUs as disjunctions.\n");
+    let _ = writeln!(md, "\nWith tightening most queries never reach Z3: the CROWN bounds prove them outright in microseconds, and the bounds fix most ReLUs of the rest. The plain encoding leaves all {} ReLUs as disjunctions.\n", r.relus);
     let _ = writeln!(md, "## Verification against random testing\n");
-    let _ = writeln!(md, "Random testing played the DAgger policy on {} fresh serves and saw {} misses (DAgger itself stopped only after 100,000 fresh serves without one). Verification of D's neighbourhoods found {} genuine counterexamples: perturbed states, {} field units from states the expert labelled, from which the policy misses.\n", r.random_test_serves, r.random_test_misses, r.full.genuine, r.eta);
+    let stopped = match r.dagger_clean_serves {
+        Some(n) => format!("DAgger itself stopped after {n} fresh serves without one"),
+        None => format!(
+            "DAgger itself stopped with `{}`, not on a serve quota without a miss",
+            r.dagger_stop
+        ),
+    };
+    let _ = writeln!(md, "Random testing played the DAgger policy on {} fresh serves and saw {} misses ({stopped}). Verification of D's neighbourhoods found {} genuine counterexamples: perturbed states, {} field units from states the expert labelled, from which the policy misses.\n", r.random_test_serves, r.random_test_misses, r.full.genuine, r.eta);
+    let _ = writeln!(md, "A robust verdict is a proof about the network in exact real arithmetic (Z3's reals, bounds without rounding), not about the `f32` forward pass that runs: near a decision boundary the program may choose otherwise. Every counterexample, by contrast, is re-evaluated in `f32` and re-simulated before it is called genuine. The closed-loop certificate (CERTIFICATION.md) is sound for the `f32` program.\n");
     let genuine: Vec<&QueryResult> = full
         .iter()
         .filter(|q| {
@@ -317,7 +342,12 @@ fn markdown(r: &VerificationReport, full: &[QueryResult], command: &str) -> Stri
             round.seconds
         );
     }
-    let _ = writeln!(md, "\nGenuine counterexamples: {} before, {} after. D: {} labels before, {} after (benign counterexamples remove their pair, the paper's rule). Held-out misses (10,000 serves): {} before, {} after.\n", r.full.genuine, r.after.genuine, r.labels, r.labels_after, r.held_out_misses_before, r.held_out_misses_after);
+    let held = match r.held_out_misses_after.cmp(&r.held_out_misses_before) {
+        std::cmp::Ordering::Less => "fewer",
+        std::cmp::Ordering::Equal => "as many",
+        std::cmp::Ordering::Greater => "more",
+    };
+    let _ = writeln!(md, "\nGenuine counterexamples of the policy before repair, on the original D ({} labels): {}. Of the repaired policy: {} on the D the repair left ({} labels; benign counterexamples remove their pair, the paper's rule), and {} on the original D. Held-out misses (10,000 serves): {} before, {} after; the repaired policy misses {held} held-out serves.\n", r.labels, r.full.genuine, r.after.genuine, r.labels_after, r.after_on_original.genuine, r.held_out_misses_before, r.held_out_misses_after);
     let _ =
         writeln!(md, "![Figure 1](robustness-before.svg)\n\n![Figure 2](robustness-after.svg)\n");
     let _ = writeln!(md, "Each pair of circles is an expert ball position (ring) and its counterexample (dot), as in the paper's figures 1 and 2.");

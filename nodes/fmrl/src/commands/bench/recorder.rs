@@ -172,7 +172,7 @@ fn record_stream(
     let recorder = nodes::node(recorder, nix::sys::signal::Signal::SIGINT);
     let actor = spawn("policy_actor", &nodes::actor_args(policy_file), &log("actor"), false)?;
     let actor = nodes::node(actor, nix::sys::signal::Signal::SIGTERM);
-    // Discovery takes about 1.7 s here: let the recorder match before the stream starts.
+    // Discovery takes a second or two: let the recorder match before the stream starts.
     std::thread::sleep(Duration::from_secs(3));
     let cpu_before = process_cpu_seconds(recorder.id()).context("the recorder died")?;
     let mut sim_args = nodes::sim_args(super::compute::BATCH, serves);

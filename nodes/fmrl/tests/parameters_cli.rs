@@ -1,0 +1,64 @@
+//! The nodes' parameters have one home, their declarations: ARCHITECTURE.md's parameter table
+//! is exactly what `fmrl interfaces --parameters` reads from the node binaries, and every name
+//! the pipeline's parameters file sets is one the node it addresses declares.
+
+use std::path::Path;
+use std::process::Command;
+
+mod common;
+use common::{fmrl, json};
+
+fn repo(path: &str) -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").join(path)
+}
+
+#[test]
+fn the_architecture_document_holds_the_declared_parameter_table() {
+    let out = fmrl(&["interfaces", "--parameters"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let table = String::from_utf8(out.stdout).unwrap();
+    assert!(table.lines().count() > 40, "{table}");
+    let doc = std::fs::read_to_string(repo("ARCHITECTURE.md")).unwrap();
+    let (start, end) = ("<!-- parameters: begin -->\n", "<!-- parameters: end -->");
+    let from = doc.find(start).expect("the table's opening marker") + start.len();
+    let to = doc[from..].find(end).expect("the table's closing marker") + from;
+    assert_eq!(
+        doc[from..to].trim(),
+        table.trim(),
+        "ARCHITECTURE.md's parameter table is stale: paste `fmrl interfaces --parameters`"
+    );
+    let nodes = json(&fmrl(&["interfaces", "--parameters", "--json"]));
+    let nodes = nodes.as_array().unwrap();
+    assert_eq!(nodes.len(), 7, "every node binary");
+    assert!(nodes.iter().all(|n| n["undeclared"].as_array().unwrap().is_empty()));
+}
+
+#[test]
+fn the_parameters_file_sets_only_declared_parameters() {
+    let bin = Path::new(env!("CARGO_BIN_EXE_fmrl")).parent().unwrap().to_path_buf();
+    let file = repo("launch_scripts/fmrl_params.yaml");
+    // Each node as `fmrl launch` names it.
+    let nodes = [
+        ("pong_sim", "/fmrl/pair_0", "pong_sim"),
+        ("policy_actor", "/fmrl/pair_0", "policy_actor"),
+        ("learner", "/fmrl", "learner"),
+        ("diagnoser", "/fmrl", "diagnoser_1"),
+        ("verifier", "/fmrl", "verifier_0"),
+        ("recorder", "/fmrl", "recorder"),
+    ];
+    let mut set_somewhere = 0;
+    for (binary, namespace, name) in nodes {
+        let out = Command::new(bin.join(binary))
+            .arg("--describe-parameters")
+            .args(["--ros-args", "--params-file", file.to_str().unwrap()])
+            .args(["-r", &format!("__ns:={namespace}"), "-r", &format!("__node:={name}")])
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{binary}: {}", String::from_utf8_lossy(&out.stderr));
+        let d: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert_eq!(d["undeclared"], serde_json::json!([]), "{binary} as {namespace}/{name}");
+        set_somewhere += d["set"].as_array().unwrap().len();
+    }
+    // The file does set values (the test would pass vacuously on a file that matches no node).
+    assert!(set_somewhere > 5, "{set_somewhere} parameters set by the file");
+}
