@@ -17,8 +17,7 @@ use fmrl_core::pong::{serve, PongConfig};
 use fmrl_core::seeds::{Purpose, SeedStream, HELD_OUT_SEED};
 use fmrl_node::node::{main_with, start};
 use fmrl_node::view::game_markers;
-use pong_msgs::qos;
-use pong_msgs::view::{MarkerArray, StdMessage, Time};
+use pong_msgs::view::{MarkerArray, Time};
 
 /// The coordinate frame of the markers (RViz's default fixed frame).
 const FRAME_ID: &str = "map";
@@ -65,11 +64,11 @@ async fn run() -> anyhow::Result<()> {
     });
     println!("{shown}");
 
-    let topic = started.topic_of(MarkerArray::PACKAGE, "view", MarkerArray::NAME, &qos::VIEW)?;
+    let topic = started.topic(&fmrl_node::topics::VIEW)?;
     let node = &mut started.node;
     let view = node.create_publisher::<MarkerArray>(&topic, None)?;
     started.spawn_spinner()?;
-    tracing::info!(games, topic = "view", "publishing the view at 10 Hz");
+    tracing::info!(games, topic = fmrl_node::topics::VIEW.name, "publishing the view at 10 Hz");
     let mut tick = tokio::time::interval(PERIOD);
     loop {
         tick.tick().await;

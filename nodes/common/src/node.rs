@@ -11,6 +11,7 @@ use ros2_client::{
 };
 
 use crate::ros_args::{self, ParamValue, RosArgs, RosArgsError};
+use crate::topics::PipelineTopic;
 
 /// Why a node could not start.
 #[derive(Debug, thiserror::Error)]
@@ -384,15 +385,10 @@ impl Started {
         producer_name(&self.node.fully_qualified_name(), self.incarnation)
     }
 
-    /// A topic of a pong_msgs type by its name relative to the node's namespace, after `-r`
-    /// remaps.
-    pub fn topic(
-        &mut self,
-        name: &str,
-        type_name: &str,
-        qos: &QosProfile,
-    ) -> Result<rustdds::Topic, StartError> {
-        self.topic_of(pong_msgs::PACKAGE, name, type_name, qos)
+    /// One of the pipeline's topics ([`crate::topics`]), relative to the node's namespace,
+    /// after `-r` remaps.
+    pub fn topic(&mut self, topic: &PipelineTopic) -> Result<rustdds::Topic, StartError> {
+        self.topic_of(topic.package, topic.name, topic.type_name, &topic.qos)
     }
 
     /// A topic of the type `package/type_name` (e.g. `visualization_msgs`, `MarkerArray`) by its

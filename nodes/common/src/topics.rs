@@ -1,5 +1,6 @@
-//! The pipeline's topics in one table: name (relative to the pipeline or pair namespace),
-//! ROS type and QoS, for the recorder, the player and `fmrl launch`. Also CDR encoding as on
+//! The pipeline's topics, each defined once: name (relative to the pipeline or pair
+//! namespace), ROS type and QoS, used by publishers and subscribers alike
+//! (`Started::topic`), and in one table for the recorder, the player and `fmrl launch`. Also CDR encoding as on
 //! the wire (little-endian, with the 4-byte encapsulation header), used to record and replay.
 
 use pong_msgs::qos;
@@ -50,27 +51,61 @@ const fn t(
     PipelineTopic { name, package: pong_msgs::PACKAGE, type_name, scope, qos, recorded_by_default }
 }
 
+/// Every finished serve, from the simulators.
+pub const TRAJECTORIES: PipelineTopic =
+    t("trajectories", "TrajectoryBatch", Scope::Pipeline, qos::LOSSLESS, true);
+/// Every miss in DAgger, from the simulators, to diagnose.
+pub const FAILURES: PipelineTopic =
+    t("failures", "FailureEvent", Scope::Pipeline, qos::LOSSLESS, true);
+/// Diagnoses: the labels of a failure or a genuine counterexample.
+pub const EXPERT_LABELS: PipelineTopic =
+    t("expert_labels", "ExpertLabels", Scope::Pipeline, qos::LOSSLESS, true);
+/// Removals of pairs of D for benign counterexamples.
+pub const DATASET_EDITS: PipelineTopic =
+    t("dataset_edits", "DatasetEdit", Scope::Pipeline, qos::LOSSLESS, true);
+/// Counterexamples the verifiers found.
+pub const COUNTEREXAMPLES: PipelineTopic =
+    t("counterexamples", "Counterexample", Scope::Pipeline, qos::LOSSLESS, true);
+/// Each verifier's share of a round.
+pub const VERIFICATION_REPORTS: PipelineTopic =
+    t("verification_reports", "VerificationReport", Scope::Pipeline, qos::LOSSLESS, true);
+/// The current policy, from the learner.
+pub const POLICY_WEIGHTS: PipelineTopic =
+    t("policy_weights", "PolicyWeights", Scope::Pipeline, qos::LATEST, true);
+/// The learner's phase, policy version and quotas.
+pub const PIPELINE_STATUS: PipelineTopic =
+    t("pipeline_status", "PipelineStatus", Scope::Pipeline, qos::LATEST, true);
+/// D, for verification.
+pub const DATASET: PipelineTopic = t("dataset", "Dataset", Scope::Pipeline, qos::LATEST, true);
+/// A pair's game states, each tick.
+pub const STATES: PipelineTopic = t("states", "StateBatch", Scope::Pair, qos::CONTROL_LOOP, false);
+/// A pair's actions, each tick.
+pub const ACTIONS: PipelineTopic =
+    t("actions", "ActionBatch", Scope::Pair, qos::CONTROL_LOOP, false);
+/// A pair's live view (visualization_msgs, for RViz).
+pub const VIEW: PipelineTopic = PipelineTopic {
+    name: "view",
+    package: "visualization_msgs",
+    type_name: "MarkerArray",
+    scope: Scope::Pair,
+    qos: qos::VIEW,
+    recorded_by_default: true,
+};
+
 /// Every topic of the pipeline.
 pub const PIPELINE_TOPICS: [PipelineTopic; 12] = [
-    t("trajectories", "TrajectoryBatch", Scope::Pipeline, qos::LOSSLESS, true),
-    t("failures", "FailureEvent", Scope::Pipeline, qos::LOSSLESS, true),
-    t("expert_labels", "ExpertLabels", Scope::Pipeline, qos::LOSSLESS, true),
-    t("dataset_edits", "DatasetEdit", Scope::Pipeline, qos::LOSSLESS, true),
-    t("counterexamples", "Counterexample", Scope::Pipeline, qos::LOSSLESS, true),
-    t("verification_reports", "VerificationReport", Scope::Pipeline, qos::LOSSLESS, true),
-    t("policy_weights", "PolicyWeights", Scope::Pipeline, qos::LATEST, true),
-    t("pipeline_status", "PipelineStatus", Scope::Pipeline, qos::LATEST, true),
-    t("dataset", "Dataset", Scope::Pipeline, qos::LATEST, true),
-    t("states", "StateBatch", Scope::Pair, qos::CONTROL_LOOP, false),
-    t("actions", "ActionBatch", Scope::Pair, qos::CONTROL_LOOP, false),
-    PipelineTopic {
-        name: "view",
-        package: "visualization_msgs",
-        type_name: "MarkerArray",
-        scope: Scope::Pair,
-        qos: qos::VIEW,
-        recorded_by_default: true,
-    },
+    TRAJECTORIES,
+    FAILURES,
+    EXPERT_LABELS,
+    DATASET_EDITS,
+    COUNTEREXAMPLES,
+    VERIFICATION_REPORTS,
+    POLICY_WEIGHTS,
+    PIPELINE_STATUS,
+    DATASET,
+    STATES,
+    ACTIONS,
+    VIEW,
 ];
 
 #[doc(hidden)]

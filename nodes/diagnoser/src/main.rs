@@ -19,10 +19,11 @@ use fmrl_core::verify::CounterexampleClass;
 use fmrl_node::learning::{self, Diagnosed};
 use fmrl_node::node::{start, Check, Param};
 use fmrl_node::ros_args::ParamValue;
+use fmrl_node::topics;
 use fmrl_node::weights::{Lookup, PolicyBook};
 use fmrl_node::{convert, node};
 use futures::StreamExt;
-use pong_msgs::{qos, Counterexample, DatasetEdit, ExpertLabels, FailureEvent, PolicyWeights};
+use pong_msgs::{Counterexample, DatasetEdit, ExpertLabels, FailureEvent, PolicyWeights};
 
 fn params() -> Vec<Param> {
     vec![
@@ -154,11 +155,11 @@ async fn run() -> anyhow::Result<()> {
     let max_pending = started.count("max_pending")? as usize;
     let pong = PongConfig::default();
     let producer = started.producer();
-    let failures_topic = started.topic("failures", "FailureEvent", &qos::LOSSLESS)?;
-    let cx_topic = started.topic("counterexamples", "Counterexample", &qos::LOSSLESS)?;
-    let weights_topic = started.topic("policy_weights", "PolicyWeights", &qos::LATEST)?;
-    let labels_topic = started.topic("expert_labels", "ExpertLabels", &qos::LOSSLESS)?;
-    let edits_topic = started.topic("dataset_edits", "DatasetEdit", &qos::LOSSLESS)?;
+    let failures_topic = started.topic(&topics::FAILURES)?;
+    let cx_topic = started.topic(&topics::COUNTEREXAMPLES)?;
+    let weights_topic = started.topic(&topics::POLICY_WEIGHTS)?;
+    let labels_topic = started.topic(&topics::EXPERT_LABELS)?;
+    let edits_topic = started.topic(&topics::DATASET_EDITS)?;
     let node = &mut started.node;
     let failures = node.create_subscription::<FailureEvent>(&failures_topic, None)?;
     let counterexamples = node.create_subscription::<Counterexample>(&cx_topic, None)?;

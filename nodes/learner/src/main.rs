@@ -20,10 +20,11 @@ use fmrl_core::verify::VerifyConfig;
 use fmrl_node::learning;
 use fmrl_node::node::{start, unix_seconds, Check, Param, Started};
 use fmrl_node::ros_args::ParamValue;
+use fmrl_node::topics;
 use fmrl_node::{convert, node};
 use futures::{FutureExt, StreamExt};
 use pong_msgs::{
-    qos, Dataset, DatasetEdit, ExpertLabels, FailureEvent, PipelineStatus, PolicyWeights,
+    Dataset, DatasetEdit, ExpertLabels, FailureEvent, PipelineStatus, PolicyWeights,
     TrajectoryBatch, VerificationReport,
 };
 
@@ -167,15 +168,14 @@ async fn run() -> anyhow::Result<()> {
     };
 
     let producer = started.producer();
-    let traj_topic = started.topic("trajectories", "TrajectoryBatch", &qos::LOSSLESS)?;
-    let failures_topic = started.topic("failures", "FailureEvent", &qos::LOSSLESS)?;
-    let labels_topic = started.topic("expert_labels", "ExpertLabels", &qos::LOSSLESS)?;
-    let edits_topic = started.topic("dataset_edits", "DatasetEdit", &qos::LOSSLESS)?;
-    let reports_topic =
-        started.topic("verification_reports", "VerificationReport", &qos::LOSSLESS)?;
-    let weights_topic = started.topic("policy_weights", "PolicyWeights", &qos::LATEST)?;
-    let status_topic = started.topic("pipeline_status", "PipelineStatus", &qos::LATEST)?;
-    let dataset_topic = started.topic("dataset", "Dataset", &qos::LATEST)?;
+    let traj_topic = started.topic(&topics::TRAJECTORIES)?;
+    let failures_topic = started.topic(&topics::FAILURES)?;
+    let labels_topic = started.topic(&topics::EXPERT_LABELS)?;
+    let edits_topic = started.topic(&topics::DATASET_EDITS)?;
+    let reports_topic = started.topic(&topics::VERIFICATION_REPORTS)?;
+    let weights_topic = started.topic(&topics::POLICY_WEIGHTS)?;
+    let status_topic = started.topic(&topics::PIPELINE_STATUS)?;
+    let dataset_topic = started.topic(&topics::DATASET)?;
     let node = &mut started.node;
     let trajectories = node.create_subscription::<TrajectoryBatch>(&traj_topic, None)?;
     let failures = node.create_subscription::<FailureEvent>(&failures_topic, None)?;

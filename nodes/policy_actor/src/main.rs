@@ -18,8 +18,9 @@ use fmrl_node::convert;
 use fmrl_node::learning;
 use fmrl_node::node::{start, Check, Param};
 use fmrl_node::ros_args::ParamValue;
+use fmrl_node::topics;
 use futures::StreamExt;
-use pong_msgs::{qos, ActionBatch, MessageId, PipelineStatus, PolicyWeights, StateBatch};
+use pong_msgs::{ActionBatch, MessageId, PipelineStatus, PolicyWeights, StateBatch};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -81,10 +82,10 @@ async fn run() -> anyhow::Result<()> {
     );
     let mut phase: Option<Phase> = None;
     let producer = started.producer();
-    let states_topic = started.topic("states", "StateBatch", &qos::CONTROL_LOOP)?;
-    let actions_topic = started.topic("actions", "ActionBatch", &qos::CONTROL_LOOP)?;
-    let weights_topic = started.topic("policy_weights", "PolicyWeights", &qos::LATEST)?;
-    let status_topic = started.topic("pipeline_status", "PipelineStatus", &qos::LATEST)?;
+    let states_topic = started.topic(&topics::STATES)?;
+    let actions_topic = started.topic(&topics::ACTIONS)?;
+    let weights_topic = started.topic(&topics::POLICY_WEIGHTS)?;
+    let status_topic = started.topic(&topics::PIPELINE_STATUS)?;
     let node = &mut started.node;
     let status = node.create_subscription::<PipelineStatus>(&status_topic, None)?;
     let states = node.create_subscription::<StateBatch>(&states_topic, None)?;

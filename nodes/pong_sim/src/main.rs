@@ -29,9 +29,9 @@ use fmrl_node::receive;
 use fmrl_node::ros_args::ParamValue;
 use fmrl_node::topics;
 use fmrl_node::view::game_markers;
-use pong_msgs::view::{MarkerArray, StdMessage, Time};
+use pong_msgs::view::{MarkerArray, Time};
 use pong_msgs::{
-    qos, ActionBatch, FailureEvent, MessageId, PipelineStatus, StateBatch, TrajectoryBatch,
+    ActionBatch, FailureEvent, MessageId, PipelineStatus, StateBatch, TrajectoryBatch,
 };
 use ros2_client::Publisher;
 
@@ -203,13 +203,12 @@ async fn run() -> anyhow::Result<()> {
     let reinforce_envs = (started.count("reinforce_envs")? as usize).max(1);
     let producer = started.producer();
 
-    let states_topic = started.topic("states", "StateBatch", &qos::CONTROL_LOOP)?;
-    let actions_topic = started.topic("actions", "ActionBatch", &qos::CONTROL_LOOP)?;
-    let traj_topic = started.topic("trajectories", "TrajectoryBatch", &qos::LOSSLESS)?;
-    let fail_topic = started.topic("failures", "FailureEvent", &qos::LOSSLESS)?;
-    let status_topic = started.topic("pipeline_status", "PipelineStatus", &qos::LATEST)?;
-    let view_topic =
-        started.topic_of(MarkerArray::PACKAGE, "view", MarkerArray::NAME, &qos::VIEW)?;
+    let states_topic = started.topic(&topics::STATES)?;
+    let actions_topic = started.topic(&topics::ACTIONS)?;
+    let traj_topic = started.topic(&topics::TRAJECTORIES)?;
+    let fail_topic = started.topic(&topics::FAILURES)?;
+    let status_topic = started.topic(&topics::PIPELINE_STATUS)?;
+    let view_topic = started.topic(&topics::VIEW)?;
     let node = &mut started.node;
     let status = node.create_subscription::<PipelineStatus>(&status_topic, None)?;
     let view = node.create_publisher::<MarkerArray>(&view_topic, None)?;

@@ -13,10 +13,11 @@ use fmrl_core::verify::{verify_share, Share, VerifyConfig};
 use fmrl_node::learning::{self, ShareFigures};
 use fmrl_node::node::{start, Check, Param};
 use fmrl_node::ros_args::ParamValue;
+use fmrl_node::topics;
 use fmrl_node::weights::{Lookup, PolicyBook};
 use fmrl_node::{convert, node};
 use futures::StreamExt;
-use pong_msgs::{qos, Counterexample, Dataset, PolicyWeights, VerificationReport};
+use pong_msgs::{Counterexample, Dataset, PolicyWeights, VerificationReport};
 
 fn params() -> Vec<Param> {
     vec![
@@ -78,11 +79,10 @@ async fn run() -> anyhow::Result<()> {
     let share = Share { worker, workers };
     let pong = PongConfig::default();
     let producer = started.producer();
-    let dataset_topic = started.topic("dataset", "Dataset", &qos::LATEST)?;
-    let weights_topic = started.topic("policy_weights", "PolicyWeights", &qos::LATEST)?;
-    let cx_topic = started.topic("counterexamples", "Counterexample", &qos::LOSSLESS)?;
-    let reports_topic =
-        started.topic("verification_reports", "VerificationReport", &qos::LOSSLESS)?;
+    let dataset_topic = started.topic(&topics::DATASET)?;
+    let weights_topic = started.topic(&topics::POLICY_WEIGHTS)?;
+    let cx_topic = started.topic(&topics::COUNTEREXAMPLES)?;
+    let reports_topic = started.topic(&topics::VERIFICATION_REPORTS)?;
     let node = &mut started.node;
     let datasets = node.create_subscription::<Dataset>(&dataset_topic, None)?;
     let weights = node.create_subscription::<PolicyWeights>(&weights_topic, None)?;

@@ -8,7 +8,7 @@ use fmrl_core::trajectory::Trajectory;
 use fmrl_node::convert::trajectory_msg;
 use fmrl_node::node::{self, start, Check, Param};
 use fmrl_node::ros_args::ParamValue;
-use pong_msgs::{qos, MessageId, TrajectoryBatch};
+use pong_msgs::{MessageId, TrajectoryBatch};
 
 fn params() -> Vec<Param> {
     vec![Param {
@@ -27,7 +27,7 @@ async fn run() -> anyhow::Result<()> {
     let mut started = start("lossless_flood", &params())?;
     let count = started.count("count")?;
     let producer = started.producer();
-    let topic = started.topic("trajectories", "TrajectoryBatch", &qos::LOSSLESS)?;
+    let topic = started.topic(&fmrl_node::topics::TRAJECTORIES)?;
     let publisher = started.node.create_publisher::<TrajectoryBatch>(&topic, None)?;
     tokio::spawn(started.node.spinner()?.spin());
     publisher.wait_for_subscription(&started.node).await;

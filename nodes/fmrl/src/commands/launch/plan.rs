@@ -1,6 +1,7 @@
 //! Which processes make up the pipeline and with which `--ros-args`: pure, so the layout of
 //! names, namespaces, remaps and work shares is tested without starting anything.
 
+use fmrl_node::topics;
 use std::path::{Path, PathBuf};
 
 /// The node binaries the pipeline is made of.
@@ -9,8 +10,12 @@ pub const NODE_BINARIES: [&str; 5] =
 
 /// Topics every simulator/actor pair shares with the rest of the pipeline (a pair's own
 /// `states`, `actions` and `view` stay in its namespace).
-const SHARED_PAIR_TOPICS: [&str; 4] =
-    ["trajectories", "failures", "pipeline_status", "policy_weights"];
+const SHARED_PAIR_TOPICS: [&str; 4] = [
+    topics::TRAJECTORIES.name,
+    topics::FAILURES.name,
+    topics::PIPELINE_STATUS.name,
+    topics::POLICY_WEIGHTS.name,
+];
 
 /// How many of each node.
 #[derive(Clone, Debug, PartialEq, Eq)]
