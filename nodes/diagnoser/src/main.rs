@@ -197,19 +197,19 @@ async fn run() -> anyhow::Result<()> {
                         }
                         Err(e) => tracing::warn!(version = m.version, producer = %m.id.producer, "refusing policy weights: {e}"),
                     },
-                    Some(Err(e)) => tracing::warn!("unreadable policy weights: {e:?}"),
+                    Some(Err(e)) => tracing::warn!(error = %e, "unreadable policy weights"),
                     None => break,
                 }
                 None
             }
             f = failure_stream.next() => match f {
                 Some(Ok((m, _))) => Some((learning::key(&m.trajectory.id), Item::Failure(m))),
-                Some(Err(e)) => { tracing::warn!("unreadable failure event: {e:?}"); None }
+                Some(Err(e)) => { tracing::warn!(error = %e, "unreadable failure event"); None }
                 None => break,
             },
             c = cx_stream.next() => match c {
                 Some(Ok((m, _))) => Some((learning::key(&m.id), Item::Counterexample(m))),
-                Some(Err(e)) => { tracing::warn!("unreadable counterexample: {e:?}"); None }
+                Some(Err(e)) => { tracing::warn!(error = %e, "unreadable counterexample"); None }
                 None => break,
             },
         };
@@ -259,12 +259,12 @@ async fn run() -> anyhow::Result<()> {
                 Ok(Answer::Labels(m)) => {
                     tracing::debug!(failure = %learning::key(&m.failure), labels = m.labels.len(), unavoidable = m.unavoidable, "diagnosed");
                     if let Err(e) = labels_out.async_publish(m).await {
-                        tracing::warn!("cannot publish expert labels: {e:?}");
+                        tracing::warn!(error = %e, "cannot publish expert labels");
                     }
                 }
                 Ok(Answer::Edit(m)) => {
                     if let Err(e) = edits_out.async_publish(m).await {
-                        tracing::warn!("cannot publish a dataset edit: {e:?}");
+                        tracing::warn!(error = %e, "cannot publish a dataset edit");
                     }
                 }
                 Ok(Answer::Nothing) => {}

@@ -32,10 +32,12 @@ pub fn write(cert: &Certificate, path: &Path) -> anyhow::Result<Vec<PathBuf>> {
         let size = (1200, 900);
         let result = if target.extension().and_then(|e| e.to_str()) == Some("svg") {
             let root = SVGBackend::new(target, size).into_drawing_area();
-            draw(&root, cert, &grid).and_then(|()| root.present().map_err(|e| anyhow!("{e:?}")))
+            draw(&root, cert, &grid)
+                .and_then(|()| root.present().map_err(|e| anyhow!("drawing failed: {e}")))
         } else {
             let root = BitMapBackend::new(target, size).into_drawing_area();
-            draw(&root, cert, &grid).and_then(|()| root.present().map_err(|e| anyhow!("{e:?}")))
+            draw(&root, cert, &grid)
+                .and_then(|()| root.present().map_err(|e| anyhow!("drawing failed: {e}")))
         };
         result
             .with_context(|| format!("cannot draw the certificate map '{}'", target.display()))?;
@@ -113,7 +115,7 @@ fn draw<DB: DrawingBackend>(
 where
     DB::ErrorType: 'static,
 {
-    let err = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("{e:?}");
+    let err = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("drawing failed: {e}");
     root.fill(&WHITE).map_err(err)?;
     let h = &cert.header;
     let title = format!(

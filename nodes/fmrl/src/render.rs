@@ -26,7 +26,7 @@ fn draw_frame<DB: DrawingBackend>(
     upto: usize,
     caption: &str,
 ) -> anyhow::Result<()> {
-    let err = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow::anyhow!("drawing failed: {e:?}");
+    let err = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow::anyhow!("drawing failed: {e}");
     area.fill(&WHITE).map_err(err)?;
     let (x0, y0) = px(config, 0.0, config.height);
     let (x1, y1) = px(config, config.width, 0.0);

@@ -210,7 +210,7 @@ async fn run() -> anyhow::Result<()> {
                     weights_out
                         .async_publish(convert::weights(policy, next(0)))
                         .await
-                        .map_err(|e| anyhow::anyhow!("cannot publish weights: {e:?}"))?;
+                        .context("cannot publish weights")?;
                 }
                 Command::PublishDataset => {
                     let m = learning::dataset_msg(
@@ -225,19 +225,13 @@ async fn run() -> anyhow::Result<()> {
                         version = m.policy_version,
                         "verification round"
                     );
-                    dataset_out
-                        .async_publish(m)
-                        .await
-                        .map_err(|e| anyhow::anyhow!("cannot publish D: {e:?}"))?;
+                    dataset_out.async_publish(m).await.context("cannot publish D")?;
                 }
                 Command::Finished => finished = true,
             }
         }
         let status = learning::status_msg(next(2), learner);
-        status_out
-            .async_publish(status)
-            .await
-            .map_err(|e| anyhow::anyhow!("cannot publish the status: {e:?}"))?;
+        status_out.async_publish(status).await.context("cannot publish the status")?;
         Ok(finished)
     };
 
@@ -274,12 +268,12 @@ async fn run() -> anyhow::Result<()> {
                     }
                     Err(e) => { tracing::warn!(producer = %m.id.producer, sequence = m.id.sequence, "refusing a trajectory: {e}"); continue }
                 },
-                Some(Err(e)) => { tracing::warn!("unreadable trajectory: {e:?}"); continue }
+                Some(Err(e)) => { tracing::warn!(error = %e, "unreadable trajectory"); continue }
                 None => break,
             },
             m = failure_stream.next() => match m {
                 Some(Ok((m, _))) => learner.on_failure(&learning::key(&m.id), &learning::key(&m.trajectory.id), m.trajectory.policy_version),
-                Some(Err(e)) => { tracing::warn!("unreadable failure event: {e:?}"); continue }
+                Some(Err(e)) => { tracing::warn!(error = %e, "unreadable failure event"); continue }
                 None => break,
             },
             m = labels_stream.next() => match m {
@@ -287,7 +281,7 @@ async fn run() -> anyhow::Result<()> {
                     Ok(a) => learner.on_diagnosis(&learning::key(&m.id), a),
                     Err(e) => { tracing::warn!(producer = %m.id.producer, sequence = m.id.sequence, "refusing expert labels: {e}"); continue }
                 },
-                Some(Err(e)) => { tracing::warn!("unreadable expert labels: {e:?}"); continue }
+                Some(Err(e)) => { tracing::warn!(error = %e, "unreadable expert labels"); continue }
                 None => break,
             },
             m = edits_stream.next() => match m {
@@ -295,7 +289,7 @@ async fn run() -> anyhow::Result<()> {
                     Ok(r) => learner.on_removal(&learning::key(&m.id), r),
                     Err(e) => { tracing::warn!(producer = %m.id.producer, sequence = m.id.sequence, "refusing a dataset edit: {e}"); continue }
                 },
-                Some(Err(e)) => { tracing::warn!("unreadable dataset edit: {e:?}"); continue }
+                Some(Err(e)) => { tracing::warn!(error = %e, "unreadable dataset edit"); continue }
                 None => break,
             },
             m = reports_stream.next() => match m {
@@ -303,7 +297,7 @@ async fn run() -> anyhow::Result<()> {
                     Ok(r) => learner.on_share_report(&learning::key(&m.id), r),
                     Err(e) => { tracing::warn!(producer = %m.id.producer, sequence = m.id.sequence, "refusing a verification report: {e}"); continue }
                 },
-                Some(Err(e)) => { tracing::warn!("unreadable verification report: {e:?}"); continue }
+                Some(Err(e)) => { tracing::warn!(error = %e, "unreadable verification report"); continue }
                 None => break,
             },
             _ = ticker.tick().fuse() => {

@@ -85,7 +85,7 @@ struct Typed<M: Serialize> {
 impl<M: Serialize + DeserializeOwned + std::fmt::Debug> RawPublisher for Typed<M> {
     fn publish_cdr(&self, bytes: &[u8]) -> Result<(), String> {
         let message: M = from_cdr(bytes).map_err(|e| e.to_string())?;
-        self.publisher.publish(message).map_err(|e| format!("{e:?}"))
+        self.publisher.publish(message).map_err(|e| e.to_string())
     }
 
     fn matched(&self, node: &ros2_client::Node) -> bool {

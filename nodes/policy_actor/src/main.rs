@@ -108,7 +108,7 @@ async fn run() -> anyhow::Result<()> {
                     Ok(d) => phase = Some(d.phase),
                     Err(e) => tracing::warn!(producer = %m.id.producer, "refusing a pipeline status: {e}"),
                 },
-                Some(Err(e)) => tracing::warn!("unreadable pipeline status: {e:?}"),
+                Some(Err(e)) => tracing::warn!(error = %e, "unreadable pipeline status"),
                 None => break,
             },
             w = weight_stream.next() => match w {
@@ -119,7 +119,7 @@ async fn run() -> anyhow::Result<()> {
                     }
                     Err(e) => tracing::warn!(version = m.version, producer = %m.id.producer, "refusing policy weights: {e}"),
                 },
-                Some(Err(e)) => tracing::warn!("unreadable policy weights: {e:?}"),
+                Some(Err(e)) => tracing::warn!(error = %e, "unreadable policy weights"),
                 None => break,
             },
             s = state_stream.next() => match s {
@@ -166,10 +166,10 @@ async fn run() -> anyhow::Result<()> {
                     };
                     sequence += 1;
                     if let Err(e) = actions.async_publish(reply).await {
-                        tracing::warn!("cannot publish actions: {e:?}");
+                        tracing::warn!(error = %e, "cannot publish actions");
                     }
                 }
-                Some(Err(e)) => tracing::warn!("unreadable state batch: {e:?}"),
+                Some(Err(e)) => tracing::warn!(error = %e, "unreadable state batch"),
                 None => break,
             },
         }

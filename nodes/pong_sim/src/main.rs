@@ -152,17 +152,11 @@ impl Finished {
                     trajectories: part,
                 };
                 self.batches += 1;
-                trajectories
-                    .async_publish(batch)
-                    .await
-                    .map_err(|e| anyhow::anyhow!("cannot publish trajectories: {e:?}"))?;
+                trajectories.async_publish(batch).await.context("cannot publish trajectories")?;
             }
         }
         for event in self.failures.drain(..) {
-            failures
-                .async_publish(event)
-                .await
-                .map_err(|e| anyhow::anyhow!("cannot publish a failure: {e:?}"))?;
+            failures.async_publish(event).await.context("cannot publish a failure")?;
         }
         Ok(())
     }
@@ -271,7 +265,7 @@ async fn run() -> anyhow::Result<()> {
             tracing::debug!(directive = ?gate.directive(), "paused by the learner's status");
             match status.async_take().await {
                 Ok((m, _)) => apply_status(&mut gate, &m),
-                Err(e) => tracing::warn!("unreadable pipeline status: {e:?}"),
+                Err(e) => tracing::warn!(error = %e, "unreadable pipeline status"),
             }
         }
         if let Some(period) = view_period {
@@ -280,7 +274,7 @@ async fn run() -> anyhow::Result<()> {
                 let shown = &batch.states()[..view_games.min(width)];
                 let markers = game_markers(shown, &config, "map", Time::now());
                 if let Err(e) = view.async_publish(markers).await {
-                    tracing::debug!("cannot publish the view: {e:?}");
+                    tracing::debug!(error = %e, "cannot publish the view");
                 }
             }
         }
@@ -307,10 +301,7 @@ async fn run() -> anyhow::Result<()> {
             let mut send = message.clone();
             send.id.sequence = sequence;
             sequence += 1;
-            states
-                .async_publish(send)
-                .await
-                .map_err(|e| anyhow::anyhow!("cannot publish states: {e:?}"))?;
+            states.async_publish(send).await.context("cannot publish states")?;
             pending.publish(batch_step, false, &trajectories, &failures).await?;
             let resend_at = tokio::time::Instant::now() + RESEND;
             loop {
@@ -322,7 +313,7 @@ async fn run() -> anyhow::Result<()> {
                     // A sample that does not decode as an ActionBatch (another implementation's
                     // bytes, a damaged packet) is dropped; the step is still waiting.
                     Some(Err(e)) => {
-                        tracing::warn!("dropping an action batch that does not decode: {e:?}")
+                        tracing::warn!(error = %e, "dropping an action batch that does not decode")
                     }
                     Some(Ok((reply, _))) => {
                         if reply.batch_step == batch_step

@@ -119,7 +119,7 @@ async fn forward<M>(
                         break;
                     }
                 }
-                Err(e) => tracing::warn!(topic, "unreadable message: {e:?}"),
+                Err(e) => tracing::warn!(topic, error = %e, "unreadable message"),
             }
         }
         return;
@@ -137,7 +137,7 @@ async fn forward<M>(
                 }
                 Ok(None) => break,
                 Err(e) => {
-                    tracing::warn!(topic, "unreadable message: {e:?}");
+                    tracing::warn!(topic, error = %e, "unreadable message");
                     break;
                 }
             }

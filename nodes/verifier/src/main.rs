@@ -105,12 +105,12 @@ async fn run() -> anyhow::Result<()> {
                     Ok(p) => { tracing::info!(version = p.version, "policy weights"); book.insert(p); }
                     Err(e) => tracing::warn!(version = m.version, producer = %m.id.producer, "refusing policy weights: {e}"),
                 },
-                Some(Err(e)) => tracing::warn!("unreadable policy weights: {e:?}"),
+                Some(Err(e)) => tracing::warn!(error = %e, "unreadable policy weights"),
                 None => break,
             },
             d = dataset_stream.next() => match d {
                 Some(Ok((m, _))) => waiting = Some(m),
-                Some(Err(e)) => tracing::warn!("unreadable dataset: {e:?}"),
+                Some(Err(e)) => tracing::warn!(error = %e, "unreadable dataset"),
                 None => break,
             },
         }
@@ -150,7 +150,7 @@ async fn run() -> anyhow::Result<()> {
             if let Some(cx) = learning::counterexample_msg(msg_id, id.0, id.1, r) {
                 cx_seq += 1;
                 if let Err(e) = cx_out.async_publish(cx).await {
-                    tracing::warn!("cannot publish a counterexample: {e:?}");
+                    tracing::warn!(error = %e, "cannot publish a counterexample");
                 }
             }
         }
@@ -177,7 +177,7 @@ async fn run() -> anyhow::Result<()> {
             "share verified"
         );
         if let Err(e) = reports_out.async_publish(report).await {
-            tracing::warn!("cannot publish the verification report: {e:?}");
+            tracing::warn!(error = %e, "cannot publish the verification report");
         }
         done = Some(id);
     }

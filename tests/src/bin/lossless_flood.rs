@@ -3,6 +3,7 @@
 //! delivery can finish) until SIGINT or SIGTERM. It prints one JSON line when all are written.
 //! The load test (`tests/tests/load.rs`) runs several of them against a recorder.
 
+use anyhow::Context as _;
 use fmrl_core::pong::{serve, Action, Outcome, PongConfig};
 use fmrl_core::trajectory::Trajectory;
 use fmrl_node::convert::trajectory_msg;
@@ -48,10 +49,7 @@ async fn run() -> anyhow::Result<()> {
             batch_step: sequence,
             trajectories: vec![trajectory_msg(&t, Outcome::Returned, id)],
         };
-        publisher
-            .async_publish(msg)
-            .await
-            .map_err(|e| anyhow::anyhow!("publish {sequence} failed: {e:?}"))?;
+        publisher.async_publish(msg).await.with_context(|| format!("publish {sequence} failed"))?;
     }
     let seconds = started_at.elapsed().as_secs_f64();
     println!(

@@ -75,7 +75,7 @@ async fn run() -> anyhow::Result<()> {
         let markers = game_markers(&states, &config, FRAME_ID, Time::now());
         // Best effort: a frame that cannot be sent is replaced by the next one.
         if let Err(e) = view.async_publish(markers).await {
-            tracing::warn!("cannot publish the view: {e:?}");
+            tracing::warn!(error = %e, "cannot publish the view");
         }
     }
 }

@@ -31,11 +31,24 @@ pub enum StartError {
         reason: String,
     },
     /// A name is not a valid ROS name.
-    #[error("invalid ROS name '{0}': {1}")]
-    Name(String, String),
-    /// DDS could not be set up.
-    #[error("cannot start DDS: {0}")]
-    Dds(String),
+    #[error("invalid ROS name '{name}' (ROS names are letters, digits and underscores, not starting with a digit, joined by '/')")]
+    Name {
+        /// The name.
+        name: String,
+        /// What ros2-client found wrong with it.
+        #[source]
+        source: ros2_client::names::NameError,
+    },
+    /// DDS could not be set up: another process may hold the resources, or the network is
+    /// down.
+    #[error("cannot {what}")]
+    Dds {
+        /// What could not be done.
+        what: &'static str,
+        /// RustDDS's or ros2-client's error.
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
     /// `FMRL_INCARNATION` is not a count.
     #[error("FMRL_INCARNATION '{0}' is not a count (the launcher sets it to a node's restarts)")]
     Incarnation(String),
@@ -293,6 +306,10 @@ pub fn init_logging(ros: &RosArgs) {
         .try_init();
 }
 
+fn dds(what: &'static str, e: impl std::error::Error + Send + Sync + 'static) -> StartError {
+    StartError::Dds { what, source: Box::new(e) }
+}
+
 /// The flag (before `--ros-args`) that makes a node print its declared parameters as JSON
 /// and exit, without joining DDS: name, type, default, the value the rest of the command line
 /// gives it, description and accepted values; the names `-p` and parameters files set, and
@@ -330,16 +347,18 @@ pub fn start(default_name: &str, params: &[Param]) -> Result<Started, StartError
         let participant = rustdds::DomainParticipantBuilder::new(domain_id)
             .with_only_networks([std::net::IpAddr::from([127, 0, 0, 1])])
             .build()
-            .map_err(|e| StartError::Dds(format!("{e:?}")))?;
+            .map_err(|e| dds("create the DDS participant", e))?;
         Context::from_domain_participant(participant)
     } else {
         Context::with_options(ContextOptions::new().domain_id(domain_id))
     }
-    .map_err(|e| StartError::Dds(format!("{e:?}")))?;
+    .map_err(|e| dds("start the ROS context", e))?;
     let namespace = ros.namespace.clone().unwrap_or_else(|| "/".into());
     let name = ros.node_name.clone().unwrap_or_else(|| default_name.to_string());
-    let node_name = NodeName::new(&namespace, &name)
-        .map_err(|e| StartError::Name(format!("{namespace}/{name}"), format!("{e:?}")))?;
+    let node_name = NodeName::new(&namespace, &name).map_err(|source| StartError::Name {
+        name: format!("{}/{name}", namespace.trim_end_matches('/')),
+        source,
+    })?;
     for p in params {
         if let Some(reason) = p.check.refuse(&values[p.name]) {
             return Err(StartError::Parameter { name: p.name.into(), reason });
@@ -356,8 +375,7 @@ pub fn start(default_name: &str, params: &[Param]) -> Result<Started, StartError
     for (k, v) in &values {
         options = options.declare_parameter(k, to_ros(v));
     }
-    let node =
-        context.new_node(node_name, options).map_err(|e| StartError::Dds(format!("{e:?}")))?;
+    let node = context.new_node(node_name, options).map_err(|e| dds("create the node", e))?;
     tracing::info!(node = %node.fully_qualified_name(), domain_id, incarnation, "node started");
     Ok(Started { node, params: values, ros_args: ros, own_args, domain_id, incarnation, context })
 }
@@ -369,12 +387,12 @@ impl Started {
     /// logged an error at every exit. The task keeps a context of its own, dropped after the
     /// spinner.
     pub fn spawn_spinner(&mut self) -> Result<(), StartError> {
-        let spinner = self.node.spinner().map_err(|e| StartError::Dds(format!("{e:?}")))?;
+        let spinner = self.node.spinner().map_err(|e| dds("start the ROS spinner", e))?;
         let context = self.context.clone();
         tokio::spawn(async move {
             let _outlives_the_spinner = context;
             if let Err(e) = spinner.spin().await {
-                tracing::warn!("the ROS spinner stopped: {e:?}");
+                tracing::warn!(error = %e, "the ROS spinner stopped");
             }
         });
         Ok(())
@@ -415,10 +433,10 @@ impl Started {
             remapped.to_string()
         };
         let parsed = Name::parse(&resolved)
-            .map_err(|e| StartError::Name(remapped.into(), format!("{e:?}")))?;
+            .map_err(|source| StartError::Name { name: remapped.into(), source })?;
         self.node
             .create_topic(&parsed, MessageTypeName::new(package, type_name), qos)
-            .map_err(|e| StartError::Dds(format!("{e:?}")))
+            .map_err(|e| dds("create a topic", e))
     }
 
     /// An integer parameter.
