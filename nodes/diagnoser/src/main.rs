@@ -144,11 +144,11 @@ impl Worker {
 
 async fn run() -> anyhow::Result<()> {
     let mut started = start("diagnoser", &params())?;
-    let workers = u32::try_from(started.int("workers"))
+    let workers = u32::try_from(started.int("workers")?)
         .ok()
         .filter(|&n| n >= 1)
         .context("parameter workers must be at least 1")?;
-    let index = u32::try_from(started.int("worker_index"))
+    let index = u32::try_from(started.int("worker_index")?)
         .ok()
         .filter(|&i| i < workers)
         .with_context(|| format!("parameter worker_index must be in 0..{workers}"))?;

@@ -49,6 +49,9 @@ pub enum StartError {
         #[source]
         source: Box<dyn std::error::Error + Send + Sync>,
     },
+    /// The node read a parameter it does not declare (a bug in the node, caught at start).
+    #[error("parameter '{0}' is read but not declared")]
+    Undeclared(String),
     /// `FMRL_INCARNATION` is not a count.
     #[error("FMRL_INCARNATION '{0}' is not a count (the launcher sets it to a node's restarts)")]
     Incarnation(String),
@@ -439,40 +442,58 @@ impl Started {
             .map_err(|e| dds("create a topic", e))
     }
 
+    /// A declared parameter's value; a name the node does not declare is an error, never a
+    /// silent default.
+    fn param(&self, name: &str) -> Result<&ParamValue, StartError> {
+        self.params.get(name).ok_or_else(|| StartError::Undeclared(name.into()))
+    }
+
+    /// A declared value of another type than the accessor's (a node's own mistake).
+    fn mistyped(name: &str, wanted: &str, v: &ParamValue) -> StartError {
+        StartError::Parameter {
+            name: name.into(),
+            reason: format!("read as {wanted}, declared as {}", v.type_name()),
+        }
+    }
+
     /// An integer parameter.
-    pub fn int(&self, name: &str) -> i64 {
-        match self.params.get(name) {
-            Some(ParamValue::Integer(i)) => *i,
-            _ => 0,
+    pub fn int(&self, name: &str) -> Result<i64, StartError> {
+        match self.param(name)? {
+            ParamValue::Integer(i) => Ok(*i),
+            v => Err(Self::mistyped(name, "integer", v)),
         }
     }
 
     /// A double parameter.
-    pub fn double(&self, name: &str) -> f64 {
-        match self.params.get(name) {
-            Some(ParamValue::Double(d)) => *d,
-            _ => 0.0,
+    pub fn double(&self, name: &str) -> Result<f64, StartError> {
+        match self.param(name)? {
+            ParamValue::Double(d) => Ok(*d),
+            v => Err(Self::mistyped(name, "double", v)),
         }
     }
 
     /// A boolean parameter.
-    pub fn boolean(&self, name: &str) -> bool {
-        matches!(self.params.get(name), Some(ParamValue::Bool(true)))
+    pub fn boolean(&self, name: &str) -> Result<bool, StartError> {
+        match self.param(name)? {
+            ParamValue::Bool(b) => Ok(*b),
+            v => Err(Self::mistyped(name, "bool", v)),
+        }
     }
 
     /// A non-negative integer parameter, or an error naming it.
     pub fn count(&self, name: &str) -> Result<u64, StartError> {
-        u64::try_from(self.int(name)).map_err(|_| StartError::Parameter {
+        let i = self.int(name)?;
+        u64::try_from(i).map_err(|_| StartError::Parameter {
             name: name.into(),
-            reason: format!("must be >= 0, got {}", self.int(name)),
+            reason: format!("must be >= 0, got {i}"),
         })
     }
 
     /// A string parameter.
-    pub fn string(&self, name: &str) -> String {
-        match self.params.get(name) {
-            Some(ParamValue::String(s)) => s.clone(),
-            _ => String::new(),
+    pub fn string(&self, name: &str) -> Result<String, StartError> {
+        match self.param(name)? {
+            ParamValue::String(s) => Ok(s.clone()),
+            v => Err(Self::mistyped(name, "string", v)),
         }
     }
 }

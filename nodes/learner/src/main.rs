@@ -90,7 +90,7 @@ fn main() -> std::process::ExitCode {
 
 fn config_of(s: &Started) -> anyhow::Result<PipelineConfig> {
     let count = |name: &str| -> anyhow::Result<usize> { Ok(s.count(name)? as usize) };
-    let seed = s.int("seed") as u64;
+    let seed = s.int("seed")? as u64;
     Ok(PipelineConfig {
         reinforce: ReinforceConfig {
             env_steps: s.count("reinforce_steps")?,
@@ -109,7 +109,7 @@ fn config_of(s: &Started) -> anyhow::Result<PipelineConfig> {
         repair: RepairConfig {
             rounds: count("repair_rounds")?,
             seed,
-            verify: VerifyConfig { eta: s.double("eta") as f32, ..VerifyConfig::default() },
+            verify: VerifyConfig { eta: s.double("eta")? as f32, ..VerifyConfig::default() },
             ..RepairConfig::default()
         },
     })
@@ -119,17 +119,17 @@ async fn run() -> anyhow::Result<()> {
     let mut started = start("learner", &params())?;
     let pong = PongConfig::default();
     let config = config_of(&started).context("learner parameters")?;
-    let init_file = started.string("init_policy");
+    let init_file = started.string("init_policy")?;
     let init = if init_file.is_empty() {
         Policy::new_random(&pong, &DEFAULT_HIDDEN, config.reinforce.seed)?
     } else {
         Policy::load(std::path::Path::new(&init_file))
             .with_context(|| format!("cannot load init_policy '{init_file}'"))?
     };
-    let timeout = Duration::from_secs_f64(started.double("answer_timeout_s").max(0.1));
-    let output_dir = PathBuf::from(started.string("output_dir"));
-    let exit_when_done = started.boolean("exit_when_done");
-    let checkpoint = match started.string("checkpoint_file") {
+    let timeout = Duration::from_secs_f64(started.double("answer_timeout_s")?.max(0.1));
+    let output_dir = PathBuf::from(started.string("output_dir")?);
+    let exit_when_done = started.boolean("exit_when_done")?;
+    let checkpoint = match started.string("checkpoint_file")? {
         f if f.is_empty() => output_dir.join("checkpoint.json"),
         f => PathBuf::from(f),
     };

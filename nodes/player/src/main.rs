@@ -161,7 +161,7 @@ fn apply_flags(started: &mut Started) -> anyhow::Result<()> {
 async fn run() -> anyhow::Result<()> {
     let mut started = start("player", &params())?;
     apply_flags(&mut started)?;
-    let bag_path = started.string("bag");
+    let bag_path = started.string("bag")?;
     anyhow::ensure!(!bag_path.is_empty(), "no bag given: player BAG or --ros-args -p bag:=BAG");
     let bag = read_bag(std::path::Path::new(&bag_path))
         .with_context(|| format!("cannot read {bag_path}"))?;
@@ -194,15 +194,15 @@ async fn run() -> anyhow::Result<()> {
         started.topic_of(Clock::PACKAGE, "/clock", Clock::NAME, &pong_msgs::qos::VIEW)?;
     let clock = started.node.create_publisher::<Clock>(&clock_topic, None)?;
     started.spawn_spinner()?;
-    let rate = started.double("rate");
-    let publish_clock = started.boolean("clock");
-    let wait = Duration::from_secs_f64(started.double("wait_for_subscribers_s"));
+    let rate = started.double("rate")?;
+    let publish_clock = started.boolean("clock")?;
+    let wait = Duration::from_secs_f64(started.double("wait_for_subscribers_s")?);
     let deadline = Instant::now() + wait;
     while Instant::now() < deadline && !publishers.values().all(|p| p.matched(&started.node)) {
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
     let first = messages.iter().map(|m| m.log_time).min().unwrap_or(0);
-    let offset = (started.double("start_offset") * 1e9) as u64;
+    let offset = (started.double("start_offset")? * 1e9) as u64;
     let (mut played, mut skipped, mut rounds) = (0u64, 0u64, 0u64);
     loop {
         rounds += 1;
@@ -223,7 +223,7 @@ async fn run() -> anyhow::Result<()> {
                 }
             }
         }
-        if !started.boolean("loop") {
+        if !started.boolean("loop")? {
             break;
         }
     }

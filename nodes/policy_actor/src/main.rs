@@ -60,7 +60,7 @@ fn main() -> std::process::ExitCode {
 
 async fn run() -> anyhow::Result<()> {
     let mut started = start("policy_actor", &params())?;
-    let file = started.string("policy_file");
+    let file = started.string("policy_file")?;
     let mut policy: Option<Policy> = if file.is_empty() {
         None
     } else {
@@ -69,7 +69,7 @@ async fn run() -> anyhow::Result<()> {
                 .with_context(|| format!("cannot load policy '{file}'"))?,
         )
     };
-    let exploration = match started.string("exploration").as_str() {
+    let exploration = match started.string("exploration")?.as_str() {
         "greedy" => Exploration::Greedy,
         "sample" => Exploration::Sample,
         "auto" => Exploration::Auto,
@@ -78,7 +78,7 @@ async fn run() -> anyhow::Result<()> {
         }
     };
     let mut rng = ChaCha8Rng::seed_from_u64(
-        SeedStream::new(started.int("seed") as u64, Purpose::Noise).serve_seed(3),
+        SeedStream::new(started.int("seed")? as u64, Purpose::Noise).serve_seed(3),
     );
     let mut phase: Option<Phase> = None;
     let producer = started.producer();

@@ -172,24 +172,24 @@ struct Game {
 
 async fn run() -> anyhow::Result<()> {
     let mut started = start("pong_sim", &params())?;
-    let envs = usize::try_from(started.int("envs"))
+    let envs = usize::try_from(started.int("envs")?)
         .ok()
         .filter(|&n| n > 0)
         .context("parameter envs must be at least 1")?;
     let serves_limit =
-        u64::try_from(started.int("serves")).context("parameter serves must be >= 0")?;
-    let purpose = match started.string("stream").as_str() {
+        u64::try_from(started.int("serves")?).context("parameter serves must be >= 0")?;
+    let purpose = match started.string("stream")?.as_str() {
         "evaluation" => Purpose::Evaluation,
         "training" => Purpose::Training,
         other => anyhow::bail!("parameter stream must be evaluation or training, not '{other}'"),
     };
-    let stream = SeedStream::new(started.int("seed") as u64, purpose);
+    let stream = SeedStream::new(started.int("seed")? as u64, purpose);
     let timeout = match started.count("action_timeout_ms")? {
         0 => Duration::MAX,
         ms => Duration::from_millis(ms),
     };
     let spin_wait = Duration::from_micros(started.count("spin_wait_us")?);
-    let view_period = match started.double("view_hz") {
+    let view_period = match started.double("view_hz")? {
         hz if hz > 0.0 && hz.is_finite() => Some(Duration::from_secs_f64(1.0 / hz)),
         _ => None,
     };

@@ -171,11 +171,11 @@ async fn run() -> anyhow::Result<()> {
     };
     if names.is_empty() {
         names = topics::default_recorded(
-            &started.string("pipeline_namespace"),
+            &started.string("pipeline_namespace")?,
             started.count("pairs")? as usize,
         );
     }
-    let output = match (started.string("output"), started.incarnation) {
+    let output = match (started.string("output")?, started.incarnation) {
         (o, _) if o.is_empty() => format!("bags/recording-{}", now_ns() / 1_000_000_000),
         (o, 0) => o,
         // Restarted by the launcher: the first bag keeps what was flushed before the kill, and
@@ -215,7 +215,7 @@ async fn run() -> anyhow::Result<()> {
     drop(tx);
     started.spawn_spinner()?;
     tracing::info!(bag = %output, topics = names.len(), "recording");
-    let mut flush = tokio::time::interval(bag_flush_period(&started));
+    let mut flush = tokio::time::interval(bag_flush_period(&started)?);
     let shutdown = node::shutdown_signal();
     futures::pin_mut!(shutdown);
     loop {
@@ -237,6 +237,6 @@ async fn run() -> anyhow::Result<()> {
     Ok(())
 }
 
-fn bag_flush_period(started: &Started) -> Duration {
-    Duration::from_millis(started.int("flush_interval_ms").max(1) as u64)
+fn bag_flush_period(started: &Started) -> Result<Duration, fmrl_node::node::StartError> {
+    Ok(Duration::from_millis(started.int("flush_interval_ms")?.max(1) as u64))
 }

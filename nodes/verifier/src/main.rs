@@ -60,17 +60,17 @@ fn main() -> std::process::ExitCode {
 
 async fn run() -> anyhow::Result<()> {
     let mut started = start("verifier", &params())?;
-    let workers = usize::try_from(started.int("workers"))
+    let workers = usize::try_from(started.int("workers")?)
         .ok()
         .filter(|&n| n >= 1)
         .context("parameter workers must be at least 1")?;
-    let worker = usize::try_from(started.int("worker_index"))
+    let worker = usize::try_from(started.int("worker_index")?)
         .ok()
         .filter(|&i| i < workers)
         .with_context(|| format!("parameter worker_index must be in 0..{workers}"))?;
     let config = VerifyConfig {
-        eta: started.double("eta") as f32,
-        timeout_ms: u32::try_from(started.int("timeout_ms"))
+        eta: started.double("eta")? as f32,
+        timeout_ms: u32::try_from(started.int("timeout_ms")?)
             .context("parameter timeout_ms must fit in 32 bits")?,
         threads: started.count("threads")?.max(1) as usize,
         ..VerifyConfig::default()
