@@ -30,8 +30,10 @@
 
 use std::collections::{BTreeMap, BTreeSet};
 
+pub mod book;
 mod checkpoint;
 mod gate;
+pub mod intake;
 pub use checkpoint::CheckpointError;
 pub use gate::{Directive, Gate};
 

@@ -4,14 +4,13 @@
 //! it, so each is diagnosed exactly once — and publishes their labels (`expert_labels`). A
 //! benign counterexample becomes a removal of its pair from D (`dataset_edits`). The policy
 //! diagnosed is the one that failed, from `policy_weights`; an item naming a version that has
-//! not arrived yet waits for it.
-
-use std::collections::VecDeque;
+//! not arrived yet waits for it (`fmrl_core::pipeline::intake`, which also drops duplicates).
 
 use anyhow::Context as _;
 use fmrl_core::dataset::LabelSource;
-use fmrl_core::delivery::{owner, Arrival, SequenceTracker};
 use fmrl_core::diagnosis::{Diagnoser, DiagnosisConfig};
+use fmrl_core::pipeline::book::PolicyBook;
+use fmrl_core::pipeline::intake::{Admission, Intake, Ready, Versioned};
 use fmrl_core::policy::{ForwardScratch, Policy};
 use fmrl_core::pong::PongConfig;
 use fmrl_core::verify::repair::counterexample_failure;
@@ -20,7 +19,6 @@ use fmrl_node::learning::{self, Diagnosed};
 use fmrl_node::node::{start, Check, Param};
 use fmrl_node::ros_args::ParamValue;
 use fmrl_node::topics;
-use fmrl_node::weights::{Lookup, PolicyBook};
 use fmrl_node::{convert, node};
 use futures::StreamExt;
 use pong_msgs::{Counterexample, DatasetEdit, ExpertLabels, FailureEvent, PolicyWeights};
@@ -58,7 +56,7 @@ enum Item {
     Counterexample(Counterexample),
 }
 
-impl Item {
+impl Versioned for Item {
     fn version(&self) -> u64 {
         match self {
             Item::Failure(f) => f.trajectory.policy_version,
@@ -142,6 +140,51 @@ impl Worker {
     }
 }
 
+/// Keeps policy weights that convert; refuses the others with a log line.
+fn take_weights(book: &mut PolicyBook, m: &PolicyWeights) {
+    match convert::policy(m) {
+        Ok(p) => {
+            tracing::info!(version = p.version, "policy weights");
+            book.insert(p);
+        }
+        Err(e) => {
+            tracing::warn!(version = m.version, producer = %m.id.producer, "refusing policy weights: {e}")
+        }
+    }
+}
+
+/// Diagnoses one item and publishes the answer.
+async fn answer(
+    worker: &mut Worker,
+    ready: Ready<'_, Item>,
+    labels_out: &ros2_client::Publisher<ExpertLabels>,
+    edits_out: &ros2_client::Publisher<DatasetEdit>,
+) {
+    let Ready { item, policy, stand_in } = ready;
+    if stand_in {
+        tracing::debug!(
+            wanted = item.version(),
+            using = policy.version,
+            "policy no longer kept: diagnosing with the latest"
+        );
+    }
+    match worker.handle(&item, policy) {
+        Ok(Answer::Labels(m)) => {
+            tracing::debug!(failure = %learning::key(&m.failure), labels = m.labels.len(), unavoidable = m.unavoidable, "diagnosed");
+            if let Err(e) = labels_out.async_publish(m).await {
+                tracing::warn!(error = %e, "cannot publish expert labels");
+            }
+        }
+        Ok(Answer::Edit(m)) => {
+            if let Err(e) = edits_out.async_publish(m).await {
+                tracing::warn!(error = %e, "cannot publish a dataset edit");
+            }
+        }
+        Ok(Answer::Nothing) => {}
+        Err(e) => tracing::warn!("refusing an item to diagnose: {e:#}"),
+    }
+}
+
 async fn run() -> anyhow::Result<()> {
     let mut started = start("diagnoser", &params())?;
     let workers = u32::try_from(started.int("workers")?)
@@ -179,9 +222,8 @@ async fn run() -> anyhow::Result<()> {
         diagnosed: 0,
     };
     let mut book = PolicyBook::default();
-    // Sequences are per producer and topic: one tracker per input topic.
-    let (mut failures_seen, mut cx_seen) = (SequenceTracker::new(), SequenceTracker::new());
-    let mut pending: VecDeque<Item> = VecDeque::new();
+    // Input topic 0: failures; 1: counterexamples.
+    let mut intake: Intake<Item> = Intake::new(workers, index, 2, max_pending);
     let failure_stream = failures.async_stream().fuse();
     let cx_stream = counterexamples.async_stream().fuse();
     let weight_stream = weights.async_stream().fuse();
@@ -190,88 +232,41 @@ async fn run() -> anyhow::Result<()> {
         let item = futures::select! {
             w = weight_stream.next() => {
                 match w {
-                    Some(Ok((m, _))) => match convert::policy(&m) {
-                        Ok(p) => {
-                            tracing::info!(version = p.version, "policy weights");
-                            book.insert(p);
-                        }
-                        Err(e) => tracing::warn!(version = m.version, producer = %m.id.producer, "refusing policy weights: {e}"),
-                    },
+                    Some(Ok((m, _))) => take_weights(&mut book, &m),
                     Some(Err(e)) => tracing::warn!(error = %e, "unreadable policy weights"),
                     None => break,
                 }
                 None
             }
             f = failure_stream.next() => match f {
-                Some(Ok((m, _))) => Some((learning::key(&m.trajectory.id), Item::Failure(m))),
+                Some(Ok((m, _))) => Some((0, learning::key(&m.trajectory.id), Item::Failure(m))),
                 Some(Err(e)) => { tracing::warn!(error = %e, "unreadable failure event"); None }
                 None => break,
             },
             c = cx_stream.next() => match c {
-                Some(Ok((m, _))) => Some((learning::key(&m.id), Item::Counterexample(m))),
+                Some(Ok((m, _))) => Some((1, learning::key(&m.id), Item::Counterexample(m))),
                 Some(Err(e)) => { tracing::warn!(error = %e, "unreadable counterexample"); None }
                 None => break,
             },
         };
-        if let Some((key, item)) = item {
-            if owner(&key, workers) != index {
-                continue;
-            }
-            let seen = match item {
-                Item::Failure(_) => &mut failures_seen,
-                Item::Counterexample(_) => &mut cx_seen,
-            };
-            match seen.accept(&key) {
-                Arrival::Duplicate => {
-                    tracing::debug!(%key, "duplicate delivery dropped");
-                    continue;
+        if let Some((topic, key, item)) = item {
+            match intake.offer(topic, &key, item) {
+                Admission::NotMine => {}
+                Admission::Duplicate => tracing::debug!(%key, "duplicate delivery dropped"),
+                Admission::Taken { gap, dropped_oldest } => {
+                    if let Some((from, to)) = gap {
+                        tracing::debug!(producer = %key.producer, from, to, "sequence gap (may belong to other diagnosers or arrive later)");
+                    }
+                    if dropped_oldest {
+                        tracing::warn!(%key, max_pending, "too many items waiting for their policy: dropped the oldest");
+                    }
                 }
-                Arrival::Fresh { missing: Some((from, to)) } => {
-                    tracing::debug!(producer = %key.producer, from, to, "sequence gap (may belong to other diagnosers or arrive later)");
-                }
-                Arrival::Fresh { missing: None } => {}
             }
-            if pending.len() >= max_pending {
-                tracing::warn!(%key, max_pending, "too many items waiting for their policy: dropping the oldest");
-                pending.pop_front();
-            }
-            pending.push_back(item);
         }
         // Work through everything whose policy is here, in arrival order.
-        let mut waiting = VecDeque::new();
-        while let Some(item) = pending.pop_front() {
-            let policy = match book.lookup(item.version()) {
-                Lookup::Exact(p) => p,
-                Lookup::Latest(p) => {
-                    tracing::debug!(
-                        wanted = item.version(),
-                        using = p.version,
-                        "policy no longer kept: diagnosing with the latest"
-                    );
-                    p
-                }
-                Lookup::NotYet => {
-                    waiting.push_back(item);
-                    continue;
-                }
-            };
-            match worker.handle(&item, policy) {
-                Ok(Answer::Labels(m)) => {
-                    tracing::debug!(failure = %learning::key(&m.failure), labels = m.labels.len(), unavoidable = m.unavoidable, "diagnosed");
-                    if let Err(e) = labels_out.async_publish(m).await {
-                        tracing::warn!(error = %e, "cannot publish expert labels");
-                    }
-                }
-                Ok(Answer::Edit(m)) => {
-                    if let Err(e) = edits_out.async_publish(m).await {
-                        tracing::warn!(error = %e, "cannot publish a dataset edit");
-                    }
-                }
-                Ok(Answer::Nothing) => {}
-                Err(e) => tracing::warn!("refusing an item to diagnose: {e:#}"),
-            }
+        for ready in intake.ready(&book) {
+            answer(&mut worker, ready, &labels_out, &edits_out).await;
         }
-        pending = waiting;
     }
     tracing::info!(diagnosed = worker.diagnosed, "shutting down");
     Ok(())

@@ -9,4 +9,3 @@ pub mod receive;
 pub mod ros_args;
 pub mod topics;
 pub mod view;
-pub mod weights;

@@ -8,13 +8,13 @@
 use std::time::Instant;
 
 use anyhow::Context as _;
+use fmrl_core::pipeline::book::{Lookup, PolicyBook};
 use fmrl_core::pong::PongConfig;
 use fmrl_core::verify::{verify_share, Share, VerifyConfig};
 use fmrl_node::learning::{self, ShareFigures};
 use fmrl_node::node::{start, Check, Param};
 use fmrl_node::ros_args::ParamValue;
 use fmrl_node::topics;
-use fmrl_node::weights::{Lookup, PolicyBook};
 use fmrl_node::{convert, node};
 use futures::StreamExt;
 use pong_msgs::{Counterexample, Dataset, PolicyWeights, VerificationReport};

@@ -4,7 +4,7 @@
 
 use std::collections::BTreeMap;
 
-use fmrl_core::policy::Policy;
+use crate::policy::Policy;
 
 /// Versions kept when no capacity is given.
 pub const DEFAULT_KEPT: usize = 16;
@@ -70,7 +70,7 @@ impl PolicyBook {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use fmrl_core::pong::PongConfig;
+    use crate::pong::PongConfig;
 
     #[test]
     fn versions_are_found_waited_for_or_stood_in_for() {
