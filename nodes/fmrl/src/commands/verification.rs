@@ -280,7 +280,7 @@ fn markdown(r: &VerificationReport, full: &[QueryResult], command: &str) -> Stri
             1e3 * s.timing.p95_seconds
         );
     }
-    let _ = writeln!(md, "\nWith tightening most queries never reach Z3: the CROWN bounds prove them outright in microseconds, and the bounds fix most ReLUs of the rest. The plain encoding leaves all {} ReLUs as disjunctions.\n", r.relus);
+    let _ = writeln!(md, "\nIn the full verifier, {} of the {} queries never reached Z3: the CROWN bounds proved them outright. In the tightened encoding the bounds also fix the ReLUs whose sign cannot change; the plain encoding leaves all {} ReLUs as disjunctions.\n", r.full.robust_by_bounds, r.full.queries, r.relus);
     let _ = writeln!(md, "## Verification against random testing\n");
     let stopped = match r.dagger_clean_serves {
         Some(n) => format!("DAgger itself stopped after {n} fresh serves without one"),
@@ -289,7 +289,7 @@ fn markdown(r: &VerificationReport, full: &[QueryResult], command: &str) -> Stri
             r.dagger_stop
         ),
     };
-    let _ = writeln!(md, "Random testing played the DAgger policy on {} fresh serves and saw {} misses ({stopped}). Verification of D's neighbourhoods found {} genuine counterexamples: perturbed states, {} field units from states the expert labelled, from which the policy misses.\n", r.random_test_serves, r.random_test_misses, r.full.genuine, r.eta);
+    let _ = writeln!(md, "Random testing played the DAgger policy on {} fresh serves and saw {} {} ({stopped}). Verification of D's neighbourhoods found {} genuine counterexamples: perturbed states, {} field units from states the expert labelled, from which the policy misses.\n", r.random_test_serves, r.random_test_misses, if r.random_test_misses == 1 { "miss" } else { "misses" }, r.full.genuine, r.eta);
     let _ = writeln!(md, "A robust verdict is a proof about the network in exact real arithmetic (Z3's reals, bounds without rounding), not about the `f32` forward pass that runs: near a decision boundary the program may choose otherwise. Every counterexample, by contrast, is re-evaluated in `f32` and re-simulated before it is called genuine. The closed-loop certificate (CERTIFICATION.md) is sound for the `f32` program.\n");
     let genuine: Vec<&QueryResult> = full
         .iter()
