@@ -58,17 +58,113 @@ fn main() -> std::process::ExitCode {
     fmrl_node::node::main_with("policy_actor", run())
 }
 
+/// What the actor keeps between state batches.
+struct Actor {
+    config: PongConfig,
+    exploration: Exploration,
+    policy: Option<Policy>,
+    phase: Option<Phase>,
+    rng: ChaCha8Rng,
+    producer: String,
+    sequence: u64,
+    scratch: ForwardScratch,
+    batch_scratch: BatchScratch,
+    observations: Vec<[f32; fmrl_core::pong::OBS_DIM]>,
+    logits: Vec<f32>,
+    chosen: Vec<fmrl_core::pong::Action>,
+}
+
+impl Actor {
+    /// The reply to `batch`, or `None` (with a log line) for a batch it cannot answer.
+    fn answer(&mut self, batch: StateBatch) -> Option<ActionBatch> {
+        let Some(policy) = self.policy.as_ref() else {
+            tracing::warn!(
+                batch_step = batch.batch_step,
+                "no policy yet: the state batch waits for weights"
+            );
+            return None;
+        };
+        if batch.env_ids.len() != batch.states.len() {
+            tracing::warn!(
+                batch_step = batch.batch_step,
+                "refusing a state batch whose env_ids and states differ in length"
+            );
+            return None;
+        }
+        self.observations.clear();
+        for s in &batch.states {
+            match convert::valid_state(s, &self.config) {
+                Ok(state) => self.observations.push(state.observation()),
+                Err(e) => {
+                    tracing::warn!(batch_step = batch.batch_step, "refusing a state batch: {e}");
+                    return None;
+                }
+            }
+        }
+        let sample = match self.exploration {
+            Exploration::Greedy => false,
+            Exploration::Sample => true,
+            Exploration::Auto => self.phase == Some(Phase::Reinforce),
+        };
+        if sample {
+            self.chosen.clear();
+            for o in &self.observations {
+                self.chosen.push(sample_action(policy, o, &mut self.scratch, &mut self.rng));
+            }
+        } else {
+            // One batched forward pass: the same actions as one pass per game.
+            policy.act_rows(
+                &self.observations,
+                &mut self.batch_scratch,
+                &mut self.logits,
+                &mut self.chosen,
+            );
+        }
+        let reply = ActionBatch {
+            id: MessageId { producer: self.producer.clone(), sequence: self.sequence },
+            batch_step: batch.batch_step,
+            policy_version: policy.version,
+            env_ids: batch.env_ids,
+            actions: self.chosen.iter().map(|&a| convert::action_code(a)).collect(),
+        };
+        self.sequence += 1;
+        Some(reply)
+    }
+
+    /// Takes the learner's phase from a status message.
+    fn take_status(&mut self, m: &PipelineStatus) {
+        match learning::directive(m) {
+            Ok(d) => self.phase = Some(d.phase),
+            Err(e) => tracing::warn!(producer = %m.id.producer, "refusing a pipeline status: {e}"),
+        }
+    }
+
+    /// Takes new policy weights, or keeps the current policy if they do not convert.
+    fn take_weights(&mut self, m: &PolicyWeights) {
+        match convert::policy(m) {
+            Ok(p) => {
+                tracing::info!(version = p.version, "new policy weights");
+                self.policy = Some(p);
+            }
+            Err(e) => {
+                tracing::warn!(version = m.version, producer = %m.id.producer, "refusing policy weights: {e}")
+            }
+        }
+    }
+}
+
+/// The policy of the `policy_file` parameter, if one is given.
+fn initial_policy(file: &str) -> anyhow::Result<Option<Policy>> {
+    if file.is_empty() {
+        return Ok(None);
+    }
+    let policy = Policy::load(std::path::Path::new(file))
+        .with_context(|| format!("cannot load policy '{file}'"))?;
+    Ok(Some(policy))
+}
+
 async fn run() -> anyhow::Result<()> {
     let mut started = start("policy_actor", &params())?;
-    let file = started.string("policy_file")?;
-    let mut policy: Option<Policy> = if file.is_empty() {
-        None
-    } else {
-        Some(
-            Policy::load(std::path::Path::new(&file))
-                .with_context(|| format!("cannot load policy '{file}'"))?,
-        )
-    };
     let exploration = match started.string("exploration")?.as_str() {
         "greedy" => Exploration::Greedy,
         "sample" => Exploration::Sample,
@@ -77,11 +173,21 @@ async fn run() -> anyhow::Result<()> {
             anyhow::bail!("parameter exploration must be greedy, sample or auto, not '{other}'")
         }
     };
-    let mut rng = ChaCha8Rng::seed_from_u64(
-        SeedStream::new(started.int("seed")? as u64, Purpose::Noise).serve_seed(3),
-    );
-    let mut phase: Option<Phase> = None;
-    let producer = started.producer();
+    let noise = SeedStream::new(started.int("seed")? as u64, Purpose::Noise).serve_seed(3);
+    let mut actor = Actor {
+        config: PongConfig::default(),
+        exploration,
+        policy: initial_policy(&started.string("policy_file")?)?,
+        phase: None,
+        rng: ChaCha8Rng::seed_from_u64(noise),
+        producer: started.producer(),
+        sequence: 0,
+        scratch: ForwardScratch::default(),
+        batch_scratch: BatchScratch::default(),
+        observations: Vec::new(),
+        logits: Vec::new(),
+        chosen: Vec::new(),
+    };
     let states_topic = started.topic(&topics::STATES)?;
     let actions_topic = started.topic(&topics::ACTIONS)?;
     let weights_topic = started.topic(&topics::POLICY_WEIGHTS)?;
@@ -92,11 +198,6 @@ async fn run() -> anyhow::Result<()> {
     let actions = node.create_publisher::<ActionBatch>(&actions_topic, None)?;
     let weights = node.create_subscription::<PolicyWeights>(&weights_topic, None)?;
     started.spawn_spinner()?;
-    let config = PongConfig::default();
-    let mut scratch = ForwardScratch::default();
-    let mut batch_scratch = BatchScratch::default();
-    let (mut observations, mut logits, mut chosen) = (Vec::new(), Vec::new(), Vec::new());
-    let mut sequence = 0u64;
     let state_stream = states.async_stream().fuse();
     let weight_stream = weights.async_stream().fuse();
     let status_stream = status.async_stream().fuse();
@@ -104,67 +205,18 @@ async fn run() -> anyhow::Result<()> {
     loop {
         futures::select! {
             m = status_stream.next() => match m {
-                Some(Ok((m, _))) => match learning::directive(&m) {
-                    Ok(d) => phase = Some(d.phase),
-                    Err(e) => tracing::warn!(producer = %m.id.producer, "refusing a pipeline status: {e}"),
-                },
+                Some(Ok((m, _))) => actor.take_status(&m),
                 Some(Err(e)) => tracing::warn!(error = %e, "unreadable pipeline status"),
                 None => break,
             },
             w = weight_stream.next() => match w {
-                Some(Ok((m, _))) => match convert::policy(&m) {
-                    Ok(p) => {
-                        tracing::info!(version = p.version, "new policy weights");
-                        policy = Some(p);
-                    }
-                    Err(e) => tracing::warn!(version = m.version, producer = %m.id.producer, "refusing policy weights: {e}"),
-                },
+                Some(Ok((m, _))) => actor.take_weights(&m),
                 Some(Err(e)) => tracing::warn!(error = %e, "unreadable policy weights"),
                 None => break,
             },
             s = state_stream.next() => match s {
                 Some(Ok((batch, _))) => {
-                    let Some(policy) = policy.as_ref() else {
-                        tracing::warn!(batch_step = batch.batch_step, "no policy yet: the state batch waits for weights");
-                        continue;
-                    };
-                    if batch.env_ids.len() != batch.states.len() {
-                        tracing::warn!(batch_step = batch.batch_step, "refusing a state batch whose env_ids and states differ in length");
-                        continue;
-                    }
-                    let sample = match exploration {
-                        Exploration::Greedy => false,
-                        Exploration::Sample => true,
-                        Exploration::Auto => phase == Some(Phase::Reinforce),
-                    };
-                    let mut bad = None;
-                    observations.clear();
-                    for s in &batch.states {
-                        match convert::valid_state(s, &config) {
-                            Ok(state) => observations.push(state.observation()),
-                            Err(e) => bad = Some(e),
-                        }
-                    }
-                    if let Some(e) = bad {
-                        tracing::warn!(batch_step = batch.batch_step, "refusing a state batch: {e}");
-                        continue;
-                    }
-                    if sample {
-                        chosen.clear();
-                        chosen.extend(observations.iter().map(|o| sample_action(policy, o, &mut scratch, &mut rng)));
-                    } else {
-                        // One batched forward pass: the same actions as one pass per game.
-                        policy.act_rows(&observations, &mut batch_scratch, &mut logits, &mut chosen);
-                    }
-                    let codes: Vec<u8> = chosen.iter().map(|&a| convert::action_code(a)).collect();
-                    let reply = ActionBatch {
-                        id: MessageId { producer: producer.clone(), sequence },
-                        batch_step: batch.batch_step,
-                        policy_version: policy.version,
-                        env_ids: batch.env_ids,
-                        actions: codes,
-                    };
-                    sequence += 1;
+                    let Some(reply) = actor.answer(batch) else { continue };
                     if let Err(e) = actions.async_publish(reply).await {
                         tracing::warn!(error = %e, "cannot publish actions");
                     }
