@@ -140,19 +140,6 @@ impl Worker {
     }
 }
 
-/// Keeps policy weights that convert; refuses the others with a log line.
-fn take_weights(book: &mut PolicyBook, m: &PolicyWeights) {
-    match convert::policy(m) {
-        Ok(p) => {
-            tracing::info!(version = p.version, "policy weights");
-            book.insert(p);
-        }
-        Err(e) => {
-            tracing::warn!(version = m.version, producer = %m.id.producer, "refusing policy weights: {e}")
-        }
-    }
-}
-
 /// Diagnoses one item and publishes the answer.
 async fn answer(
     worker: &mut Worker,
@@ -232,7 +219,7 @@ async fn run() -> anyhow::Result<()> {
         let item = futures::select! {
             w = weight_stream.next() => {
                 match w {
-                    Some(Ok((m, _))) => take_weights(&mut book, &m),
+                    Some(Ok((m, _))) => learning::take_weights(&mut book, &m),
                     Some(Err(e)) => tracing::warn!(error = %e, "unreadable policy weights"),
                     None => break,
                 }

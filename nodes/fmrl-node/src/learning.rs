@@ -316,6 +316,20 @@ pub fn status_msg(id: msg::MessageId, learner: &Learner) -> msg::PipelineStatus 
     }
 }
 
+/// Keeps policy weights that convert in `book`; refuses the others with a log line (the
+/// policies kept stay as they were).
+pub fn take_weights(book: &mut fmrl_core::pipeline::book::PolicyBook, m: &msg::PolicyWeights) {
+    match crate::convert::policy(m) {
+        Ok(p) => {
+            tracing::info!(version = p.version, "policy weights");
+            book.insert(p);
+        }
+        Err(e) => {
+            tracing::warn!(version = m.version, producer = %m.id.producer, "refusing policy weights: {e}")
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -9,15 +9,17 @@ use std::time::Instant;
 
 use anyhow::Context as _;
 use fmrl_core::pipeline::book::{Lookup, PolicyBook};
+use fmrl_core::policy::Policy;
 use fmrl_core::pong::PongConfig;
 use fmrl_core::verify::{verify_share, Share, VerifyConfig};
 use fmrl_node::learning::{self, ShareFigures};
-use fmrl_node::node::{start, Check, Param};
+use fmrl_node::node;
+use fmrl_node::node::{start, Check, Param, Started};
 use fmrl_node::ros_args::ParamValue;
 use fmrl_node::topics;
-use fmrl_node::{convert, node};
 use futures::StreamExt;
 use pong_msgs::{Counterexample, Dataset, PolicyWeights, VerificationReport};
+use ros2_client::Publisher;
 
 fn params() -> Vec<Param> {
     vec![
@@ -58,8 +60,83 @@ fn main() -> std::process::ExitCode {
     node::main_with("verifier", run())
 }
 
-async fn run() -> anyhow::Result<()> {
-    let mut started = start("verifier", &params())?;
+/// A verifier's settings and its own message sequences.
+struct Verifier {
+    pong: PongConfig,
+    config: VerifyConfig,
+    share: Share,
+    producer: String,
+    cx_seq: u64,
+    report_seq: u64,
+}
+
+impl Verifier {
+    /// Verifies this worker's share of `round` with `policy`, publishing every counterexample
+    /// and then the share's report. A round whose D does not convert is refused with a log line.
+    async fn verify(
+        &mut self,
+        round: &Dataset,
+        policy: Policy,
+        cx_out: &Publisher<Counterexample>,
+        reports_out: &Publisher<VerificationReport>,
+    ) -> anyhow::Result<()> {
+        let id = (round.policy_version, round.round);
+        let labels = match learning::dataset_labels(round, &self.pong) {
+            Ok(l) => l,
+            Err(e) => {
+                tracing::warn!(version = id.0, round = id.1, "refusing a dataset: {e}");
+                return Ok(());
+            }
+        };
+        let clock = Instant::now();
+        let (pong, config, share) = (self.pong.clone(), self.config.clone(), self.share);
+        let results = tokio::task::spawn_blocking(move || {
+            verify_share(&pong, &policy, &labels, share, &config, &|_| {})
+        })
+        .await
+        .context("verification worker")?
+        .context("verification")?;
+        let wall_seconds = clock.elapsed().as_secs_f64();
+        for r in &results {
+            let msg_id = learning::message_id(&self.producer, self.cx_seq);
+            if let Some(cx) = learning::counterexample_msg(msg_id, id.0, id.1, r) {
+                self.cx_seq += 1;
+                if let Err(e) = cx_out.async_publish(cx).await {
+                    tracing::warn!(error = %e, "cannot publish a counterexample");
+                }
+            }
+        }
+        let figures = ShareFigures {
+            policy_version: id.0,
+            round: id.1,
+            worker: self.share.worker as u32,
+            workers: self.share.workers as u32,
+            eta: self.config.eta,
+            results: &results,
+            wall_seconds,
+        };
+        let report_id = learning::message_id(&self.producer, self.report_seq);
+        let report = learning::share_report_msg(report_id, &figures);
+        self.report_seq += 1;
+        tracing::info!(
+            version = id.0,
+            round = id.1,
+            queries = report.queries,
+            genuine = report.genuine,
+            benign = report.benign,
+            unknown = report.unknown,
+            wall_seconds,
+            "share verified"
+        );
+        if let Err(e) = reports_out.async_publish(report).await {
+            tracing::warn!(error = %e, "cannot publish the verification report");
+        }
+        Ok(())
+    }
+}
+
+/// This verifier's share and verification settings, from its parameters.
+fn settings(started: &Started) -> anyhow::Result<(Share, VerifyConfig)> {
     let workers = usize::try_from(started.int("workers")?)
         .ok()
         .filter(|&n| n >= 1)
@@ -76,35 +153,46 @@ async fn run() -> anyhow::Result<()> {
         ..VerifyConfig::default()
     };
     config.validate().context("verifier parameters")?;
-    let share = Share { worker, workers };
-    let pong = PongConfig::default();
-    let producer = started.producer();
+    Ok((Share { worker, workers }, config))
+}
+
+async fn run() -> anyhow::Result<()> {
+    let mut started = start("verifier", &params())?;
+    let (share, config) = settings(&started)?;
     let dataset_topic = started.topic(&topics::DATASET)?;
     let weights_topic = started.topic(&topics::POLICY_WEIGHTS)?;
     let cx_topic = started.topic(&topics::COUNTEREXAMPLES)?;
     let reports_topic = started.topic(&topics::VERIFICATION_REPORTS)?;
+    let mut verifier = Verifier {
+        pong: PongConfig::default(),
+        config,
+        share,
+        producer: started.producer(),
+        cx_seq: 0,
+        report_seq: 0,
+    };
     let node = &mut started.node;
     let datasets = node.create_subscription::<Dataset>(&dataset_topic, None)?;
     let weights = node.create_subscription::<PolicyWeights>(&weights_topic, None)?;
     let cx_out = node.create_publisher::<Counterexample>(&cx_topic, None)?;
     let reports_out = node.create_publisher::<VerificationReport>(&reports_topic, None)?;
     started.spawn_spinner()?;
-    tracing::info!(worker, workers, eta = config.eta, "verifying my share of each round");
-
+    tracing::info!(
+        worker = share.worker,
+        workers = share.workers,
+        eta = verifier.config.eta,
+        "verifying my share of each round"
+    );
     let mut book = PolicyBook::default();
     let mut waiting: Option<Dataset> = None;
     let mut done: Option<(u64, u32)> = None;
-    let (mut cx_seq, mut report_seq) = (0u64, 0u64);
     let dataset_stream = datasets.async_stream().fuse();
     let weight_stream = weights.async_stream().fuse();
     futures::pin_mut!(dataset_stream, weight_stream);
     loop {
         futures::select! {
             w = weight_stream.next() => match w {
-                Some(Ok((m, _))) => match convert::policy(&m) {
-                    Ok(p) => { tracing::info!(version = p.version, "policy weights"); book.insert(p); }
-                    Err(e) => tracing::warn!(version = m.version, producer = %m.id.producer, "refusing policy weights: {e}"),
-                },
+                Some(Ok((m, _))) => learning::take_weights(&mut book, &m),
                 Some(Err(e)) => tracing::warn!(error = %e, "unreadable policy weights"),
                 None => break,
             },
@@ -120,65 +208,12 @@ async fn run() -> anyhow::Result<()> {
             tracing::debug!(version = id.0, round = id.1, "round already verified");
             continue;
         }
-        let policy = match book.lookup(round.policy_version) {
-            Lookup::Exact(p) => p.clone(),
-            _ => {
-                tracing::debug!(version = round.policy_version, "waiting for the round's policy");
-                waiting = Some(round);
-                continue;
-            }
+        let Lookup::Exact(policy) = book.lookup(round.policy_version) else {
+            tracing::debug!(version = round.policy_version, "waiting for the round's policy");
+            waiting = Some(round);
+            continue;
         };
-        let labels = match learning::dataset_labels(&round, &pong) {
-            Ok(l) => l,
-            Err(e) => {
-                tracing::warn!(version = id.0, round = id.1, "refusing a dataset: {e}");
-                done = Some(id);
-                continue;
-            }
-        };
-        let clock = Instant::now();
-        let (pong2, config2) = (pong.clone(), config.clone());
-        let results = tokio::task::spawn_blocking(move || {
-            verify_share(&pong2, &policy, &labels, share, &config2, &|_| {})
-        })
-        .await
-        .context("verification worker")?
-        .context("verification")?;
-        let wall_seconds = clock.elapsed().as_secs_f64();
-        for r in &results {
-            let msg_id = learning::message_id(&producer, cx_seq);
-            if let Some(cx) = learning::counterexample_msg(msg_id, id.0, id.1, r) {
-                cx_seq += 1;
-                if let Err(e) = cx_out.async_publish(cx).await {
-                    tracing::warn!(error = %e, "cannot publish a counterexample");
-                }
-            }
-        }
-        let figures = ShareFigures {
-            policy_version: id.0,
-            round: id.1,
-            worker: worker as u32,
-            workers: workers as u32,
-            eta: config.eta,
-            results: &results,
-            wall_seconds,
-        };
-        let report =
-            learning::share_report_msg(learning::message_id(&producer, report_seq), &figures);
-        report_seq += 1;
-        tracing::info!(
-            version = id.0,
-            round = id.1,
-            queries = report.queries,
-            genuine = report.genuine,
-            benign = report.benign,
-            unknown = report.unknown,
-            wall_seconds,
-            "share verified"
-        );
-        if let Err(e) = reports_out.async_publish(report).await {
-            tracing::warn!(error = %e, "cannot publish the verification report");
-        }
+        verifier.verify(&round, policy.clone(), &cx_out, &reports_out).await?;
         done = Some(id);
     }
     tracing::info!("shutting down");
