@@ -26,18 +26,11 @@ pub const NODES: [&str; 7] =
 
 /// Each node's parameter description, from its binary beside `fmrl`.
 pub fn node_parameters() -> anyhow::Result<Vec<serde_json::Value>> {
-    let exe = std::env::current_exe().context("cannot locate the fmrl executable")?;
-    let dir = exe.parent().context("the fmrl executable has no directory")?;
+    let dir = super::launch::binaries_dir(&NODES)?;
     NODES
         .iter()
         .map(|node| {
-            let path = dir.join(node);
-            anyhow::ensure!(
-                path.exists(),
-                "{node} is missing beside {}: build the nodes with `cargo build --workspace --bins`",
-                exe.display()
-            );
-            let out = std::process::Command::new(&path)
+            let out = std::process::Command::new(dir.join(node))
                 .arg(fmrl_node::node::DESCRIBE_PARAMETERS)
                 .output()
                 .with_context(|| format!("cannot run {node}"))?;

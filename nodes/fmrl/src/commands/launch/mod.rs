@@ -94,13 +94,17 @@ impl Running {
     }
 }
 
-/// Where the node binaries are: beside this executable (cargo puts every workspace binary in
-/// one directory).
+/// Where the pipeline's node binaries are: beside this executable (cargo puts every workspace
+/// binary in one directory).
 pub(crate) fn node_dir() -> anyhow::Result<PathBuf> {
+    binaries_dir(&NODE_BINARIES)
+}
+
+/// The directory of this executable, which must hold `binaries` too.
+pub(crate) fn binaries_dir(binaries: &[&str]) -> anyhow::Result<PathBuf> {
     let exe = std::env::current_exe().context("cannot locate the fmrl executable")?;
     let dir = exe.parent().context("the fmrl executable has no directory")?.to_path_buf();
-    let missing: Vec<&str> =
-        NODE_BINARIES.iter().copied().filter(|b| !dir.join(b).exists()).collect();
+    let missing: Vec<&str> = binaries.iter().copied().filter(|b| !dir.join(b).exists()).collect();
     if !missing.is_empty() {
         anyhow::bail!(
             "node binaries {missing:?} are missing beside {}: build them with `cargo build --release --workspace --bins`",
