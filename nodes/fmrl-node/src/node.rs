@@ -412,6 +412,24 @@ impl Started {
         self.topic_of(topic.package, topic.name, topic.type_name, &topic.qos)
     }
 
+    /// A publisher on one of the pipeline's topics, with its QoS.
+    pub fn publisher<M: serde::Serialize>(
+        &mut self,
+        topic: &PipelineTopic,
+    ) -> Result<ros2_client::Publisher<M>, StartError> {
+        let t = self.topic(topic)?;
+        self.node.create_publisher(&t, None).map_err(|e| dds("create a publisher", e))
+    }
+
+    /// A subscription to one of the pipeline's topics, with its QoS.
+    pub fn subscription<M: 'static>(
+        &mut self,
+        topic: &PipelineTopic,
+    ) -> Result<ros2_client::Subscription<M>, StartError> {
+        let t = self.topic(topic)?;
+        self.node.create_subscription(&t, None).map_err(|e| dds("create a subscription", e))
+    }
+
     /// A topic of the type `package/type_name` (e.g. `visualization_msgs`, `MarkerArray`) by its
     /// name relative to the node's namespace, after `-r` remaps.
     pub fn topic_of(

@@ -9,22 +9,23 @@
 //! `view_hz` and `view_games` (the live view).
 //! Topics (relative to the namespace): `states` (out), `actions` (in), `trajectories` and
 //! `failures` (out), `pipeline_status` (in), `view` (out, visualization_msgs/MarkerArray).
+//! The games, their serves and the answers' checks are `fmrl_core::pipeline::table`.
 //! Following the learner's status (`fmrl_core::pipeline::Gate`), it plays each policy version
 //! up to the serve (and, in DAgger, failure) quotas the status gives, reports misses as
 //! failures only in DAgger and only for the version the status names, and waits during
 //! verification. Without a status it plays and reports every miss. On finishing it prints one JSON summary on stdout.
 
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
 use fmrl_core::histogram::Histogram;
+use fmrl_core::pipeline::table::{self, Answer, Refused, Request, Table};
 use fmrl_core::pipeline::{Gate, Phase};
-use fmrl_core::pong::{Action, Outcome, PongBatch, PongConfig, PongState};
+use fmrl_core::pong::{Action, Outcome, PongConfig};
 use fmrl_core::seeds::{Purpose, SeedStream};
-use fmrl_core::trajectory::Trajectory;
 use fmrl_node::convert;
 use fmrl_node::learning;
-use fmrl_node::node::{start, Check, Param};
+use fmrl_node::node::{start, Check, Param, Started};
 use fmrl_node::receive;
 use fmrl_node::ros_args::ParamValue;
 use fmrl_node::topics;
@@ -33,7 +34,7 @@ use pong_msgs::view::{MarkerArray, Time};
 use pong_msgs::{
     ActionBatch, FailureEvent, MessageId, PipelineStatus, StateBatch, TrajectoryBatch,
 };
-use ros2_client::Publisher;
+use ros2_client::{Publisher, Subscription};
 
 fn params() -> Vec<Param> {
     vec![
@@ -100,15 +101,49 @@ fn params() -> Vec<Param> {
     ]
 }
 
-fn apply_status(gate: &mut Gate, m: &PipelineStatus) {
-    match learning::directive(m) {
-        Ok(d) => gate.apply(d),
-        Err(e) => tracing::warn!(producer = %m.id.producer, "refusing a pipeline status: {e}"),
-    }
-}
-
 fn main() -> std::process::ExitCode {
     fmrl_node::node::main_with("pong_sim", run())
+}
+
+/// The parameters, read once at start.
+struct Settings {
+    envs: usize,
+    serves: u64,
+    stream: SeedStream,
+    /// Longest wait for an answer to one step.
+    timeout: Duration,
+    spin_wait: Duration,
+    reinforce_envs: usize,
+    trajectory_period: Duration,
+    view_period: Option<Duration>,
+    view_games: usize,
+}
+
+impl Settings {
+    /// Ranges are checked where the parameters are declared ([`params`]).
+    fn read(started: &Started) -> anyhow::Result<Settings> {
+        let purpose = match started.string("stream")?.as_str() {
+            "training" => Purpose::Training,
+            _ => Purpose::Evaluation,
+        };
+        Ok(Settings {
+            envs: started.count("envs")? as usize,
+            serves: started.count("serves")?,
+            stream: SeedStream::new(started.count("seed")?, purpose),
+            timeout: match started.count("action_timeout_ms")? {
+                0 => Duration::MAX,
+                ms => Duration::from_millis(ms),
+            },
+            spin_wait: Duration::from_micros(started.count("spin_wait_us")?),
+            reinforce_envs: started.count("reinforce_envs")? as usize,
+            trajectory_period: Duration::from_millis(started.count("trajectory_batch_ms")?),
+            view_period: match started.double("view_hz")? {
+                hz if hz > 0.0 && hz.is_finite() => Some(Duration::from_secs_f64(1.0 / hz)),
+                _ => None,
+            },
+            view_games: started.count("view_games")? as usize,
+        })
+    }
 }
 
 /// How long to wait for an answer before sending a state batch again.
@@ -125,7 +160,7 @@ struct Finished {
     max_sample: usize,
     trajectories: Vec<pong_msgs::Trajectory>,
     failures: Vec<FailureEvent>,
-    last_batch: std::time::Instant,
+    last_batch: Instant,
     batches: u64,
 }
 
@@ -138,7 +173,7 @@ impl Finished {
         failures: &Publisher<FailureEvent>,
     ) -> anyhow::Result<()> {
         if !self.trajectories.is_empty() && (all || self.last_batch.elapsed() >= self.period) {
-            self.last_batch = std::time::Instant::now();
+            self.last_batch = Instant::now();
             let header = TrajectoryBatch {
                 id: MessageId { producer: self.producer.clone(), sequence: self.batches },
                 batch_step,
@@ -162,254 +197,210 @@ impl Finished {
     }
 }
 
-struct Game {
-    serve: u64,
-    seed: u64,
-    initial: PongState,
-    actions: Vec<Action>,
-    active: bool,
+/// The node's endpoints and the state of its exchange with the actors.
+struct Sim {
+    settings: Settings,
+    config: PongConfig,
+    producer: String,
+    status: Subscription<PipelineStatus>,
+    view: Publisher<MarkerArray>,
+    states: Publisher<StateBatch>,
+    actions: Subscription<ActionBatch>,
+    trajectories: Publisher<TrajectoryBatch>,
+    failures: Publisher<FailureEvent>,
+    gate: Gate,
+    pending: Finished,
+    /// Sequence numbers of the StateBatch, Trajectory and FailureEvent messages.
+    sequences: [u64; 3],
+    last_view: Option<Instant>,
+    /// Send to accepted answer (resends included): the round trip `fmrl bench` reports.
+    round_trips: Histogram,
+}
+
+impl Sim {
+    fn next_id(&mut self, topic: usize) -> MessageId {
+        self.sequences[topic] += 1;
+        MessageId { producer: self.producer.clone(), sequence: self.sequences[topic] - 1 }
+    }
+
+    fn take_status(&mut self, m: &PipelineStatus) {
+        match learning::directive(m) {
+            Ok(d) => self.gate.apply(d),
+            Err(e) => tracing::warn!(producer = %m.id.producer, "refusing a pipeline status: {e}"),
+        }
+    }
+
+    /// Takes every status that arrived, and waits while the learner says to.
+    async fn follow_learner(&mut self, batch_step: u64) -> anyhow::Result<()> {
+        loop {
+            while let Ok(Some((m, _))) = self.status.take() {
+                self.take_status(&m);
+            }
+            if self.gate.may_play() {
+                return Ok(());
+            }
+            self.publish_finished(batch_step, true).await?;
+            tracing::debug!(directive = ?self.gate.directive(), "paused by the learner's status");
+            match self.status.async_take().await {
+                Ok((m, _)) => self.take_status(&m),
+                Err(e) => tracing::warn!(error = %e, "unreadable pipeline status"),
+            }
+        }
+    }
+
+    async fn publish_finished(&mut self, batch_step: u64, all: bool) -> anyhow::Result<()> {
+        self.pending.publish(batch_step, all, &self.trajectories, &self.failures).await
+    }
+
+    async fn show(&mut self, table: &Table) {
+        let Some(period) = self.settings.view_period else { return };
+        if self.last_view.is_some_and(|t| t.elapsed() < period) {
+            return;
+        }
+        self.last_view = Some(Instant::now());
+        let shown = &table.states()[..self.settings.view_games.min(table.width())];
+        let markers = game_markers(shown, &self.config, "map", Time::now());
+        if let Err(e) = self.view.async_publish(markers).await {
+            tracing::debug!(error = %e, "cannot publish the view");
+        }
+    }
+
+    /// Games a step asks: REINFORCE learns from one update's worth of serves per policy
+    /// version, and more games in flight than that collapsed it (launch_scripts/fmrl_params.yaml).
+    fn stepped(&self, table: &Table) -> usize {
+        let in_reinforce = self.gate.directive().is_some_and(|d| d.phase == Phase::Reinforce);
+        if in_reinforce {
+            self.settings.reinforce_envs.min(table.width())
+        } else {
+            table.width()
+        }
+    }
+
+    /// Sends the request, again every RESEND until answered (a subscriber that matched after
+    /// the first send, as another tool's reader can satisfy wait_for_subscription first, still
+    /// gets it), and returns the answer's actions and policy version.
+    async fn exchange(
+        &mut self,
+        table: &Table,
+        request: &Request,
+    ) -> anyhow::Result<(Vec<Action>, u64)> {
+        let message = StateBatch {
+            id: MessageId { producer: self.producer.clone(), sequence: 0 },
+            batch_step: request.batch_step,
+            policy_version: 0,
+            env_ids: request.env_ids.clone(),
+            states: request.states.iter().map(convert::game_state).collect(),
+        };
+        let asked = Instant::now();
+        loop {
+            let send = StateBatch { id: self.next_id(0), ..message.clone() };
+            self.states.async_publish(send).await.context("cannot publish states")?;
+            self.publish_finished(request.batch_step, false).await?;
+            let resend_at = tokio::time::Instant::now() + RESEND;
+            while let Some(reply) =
+                receive::take_within(&self.actions, self.settings.spin_wait, resend_at).await
+            {
+                // A sample that does not decode (another implementation's bytes, a damaged
+                // packet) is dropped; the step is still waiting.
+                let reply = match reply {
+                    Ok((reply, _)) => reply,
+                    Err(e) => {
+                        tracing::warn!(error = %e, "dropping an action batch that does not decode");
+                        continue;
+                    }
+                };
+                let answer = Answer {
+                    batch_step: reply.batch_step,
+                    env_ids: &reply.env_ids,
+                    actions: &reply.actions,
+                };
+                match table.accept(request, answer) {
+                    Ok(actions) => {
+                        self.round_trips.record(asked.elapsed().as_micros() as u64);
+                        return Ok((actions, reply.policy_version));
+                    }
+                    Err(e @ Refused::Late { .. }) => tracing::debug!("{e}"),
+                    Err(e) => tracing::warn!("refusing an action batch: {e}"),
+                }
+            }
+            if asked.elapsed() >= self.settings.timeout {
+                let timeout = self.settings.timeout;
+                anyhow::bail!("no action batch for step {} within {timeout:?}", request.batch_step)
+            }
+        }
+    }
+
+    /// Publishes the finished serves: every one as a trajectory, a miss also as a failure
+    /// when the learner's status asks for failures of its version.
+    fn take_finished(&mut self, finished: Vec<table::Finished>) {
+        for f in finished {
+            let missed = f.outcome == Outcome::Missed;
+            let version = f.trajectory.policy_version;
+            let id = self.next_id(1);
+            let msg = convert::trajectory_msg(&f.trajectory, f.outcome, id);
+            self.gate.record(version, missed);
+            if missed && self.gate.reports_failure(version) {
+                let id = self.next_id(2);
+                self.pending.failures.push(FailureEvent { id, trajectory: msg.clone() });
+            }
+            self.pending.trajectories.push(msg);
+        }
+    }
 }
 
 async fn run() -> anyhow::Result<()> {
     let mut started = start("pong_sim", &params())?;
-    let envs = usize::try_from(started.int("envs")?)
-        .ok()
-        .filter(|&n| n > 0)
-        .context("parameter envs must be at least 1")?;
-    let serves_limit =
-        u64::try_from(started.int("serves")?).context("parameter serves must be >= 0")?;
-    let purpose = match started.string("stream")?.as_str() {
-        "evaluation" => Purpose::Evaluation,
-        "training" => Purpose::Training,
-        other => anyhow::bail!("parameter stream must be evaluation or training, not '{other}'"),
-    };
-    let stream = SeedStream::new(started.int("seed")? as u64, purpose);
-    let timeout = match started.count("action_timeout_ms")? {
-        0 => Duration::MAX,
-        ms => Duration::from_millis(ms),
-    };
-    let spin_wait = Duration::from_micros(started.count("spin_wait_us")?);
-    let view_period = match started.double("view_hz")? {
-        hz if hz > 0.0 && hz.is_finite() => Some(Duration::from_secs_f64(1.0 / hz)),
-        _ => None,
-    };
-    let view_games = started.count("view_games")? as usize;
-    let reinforce_envs = (started.count("reinforce_envs")? as usize).max(1);
+    let settings = Settings::read(&started)?;
     let producer = started.producer();
-
-    let states_topic = started.topic(&topics::STATES)?;
-    let actions_topic = started.topic(&topics::ACTIONS)?;
-    let traj_topic = started.topic(&topics::TRAJECTORIES)?;
-    let fail_topic = started.topic(&topics::FAILURES)?;
-    let status_topic = started.topic(&topics::PIPELINE_STATUS)?;
-    let view_topic = started.topic(&topics::VIEW)?;
-    let node = &mut started.node;
-    let status = node.create_subscription::<PipelineStatus>(&status_topic, None)?;
-    let view = node.create_publisher::<MarkerArray>(&view_topic, None)?;
-    let states = node.create_publisher::<StateBatch>(&states_topic, None)?;
-    let actions = node.create_subscription::<ActionBatch>(&actions_topic, None)?;
-    let trajectories = node.create_publisher::<TrajectoryBatch>(&traj_topic, None)?;
-    let failures = node.create_publisher::<FailureEvent>(&fail_topic, None)?;
-    started.spawn_spinner()?;
-
     let config = PongConfig::default();
-    let width = if serves_limit > 0 { envs.min(serves_limit as usize) } else { envs };
-    let mut next_serve = 0u64;
-    let mut games: Vec<Game> = Vec::with_capacity(width);
-    let mut seeds = Vec::with_capacity(width);
-    for _ in 0..width {
-        let seed = stream.serve_seed(next_serve);
-        seeds.push(seed);
-        games.push(Game {
-            serve: next_serve,
-            seed,
-            initial: fmrl_core::pong::serve(&config, seed),
-            actions: Vec::new(),
-            active: true,
-        });
-        next_serve += 1;
-    }
-    let mut batch = PongBatch::new(config.clone(), &seeds)?;
-    tracing::info!(envs = width, "waiting for a policy_actor");
-    states.wait_for_subscription(&started.node).await;
-    let (mut sequence, mut traj_seq, mut fail_seq) = (0u64, 0u64, 0u64);
-    let (mut played, mut misses, mut ticks) = (0u64, 0u64, 0u64);
-    let mut batch_step = 0u64;
-    let mut gate = Gate::new();
-    let mut last_view: Option<std::time::Instant> = None;
-    // Send to accepted answer (resends included): the round trip `fmrl bench` reports.
-    let mut round_trips = Histogram::default();
-    // Finished serves wait here and go out while the actor computes the next step's actions:
-    // publishing them is off the round trip's critical path.
-    let mut pending = Finished {
-        producer: producer.clone(),
-        period: Duration::from_millis(started.count("trajectory_batch_ms")?),
-        max_sample: topics::max_batched_sample_bytes(),
-        trajectories: Vec::new(),
-        failures: Vec::new(),
-        last_batch: std::time::Instant::now(),
-        batches: 0,
+    let mut table = Table::new(config.clone(), settings.stream, settings.envs, settings.serves)?;
+    let mut sim = Sim {
+        status: started.subscription(&topics::PIPELINE_STATUS)?,
+        view: started.publisher(&topics::VIEW)?,
+        states: started.publisher(&topics::STATES)?,
+        actions: started.subscription(&topics::ACTIONS)?,
+        trajectories: started.publisher(&topics::TRAJECTORIES)?,
+        failures: started.publisher(&topics::FAILURES)?,
+        pending: Finished {
+            producer: producer.clone(),
+            period: settings.trajectory_period,
+            max_sample: topics::max_batched_sample_bytes(),
+            trajectories: Vec::new(),
+            failures: Vec::new(),
+            last_batch: Instant::now(),
+            batches: 0,
+        },
+        settings,
+        config,
+        producer,
+        gate: Gate::new(),
+        sequences: [0; 3],
+        last_view: None,
+        round_trips: Histogram::default(),
     };
-    tracing::info!(max_sample_bytes = pending.max_sample, "trajectory samples");
-    let play_started = std::time::Instant::now();
-    while games.iter().any(|g| g.active) {
-        // Follow the learner: take every status that arrived, and wait while told to.
-        loop {
-            while let Ok(Some((m, _))) = status.take() {
-                apply_status(&mut gate, &m);
-            }
-            if gate.may_play() {
-                break;
-            }
-            pending.publish(batch_step, true, &trajectories, &failures).await?;
-            tracing::debug!(directive = ?gate.directive(), "paused by the learner's status");
-            match status.async_take().await {
-                Ok((m, _)) => apply_status(&mut gate, &m),
-                Err(e) => tracing::warn!(error = %e, "unreadable pipeline status"),
-            }
-        }
-        if let Some(period) = view_period {
-            if last_view.is_none_or(|t| t.elapsed() >= period) {
-                last_view = Some(std::time::Instant::now());
-                let shown = &batch.states()[..view_games.min(width)];
-                let markers = game_markers(shown, &config, "map", Time::now());
-                if let Err(e) = view.async_publish(markers).await {
-                    tracing::debug!(error = %e, "cannot publish the view");
-                }
-            }
-        }
-        // REINFORCE learns from one update's worth of serves per policy version; more games in
-        // flight than that collapsed it (launch_scripts/fmrl_params.yaml has the figures).
-        let in_reinforce = gate.directive().is_some_and(|d| d.phase == Phase::Reinforce);
-        let stepped = if in_reinforce { reinforce_envs.min(width) } else { width };
-        let env_ids: Vec<u32> =
-            (0..stepped).filter(|&i| games[i].active).map(|i| i as u32).collect();
-        let message = StateBatch {
-            id: MessageId { producer: producer.clone(), sequence: 0 },
-            batch_step,
-            policy_version: 0,
-            env_ids: env_ids.clone(),
-            states: env_ids
-                .iter()
-                .map(|&i| convert::game_state(&batch.states()[i as usize]))
-                .collect(),
-        };
-        // Sent again every RESEND until answered: a subscriber that matched after the first
-        // send (another tool's reader can satisfy wait_for_subscription first) still gets it.
-        let asked = std::time::Instant::now();
-        let reply = 'answered: loop {
-            let mut send = message.clone();
-            send.id.sequence = sequence;
-            sequence += 1;
-            states.async_publish(send).await.context("cannot publish states")?;
-            pending.publish(batch_step, false, &trajectories, &failures).await?;
-            let resend_at = tokio::time::Instant::now() + RESEND;
-            loop {
-                match receive::take_within(&actions, spin_wait, resend_at).await {
-                    None if asked.elapsed() >= timeout => {
-                        anyhow::bail!("no action batch for step {batch_step} within {timeout:?}")
-                    }
-                    None => continue 'answered,
-                    // A sample that does not decode as an ActionBatch (another implementation's
-                    // bytes, a damaged packet) is dropped; the step is still waiting.
-                    Some(Err(e)) => {
-                        tracing::warn!(error = %e, "dropping an action batch that does not decode")
-                    }
-                    Some(Ok((reply, _))) => {
-                        if reply.batch_step == batch_step
-                            && reply.env_ids == env_ids
-                            && reply.actions.len() == env_ids.len()
-                        {
-                            break 'answered reply;
-                        }
-                        if reply.batch_step < batch_step {
-                            tracing::debug!(
-                                got = reply.batch_step,
-                                "late duplicate answer to an earlier step"
-                            );
-                        } else {
-                            tracing::warn!(
-                                expected = batch_step,
-                                got = reply.batch_step,
-                                games = reply.env_ids.len(),
-                                "refusing an action batch that does not answer the current step"
-                            );
-                        }
-                    }
-                }
-            }
-        };
-        round_trips.record(asked.elapsed().as_micros() as u64);
-        let mut chosen = vec![Action::Stay; width];
-        let mut refused = None;
-        for (&i, &code) in env_ids.iter().zip(&reply.actions) {
-            match convert::action(code) {
-                Ok(a) => chosen[i as usize] = a,
-                Err(e) => refused = Some(e),
-            }
-        }
-        if let Some(e) = refused {
-            tracing::warn!("refusing action batch {batch_step}: {e}; the step is requested again");
-            continue;
-        }
-        let selected: Vec<usize> = env_ids.iter().map(|&i| i as usize).collect();
-        let results = batch.step_selected(&selected, &chosen).to_vec();
-        batch_step += 1;
-        for &i in &env_ids {
-            let i = i as usize;
-            ticks += 1;
-            games[i].actions.push(chosen[i]);
-            let Some(outcome) = results[i].outcome else { continue };
-            played += 1;
-            let game = &mut games[i];
-            let trajectory = Trajectory {
-                id: game.serve,
-                serve_seed: Some(game.seed),
-                policy_version: reply.policy_version,
-                initial_state: game.initial,
-                // The game is replaced or retired below: its actions are not needed again.
-                actions: std::mem::take(&mut game.actions),
-            };
-            let msg = convert::trajectory_msg(
-                &trajectory,
-                outcome,
-                MessageId { producer: producer.clone(), sequence: traj_seq },
-            );
-            traj_seq += 1;
-            gate.record(reply.policy_version, outcome == Outcome::Missed);
-            if outcome == Outcome::Missed && gate.reports_failure(reply.policy_version) {
-                pending.failures.push(FailureEvent {
-                    id: MessageId { producer: producer.clone(), sequence: fail_seq },
-                    trajectory: msg.clone(),
-                });
-                fail_seq += 1;
-            }
-            pending.trajectories.push(msg);
-            misses += u64::from(outcome == Outcome::Missed);
-            if serves_limit == 0 || next_serve < serves_limit {
-                let seed = stream.serve_seed(next_serve);
-                batch.reset_env(i, seed);
-                games[i] = Game {
-                    serve: next_serve,
-                    seed,
-                    initial: batch.states()[i],
-                    actions: Vec::new(),
-                    active: true,
-                };
-                next_serve += 1;
-            } else {
-                games[i].active = false;
-            }
-        }
+    started.spawn_spinner()?;
+    tracing::info!(envs = table.width(), "waiting for a policy_actor");
+    sim.states.wait_for_subscription(&started.node).await;
+    tracing::info!(max_sample_bytes = sim.pending.max_sample, "trajectory samples");
+    let play_started = Instant::now();
+    while table.playing() {
+        sim.follow_learner(table.batch_step()).await?;
+        sim.show(&table).await;
+        let request = table.request(sim.stepped(&table));
+        let (actions, version) = sim.exchange(&table, &request).await?;
+        // Published while the actor computes the next step: off the round trip.
+        let finished = table.step(&request, &actions, version);
+        sim.take_finished(finished);
     }
-    pending.publish(batch_step, true, &trajectories, &failures).await?;
+    sim.publish_finished(table.batch_step(), true).await?;
     let play_seconds = play_started.elapsed().as_secs_f64();
-    tracing::info!(serves = played, misses, ticks, play_seconds, "all serves played");
+    let (serves, misses, ticks) = (table.played(), table.misses(), table.ticks());
+    tracing::info!(serves, misses, ticks, play_seconds, "all serves played");
     let summary = serde_json::json!({
-        "serves": played, "misses": misses, "ticks": ticks, "batch_steps": batch_step,
-        "envs": width, "play_seconds": play_seconds,
+        "serves": serves, "misses": misses, "ticks": ticks, "batch_steps": table.batch_step(),
+        "envs": table.width(), "play_seconds": play_seconds,
         "ticks_per_second": ticks as f64 / play_seconds.max(1e-9),
-        "round_trip_us": round_trips.quantiles(),
+        "round_trip_us": sim.round_trips.quantiles(),
     });
     println!("{summary}");
     // Give reliable writers a moment to deliver the last samples before the participant goes.
