@@ -34,6 +34,7 @@ pub mod book;
 mod checkpoint;
 mod gate;
 pub mod intake;
+pub mod pace;
 pub mod table;
 pub use checkpoint::CheckpointError;
 pub use gate::{Directive, Gate};

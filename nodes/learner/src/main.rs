@@ -6,12 +6,13 @@
 //! catch up), and its phase on `pipeline_status`. When done it writes the final and the DAgger
 //! policies, D and a JSON report into `output_dir`, prints a JSON summary and exits.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
 use fmrl_core::dagger::DaggerConfig;
-use fmrl_core::pipeline::{Command, Learner, Phase, PipelineConfig};
+use fmrl_core::pipeline::pace::Pace;
+use fmrl_core::pipeline::{Command, Learner, Phase, PipelineConfig, PipelineError};
 use fmrl_core::policy::{Policy, DEFAULT_HIDDEN};
 use fmrl_core::pong::PongConfig;
 use fmrl_core::reinforce::ReinforceConfig;
@@ -22,11 +23,12 @@ use fmrl_node::node::{start, unix_seconds, Check, Param, Started};
 use fmrl_node::ros_args::ParamValue;
 use fmrl_node::topics;
 use fmrl_node::{convert, node};
-use futures::{FutureExt, StreamExt};
+use futures::{FutureExt, Stream, StreamExt};
 use pong_msgs::{
     Dataset, DatasetEdit, ExpertLabels, FailureEvent, PipelineStatus, PolicyWeights,
     TrajectoryBatch, VerificationReport,
 };
+use ros2_client::{Publisher, ReadError, Subscription};
 
 /// A count parameter (>= 0; the learner refuses zeros where it needs at least 1).
 fn int(name: &'static str, default: i64, description: &'static str) -> Param {
@@ -115,209 +117,252 @@ fn config_of(s: &Started) -> anyhow::Result<PipelineConfig> {
     })
 }
 
-async fn run() -> anyhow::Result<()> {
-    let mut started = start("learner", &params())?;
-    let pong = PongConfig::default();
-    let config = config_of(&started).context("learner parameters")?;
-    let init_file = started.string("init_policy")?;
-    let init = if init_file.is_empty() {
-        Policy::new_random(&pong, &DEFAULT_HIDDEN, config.reinforce.seed)?
-    } else {
-        Policy::load(std::path::Path::new(&init_file))
-            .with_context(|| format!("cannot load init_policy '{init_file}'"))?
-    };
-    let timeout = Duration::from_secs_f64(started.double("answer_timeout_s")?.max(0.1));
-    let output_dir = PathBuf::from(started.string("output_dir")?);
-    let exit_when_done = started.boolean("exit_when_done")?;
-    let checkpoint = match started.string("checkpoint_file")? {
-        f if f.is_empty() => output_dir.join("checkpoint.json"),
-        f => PathBuf::from(f),
-    };
-    let (mut learner, first_commands) = match std::fs::read(&checkpoint) {
-        Ok(bytes) => {
-            let learner = Learner::restore(&bytes, &pong, &config).with_context(|| {
-                format!("cannot resume from the checkpoint {}", checkpoint.display())
-            })?;
-            tracing::info!(
-                checkpoint = %checkpoint.display(),
-                phase = learner.phase().as_str(),
-                version = learner.policy().version,
-                labels = learner.dataset().len(),
-                "resuming from the checkpoint"
-            );
-            let commands = learner.resume();
-            (learner, commands)
-        }
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-            let mut learner =
-                Learner::new(pong.clone(), config, init).context("learner parameters")?;
-            let commands = learner.start().context("learner start")?;
-            (learner, commands)
-        }
-        Err(e) => {
-            return Err(e)
-                .with_context(|| format!("cannot read the checkpoint {}", checkpoint.display()))
-        }
-    };
-    if let Some(dir) = checkpoint.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+/// The parameters beyond the pipeline's, read once at start.
+struct Settings {
+    config: PipelineConfig,
+    /// Policy file to start from (empty: fresh weights).
+    init_policy: String,
+    timeout: Duration,
+    output_dir: PathBuf,
+    checkpoint: PathBuf,
+    exit_when_done: bool,
+}
+
+impl Settings {
+    fn read(s: &Started) -> anyhow::Result<Settings> {
+        let output_dir = PathBuf::from(s.string("output_dir")?);
+        Ok(Settings {
+            config: config_of(s).context("learner parameters")?,
+            init_policy: s.string("init_policy")?,
+            timeout: Duration::from_secs_f64(s.double("answer_timeout_s")?.max(0.1)),
+            checkpoint: match s.string("checkpoint_file")? {
+                f if f.is_empty() => output_dir.join("checkpoint.json"),
+                f => PathBuf::from(f),
+            },
+            output_dir,
+            exit_when_done: s.boolean("exit_when_done")?,
+        })
     }
-    let save_checkpoint = |learner: &Learner| -> anyhow::Result<()> {
-        fmrl_core::files::write_atomically(&checkpoint, &learner.checkpoint())
-            .with_context(|| format!("cannot write the checkpoint {}", checkpoint.display()))
-    };
 
-    let producer = started.producer();
-    let traj_topic = started.topic(&topics::TRAJECTORIES)?;
-    let failures_topic = started.topic(&topics::FAILURES)?;
-    let labels_topic = started.topic(&topics::EXPERT_LABELS)?;
-    let edits_topic = started.topic(&topics::DATASET_EDITS)?;
-    let reports_topic = started.topic(&topics::VERIFICATION_REPORTS)?;
-    let weights_topic = started.topic(&topics::POLICY_WEIGHTS)?;
-    let status_topic = started.topic(&topics::PIPELINE_STATUS)?;
-    let dataset_topic = started.topic(&topics::DATASET)?;
-    let node = &mut started.node;
-    let trajectories = node.create_subscription::<TrajectoryBatch>(&traj_topic, None)?;
-    let failures = node.create_subscription::<FailureEvent>(&failures_topic, None)?;
-    let labels = node.create_subscription::<ExpertLabels>(&labels_topic, None)?;
-    let edits = node.create_subscription::<DatasetEdit>(&edits_topic, None)?;
-    let reports = node.create_subscription::<VerificationReport>(&reports_topic, None)?;
-    let weights_out = node.create_publisher::<PolicyWeights>(&weights_topic, None)?;
-    let status_out = node.create_publisher::<PipelineStatus>(&status_topic, None)?;
-    let dataset_out = node.create_publisher::<Dataset>(&dataset_topic, None)?;
-    started.spawn_spinner()?;
+    /// The learner resumed from the checkpoint if there is one, else a new one; and the
+    /// commands to carry out first.
+    fn learner(&self, pong: &PongConfig) -> anyhow::Result<(Learner, Vec<Command>)> {
+        let checkpoint = &self.checkpoint;
+        match std::fs::read(checkpoint) {
+            Ok(bytes) => {
+                let learner = Learner::restore(&bytes, pong, &self.config).with_context(|| {
+                    format!("cannot resume from the checkpoint {}", checkpoint.display())
+                })?;
+                tracing::info!(
+                    checkpoint = %checkpoint.display(),
+                    phase = learner.phase().as_str(),
+                    version = learner.policy().version,
+                    labels = learner.dataset().len(),
+                    "resuming from the checkpoint"
+                );
+                let commands = learner.resume();
+                Ok((learner, commands))
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                let init = if self.init_policy.is_empty() {
+                    Policy::new_random(pong, &DEFAULT_HIDDEN, self.config.reinforce.seed)?
+                } else {
+                    Policy::load(Path::new(&self.init_policy)).with_context(|| {
+                        format!("cannot load init_policy '{}'", self.init_policy)
+                    })?
+                };
+                let mut learner = Learner::new(pong.clone(), self.config.clone(), init)
+                    .context("learner parameters")?;
+                let commands = learner.start().context("learner start")?;
+                Ok((learner, commands))
+            }
+            Err(e) => Err(e)
+                .with_context(|| format!("cannot read the checkpoint {}", checkpoint.display())),
+        }
+    }
+}
 
-    let mut sequences = [0u64; 3];
-    let mut publish = async |learner: &Learner, commands: &[Command]| -> anyhow::Result<bool> {
-        let mut next = |i: usize| {
-            sequences[i] += 1;
-            learning::message_id(&producer, sequences[i] - 1)
-        };
+/// The learner's outputs: its publishers and its checkpoint file.
+struct Outputs {
+    producer: String,
+    checkpoint: PathBuf,
+    weights: Publisher<PolicyWeights>,
+    status: Publisher<PipelineStatus>,
+    dataset: Publisher<Dataset>,
+    /// Sequence numbers of the weights, D and status messages.
+    sequences: [u64; 3],
+}
+
+impl Outputs {
+    fn next_id(&mut self, topic: usize) -> pong_msgs::MessageId {
+        self.sequences[topic] += 1;
+        learning::message_id(&self.producer, self.sequences[topic] - 1)
+    }
+
+    fn save_checkpoint(&self, learner: &Learner, pace: &mut Pace) -> anyhow::Result<()> {
+        fmrl_core::files::write_atomically(&self.checkpoint, &learner.checkpoint()).with_context(
+            || format!("cannot write the checkpoint {}", self.checkpoint.display()),
+        )?;
+        pace.saved();
+        Ok(())
+    }
+
+    /// Carries out `commands`, then publishes the status; whether the learner is finished.
+    async fn publish(
+        &mut self,
+        learner: &Learner,
+        commands: &[Command],
+        pace: &mut Pace,
+    ) -> anyhow::Result<bool> {
         let mut finished = false;
         // Before publishing: whatever the others see of this state, a restart resumes from it.
         if !commands.is_empty() && !commands.contains(&Command::Finished) {
-            save_checkpoint(learner)?;
+            self.save_checkpoint(learner, pace)?;
         }
         for c in commands {
             match c {
                 Command::PublishPolicy => {
                     let policy = learner.policy();
-                    tracing::info!(
-                        version = policy.version,
-                        phase = learner.phase().as_str(),
-                        "publishing policy weights"
-                    );
-                    weights_out
-                        .async_publish(convert::weights(policy, next(0)))
-                        .await
-                        .context("cannot publish weights")?;
+                    let phase = learner.phase().as_str();
+                    tracing::info!(version = policy.version, phase, "publishing policy weights");
+                    let m = convert::weights(policy, self.next_id(0));
+                    self.weights.async_publish(m).await.context("cannot publish weights")?;
                 }
                 Command::PublishDataset => {
-                    let m = learning::dataset_msg(
-                        next(1),
-                        learner.policy().version,
-                        learner.round(),
-                        learner.dataset().labels(),
-                    );
-                    tracing::info!(
-                        round = m.round,
-                        queries = m.labels.len(),
-                        version = m.policy_version,
-                        "verification round"
-                    );
-                    dataset_out.async_publish(m).await.context("cannot publish D")?;
+                    let id = self.next_id(1);
+                    let (version, round) = (learner.policy().version, learner.round());
+                    let m = learning::dataset_msg(id, version, round, learner.dataset().labels());
+                    let queries = m.labels.len();
+                    tracing::info!(round, queries, version, "verification round");
+                    self.dataset.async_publish(m).await.context("cannot publish D")?;
                 }
                 Command::Finished => finished = true,
             }
         }
-        let status = learning::status_msg(next(2), learner);
-        status_out.async_publish(status).await.context("cannot publish the status")?;
+        let status = learning::status_msg(self.next_id(2), learner);
+        self.status.async_publish(status).await.context("cannot publish the status")?;
         Ok(finished)
-    };
+    }
+}
 
-    publish(&learner, &first_commands).await?;
+/// What became of one input.
+enum Input {
+    /// Handed to the learner, which gave these commands or refused it.
+    Handled(Result<Vec<Command>, PipelineError>),
+    /// Unreadable or refused at the boundary (logged).
+    Skipped,
+    /// The clock ticked.
+    Tick,
+    /// A subscription ended.
+    Closed,
+}
+
+/// `handle(m)` for a message read, [`Input::Skipped`] for an unreadable one.
+fn input<M, E: std::fmt::Display>(
+    m: Option<Result<M, E>>,
+    what: &str,
+    handle: impl FnOnce(M) -> Input,
+) -> Input {
+    match m {
+        Some(Ok(m)) => handle(m),
+        Some(Err(e)) => {
+            tracing::warn!(error = %e, "unreadable {what}");
+            Input::Skipped
+        }
+        None => Input::Closed,
+    }
+}
+
+/// The learner's answer to a message that passed the node's checks, or the refusal logged.
+fn checked<T, E: std::fmt::Display>(
+    id: &pong_msgs::MessageId,
+    what: &str,
+    value: Result<T, E>,
+    handle: impl FnOnce(T) -> Result<Vec<Command>, PipelineError>,
+) -> Input {
+    match value {
+        Ok(v) => Input::Handled(handle(v)),
+        Err(e) => {
+            tracing::warn!(producer = %id.producer, sequence = id.sequence, "refusing {what}: {e}");
+            Input::Skipped
+        }
+    }
+}
+
+fn log_progress(learner: &Learner, (phase, iteration): (Phase, u32)) {
+    tracing::info!(
+        phase = phase.as_str(),
+        iteration,
+        labels = learner.dataset().len(),
+        validation_miss_rate = learner.validation_miss_rate().unwrap_or(f64::NAN),
+        "progress"
+    );
+}
+
+async fn run() -> anyhow::Result<()> {
+    let mut started = start("learner", &params())?;
+    let pong = PongConfig::default();
+    let settings = Settings::read(&started)?;
+    let (mut learner, first_commands) = settings.learner(&pong)?;
+    if let Some(dir) = settings.checkpoint.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
+    let trajectories = started.subscription::<TrajectoryBatch>(&topics::TRAJECTORIES)?;
+    let failures = started.subscription::<FailureEvent>(&topics::FAILURES)?;
+    let labels = started.subscription::<ExpertLabels>(&topics::EXPERT_LABELS)?;
+    let edits = started.subscription::<DatasetEdit>(&topics::DATASET_EDITS)?;
+    let reports = started.subscription::<VerificationReport>(&topics::VERIFICATION_REPORTS)?;
+    let mut out = Outputs {
+        producer: started.producer(),
+        checkpoint: settings.checkpoint.clone(),
+        weights: started.publisher(&topics::POLICY_WEIGHTS)?,
+        status: started.publisher(&topics::PIPELINE_STATUS)?,
+        dataset: started.publisher(&topics::DATASET)?,
+        sequences: [0; 3],
+    };
+    started.spawn_spinner()?;
+    let (phase, iteration) = (learner.phase(), learner.iteration());
+    let mut pace = Pace::new(settings.timeout, Instant::now(), unix_seconds(), phase, iteration);
+    out.publish(&learner, &first_commands, &mut pace).await?;
     tracing::info!(phase = learner.phase().as_str(), "learner running");
-    // A batch's serves one at a time: each has its own id, de-duplicated on its own.
-    let traj_stream = trajectories
-        .async_stream()
-        .flat_map(|batch| {
-            futures::stream::iter(match batch {
-                Ok((b, _)) => b.trajectories.into_iter().map(Ok).collect(),
-                Err(e) => vec![Err(e)],
-            })
-        })
-        .fuse();
+    let traj_stream = serves_of(&trajectories).fuse();
     let failure_stream = failures.async_stream().fuse();
     let labels_stream = labels.async_stream().fuse();
     let edits_stream = edits.async_stream().fuse();
     let reports_stream = reports.async_stream().fuse();
     futures::pin_mut!(traj_stream, failure_stream, labels_stream, edits_stream, reports_stream);
     let mut ticker = tokio::time::interval(Duration::from_secs(2));
-    let mut last_progress = Instant::now();
-    let mut last_phase = (learner.phase(), learner.iteration());
-    // When each phase began (Unix seconds), for the launcher's CPU-by-phase accounting.
-    let mut phase_starts = vec![(learner.phase(), unix_seconds())];
-    let mut inputs_since_checkpoint = 0u64;
+    let l = &mut learner;
     loop {
-        let result = futures::select! {
-            m = traj_stream.next() => match m {
-                Some(Ok(m)) => match convert::trajectory(&m) {
-                    Ok((t, outcome)) => {
-                        tracing::trace!(current = learner.policy().version, played = t.policy_version, ticks = t.actions.len(), ?outcome, "trajectory");
-                        learner.on_trajectory(&learning::key(&m.id), &t, outcome)
-                    }
-                    Err(e) => { tracing::warn!(producer = %m.id.producer, sequence = m.id.sequence, "refusing a trajectory: {e}"); continue }
-                },
-                Some(Err(e)) => { tracing::warn!(error = %e, "unreadable trajectory"); continue }
-                None => break,
-            },
-            m = failure_stream.next() => match m {
-                Some(Ok((m, _))) => learner.on_failure(&learning::key(&m.id), &learning::key(&m.trajectory.id), m.trajectory.policy_version),
-                Some(Err(e)) => { tracing::warn!(error = %e, "unreadable failure event"); continue }
-                None => break,
-            },
-            m = labels_stream.next() => match m {
-                Some(Ok((m, _))) => match learning::diagnosis_answer(&m, &pong) {
-                    Ok(a) => learner.on_diagnosis(&learning::key(&m.id), a),
-                    Err(e) => { tracing::warn!(producer = %m.id.producer, sequence = m.id.sequence, "refusing expert labels: {e}"); continue }
-                },
-                Some(Err(e)) => { tracing::warn!(error = %e, "unreadable expert labels"); continue }
-                None => break,
-            },
-            m = edits_stream.next() => match m {
-                Some(Ok((m, _))) => match learning::removal(&m, &pong) {
-                    Ok(r) => learner.on_removal(&learning::key(&m.id), r),
-                    Err(e) => { tracing::warn!(producer = %m.id.producer, sequence = m.id.sequence, "refusing a dataset edit: {e}"); continue }
-                },
-                Some(Err(e)) => { tracing::warn!(error = %e, "unreadable dataset edit"); continue }
-                None => break,
-            },
-            m = reports_stream.next() => match m {
-                Some(Ok((m, _))) => match learning::share_report(&m) {
-                    Ok(r) => learner.on_share_report(&learning::key(&m.id), r),
-                    Err(e) => { tracing::warn!(producer = %m.id.producer, sequence = m.id.sequence, "refusing a verification report: {e}"); continue }
-                },
-                Some(Err(e)) => { tracing::warn!(error = %e, "unreadable verification report"); continue }
-                None => break,
-            },
-            _ = ticker.tick().fuse() => {
-                // Bounds what a restart must get again from the writers' history.
-                if inputs_since_checkpoint > 0 {
-                    save_checkpoint(&learner)?;
-                    inputs_since_checkpoint = 0;
-                }
-                let waiting = matches!(learner.phase(), Phase::Dagger | Phase::Verify);
-                if waiting && last_progress.elapsed() > timeout {
-                    tracing::warn!(waiting_for = %learner.waiting_for(), ?timeout, "answers missing: going on without them");
-                    last_progress = Instant::now();
-                    learner.give_up_waiting()
-                } else {
-                    publish(&learner, &[]).await?;
-                    continue;
-                }
-            }
+        let next = futures::select! {
+            m = traj_stream.next() => input(m, "trajectory", |m| on_trajectory(l, &m)),
+            m = failure_stream.next() => input(m, "failure event", |(m, _)| on_failure(l, &m)),
+            m = labels_stream.next() => input(m, "expert labels", |(m, _)| {
+                checked(&m.id, "expert labels", learning::diagnosis_answer(&m, &pong), |a| {
+                    l.on_diagnosis(&learning::key(&m.id), a)
+                })
+            }),
+            m = edits_stream.next() => input(m, "dataset edit", |(m, _)| {
+                checked(&m.id, "a dataset edit", learning::removal(&m, &pong), |r| {
+                    l.on_removal(&learning::key(&m.id), r)
+                })
+            }),
+            m = reports_stream.next() => input(m, "verification report", |(m, _)| {
+                checked(&m.id, "a verification report", learning::share_report(&m), |r| {
+                    l.on_share_report(&learning::key(&m.id), r)
+                })
+            }),
+            _ = ticker.tick().fuse() => Input::Tick,
         };
-        inputs_since_checkpoint += 1;
+        let result = match next {
+            Input::Handled(result) => result,
+            Input::Skipped => continue,
+            Input::Closed => break,
+            Input::Tick => match on_tick(l, &mut pace, &mut out).await? {
+                Some(result) => result,
+                None => continue,
+            },
+        };
         let commands = match result {
             Ok(c) => c,
             Err(e) => {
@@ -325,46 +370,86 @@ async fn run() -> anyhow::Result<()> {
                 continue;
             }
         };
-        let phase = (learner.phase(), learner.iteration());
-        if phase != last_phase {
-            last_progress = Instant::now();
-            tracing::info!(
-                phase = phase.0.as_str(),
-                iteration = phase.1,
-                labels = learner.dataset().len(),
-                validation_miss_rate = learner.validation_miss_rate().unwrap_or(f64::NAN),
-                "progress"
-            );
-            if phase.0 != last_phase.0 {
-                phase_starts.push((phase.0, unix_seconds()));
-            }
-            last_phase = phase;
+        let (phase, iteration) = (l.phase(), l.iteration());
+        let now = Instant::now();
+        if let Some(p) = pace.on_input(now, unix_seconds(), phase, iteration, commands.len()) {
+            log_progress(l, p);
         }
-        if commands.is_empty() {
-            continue;
-        }
-        last_progress = Instant::now();
-        if publish(&learner, &commands).await? {
+        if !commands.is_empty() && out.publish(l, &commands, &mut pace).await? {
             break;
         }
     }
-    if learner.phase() != Phase::Done {
-        return Ok(());
+    if learner.phase() == Phase::Done {
+        finish(&learner, &settings, &pace).await?;
     }
-    let mut summary = save(&learner, &output_dir)?;
+    Ok(())
+}
+
+/// A batch's serves one at a time: each has its own id, de-duplicated on its own.
+fn serves_of(
+    batches: &Subscription<TrajectoryBatch>,
+) -> impl Stream<Item = Result<pong_msgs::Trajectory, ReadError>> + '_ {
+    batches.async_stream().flat_map(|batch| {
+        futures::stream::iter(match batch {
+            Ok((b, _)) => b.trajectories.into_iter().map(Ok).collect(),
+            Err(e) => vec![Err(e)],
+        })
+    })
+}
+
+/// On a tick: saves the checkpoint if inputs came, and publishes the status, or, after
+/// waiting too long for answers, goes on without them and returns what the learner says.
+async fn on_tick(
+    learner: &mut Learner,
+    pace: &mut Pace,
+    out: &mut Outputs,
+) -> anyhow::Result<Option<Result<Vec<Command>, PipelineError>>> {
+    let tick = pace.on_tick(Instant::now(), learner.phase());
+    if tick.save {
+        out.save_checkpoint(learner, pace)?;
+    }
+    if !tick.give_up {
+        out.publish(learner, &[], pace).await?;
+        return Ok(None);
+    }
+    let waiting_for = learner.waiting_for();
+    let timeout = pace.timeout();
+    tracing::warn!(%waiting_for, ?timeout, "answers missing: going on without them");
+    Ok(Some(learner.give_up_waiting()))
+}
+
+/// Writes the results, prints the summary, and waits for shutdown if asked to.
+async fn finish(learner: &Learner, settings: &Settings, pace: &Pace) -> anyhow::Result<()> {
+    let mut summary = save(learner, &settings.output_dir)?;
     // Done: a learner started again starts a new run.
-    let _ = std::fs::remove_file(&checkpoint);
-    summary["phase_starts"] = phase_starts
+    let _ = std::fs::remove_file(&settings.checkpoint);
+    summary["phase_starts"] = pace
+        .phase_starts()
         .iter()
         .map(|(p, t)| serde_json::json!({ "phase": p.as_str(), "unix_s": t }))
         .collect();
     println!("{summary}");
-    if !exit_when_done {
+    if !settings.exit_when_done {
         node::shutdown_signal().await;
     }
     // Give reliable writers a moment to deliver the final status before the participant goes.
     tokio::time::sleep(Duration::from_millis(500)).await;
     Ok(())
+}
+
+fn on_trajectory(learner: &mut Learner, m: &pong_msgs::Trajectory) -> Input {
+    checked(&m.id, "a trajectory", convert::trajectory(m), |(t, outcome)| {
+        let (current, played, ticks) =
+            (learner.policy().version, t.policy_version, t.actions.len());
+        tracing::trace!(current, played, ticks, ?outcome, "trajectory");
+        learner.on_trajectory(&learning::key(&m.id), &t, outcome)
+    })
+}
+
+fn on_failure(learner: &mut Learner, m: &FailureEvent) -> Input {
+    let trajectory = &m.trajectory;
+    let key = learning::key(&trajectory.id);
+    Input::Handled(learner.on_failure(&learning::key(&m.id), &key, trajectory.policy_version))
 }
 
 /// Writes the results and returns the JSON summary.
