@@ -364,11 +364,9 @@ pub fn train(
 }
 
 fn hidden_of(policy: &Policy) -> Vec<usize> {
-    let sizes = policy.net.layer_sizes();
-    if sizes.len() > 2 {
-        sizes[1..sizes.len() - 1].to_vec()
-    } else {
-        DEFAULT_HIDDEN.to_vec()
+    match policy.net.hidden_sizes() {
+        sizes if sizes.is_empty() => DEFAULT_HIDDEN.to_vec(),
+        sizes => sizes,
     }
 }
 

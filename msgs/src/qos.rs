@@ -63,6 +63,15 @@ pub const VIEW: QosProfile = QosProfile::subscription_default()
     .durability(Durability::Volatile)
     .history(History::KeepLast { depth: 1 });
 
+/// Every named profile with its name.
+pub const PROFILES: [(&str, QosProfile); 4] =
+    [("LOSSLESS", LOSSLESS), ("CONTROL_LOOP", CONTROL_LOOP), ("LATEST", LATEST), ("VIEW", VIEW)];
+
+/// The name of `profile` if it is one of the named profiles.
+pub fn profile_name(profile: &QosProfile) -> Option<&'static str> {
+    PROFILES.iter().find(|(_, p)| p == profile).map(|(name, _)| *name)
+}
+
 #[cfg(test)]
 mod tests {
     use rustdds::policy;
@@ -83,5 +92,13 @@ mod tests {
         assert_eq!(latest.durability(), Some(policy::Durability::TransientLocal));
         assert_eq!(latest.history(), Some(policy::History::KeepLast { depth: 1 }));
         assert_eq!(QosPolicies::from(&VIEW).reliability(), Some(policy::Reliability::BestEffort));
+    }
+
+    #[test]
+    fn each_profile_is_told_apart_by_its_name() {
+        for (name, profile) in &PROFILES {
+            assert_eq!(profile_name(profile), Some(*name));
+        }
+        assert_eq!(profile_name(&QosProfile::publisher_default()), None);
     }
 }

@@ -132,6 +132,17 @@ impl Mlp {
         sizes
     }
 
+    /// The widths of the hidden layers, in order.
+    pub fn hidden_sizes(&self) -> Vec<usize> {
+        let n = self.layers.len();
+        self.layers[..n.saturating_sub(1)].iter().map(|l| l.weights.nrows()).collect()
+    }
+
+    /// ReLUs in all: the hidden layers' widths summed.
+    pub fn hidden_units(&self) -> usize {
+        self.hidden_sizes().iter().sum()
+    }
+
     /// Number of inputs.
     pub fn input_dim(&self) -> usize {
         self.input_offset.len()

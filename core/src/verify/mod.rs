@@ -236,8 +236,7 @@ impl<'a> Verifier<'a> {
         let started = Instant::now();
         let (lo, hi) = query_box(&self.pong, state, self.config.eta, &self.config.dims);
         let a_star = action.index();
-        let total_relus: usize =
-            self.policy.net.layer_sizes()[1..self.policy.net.layer_sizes().len() - 1].iter().sum();
+        let total_relus = self.policy.net.hidden_units();
         let mut unstable = total_relus;
         let mut layer_bounds = None;
         let mut verdict = None;

@@ -8,6 +8,7 @@
 
 use anyhow::Context as _;
 use fmrl_core::dataset::LabelSource;
+use fmrl_core::delivery::MessageKey;
 use fmrl_core::diagnosis::{Diagnoser, DiagnosisConfig};
 use fmrl_core::pipeline::book::PolicyBook;
 use fmrl_core::pipeline::intake::{Admission, Intake, Ready, Versioned};
@@ -16,12 +17,13 @@ use fmrl_core::pong::PongConfig;
 use fmrl_core::verify::repair::counterexample_failure;
 use fmrl_core::verify::CounterexampleClass;
 use fmrl_node::learning::{self, Diagnosed};
-use fmrl_node::node::{start, Check, Param};
+use fmrl_node::node::{start, Check, Param, Started};
 use fmrl_node::ros_args::ParamValue;
 use fmrl_node::topics;
 use fmrl_node::{convert, node};
 use futures::StreamExt;
 use pong_msgs::{Counterexample, DatasetEdit, ExpertLabels, FailureEvent, PolicyWeights};
+use ros2_client::MessageInfo;
 
 fn params() -> Vec<Param> {
     vec![
@@ -172,83 +174,119 @@ async fn answer(
     }
 }
 
+/// Which share of the work is this diagnoser's.
+struct Share {
+    index: u32,
+    workers: u32,
+    max_pending: usize,
+}
+
+impl Share {
+    /// Single ranges are checked where the parameters are declared ([`params`]); the index
+    /// against the count here.
+    fn read(started: &Started) -> anyhow::Result<Share> {
+        let workers = u32::try_from(started.count("workers")?).context("parameter workers")?;
+        let index = u32::try_from(started.count("worker_index")?)
+            .ok()
+            .filter(|&i| i < workers)
+            .with_context(|| format!("parameter worker_index must be in 0..{workers}"))?;
+        Ok(Share { index, workers, max_pending: started.count("max_pending")? as usize })
+    }
+}
+
+/// An input: new weights or an item to diagnose.
+enum Input {
+    Weights(PolicyWeights),
+    /// The input topic (0: failures, 1: counterexamples), the item's key and the item.
+    Item(usize, MessageKey, Item),
+    Skipped,
+    Closed,
+}
+
+/// `take(m)` for a message read, [`Input::Skipped`] for an unreadable one.
+fn input<M, E: std::fmt::Display>(
+    m: Option<Result<(M, MessageInfo), E>>,
+    what: &str,
+    take: impl FnOnce(M) -> Input,
+) -> Input {
+    match m {
+        Some(Ok((m, _))) => take(m),
+        Some(Err(e)) => {
+            tracing::warn!(error = %e, "unreadable {what}");
+            Input::Skipped
+        }
+        None => Input::Closed,
+    }
+}
+
+/// Offers an item to the intake and logs what became of it.
+fn offer(
+    intake: &mut Intake<Item>,
+    max_pending: usize,
+    topic: usize,
+    key: &MessageKey,
+    item: Item,
+) {
+    match intake.offer(topic, key, item) {
+        Admission::NotMine => {}
+        Admission::Duplicate => tracing::debug!(%key, "duplicate delivery dropped"),
+        Admission::Taken { gap, dropped_oldest } => {
+            if let Some((from, to)) = gap {
+                let producer = &key.producer;
+                tracing::debug!(%producer, from, to, "sequence gap (may belong to other diagnosers or arrive later)");
+            }
+            if dropped_oldest {
+                tracing::warn!(%key, max_pending, "too many items waiting for their policy: dropped the oldest");
+            }
+        }
+    }
+}
+
 async fn run() -> anyhow::Result<()> {
     let mut started = start("diagnoser", &params())?;
-    let workers = u32::try_from(started.int("workers")?)
-        .ok()
-        .filter(|&n| n >= 1)
-        .context("parameter workers must be at least 1")?;
-    let index = u32::try_from(started.int("worker_index")?)
-        .ok()
-        .filter(|&i| i < workers)
-        .with_context(|| format!("parameter worker_index must be in 0..{workers}"))?;
-    let max_pending = started.count("max_pending")? as usize;
+    let share = Share::read(&started)?;
     let pong = PongConfig::default();
-    let producer = started.producer();
-    let failures_topic = started.topic(&topics::FAILURES)?;
-    let cx_topic = started.topic(&topics::COUNTEREXAMPLES)?;
-    let weights_topic = started.topic(&topics::POLICY_WEIGHTS)?;
-    let labels_topic = started.topic(&topics::EXPERT_LABELS)?;
-    let edits_topic = started.topic(&topics::DATASET_EDITS)?;
-    let node = &mut started.node;
-    let failures = node.create_subscription::<FailureEvent>(&failures_topic, None)?;
-    let counterexamples = node.create_subscription::<Counterexample>(&cx_topic, None)?;
-    let weights = node.create_subscription::<PolicyWeights>(&weights_topic, None)?;
-    let labels_out = node.create_publisher::<ExpertLabels>(&labels_topic, None)?;
-    let edits_out = node.create_publisher::<DatasetEdit>(&edits_topic, None)?;
+    let failures = started.subscription::<FailureEvent>(&topics::FAILURES)?;
+    let counterexamples = started.subscription::<Counterexample>(&topics::COUNTEREXAMPLES)?;
+    let weights = started.subscription::<PolicyWeights>(&topics::POLICY_WEIGHTS)?;
+    let labels_out = started.publisher::<ExpertLabels>(&topics::EXPERT_LABELS)?;
+    let edits_out = started.publisher::<DatasetEdit>(&topics::DATASET_EDITS)?;
     started.spawn_spinner()?;
+    let (index, workers) = (share.index, share.workers);
     tracing::info!(worker = index, workers, "diagnosing my share of failures and counterexamples");
-
     let mut worker = Worker {
         diagnoser: Diagnoser::new(pong.clone(), DiagnosisConfig::default())?,
         pong,
         scratch: ForwardScratch::default(),
-        producer,
+        producer: started.producer(),
         labels_seq: 0,
         edits_seq: 0,
         diagnosed: 0,
     };
     let mut book = PolicyBook::default();
     // Input topic 0: failures; 1: counterexamples.
-    let mut intake: Intake<Item> = Intake::new(workers, index, 2, max_pending);
+    let mut intake: Intake<Item> = Intake::new(workers, index, 2, share.max_pending);
     let failure_stream = failures.async_stream().fuse();
     let cx_stream = counterexamples.async_stream().fuse();
     let weight_stream = weights.async_stream().fuse();
     futures::pin_mut!(failure_stream, cx_stream, weight_stream);
     loop {
-        let item = futures::select! {
-            w = weight_stream.next() => {
-                match w {
-                    Some(Ok((m, _))) => learning::take_weights(&mut book, &m),
-                    Some(Err(e)) => tracing::warn!(error = %e, "unreadable policy weights"),
-                    None => break,
-                }
-                None
-            }
-            f = failure_stream.next() => match f {
-                Some(Ok((m, _))) => Some((0, learning::key(&m.trajectory.id), Item::Failure(m))),
-                Some(Err(e)) => { tracing::warn!(error = %e, "unreadable failure event"); None }
-                None => break,
-            },
-            c = cx_stream.next() => match c {
-                Some(Ok((m, _))) => Some((1, learning::key(&m.id), Item::Counterexample(m))),
-                Some(Err(e)) => { tracing::warn!(error = %e, "unreadable counterexample"); None }
-                None => break,
-            },
+        let next = futures::select! {
+            w = weight_stream.next() => input(w, "policy weights", Input::Weights),
+            f = failure_stream.next() => input(f, "failure event", |m: FailureEvent| {
+                Input::Item(0, learning::key(&m.trajectory.id), Item::Failure(m))
+            }),
+            c = cx_stream.next() => input(c, "counterexample", |m: Counterexample| {
+                Input::Item(1, learning::key(&m.id), Item::Counterexample(m))
+            }),
         };
-        if let Some((topic, key, item)) = item {
-            match intake.offer(topic, &key, item) {
-                Admission::NotMine => {}
-                Admission::Duplicate => tracing::debug!(%key, "duplicate delivery dropped"),
-                Admission::Taken { gap, dropped_oldest } => {
-                    if let Some((from, to)) = gap {
-                        tracing::debug!(producer = %key.producer, from, to, "sequence gap (may belong to other diagnosers or arrive later)");
-                    }
-                    if dropped_oldest {
-                        tracing::warn!(%key, max_pending, "too many items waiting for their policy: dropped the oldest");
-                    }
-                }
+        match next {
+            Input::Weights(m) => learning::take_weights(&mut book, &m),
+            Input::Item(topic, key, item) => {
+                offer(&mut intake, share.max_pending, topic, &key, item)
             }
+            Input::Skipped => continue,
+            Input::Closed => break,
         }
         // Work through everything whose policy is here, in arrival order.
         for ready in intake.ready(&book) {

@@ -52,6 +52,17 @@ pub enum StartError {
     /// The node read a parameter it does not declare (a bug in the node, caught at start).
     #[error("parameter '{0}' is read but not declared")]
     Undeclared(String),
+    /// The node opened a pipeline topic its endpoints do not list (a bug in the node, caught
+    /// at start).
+    #[error("node {node} does not declare that it may {direction} '{topic}' (fmrl_node::topics::ENDPOINTS)")]
+    UndeclaredTopic {
+        /// The node's default name.
+        node: String,
+        /// `publish` or `subscribe`.
+        direction: &'static str,
+        /// The topic.
+        topic: &'static str,
+    },
     /// `FMRL_INCARNATION` is not a count.
     #[error("FMRL_INCARNATION '{0}' is not a count (the launcher sets it to a node's restarts)")]
     Incarnation(String),
@@ -212,6 +223,8 @@ pub struct Started {
     pub domain_id: u16,
     /// How many times this node was restarted before (`FMRL_INCARNATION`, 0 when unset).
     pub incarnation: u32,
+    /// The node's default name (its binary), which names its endpoints.
+    pub default_name: String,
     /// The node's ROS context (its DDS participant), kept for [`Started::spawn_spinner`].
     context: Context,
 }
@@ -380,7 +393,16 @@ pub fn start(default_name: &str, params: &[Param]) -> Result<Started, StartError
     }
     let node = context.new_node(node_name, options).map_err(|e| dds("create the node", e))?;
     tracing::info!(node = %node.fully_qualified_name(), domain_id, incarnation, "node started");
-    Ok(Started { node, params: values, ros_args: ros, own_args, domain_id, incarnation, context })
+    Ok(Started {
+        node,
+        params: values,
+        ros_args: ros,
+        own_args,
+        domain_id,
+        incarnation,
+        default_name: default_name.to_string(),
+        context,
+    })
 }
 
 impl Started {
@@ -412,22 +434,45 @@ impl Started {
         self.topic_of(topic.package, topic.name, topic.type_name, &topic.qos)
     }
 
-    /// A publisher on one of the pipeline's topics, with its QoS.
+    /// A publisher on one of the pipeline's topics, with its QoS, if this node declares it
+    /// ([`crate::topics::ENDPOINTS`]).
     pub fn publisher<M: serde::Serialize>(
         &mut self,
         topic: &PipelineTopic,
     ) -> Result<ros2_client::Publisher<M>, StartError> {
+        self.declared(topic, "publish", |e| e.publishes)?;
         let t = self.topic(topic)?;
         self.node.create_publisher(&t, None).map_err(|e| dds("create a publisher", e))
     }
 
-    /// A subscription to one of the pipeline's topics, with its QoS.
+    /// A subscription to one of the pipeline's topics, with its QoS, if this node declares it
+    /// ([`crate::topics::ENDPOINTS`]).
     pub fn subscription<M: 'static>(
         &mut self,
         topic: &PipelineTopic,
     ) -> Result<ros2_client::Subscription<M>, StartError> {
+        self.declared(topic, "subscribe", |e| e.subscribes)?;
         let t = self.topic(topic)?;
         self.node.create_subscription(&t, None).map_err(|e| dds("create a subscription", e))
+    }
+
+    fn declared(
+        &self,
+        topic: &PipelineTopic,
+        direction: &'static str,
+        list: impl Fn(&crate::topics::Endpoints) -> &'static [PipelineTopic],
+    ) -> Result<(), StartError> {
+        let listed = crate::topics::endpoints(&self.default_name)
+            .is_some_and(|e| list(e).iter().any(|t| t.name == topic.name));
+        if listed {
+            Ok(())
+        } else {
+            Err(StartError::UndeclaredTopic {
+                node: self.default_name.clone(),
+                direction,
+                topic: topic.name,
+            })
+        }
     }
 
     /// A topic of the type `package/type_name` (e.g. `visualization_msgs`, `MarkerArray`) by its
@@ -488,6 +533,16 @@ impl Started {
             ParamValue::Double(d) => Ok(*d),
             v => Err(Self::mistyped(name, "double", v)),
         }
+    }
+
+    /// A double parameter in seconds, as a duration: refused if negative, not finite, or
+    /// longer than a duration can be.
+    pub fn seconds(&self, name: &str) -> Result<std::time::Duration, StartError> {
+        let s = self.double(name)?;
+        std::time::Duration::try_from_secs_f64(s).map_err(|_| StartError::Parameter {
+            name: name.into(),
+            reason: format!("{s} is not a duration in seconds"),
+        })
     }
 
     /// A boolean parameter.

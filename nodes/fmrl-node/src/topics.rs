@@ -108,6 +108,75 @@ pub const PIPELINE_TOPICS: [PipelineTopic; 12] = [
     VIEW,
 ];
 
+/// The pipeline topics one node publishes and subscribes to: its whole DDS surface.
+/// [`crate::node::Started::publisher`] and [`crate::node::Started::subscription`] refuse any
+/// other, so this table is the truth about who talks to whom (ARCHITECTURE.md's topic table
+/// is generated from it). The recorder and the player, which take their topics from their
+/// parameters or a bag, are not in it.
+#[derive(Clone, Debug)]
+pub struct Endpoints {
+    /// The node's default name (its binary).
+    pub node: &'static str,
+    /// Topics it writes.
+    pub publishes: &'static [PipelineTopic],
+    /// Topics it reads.
+    pub subscribes: &'static [PipelineTopic],
+}
+
+/// Every pipeline node's endpoints.
+pub const ENDPOINTS: [Endpoints; 5] = [
+    Endpoints {
+        node: "pong_sim",
+        publishes: &[STATES, TRAJECTORIES, FAILURES, VIEW],
+        subscribes: &[ACTIONS, PIPELINE_STATUS],
+    },
+    Endpoints {
+        node: "policy_actor",
+        publishes: &[ACTIONS],
+        subscribes: &[STATES, POLICY_WEIGHTS, PIPELINE_STATUS],
+    },
+    Endpoints {
+        node: "learner",
+        publishes: &[POLICY_WEIGHTS, PIPELINE_STATUS, DATASET],
+        subscribes: &[TRAJECTORIES, FAILURES, EXPERT_LABELS, DATASET_EDITS, VERIFICATION_REPORTS],
+    },
+    Endpoints {
+        node: "diagnoser",
+        publishes: &[EXPERT_LABELS, DATASET_EDITS],
+        subscribes: &[FAILURES, COUNTEREXAMPLES, POLICY_WEIGHTS],
+    },
+    Endpoints {
+        node: "verifier",
+        publishes: &[COUNTEREXAMPLES, VERIFICATION_REPORTS],
+        subscribes: &[DATASET, POLICY_WEIGHTS],
+    },
+];
+
+/// The endpoints of the node whose default name is `node`.
+pub fn endpoints(node: &str) -> Option<&'static Endpoints> {
+    ENDPOINTS.iter().find(|e| e.node == node)
+}
+
+/// A table of every node's endpoints in Markdown: node, topic, direction, type, QoS profile.
+pub fn endpoint_table() -> String {
+    let mut out =
+        String::from("| node | topic | direction | type | QoS |\n|---|---|---|---|---|\n");
+    for e in &ENDPOINTS {
+        for (direction, topics) in [("out", e.publishes), ("in", e.subscribes)] {
+            for t in topics {
+                let qos = pong_msgs::qos::profile_name(&t.qos).unwrap_or("custom");
+                out += &format!(
+                    "| {} | `{}` | {direction} | `{}` | {qos} |\n",
+                    e.node,
+                    t.name,
+                    t.ros_type()
+                );
+            }
+        }
+    }
+    out
+}
+
 #[doc(hidden)]
 pub use ::pong_msgs as msgs_for_dispatch;
 
@@ -317,6 +386,30 @@ pub fn split_to_fit(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn every_pipeline_topic_has_a_writer_and_a_pair_topic_stays_between_the_pair() {
+        for topic in &PIPELINE_TOPICS {
+            let writers: Vec<&str> = ENDPOINTS
+                .iter()
+                .filter(|e| e.publishes.iter().any(|t| t.name == topic.name))
+                .map(|e| e.node)
+                .collect();
+            assert!(!writers.is_empty(), "nobody writes {}", topic.name);
+            if matches!(topic.scope, Scope::Pair) {
+                let users = ENDPOINTS.iter().filter(|e| {
+                    e.publishes.iter().chain(e.subscribes).any(|t| t.name == topic.name)
+                });
+                assert!(
+                    users.map(|e| e.node).all(|n| n == "pong_sim" || n == "policy_actor"),
+                    "{} is a pair's own topic",
+                    topic.name
+                );
+            }
+        }
+        assert!(endpoints("recorder").is_none());
+        assert_eq!(endpoints("learner").map(|e| e.publishes.len()), Some(3));
+    }
 
     #[test]
     fn the_localhost_budget_follows_the_loopback_mtu() {

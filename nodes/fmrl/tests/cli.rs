@@ -83,6 +83,9 @@ fn bad_arguments_get_one_clear_line() {
         "at least 1",
     );
     assert_one_line_error(&fmrl(&["frobnicate"]), "frobnicate");
+    for limit in ["-1", "inf", "1e300", "soon"] {
+        assert_one_line_error(&fmrl(&["launch", "--time-limit-s", limit]), "seconds");
+    }
     assert_eq!(fmrl(&["eval", "--controller", "oracle", "--serves", "0"]).status.code(), Some(2));
 }
 

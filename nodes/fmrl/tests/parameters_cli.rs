@@ -1,6 +1,7 @@
-//! The nodes' parameters have one home, their declarations: ARCHITECTURE.md's parameter table
-//! is exactly what `fmrl interfaces --parameters` reads from the node binaries, and every name
-//! the pipeline's parameters file sets is one the node it addresses declares.
+//! The nodes' parameters and topics have one home, their declarations: ARCHITECTURE.md's
+//! parameter table is exactly what `fmrl interfaces --parameters` reads from the node binaries,
+//! its topic table exactly what `fmrl interfaces --topics` prints of the declared endpoints, and
+//! every name the pipeline's parameters file sets is one the node it addresses declares.
 
 use std::path::Path;
 use std::process::Command;
@@ -12,18 +13,23 @@ fn repo(path: &str) -> std::path::PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").join(path)
 }
 
+/// The text of ARCHITECTURE.md between `<!-- {name}: begin -->` and `<!-- {name}: end -->`.
+fn generated_section(name: &str) -> String {
+    let doc = std::fs::read_to_string(repo("ARCHITECTURE.md")).unwrap();
+    let (start, end) = (format!("<!-- {name}: begin -->\n"), format!("<!-- {name}: end -->"));
+    let from = doc.find(&start).expect("the table's opening marker") + start.len();
+    let to = doc[from..].find(&end).expect("the table's closing marker") + from;
+    doc[from..to].trim().to_string()
+}
+
 #[test]
 fn the_architecture_document_holds_the_declared_parameter_table() {
     let out = fmrl(&["interfaces", "--parameters"]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let table = String::from_utf8(out.stdout).unwrap();
     assert!(table.lines().count() > 40, "{table}");
-    let doc = std::fs::read_to_string(repo("ARCHITECTURE.md")).unwrap();
-    let (start, end) = ("<!-- parameters: begin -->\n", "<!-- parameters: end -->");
-    let from = doc.find(start).expect("the table's opening marker") + start.len();
-    let to = doc[from..].find(end).expect("the table's closing marker") + from;
     assert_eq!(
-        doc[from..to].trim(),
+        generated_section("parameters"),
         table.trim(),
         "ARCHITECTURE.md's parameter table is stale: paste `fmrl interfaces --parameters`"
     );
@@ -31,6 +37,28 @@ fn the_architecture_document_holds_the_declared_parameter_table() {
     let nodes = nodes.as_array().unwrap();
     assert_eq!(nodes.len(), 7, "every node binary");
     assert!(nodes.iter().all(|n| n["undeclared"].as_array().unwrap().is_empty()));
+}
+
+#[test]
+fn the_architecture_document_holds_the_declared_topic_table() {
+    let out = fmrl(&["interfaces", "--topics"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let table = String::from_utf8(out.stdout).unwrap();
+    assert_eq!(
+        generated_section("topics"),
+        table.trim(),
+        "ARCHITECTURE.md's topic table is stale: paste `fmrl interfaces --topics`"
+    );
+    let rows = json(&fmrl(&["interfaces", "--topics", "--json"]));
+    let rows = rows.as_array().unwrap();
+    // Every topic some node publishes is read by some node, the view (for RViz) aside.
+    for row in rows.iter().filter(|r| r["direction"] == "out" && r["topic"] != "view") {
+        assert!(
+            rows.iter().any(|r| r["direction"] == "in" && r["topic"] == row["topic"]),
+            "nobody reads {row}"
+        );
+    }
+    assert!(rows.iter().all(|r| r["qos"].is_string()), "every topic has a named profile");
 }
 
 #[test]

@@ -134,7 +134,7 @@ impl Settings {
         Ok(Settings {
             config: config_of(s).context("learner parameters")?,
             init_policy: s.string("init_policy")?,
-            timeout: Duration::from_secs_f64(s.double("answer_timeout_s")?.max(0.1)),
+            timeout: s.seconds("answer_timeout_s")?.max(Duration::from_millis(100)),
             checkpoint: match s.string("checkpoint_file")? {
                 f if f.is_empty() => output_dir.join("checkpoint.json"),
                 f => PathBuf::from(f),

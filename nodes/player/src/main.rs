@@ -158,20 +158,48 @@ fn apply_flags(started: &mut Started) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The parameters, read once at start (after the command-line flags are applied).
+struct Settings {
+    bag: String,
+    /// Topics to play (empty: all).
+    topics: Vec<String>,
+    rate: f64,
+    clock: bool,
+    wait_for_subscribers: Duration,
+    start_offset: Duration,
+    looping: bool,
+}
+
+impl Settings {
+    /// Ranges are checked where the parameters are declared ([`params`]).
+    fn read(started: &Started) -> anyhow::Result<Settings> {
+        Ok(Settings {
+            bag: started.string("bag")?,
+            topics: match started.params.get("topics") {
+                Some(ParamValue::StringArray(t)) => t.clone(),
+                _ => Vec::new(),
+            },
+            rate: started.double("rate")?,
+            clock: started.boolean("clock")?,
+            wait_for_subscribers: started.seconds("wait_for_subscribers_s")?,
+            start_offset: started.seconds("start_offset")?,
+            looping: started.boolean("loop")?,
+        })
+    }
+}
+
 async fn run() -> anyhow::Result<()> {
     let mut started = start("player", &params())?;
     apply_flags(&mut started)?;
-    let bag_path = started.string("bag")?;
+    let settings = Settings::read(&started)?;
+    let bag_path = &settings.bag;
     anyhow::ensure!(!bag_path.is_empty(), "no bag given: player BAG or --ros-args -p bag:=BAG");
     let bag = read_bag(std::path::Path::new(&bag_path))
         .with_context(|| format!("cannot read {bag_path}"))?;
     for f in bag.files.iter().filter(|f| f.problem.is_some()) {
         tracing::warn!(file = %f.path.display(), messages = f.messages, "{}", f.problem.as_deref().unwrap_or(""));
     }
-    let chosen: Vec<String> = match started.params.get("topics") {
-        Some(ParamValue::StringArray(t)) => t.clone(),
-        _ => Vec::new(),
-    };
+    let chosen = &settings.topics;
     let messages: Vec<&RecordedMessage> =
         bag.messages.iter().filter(|m| chosen.is_empty() || chosen.contains(&m.topic)).collect();
     anyhow::ensure!(
@@ -194,15 +222,13 @@ async fn run() -> anyhow::Result<()> {
         started.topic_of(Clock::PACKAGE, "/clock", Clock::NAME, &pong_msgs::qos::VIEW)?;
     let clock = started.node.create_publisher::<Clock>(&clock_topic, None)?;
     started.spawn_spinner()?;
-    let rate = started.double("rate")?;
-    let publish_clock = started.boolean("clock")?;
-    let wait = Duration::from_secs_f64(started.double("wait_for_subscribers_s")?);
-    let deadline = Instant::now() + wait;
+    let (rate, publish_clock) = (settings.rate, settings.clock);
+    let deadline = Instant::now() + settings.wait_for_subscribers;
     while Instant::now() < deadline && !publishers.values().all(|p| p.matched(&started.node)) {
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
     let first = messages.iter().map(|m| m.log_time).min().unwrap_or(0);
-    let offset = (started.double("start_offset")? * 1e9) as u64;
+    let offset = settings.start_offset.as_nanos() as u64;
     let (mut played, mut skipped, mut rounds) = (0u64, 0u64, 0u64);
     loop {
         rounds += 1;
@@ -223,7 +249,7 @@ async fn run() -> anyhow::Result<()> {
                 }
             }
         }
-        if !started.boolean("loop")? {
+        if !settings.looping {
             break;
         }
     }

@@ -188,15 +188,10 @@ async fn run() -> anyhow::Result<()> {
         logits: Vec::new(),
         chosen: Vec::new(),
     };
-    let states_topic = started.topic(&topics::STATES)?;
-    let actions_topic = started.topic(&topics::ACTIONS)?;
-    let weights_topic = started.topic(&topics::POLICY_WEIGHTS)?;
-    let status_topic = started.topic(&topics::PIPELINE_STATUS)?;
-    let node = &mut started.node;
-    let status = node.create_subscription::<PipelineStatus>(&status_topic, None)?;
-    let states = node.create_subscription::<StateBatch>(&states_topic, None)?;
-    let actions = node.create_publisher::<ActionBatch>(&actions_topic, None)?;
-    let weights = node.create_subscription::<PolicyWeights>(&weights_topic, None)?;
+    let status = started.subscription::<PipelineStatus>(&topics::PIPELINE_STATUS)?;
+    let states = started.subscription::<StateBatch>(&topics::STATES)?;
+    let actions = started.publisher::<ActionBatch>(&topics::ACTIONS)?;
+    let weights = started.subscription::<PolicyWeights>(&topics::POLICY_WEIGHTS)?;
     started.spawn_spinner()?;
     let state_stream = states.async_stream().fuse();
     let weight_stream = weights.async_stream().fuse();

@@ -138,7 +138,8 @@ impl Settings {
             reinforce_envs: started.count("reinforce_envs")? as usize,
             trajectory_period: Duration::from_millis(started.count("trajectory_batch_ms")?),
             view_period: match started.double("view_hz")? {
-                hz if hz > 0.0 && hz.is_finite() => Some(Duration::from_secs_f64(1.0 / hz)),
+                // Rates too low for a duration are shown once a very long while: never.
+                hz if hz > 0.0 => Duration::try_from_secs_f64(1.0 / hz).ok(),
                 _ => None,
             },
             view_games: started.count("view_games")? as usize,

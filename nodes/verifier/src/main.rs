@@ -159,10 +159,6 @@ fn settings(started: &Started) -> anyhow::Result<(Share, VerifyConfig)> {
 async fn run() -> anyhow::Result<()> {
     let mut started = start("verifier", &params())?;
     let (share, config) = settings(&started)?;
-    let dataset_topic = started.topic(&topics::DATASET)?;
-    let weights_topic = started.topic(&topics::POLICY_WEIGHTS)?;
-    let cx_topic = started.topic(&topics::COUNTEREXAMPLES)?;
-    let reports_topic = started.topic(&topics::VERIFICATION_REPORTS)?;
     let mut verifier = Verifier {
         pong: PongConfig::default(),
         config,
@@ -171,11 +167,10 @@ async fn run() -> anyhow::Result<()> {
         cx_seq: 0,
         report_seq: 0,
     };
-    let node = &mut started.node;
-    let datasets = node.create_subscription::<Dataset>(&dataset_topic, None)?;
-    let weights = node.create_subscription::<PolicyWeights>(&weights_topic, None)?;
-    let cx_out = node.create_publisher::<Counterexample>(&cx_topic, None)?;
-    let reports_out = node.create_publisher::<VerificationReport>(&reports_topic, None)?;
+    let datasets = started.subscription::<Dataset>(&topics::DATASET)?;
+    let weights = started.subscription::<PolicyWeights>(&topics::POLICY_WEIGHTS)?;
+    let cx_out = started.publisher::<Counterexample>(&topics::COUNTEREXAMPLES)?;
+    let reports_out = started.publisher::<VerificationReport>(&topics::VERIFICATION_REPORTS)?;
     started.spawn_spinner()?;
     tracing::info!(
         worker = share.worker,

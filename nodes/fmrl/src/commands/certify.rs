@@ -15,7 +15,7 @@ use fmrl_core::certify::{ServeBox, ServeSpace};
 use fmrl_core::pong::PongConfig;
 use serde::Serialize;
 
-use super::{load_policy, positive_usize, print_json};
+use super::{load_policy, positive_usize, print_json, seconds};
 use crate::logging::Output;
 
 /// Controllers that can be certified besides a policy file.
@@ -124,14 +124,6 @@ impl CertifyArgs {
             None => self.json,
         }
     }
-}
-
-fn seconds(text: &str) -> Result<f64, String> {
-    let v: f64 = text.trim().parse().map_err(|_| format!("'{text}' is not a number of seconds"))?;
-    if !(v.is_finite() && v > 0.0 && v <= 1e9) {
-        return Err(format!("must be a number of seconds above 0, got {text}"));
-    }
-    Ok(v)
 }
 
 /// A certificate in numbers.

@@ -1,11 +1,14 @@
 //! `fmrl interfaces`: the pong_msgs message types as the Rust side defines them (like
 //! `ros2 interface show`), for users and for the schema check against the `.msg` files; and
 //! with `--parameters`, every node's declared parameters, asked of the node binaries
-//! themselves (`fmrl_node::node::DESCRIBE_PARAMETERS`), as the table ARCHITECTURE.md holds.
+//! themselves (`fmrl_node::node::DESCRIBE_PARAMETERS`), as the table ARCHITECTURE.md holds;
+//! with `--topics`, which node publishes and subscribes to which topic
+//! (`fmrl_node::topics::ENDPOINTS`), also as ARCHITECTURE.md holds it.
 
 use anyhow::Context as _;
 use clap::Args;
 
+use super::launch::NODE_BINARIES;
 use super::print_json;
 
 /// Arguments of `fmrl interfaces`.
@@ -16,18 +19,18 @@ pub struct InterfacesArgs {
     pub json: bool,
     /// The nodes' declared parameters instead of the message types: a Markdown table, or with
     /// `--json` each node's description.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "topics")]
     pub parameters: bool,
+    /// Each node's topics instead of the message types: a Markdown table, or with `--json`
+    /// one object per node and topic.
+    #[arg(long)]
+    pub topics: bool,
 }
-
-/// Every node binary, in the order of the table.
-pub const NODES: [&str; 7] =
-    ["pong_sim", "policy_actor", "learner", "diagnoser", "verifier", "recorder", "player"];
 
 /// Each node's parameter description, from its binary beside `fmrl`.
 pub fn node_parameters() -> anyhow::Result<Vec<serde_json::Value>> {
-    let dir = super::launch::binaries_dir(&NODES)?;
-    NODES
+    let dir = super::launch::binaries_dir(&NODE_BINARIES)?;
+    NODE_BINARIES
         .iter()
         .map(|node| {
             let out = std::process::Command::new(dir.join(node))
@@ -67,6 +70,25 @@ pub fn parameter_table(nodes: &[serde_json::Value]) -> String {
     t
 }
 
+/// One JSON object per node and topic it publishes or subscribes to.
+fn endpoint_rows() -> Vec<serde_json::Value> {
+    let mut rows = Vec::new();
+    for e in &fmrl_node::topics::ENDPOINTS {
+        for (direction, topics) in [("out", e.publishes), ("in", e.subscribes)] {
+            for t in topics {
+                rows.push(serde_json::json!({
+                    "node": e.node,
+                    "topic": t.name,
+                    "direction": direction,
+                    "type": t.ros_type(),
+                    "qos": pong_msgs::qos::profile_name(&t.qos),
+                }));
+            }
+        }
+    }
+    rows
+}
+
 /// Runs `fmrl interfaces`.
 pub fn run(args: InterfacesArgs) -> anyhow::Result<()> {
     if args.parameters {
@@ -75,6 +97,13 @@ pub fn run(args: InterfacesArgs) -> anyhow::Result<()> {
             return print_json(&nodes);
         }
         print!("{}", parameter_table(&nodes));
+        return Ok(());
+    }
+    if args.topics {
+        if args.json {
+            return print_json(&endpoint_rows());
+        }
+        print!("{}", fmrl_node::topics::endpoint_table());
         return Ok(());
     }
     let schema = pong_msgs::schema();

@@ -93,6 +93,15 @@ pub fn positive_u64(text: &str) -> Result<u64, String> {
     u64::try_from(value).map_err(|_| format!("{value} is too large"))
 }
 
+/// A number of seconds above 0 (at most 10^9, so that it is a duration and an instant).
+pub fn seconds(text: &str) -> Result<f64, String> {
+    let v: f64 = text.trim().parse().map_err(|_| format!("'{text}' is not a number of seconds"))?;
+    if !(v.is_finite() && v > 0.0 && v <= 1e9) {
+        return Err(format!("must be a number of seconds above 0, got {text}"));
+    }
+    Ok(v)
+}
+
 /// A `usize` argument that must be at least 1.
 pub fn positive_usize(text: &str) -> Result<usize, String> {
     positive_u64(text).and_then(|v| usize::try_from(v).map_err(|_| format!("{v} is too large")))

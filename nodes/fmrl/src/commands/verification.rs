@@ -144,8 +144,7 @@ pub fn run(args: VerificationArgs, output: &Output) -> anyhow::Result<()> {
     let (dagger_stop, dagger_clean_serves) =
         (format!("{:?}", trained.stop), trained.clean_rollout.map(|c| c.serves));
     let (policy, dataset) = (trained.policy, trained.dataset);
-    let sizes = policy.net.layer_sizes();
-    let relus: usize = sizes[1..sizes.len() - 1].iter().sum();
+    let relus = policy.net.hidden_units();
     save_policy(&policy, &dir.join("dagger.fmrlpol"))?;
     save_dataset(&dataset, &dir.join("dataset.jsonl"))?;
 

@@ -22,7 +22,8 @@ use nix::unistd::Pid;
 use tokio::process::{Child, Command};
 
 use fmrl_node::node::unix_seconds;
-use plan::{parse_override, plan, select, Layout, ProcessSpec, NODE_BINARIES};
+pub use plan::NODE_BINARIES;
+use plan::{parse_override, plan, select, Layout, ProcessSpec, PIPELINE_NODES};
 
 use super::{load_policy, positive_usize, print_json};
 
@@ -61,7 +62,7 @@ pub struct LaunchArgs {
     #[arg(long, default_value_t = 3)]
     max_restarts: u32,
     /// Stop everything if the learner has not finished after this many seconds.
-    #[arg(long)]
+    #[arg(long, value_parser = super::seconds, allow_negative_numbers = true)]
     time_limit_s: Option<f64>,
     /// Held-out serves for the final evaluation.
     #[arg(long, default_value_t = 10_000, value_parser = super::positive_u64)]
@@ -97,7 +98,7 @@ impl Running {
 /// Where the pipeline's node binaries are: beside this executable (cargo puts every workspace
 /// binary in one directory).
 pub(crate) fn node_dir() -> anyhow::Result<PathBuf> {
-    binaries_dir(&NODE_BINARIES)
+    binaries_dir(PIPELINE_NODES)
 }
 
 /// The directory of this executable, which must hold `binaries` too.
@@ -300,7 +301,7 @@ async fn supervise(
         running.push(Running { spec, child, restarts: 0, cpu_before: 0.0, cpu_now: 0.0 });
     }
     tracing::info!(nodes = running.len(), domain, logs = %logs.display(), "pipeline running");
-    let deadline = args.time_limit_s.map(|s| Instant::now() + Duration::from_secs_f64(s.max(0.0)));
+    let deadline = args.time_limit_s.map(|s| Instant::now() + Duration::from_secs_f64(s));
 
     let mut tick = tokio::time::interval(Duration::from_millis(200));
     let mut timeline = cpu::CpuTimeline::default();

@@ -4,9 +4,12 @@
 use fmrl_node::topics;
 use std::path::{Path, PathBuf};
 
-/// The node binaries the pipeline is made of.
-pub const NODE_BINARIES: [&str; 5] =
-    ["learner", "pong_sim", "policy_actor", "diagnoser", "verifier"];
+/// Every node binary: the pipeline's, then the recorder and the player.
+pub const NODE_BINARIES: [&str; 7] =
+    ["pong_sim", "policy_actor", "learner", "diagnoser", "verifier", "recorder", "player"];
+
+/// The node binaries the pipeline's work is shared among (the recorder is started on its own).
+pub const PIPELINE_NODES: &[&str] = NODE_BINARIES.split_at(5).0;
 
 /// Topics every simulator/actor pair shares with the rest of the pipeline (a pair's own
 /// `states`, `actions` and `view` stay in its namespace).
@@ -84,7 +87,7 @@ pub fn parse_override(text: &str) -> Result<Override, PlanError> {
     let bad = || PlanError::Override(text.into());
     let (binary, rest) = text.split_once(':').ok_or_else(bad)?;
     let (name, value) = rest.split_once('=').ok_or_else(bad)?;
-    if !NODE_BINARIES.contains(&binary) || name.is_empty() || value.is_empty() {
+    if !PIPELINE_NODES.contains(&binary) || name.is_empty() || value.is_empty() {
         return Err(bad());
     }
     Ok(Override { binary: binary.into(), assignment: format!("{name}:={value}") })
@@ -97,7 +100,7 @@ pub fn select(specs: Vec<ProcessSpec>, only: &[String]) -> Result<Vec<ProcessSpe
         return Ok(specs);
     }
     if let Some(bad) =
-        only.iter().find(|k| !NODE_BINARIES.contains(&k.as_str()) && k.as_str() != "recorder")
+        only.iter().find(|k| !PIPELINE_NODES.contains(&k.as_str()) && k.as_str() != "recorder")
     {
         return Err(PlanError::Only(bad.clone()));
     }
