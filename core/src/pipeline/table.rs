@@ -48,15 +48,23 @@ pub enum Refused {
         /// The step it answers.
         got: u64,
     },
-    /// It answers another step or other games than asked.
-    #[error("the answer is for step {got} and {games} games, not for the step {expected} asked")]
-    Mismatch {
+    /// It answers a later step than the one asked.
+    #[error("does not answer the current step: it answers step {got}, not step {expected}")]
+    OtherStep {
         /// The step asked.
         expected: u64,
         /// The step it answers.
         got: u64,
+    },
+    /// It answers the step asked, but for other games, or with another number of actions.
+    #[error("does not answer the current step: it answers {games} games with {actions} actions, not the {asked} games asked")]
+    OtherGames {
+        /// Games asked.
+        asked: usize,
         /// Games it answers for.
         games: usize,
+        /// Actions it holds.
+        actions: usize,
     },
     /// It answers the step but holds a code that is no action.
     #[error("action code {0} is none of LEFT, STAY, RIGHT")]
@@ -173,14 +181,19 @@ impl Table {
         if answer.batch_step < request.batch_step {
             return Err(Refused::Late { got: answer.batch_step });
         }
-        if answer.batch_step != request.batch_step
-            || answer.env_ids != request.env_ids.as_slice()
-            || answer.actions.len() != request.env_ids.len()
-        {
-            return Err(Refused::Mismatch {
+        if answer.batch_step != request.batch_step {
+            return Err(Refused::OtherStep {
                 expected: request.batch_step,
                 got: answer.batch_step,
+            });
+        }
+        if answer.env_ids != request.env_ids.as_slice()
+            || answer.actions.len() != request.env_ids.len()
+        {
+            return Err(Refused::OtherGames {
+                asked: request.env_ids.len(),
                 games: answer.env_ids.len(),
+                actions: answer.actions.len(),
             });
         }
         answer
@@ -333,15 +346,17 @@ mod tests {
         let second = t.request(4);
         assert_eq!(t.accept(&second, answer(&first, &stay)), Err(Refused::Late { got: 0 }));
         let ahead = Answer { batch_step: 5, ..answer(&second, &stay) };
-        assert!(matches!(
-            t.accept(&second, ahead),
-            Err(Refused::Mismatch { expected: 1, got: 5, .. })
-        ));
+        assert_eq!(t.accept(&second, ahead), Err(Refused::OtherStep { expected: 1, got: 5 }));
         let fewer =
             Answer { env_ids: &second.env_ids[..3], actions: &stay[..3], ..answer(&second, &stay) };
-        assert!(matches!(t.accept(&second, fewer), Err(Refused::Mismatch { games: 3, .. })));
+        let fewer_refused = Refused::OtherGames { asked: 4, games: 3, actions: 3 };
+        assert_eq!(t.accept(&second, fewer), Err(fewer_refused));
         let short = Answer { actions: &stay[..3], ..answer(&second, &stay) };
-        assert!(matches!(t.accept(&second, short), Err(Refused::Mismatch { .. })));
+        let short_refused = Refused::OtherGames { asked: 4, games: 4, actions: 3 };
+        assert_eq!(t.accept(&second, short), Err(short_refused));
+        let renamed = [9, 1, 2, 3];
+        let other = Answer { env_ids: &renamed, ..answer(&second, &stay) };
+        assert!(matches!(t.accept(&second, other), Err(Refused::OtherGames { .. })));
         assert_eq!(t.accept(&second, answer(&second, &[0, 1, 3, 2])), Err(Refused::Action(3)));
         assert_eq!(t.batch_step(), 1, "no refused answer moves the table");
     }

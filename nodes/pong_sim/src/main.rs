@@ -321,6 +321,9 @@ impl Sim {
                         return Ok((actions, reply.policy_version));
                     }
                     Err(e @ Refused::Late { .. }) => tracing::debug!("{e}"),
+                    Err(e @ (Refused::OtherStep { .. } | Refused::OtherGames { .. })) => {
+                        tracing::warn!("refusing an action batch that {e}")
+                    }
                     Err(e) => tracing::warn!("refusing an action batch: {e}"),
                 }
             }

@@ -163,40 +163,63 @@ fn subscribe(
     Ok(())
 }
 
+/// The parameters, read once at start.
+struct Settings {
+    /// Full names of the topics to record.
+    names: Vec<String>,
+    /// The bag's directory.
+    output: String,
+    options: WriterOptions,
+    /// Polling period of the subscriptions (`None`: woken by each sample).
+    poll: Option<Duration>,
+    flush_period: Duration,
+}
+
+impl Settings {
+    /// Ranges are checked where the parameters are declared ([`params`]).
+    fn read(started: &Started) -> anyhow::Result<Settings> {
+        let mut names: Vec<String> = match started.params.get("topics") {
+            Some(ParamValue::StringArray(t)) => t.clone(),
+            _ => Vec::new(),
+        };
+        if names.is_empty() {
+            let namespace = started.string("pipeline_namespace")?;
+            names = topics::default_recorded(&namespace, started.count("pairs")? as usize);
+        }
+        let output = match (started.string("output")?, started.incarnation) {
+            (o, _) if o.is_empty() => format!("bags/recording-{}", now_ns() / 1_000_000_000),
+            (o, 0) => o,
+            // Restarted by the launcher: the first bag keeps what was flushed before the kill,
+            // and this incarnation records beside it.
+            (o, n) => format!("{o}.{n}"),
+        };
+        let flush_ms = started.count("flush_interval_ms")?;
+        let split_mb = started.count("split_mb")?;
+        let options = WriterOptions {
+            flush_interval: Duration::from_millis(flush_ms),
+            split_bytes: split_mb
+                .checked_mul(1 << 20)
+                .context("parameter split_mb is too large")?,
+            split_duration: match started.count("split_s")? {
+                0 => None,
+                s => Some(Duration::from_secs(s)),
+            },
+            ..WriterOptions::default()
+        };
+        let poll = match started.count("poll_interval_ms")? {
+            0 => None,
+            ms => Some(Duration::from_millis(ms)),
+        };
+        let flush_period = Duration::from_millis(flush_ms.max(1));
+        Ok(Settings { names, output, options, poll, flush_period })
+    }
+}
+
 async fn run() -> anyhow::Result<()> {
     let mut started = start("recorder", &params())?;
-    let mut names: Vec<String> = match started.params.get("topics") {
-        Some(ParamValue::StringArray(t)) => t.clone(),
-        _ => Vec::new(),
-    };
-    if names.is_empty() {
-        names = topics::default_recorded(
-            &started.string("pipeline_namespace")?,
-            started.count("pairs")? as usize,
-        );
-    }
-    let output = match (started.string("output")?, started.incarnation) {
-        (o, _) if o.is_empty() => format!("bags/recording-{}", now_ns() / 1_000_000_000),
-        (o, 0) => o,
-        // Restarted by the launcher: the first bag keeps what was flushed before the kill, and
-        // this incarnation records beside it.
-        (o, n) => format!("{o}.{n}"),
-    };
-    let options = WriterOptions {
-        flush_interval: Duration::from_millis(started.count("flush_interval_ms")?),
-        split_bytes: started.count("split_mb")? << 20,
-        split_duration: match started.count("split_s")? {
-            0 => None,
-            s => Some(Duration::from_secs(s)),
-        },
-        ..WriterOptions::default()
-    };
+    let Settings { names, output, options, poll, flush_period } = Settings::read(&started)?;
     let mut bag = BagWriter::create(std::path::Path::new(&output), options)
         .with_context(|| format!("cannot create the bag {output}"))?;
-    let poll = match started.count("poll_interval_ms")? {
-        0 => None,
-        ms => Some(Duration::from_millis(ms)),
-    };
     let (tx, mut rx) = mpsc::unbounded_channel();
     for name in &names {
         let topic = topics::by_full_name(name).with_context(|| {
@@ -215,7 +238,7 @@ async fn run() -> anyhow::Result<()> {
     drop(tx);
     started.spawn_spinner()?;
     tracing::info!(bag = %output, topics = names.len(), "recording");
-    let mut flush = tokio::time::interval(bag_flush_period(&started)?);
+    let mut flush = tokio::time::interval(flush_period);
     let shutdown = node::shutdown_signal();
     futures::pin_mut!(shutdown);
     loop {
@@ -235,8 +258,4 @@ async fn run() -> anyhow::Result<()> {
     tracing::info!(bag = %dir.display(), "bag finished and indexed");
     println!("{}", serde_json::json!({ "bag": dir, "messages": counts }));
     Ok(())
-}
-
-fn bag_flush_period(started: &Started) -> Result<Duration, fmrl_node::node::StartError> {
-    Ok(Duration::from_millis(started.int("flush_interval_ms")?.max(1) as u64))
 }
