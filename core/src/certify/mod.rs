@@ -77,6 +77,7 @@ pub mod cert;
 pub mod check;
 pub mod oracle;
 pub mod paddle;
+pub mod pool;
 pub mod prove;
 pub mod relational;
 pub mod search;

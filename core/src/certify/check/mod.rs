@@ -267,7 +267,7 @@ fn evidence(ticks: Option<usize>, actions: Option<&str>) -> Option<Vec<ActionSet
 
 /// Checks that `boxes` hold every `f32` point of `region` once, by finding, recursively, a cut
 /// that no box crosses.
-fn tiling(region: &ServeBox, boxes: &[ServeBox]) -> Result<(), Flaw> {
+pub(crate) fn tiling(region: &ServeBox, boxes: &[ServeBox]) -> Result<(), Flaw> {
     for b in boxes {
         if !(0..4).all(|d| b.lo[d] <= b.hi[d]) || !region.encloses(b) {
             return Err(Flaw::NotATiling(format!("box {b:?} is empty or outside the serve space")));
