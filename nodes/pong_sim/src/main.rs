@@ -154,7 +154,7 @@ const RESEND: Duration = Duration::from_millis(500);
 /// gather for `period` (each sample costs the DDS a wake-up on every reader, whatever its
 /// size) and go out as TrajectoryBatch samples that each fit a datagram
 /// (`topics::max_batched_sample_bytes`), and at once when play pauses or ends.
-struct Finished {
+struct Outbox {
     producer: String,
     period: Duration,
     /// Largest TrajectoryBatch sample, bytes.
@@ -165,7 +165,7 @@ struct Finished {
     batches: u64,
 }
 
-impl Finished {
+impl Outbox {
     async fn publish(
         &mut self,
         batch_step: u64,
@@ -210,7 +210,7 @@ struct Sim {
     trajectories: Publisher<TrajectoryBatch>,
     failures: Publisher<FailureEvent>,
     gate: Gate,
-    pending: Finished,
+    pending: Outbox,
     /// Sequence numbers of the StateBatch, Trajectory and FailureEvent messages.
     sequences: [u64; 3],
     last_view: Option<Instant>,
@@ -365,7 +365,7 @@ async fn run() -> anyhow::Result<()> {
         actions: started.subscription(&topics::ACTIONS)?,
         trajectories: started.publisher(&topics::TRAJECTORIES)?,
         failures: started.publisher(&topics::FAILURES)?,
-        pending: Finished {
+        pending: Outbox {
             producer: producer.clone(),
             period: settings.trajectory_period,
             max_sample: topics::max_batched_sample_bytes(),
