@@ -85,7 +85,9 @@ pub mod symbolic;
 
 use serde::{Deserialize, Serialize};
 
-use crate::pong::{Action, PongConfig, PongState};
+use crate::policy::{ForwardScratch, Policy};
+use crate::pong::{Action, Outcome, PongConfig, PongState};
+use crate::trajectory::{rollout, Trajectory};
 
 /// Serve coordinates, in the order of every box's `lo` and `hi`.
 pub const SERVE_DIMS: [&str; 4] = ["x0", "vx", "vy", "p0"];
@@ -173,6 +175,27 @@ pub fn serve_state(config: &PongConfig, serve: &[f32; 4]) -> PongState {
         opponent_x: serve[0],
         step: 0,
     }
+}
+
+/// The failure a failing box stands for: `policy` played from the box's missed `serve`, as a
+/// trajectory that diagnosis (Algorithm 2) takes like a missed rollout (`id` names it). `None`
+/// if the serve is returned after all.
+pub fn serve_failure(
+    config: &PongConfig,
+    policy: &Policy,
+    serve: &[f32; 4],
+    id: u64,
+    scratch: &mut ForwardScratch,
+) -> Option<Trajectory> {
+    let initial_state = serve_state(config, serve);
+    let (actions, outcome) = rollout(config, policy, initial_state, scratch);
+    (outcome == Outcome::Missed).then_some(Trajectory {
+        id,
+        serve_seed: None,
+        policy_version: policy.version,
+        initial_state,
+        actions,
+    })
 }
 
 /// A set of actions as a bit mask (bit `a.index()`).

@@ -81,7 +81,9 @@ mod end_to_end {
     use super::super::check::{check, Checked, Flaw};
     use super::super::prove::Subject;
     use super::super::search::{certify_region, SearchOptions, SearchResult, Status};
-    use super::super::ServeBox;
+    use super::super::{serve_failure, ServeBox};
+    use crate::dataset::LabelSource;
+    use crate::diagnosis::{Diagnoser, DiagnosisConfig};
     use crate::policy::{BatchScratch, Dense, ForwardScratch, Mlp, Policy};
     use crate::pong::{advance, Action, Outcome, PongConfig, PongState, NUM_ACTIONS};
 
@@ -188,6 +190,20 @@ mod end_to_end {
                 let serve = leaf.missed.unwrap();
                 assert!(leaf.serves.contains(&serve));
                 assert_eq!(subject.replay(&config, &serve), Outcome::Missed);
+            }
+            // A failing box's serve is a failure diagnosis repairs like a missed rollout.
+            let mut diagnoser = Diagnoser::new(config.clone(), DiagnosisConfig::default()).unwrap();
+            let mut scratch = ForwardScratch::default();
+            for (i, leaf) in failing.iter().take(2).enumerate() {
+                let serve = leaf.missed.unwrap();
+                let failure = serve_failure(&config, &policy, &serve, i as u64, &mut scratch)
+                    .expect("a failing box's serve is missed");
+                assert_eq!(failure.initial_state, super::super::serve_state(&config, &serve));
+                let d = diagnoser.diagnose(&policy, &failure, LabelSource::Rollout).unwrap();
+                assert!(
+                    !d.unavoidable() && !d.labels.is_empty(),
+                    "the plant's misses are avoidable"
+                );
             }
             // Serves the plant makes miss: the ball lands beyond `stay_from` out of reach of a
             // paddle that stands still; none may lie in a certified box.
