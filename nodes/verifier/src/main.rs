@@ -137,11 +137,10 @@ impl Verifier {
 
 /// This verifier's share and verification settings, from its parameters.
 fn settings(started: &Started) -> anyhow::Result<(Share, VerifyConfig)> {
-    let workers = usize::try_from(started.int("workers")?)
-        .ok()
-        .filter(|&n| n >= 1)
-        .context("parameter workers must be at least 1")?;
-    let worker = usize::try_from(started.int("worker_index")?)
+    // Single ranges are checked where the parameters are declared; the index against the
+    // count here.
+    let workers = usize::try_from(started.count("workers")?).context("parameter workers")?;
+    let worker = usize::try_from(started.count("worker_index")?)
         .ok()
         .filter(|&i| i < workers)
         .with_context(|| format!("parameter worker_index must be in 0..{workers}"))?;
@@ -149,7 +148,7 @@ fn settings(started: &Started) -> anyhow::Result<(Share, VerifyConfig)> {
         eta: started.double("eta")? as f32,
         timeout_ms: u32::try_from(started.int("timeout_ms")?)
             .context("parameter timeout_ms must fit in 32 bits")?,
-        threads: started.count("threads")?.max(1) as usize,
+        threads: started.count("threads")? as usize,
         ..VerifyConfig::default()
     };
     config.validate().context("verifier parameters")?;
