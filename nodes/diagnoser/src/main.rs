@@ -6,7 +6,6 @@
 //! diagnosed is the one that failed, from `policy_weights`; an item naming a version that has
 //! not arrived yet waits for it (`fmrl_core::pipeline::intake`, which also drops duplicates).
 
-use anyhow::Context as _;
 use fmrl_core::dataset::LabelSource;
 use fmrl_core::delivery::MessageKey;
 use fmrl_core::diagnosis::{Diagnoser, DiagnosisConfig};
@@ -16,14 +15,14 @@ use fmrl_core::policy::{ForwardScratch, Policy};
 use fmrl_core::pong::PongConfig;
 use fmrl_core::verify::repair::counterexample_failure;
 use fmrl_core::verify::CounterexampleClass;
-use fmrl_node::learning::{self, Diagnosed};
+use fmrl_node::learning::{self, Diagnosed, Ids};
 use fmrl_node::node::{start, Check, Param, Started};
+use fmrl_node::receive::{self, input};
 use fmrl_node::ros_args::ParamValue;
 use fmrl_node::topics;
 use fmrl_node::{convert, node};
 use futures::StreamExt;
 use pong_msgs::{Counterexample, DatasetEdit, ExpertLabels, FailureEvent, PolicyWeights};
-use ros2_client::MessageInfo;
 
 fn params() -> Vec<Param> {
     vec![
@@ -71,9 +70,8 @@ struct Worker {
     pong: PongConfig,
     diagnoser: Diagnoser,
     scratch: ForwardScratch,
-    producer: String,
-    labels_seq: u64,
-    edits_seq: u64,
+    labels_ids: Ids,
+    edits_ids: Ids,
     diagnosed: u64,
 }
 
@@ -123,8 +121,7 @@ impl Worker {
                         Ok(Answer::Labels(self.labels(&of, &d)))
                     }
                     CounterexampleClass::Benign => {
-                        let id = learning::message_id(&self.producer, self.edits_seq);
-                        self.edits_seq += 1;
+                        let id = self.edits_ids.take();
                         self.diagnosed += 1;
                         Ok(Answer::Edit(learning::removal_msg(id, cx)))
                     }
@@ -135,8 +132,7 @@ impl Worker {
     }
 
     fn labels(&mut self, of: &Diagnosed<'_>, d: &fmrl_core::diagnosis::Diagnosis) -> ExpertLabels {
-        let id = learning::message_id(&self.producer, self.labels_seq);
-        self.labels_seq += 1;
+        let id = self.labels_ids.take();
         self.diagnosed += 1;
         learning::diagnosis_msg(id, of, d)
     }
@@ -182,14 +178,8 @@ struct Share {
 }
 
 impl Share {
-    /// Single ranges are checked where the parameters are declared ([`params`]); the index
-    /// against the count here.
     fn read(started: &Started) -> anyhow::Result<Share> {
-        let workers = u32::try_from(started.count("workers")?).context("parameter workers")?;
-        let index = u32::try_from(started.count("worker_index")?)
-            .ok()
-            .filter(|&i| i < workers)
-            .with_context(|| format!("parameter worker_index must be in 0..{workers}"))?;
+        let (index, workers) = started.work_share()?;
         Ok(Share { index, workers, max_pending: started.count("max_pending")? as usize })
     }
 }
@@ -203,19 +193,12 @@ enum Input {
     Closed,
 }
 
-/// `take(m)` for a message read, [`Input::Skipped`] for an unreadable one.
-fn input<M, E: std::fmt::Display>(
-    m: Option<Result<(M, MessageInfo), E>>,
-    what: &str,
-    take: impl FnOnce(M) -> Input,
-) -> Input {
-    match m {
-        Some(Ok((m, _))) => take(m),
-        Some(Err(e)) => {
-            tracing::warn!(error = %e, "unreadable {what}");
-            Input::Skipped
-        }
-        None => Input::Closed,
+impl receive::Inputs for Input {
+    fn skipped() -> Input {
+        Input::Skipped
+    }
+    fn closed() -> Input {
+        Input::Closed
     }
 }
 
@@ -258,9 +241,8 @@ async fn run() -> anyhow::Result<()> {
         diagnoser: Diagnoser::new(pong.clone(), DiagnosisConfig::default())?,
         pong,
         scratch: ForwardScratch::default(),
-        producer: started.producer(),
-        labels_seq: 0,
-        edits_seq: 0,
+        labels_ids: Ids::new(&started.producer()),
+        edits_ids: Ids::new(&started.producer()),
         diagnosed: 0,
     };
     let mut book = PolicyBook::default();
@@ -272,11 +254,11 @@ async fn run() -> anyhow::Result<()> {
     futures::pin_mut!(failure_stream, cx_stream, weight_stream);
     loop {
         let next = futures::select! {
-            w = weight_stream.next() => input(w, "policy weights", Input::Weights),
-            f = failure_stream.next() => input(f, "failure event", |m: FailureEvent| {
+            w = weight_stream.next() => input(w, "policy weights", |(m, _)| Input::Weights(m)),
+            f = failure_stream.next() => input(f, "failure event", |(m, _): (FailureEvent, _)| {
                 Input::Item(0, learning::key(&m.trajectory.id), Item::Failure(m))
             }),
-            c = cx_stream.next() => input(c, "counterexample", |m: Counterexample| {
+            c = cx_stream.next() => input(c, "counterexample", |(m, _): (Counterexample, _)| {
                 Input::Item(1, learning::key(&m.id), Item::Counterexample(m))
             }),
         };

@@ -24,6 +24,31 @@ pub fn message_id(producer: &str, sequence: u64) -> msg::MessageId {
     msg::MessageId { producer: producer.into(), sequence }
 }
 
+/// The ids one producer gives its messages on one topic, numbered from 0.
+#[derive(Clone, Debug)]
+pub struct Ids {
+    producer: String,
+    next: u64,
+}
+
+impl Ids {
+    /// Ids of `producer`, from sequence 0.
+    pub fn new(producer: &str) -> Ids {
+        Ids { producer: producer.to_string(), next: 0 }
+    }
+
+    /// The next id, taken.
+    pub fn take(&mut self) -> msg::MessageId {
+        self.next += 1;
+        message_id(&self.producer, self.next - 1)
+    }
+
+    /// The next id, not taken (for a message that may not be sent).
+    pub fn peek(&self) -> msg::MessageId {
+        message_id(&self.producer, self.next)
+    }
+}
+
 fn source_code(s: LabelSource) -> u8 {
     match s {
         LabelSource::Rollout => msg::Provenance::ROLLOUT,

@@ -430,6 +430,8 @@ impl Started {
 
     /// One of the pipeline's topics ([`crate::topics`]), relative to the node's namespace,
     /// after `-r` remaps.
+    /// Pipeline nodes open theirs with [`Self::publisher`] and [`Self::subscription`], which
+    /// hold them to their endpoints; this is for tools outside the pipeline (a test peer).
     pub fn topic(&mut self, topic: &PipelineTopic) -> Result<rustdds::Topic, StartError> {
         self.topic_of(topic.package, topic.name, topic.type_name, &topic.qos)
     }
@@ -533,6 +535,27 @@ impl Started {
             ParamValue::Double(d) => Ok(*d),
             v => Err(Self::mistyped(name, "double", v)),
         }
+    }
+
+    /// This worker's index and the number of workers sharing its work, from the parameters
+    /// `worker_index` and `workers` (each range checked where it is declared; the index
+    /// against the count here).
+    pub fn work_share(&self) -> Result<(u32, u32), StartError> {
+        let count = |name: &str| {
+            let n = self.count(name)?;
+            u32::try_from(n).map_err(|_| StartError::Parameter {
+                name: name.into(),
+                reason: format!("{n} is more than 32 bits"),
+            })
+        };
+        let (index, workers) = (count("worker_index")?, count("workers")?);
+        if index >= workers {
+            return Err(StartError::Parameter {
+                name: "worker_index".into(),
+                reason: format!("must be in 0..{workers} (workers), got {index}"),
+            });
+        }
+        Ok((index, workers))
     }
 
     /// A double parameter in seconds, as a duration: refused if negative, not finite, or

@@ -1,4 +1,5 @@
-//! Taking a sample with an optional busy-wait first. RustDDS hands a sample to a waiting task
+//! Reading the nodes' input streams: an unreadable sample is logged and skipped, the same way
+//! in every node ([`input`]). And taking a sample with an optional busy-wait first. RustDDS hands a sample to a waiting task
 //! through a notification and a thread wake-up, each tens of microseconds on a loaded 2-core
 //! VM; a loop that polls `take` for a bounded time picks the sample up as soon as the DDS
 //! thread has stored it. The spin costs a core while it lasts, so it is opt-in.
@@ -27,4 +28,30 @@ pub async fn take_within<M: DeserializeOwned + 'static>(
         }
     }
     tokio::time::timeout_at(deadline, subscription.async_take()).await.ok()
+}
+
+/// What a node does with what its input streams give: skip an unreadable sample, or stop when
+/// a stream ends.
+pub trait Inputs {
+    /// An unreadable sample was logged and is skipped.
+    fn skipped() -> Self;
+    /// The stream ended.
+    fn closed() -> Self;
+}
+
+/// `take(m)` for a message read from a stream, [`Inputs::skipped`] with a log line naming
+/// `what` for an unreadable one, [`Inputs::closed`] when the stream ended.
+pub fn input<M, E: std::fmt::Display, I: Inputs>(
+    m: Option<Result<M, E>>,
+    what: &str,
+    take: impl FnOnce(M) -> I,
+) -> I {
+    match m {
+        Some(Ok(m)) => take(m),
+        Some(Err(e)) => {
+            tracing::warn!(error = %e, "unreadable {what}");
+            I::skipped()
+        }
+        None => I::closed(),
+    }
 }

@@ -157,22 +157,22 @@ pub fn endpoints(node: &str) -> Option<&'static Endpoints> {
     ENDPOINTS.iter().find(|e| e.node == node)
 }
 
+/// Every node's endpoints one by one: node, `out` or `in`, topic.
+pub fn endpoint_rows() -> impl Iterator<Item = (&'static str, &'static str, &'static PipelineTopic)>
+{
+    ENDPOINTS.iter().flat_map(|e| {
+        let outs = e.publishes.iter().map(move |t| (e.node, "out", t));
+        outs.chain(e.subscribes.iter().map(move |t| (e.node, "in", t)))
+    })
+}
+
 /// A table of every node's endpoints in Markdown: node, topic, direction, type, QoS profile.
 pub fn endpoint_table() -> String {
     let mut out =
         String::from("| node | topic | direction | type | QoS |\n|---|---|---|---|---|\n");
-    for e in &ENDPOINTS {
-        for (direction, topics) in [("out", e.publishes), ("in", e.subscribes)] {
-            for t in topics {
-                let qos = pong_msgs::qos::profile_name(&t.qos).unwrap_or("custom");
-                out += &format!(
-                    "| {} | `{}` | {direction} | `{}` | {qos} |\n",
-                    e.node,
-                    t.name,
-                    t.ros_type()
-                );
-            }
-        }
+    for (node, direction, t) in endpoint_rows() {
+        let qos = pong_msgs::qos::profile_name(&t.qos).unwrap_or("custom");
+        out += &format!("| {node} | `{}` | {direction} | `{}` | {qos} |\n", t.name, t.ros_type());
     }
     out
 }

@@ -18,8 +18,9 @@ use fmrl_core::pong::PongConfig;
 use fmrl_core::reinforce::ReinforceConfig;
 use fmrl_core::verify::repair::RepairConfig;
 use fmrl_core::verify::VerifyConfig;
-use fmrl_node::learning;
+use fmrl_node::learning::{self, Ids};
 use fmrl_node::node::{start, unix_seconds, Check, Param, Started};
+use fmrl_node::receive::{self, input};
 use fmrl_node::ros_args::ParamValue;
 use fmrl_node::topics;
 use fmrl_node::{convert, node};
@@ -184,21 +185,15 @@ impl Settings {
 
 /// The learner's outputs: its publishers and its checkpoint file.
 struct Outputs {
-    producer: String,
     checkpoint: PathBuf,
     weights: Publisher<PolicyWeights>,
     status: Publisher<PipelineStatus>,
     dataset: Publisher<Dataset>,
-    /// Sequence numbers of the weights, D and status messages.
-    sequences: [u64; 3],
+    /// Ids of the weights, D and status messages.
+    ids: [Ids; 3],
 }
 
 impl Outputs {
-    fn next_id(&mut self, topic: usize) -> pong_msgs::MessageId {
-        self.sequences[topic] += 1;
-        learning::message_id(&self.producer, self.sequences[topic] - 1)
-    }
-
     fn save_checkpoint(&self, learner: &Learner, pace: &mut Pace) -> anyhow::Result<()> {
         fmrl_core::files::write_atomically(&self.checkpoint, &learner.checkpoint()).with_context(
             || format!("cannot write the checkpoint {}", self.checkpoint.display()),
@@ -225,11 +220,11 @@ impl Outputs {
                     let policy = learner.policy();
                     let phase = learner.phase().as_str();
                     tracing::info!(version = policy.version, phase, "publishing policy weights");
-                    let m = convert::weights(policy, self.next_id(0));
+                    let m = convert::weights(policy, self.ids[0].take());
                     self.weights.async_publish(m).await.context("cannot publish weights")?;
                 }
                 Command::PublishDataset => {
-                    let id = self.next_id(1);
+                    let id = self.ids[1].take();
                     let (version, round) = (learner.policy().version, learner.round());
                     let m = learning::dataset_msg(id, version, round, learner.dataset().labels());
                     let queries = m.labels.len();
@@ -239,7 +234,7 @@ impl Outputs {
                 Command::Finished => finished = true,
             }
         }
-        let status = learning::status_msg(self.next_id(2), learner);
+        let status = learning::status_msg(self.ids[2].take(), learner);
         self.status.async_publish(status).await.context("cannot publish the status")?;
         Ok(finished)
     }
@@ -257,19 +252,12 @@ enum Input {
     Closed,
 }
 
-/// `handle(m)` for a message read, [`Input::Skipped`] for an unreadable one.
-fn input<M, E: std::fmt::Display>(
-    m: Option<Result<M, E>>,
-    what: &str,
-    handle: impl FnOnce(M) -> Input,
-) -> Input {
-    match m {
-        Some(Ok(m)) => handle(m),
-        Some(Err(e)) => {
-            tracing::warn!(error = %e, "unreadable {what}");
-            Input::Skipped
-        }
-        None => Input::Closed,
+impl receive::Inputs for Input {
+    fn skipped() -> Input {
+        Input::Skipped
+    }
+    fn closed() -> Input {
+        Input::Closed
     }
 }
 
@@ -312,13 +300,13 @@ async fn run() -> anyhow::Result<()> {
     let labels = started.subscription::<ExpertLabels>(&topics::EXPERT_LABELS)?;
     let edits = started.subscription::<DatasetEdit>(&topics::DATASET_EDITS)?;
     let reports = started.subscription::<VerificationReport>(&topics::VERIFICATION_REPORTS)?;
+    let producer = started.producer();
     let mut out = Outputs {
-        producer: started.producer(),
         checkpoint: settings.checkpoint.clone(),
         weights: started.publisher(&topics::POLICY_WEIGHTS)?,
         status: started.publisher(&topics::PIPELINE_STATUS)?,
         dataset: started.publisher(&topics::DATASET)?,
-        sequences: [0; 3],
+        ids: std::array::from_fn(|_| Ids::new(&producer)),
     };
     started.spawn_spinner()?;
     let (phase, iteration) = (learner.phase(), learner.iteration());

@@ -24,16 +24,14 @@ use fmrl_core::pipeline::{Gate, Phase};
 use fmrl_core::pong::{Action, Outcome, PongConfig};
 use fmrl_core::seeds::{Purpose, SeedStream};
 use fmrl_node::convert;
-use fmrl_node::learning;
+use fmrl_node::learning::{self, Ids};
 use fmrl_node::node::{start, Check, Param, Started};
 use fmrl_node::receive;
 use fmrl_node::ros_args::ParamValue;
 use fmrl_node::topics;
 use fmrl_node::view::game_markers;
 use pong_msgs::view::{MarkerArray, Time};
-use pong_msgs::{
-    ActionBatch, FailureEvent, MessageId, PipelineStatus, StateBatch, TrajectoryBatch,
-};
+use pong_msgs::{ActionBatch, FailureEvent, PipelineStatus, StateBatch, TrajectoryBatch};
 use ros2_client::{Publisher, Subscription};
 
 fn params() -> Vec<Param> {
@@ -155,14 +153,14 @@ const RESEND: Duration = Duration::from_millis(500);
 /// size) and go out as TrajectoryBatch samples that each fit a datagram
 /// (`topics::max_batched_sample_bytes`), and at once when play pauses or ends.
 struct Outbox {
-    producer: String,
     period: Duration,
     /// Largest TrajectoryBatch sample, bytes.
     max_sample: usize,
     trajectories: Vec<pong_msgs::Trajectory>,
     failures: Vec<FailureEvent>,
     last_batch: Instant,
-    batches: u64,
+    /// Ids of the TrajectoryBatch samples.
+    batches: Ids,
 }
 
 impl Outbox {
@@ -175,19 +173,12 @@ impl Outbox {
     ) -> anyhow::Result<()> {
         if !self.trajectories.is_empty() && (all || self.last_batch.elapsed() >= self.period) {
             self.last_batch = Instant::now();
-            let header = TrajectoryBatch {
-                id: MessageId { producer: self.producer.clone(), sequence: self.batches },
-                batch_step,
-                trajectories: Vec::new(),
-            };
+            let header =
+                TrajectoryBatch { id: self.batches.peek(), batch_step, trajectories: Vec::new() };
             let all = std::mem::take(&mut self.trajectories);
             for part in topics::split_to_fit(all, self.max_sample, &header) {
-                let batch = TrajectoryBatch {
-                    id: MessageId { producer: self.producer.clone(), sequence: self.batches },
-                    batch_step,
-                    trajectories: part,
-                };
-                self.batches += 1;
+                let batch =
+                    TrajectoryBatch { id: self.batches.take(), batch_step, trajectories: part };
                 trajectories.async_publish(batch).await.context("cannot publish trajectories")?;
             }
         }
@@ -202,7 +193,6 @@ impl Outbox {
 struct Sim {
     settings: Settings,
     config: PongConfig,
-    producer: String,
     status: Subscription<PipelineStatus>,
     view: Publisher<MarkerArray>,
     states: Publisher<StateBatch>,
@@ -211,19 +201,14 @@ struct Sim {
     failures: Publisher<FailureEvent>,
     gate: Gate,
     pending: Outbox,
-    /// Sequence numbers of the StateBatch, Trajectory and FailureEvent messages.
-    sequences: [u64; 3],
+    /// Ids of the StateBatch, Trajectory and FailureEvent messages.
+    ids: [Ids; 3],
     last_view: Option<Instant>,
     /// Send to accepted answer (resends included): the round trip `fmrl bench` reports.
     round_trips: Histogram,
 }
 
 impl Sim {
-    fn next_id(&mut self, topic: usize) -> MessageId {
-        self.sequences[topic] += 1;
-        MessageId { producer: self.producer.clone(), sequence: self.sequences[topic] - 1 }
-    }
-
     fn take_status(&mut self, m: &PipelineStatus) {
         match learning::directive(m) {
             Ok(d) => self.gate.apply(d),
@@ -286,7 +271,7 @@ impl Sim {
         request: &Request,
     ) -> anyhow::Result<(Vec<Action>, u64)> {
         let message = StateBatch {
-            id: MessageId { producer: self.producer.clone(), sequence: 0 },
+            id: self.ids[0].peek(),
             batch_step: request.batch_step,
             policy_version: 0,
             env_ids: request.env_ids.clone(),
@@ -294,7 +279,7 @@ impl Sim {
         };
         let asked = Instant::now();
         loop {
-            let send = StateBatch { id: self.next_id(0), ..message.clone() };
+            let send = StateBatch { id: self.ids[0].take(), ..message.clone() };
             self.states.async_publish(send).await.context("cannot publish states")?;
             self.publish_finished(request.batch_step, false).await?;
             let resend_at = tokio::time::Instant::now() + RESEND;
@@ -340,11 +325,11 @@ impl Sim {
         for f in finished {
             let missed = f.outcome == Outcome::Missed;
             let version = f.trajectory.policy_version;
-            let id = self.next_id(1);
+            let id = self.ids[1].take();
             let msg = convert::trajectory_msg(&f.trajectory, f.outcome, id);
             self.gate.record(version, missed);
             if missed && self.gate.reports_failure(version) {
-                let id = self.next_id(2);
+                let id = self.ids[2].take();
                 self.pending.failures.push(FailureEvent { id, trajectory: msg.clone() });
             }
             self.pending.trajectories.push(msg);
@@ -366,19 +351,17 @@ async fn run() -> anyhow::Result<()> {
         trajectories: started.publisher(&topics::TRAJECTORIES)?,
         failures: started.publisher(&topics::FAILURES)?,
         pending: Outbox {
-            producer: producer.clone(),
             period: settings.trajectory_period,
             max_sample: topics::max_batched_sample_bytes(),
             trajectories: Vec::new(),
             failures: Vec::new(),
             last_batch: Instant::now(),
-            batches: 0,
+            batches: Ids::new(&producer),
         },
         settings,
         config,
-        producer,
         gate: Gate::new(),
-        sequences: [0; 3],
+        ids: std::array::from_fn(|_| Ids::new(&producer)),
         last_view: None,
         round_trips: Histogram::default(),
     };

@@ -12,7 +12,7 @@ use fmrl_core::pipeline::book::{Lookup, PolicyBook};
 use fmrl_core::policy::Policy;
 use fmrl_core::pong::PongConfig;
 use fmrl_core::verify::{verify_share, Share, VerifyConfig};
-use fmrl_node::learning::{self, ShareFigures};
+use fmrl_node::learning::{self, Ids, ShareFigures};
 use fmrl_node::node;
 use fmrl_node::node::{start, Check, Param, Started};
 use fmrl_node::ros_args::ParamValue;
@@ -65,9 +65,8 @@ struct Verifier {
     pong: PongConfig,
     config: VerifyConfig,
     share: Share,
-    producer: String,
-    cx_seq: u64,
-    report_seq: u64,
+    cx_ids: Ids,
+    report_ids: Ids,
 }
 
 impl Verifier {
@@ -98,9 +97,8 @@ impl Verifier {
         .context("verification")?;
         let wall_seconds = clock.elapsed().as_secs_f64();
         for r in &results {
-            let msg_id = learning::message_id(&self.producer, self.cx_seq);
-            if let Some(cx) = learning::counterexample_msg(msg_id, id.0, id.1, r) {
-                self.cx_seq += 1;
+            if let Some(cx) = learning::counterexample_msg(self.cx_ids.peek(), id.0, id.1, r) {
+                self.cx_ids.take();
                 if let Err(e) = cx_out.async_publish(cx).await {
                     tracing::warn!(error = %e, "cannot publish a counterexample");
                 }
@@ -115,9 +113,7 @@ impl Verifier {
             results: &results,
             wall_seconds,
         };
-        let report_id = learning::message_id(&self.producer, self.report_seq);
-        let report = learning::share_report_msg(report_id, &figures);
-        self.report_seq += 1;
+        let report = learning::share_report_msg(self.report_ids.take(), &figures);
         tracing::info!(
             version = id.0,
             round = id.1,
@@ -137,13 +133,8 @@ impl Verifier {
 
 /// This verifier's share and verification settings, from its parameters.
 fn settings(started: &Started) -> anyhow::Result<(Share, VerifyConfig)> {
-    // Single ranges are checked where the parameters are declared; the index against the
-    // count here.
-    let workers = usize::try_from(started.count("workers")?).context("parameter workers")?;
-    let worker = usize::try_from(started.count("worker_index")?)
-        .ok()
-        .filter(|&i| i < workers)
-        .with_context(|| format!("parameter worker_index must be in 0..{workers}"))?;
+    let (worker, workers) = started.work_share()?;
+    let (worker, workers) = (worker as usize, workers as usize);
     let config = VerifyConfig {
         eta: started.double("eta")? as f32,
         timeout_ms: u32::try_from(started.int("timeout_ms")?)
@@ -162,9 +153,8 @@ async fn run() -> anyhow::Result<()> {
         pong: PongConfig::default(),
         config,
         share,
-        producer: started.producer(),
-        cx_seq: 0,
-        report_seq: 0,
+        cx_ids: Ids::new(&started.producer()),
+        report_ids: Ids::new(&started.producer()),
     };
     let datasets = started.subscription::<Dataset>(&topics::DATASET)?;
     let weights = started.subscription::<PolicyWeights>(&topics::POLICY_WEIGHTS)?;

@@ -72,21 +72,17 @@ pub fn parameter_table(nodes: &[serde_json::Value]) -> String {
 
 /// One JSON object per node and topic it publishes or subscribes to.
 fn endpoint_rows() -> Vec<serde_json::Value> {
-    let mut rows = Vec::new();
-    for e in &fmrl_node::topics::ENDPOINTS {
-        for (direction, topics) in [("out", e.publishes), ("in", e.subscribes)] {
-            for t in topics {
-                rows.push(serde_json::json!({
-                    "node": e.node,
-                    "topic": t.name,
-                    "direction": direction,
-                    "type": t.ros_type(),
-                    "qos": pong_msgs::qos::profile_name(&t.qos),
-                }));
-            }
-        }
-    }
-    rows
+    fmrl_node::topics::endpoint_rows()
+        .map(|(node, direction, t)| {
+            serde_json::json!({
+                "node": node,
+                "topic": t.name,
+                "direction": direction,
+                "type": t.ros_type(),
+                "qos": pong_msgs::qos::profile_name(&t.qos),
+            })
+        })
+        .collect()
 }
 
 /// Runs `fmrl interfaces`.
