@@ -21,6 +21,10 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Counterexample.msg"
   "msg/VerificationReport.msg"
   "msg/PipelineStatus.msg"
+  "msg/CertificationRequest.msg"
+  "msg/CertificationTask.msg"
+  "msg/CertifiedBox.msg"
+  "msg/CertificationResult.msg"
 )
 
 ament_export_dependencies(rosidl_default_runtime)

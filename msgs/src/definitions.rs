@@ -37,6 +37,10 @@ embedded!(
     "Counterexample",
     "VerificationReport",
     "PipelineStatus",
+    "CertificationRequest",
+    "CertificationTask",
+    "CertifiedBox",
+    "CertificationResult",
 );
 
 /// The definition text of `package/Type` (`pkg/msg/Type` is accepted too).

@@ -481,6 +481,92 @@ message! {
     }
 }
 
+message! {
+    /// A verifier asks for a box to certify.
+    CertificationRequest {
+        consts {}
+        /// Message identity (its producer names the verifier).
+        id: MessageId,
+        /// The newest policy version whose weights the verifier holds.
+        policy_version: u64,
+    }
+}
+
+message! {
+    /// A box of the serve space for one verifier.
+    CertificationTask {
+        consts {}
+        /// Message identity.
+        id: MessageId,
+        /// The policy version to certify.
+        policy_version: u64,
+        /// The task's number within the certification of that version.
+        task_id: u64,
+        /// Producer name of the verifier it is for.
+        worker: String,
+        /// Lowest x0, vx, vy, p0.
+        lo: Vec<f32>,
+        /// Highest x0, vx, vy, p0.
+        hi: Vec<f32>,
+        /// Cuts from the serve space.
+        depth: u32,
+        /// Budget; what is not decided by then is returned open.
+        time_limit_seconds: f64,
+    }
+}
+
+message! {
+    /// One box of a task's partition, with its evidence.
+    CertifiedBox {
+        consts {
+            /// Every serve of the box is returned.
+            CERTIFIED: u8 = 0 => "uint8",
+            /// The box holds a missed serve.
+            FAILING: u8 = 1 => "uint8",
+            /// Not decided.
+            OPEN: u8 = 2 => "uint8",
+        }
+        /// Lowest x0, vx, vy, p0.
+        lo: Vec<f32>,
+        /// Highest x0, vx, vy, p0.
+        hi: Vec<f32>,
+        /// CERTIFIED, FAILING or OPEN.
+        status: u8,
+        /// FAILING: a missed serve in the box.
+        missed: Vec<f32>,
+        /// Cuts from the task's box.
+        depth: u32,
+        /// CERTIFIED: the landing tick.
+        landing_tick: u32,
+        /// CERTIFIED: per tick, the possible actions as bits (1 Left, 2 Stay, 4 Right).
+        #[serde(with = "crate::octets")]
+        actions: Vec<u8>,
+        /// CERTIFIED relationally: the landing map (sign, shift); else empty.
+        anchor: Vec<f32>,
+    }
+}
+
+message! {
+    /// A verifier's partition of a task's box.
+    CertificationResult {
+        consts {}
+        /// Message identity.
+        id: MessageId,
+        /// The certified policy version.
+        policy_version: u64,
+        /// The task answered.
+        task_id: u64,
+        /// The partition.
+        boxes: Vec<CertifiedBox>,
+        /// Proof attempts.
+        boxes_tried: u64,
+        /// Network bound evaluations.
+        bound_passes: u64,
+        /// Wall time of the task.
+        wall_seconds: f64,
+    }
+}
+
 /// Every message type of the package, in the order of `CMakeLists.txt`.
 pub fn schema() -> Vec<MessageSchema> {
     vec![
@@ -500,6 +586,10 @@ pub fn schema() -> Vec<MessageSchema> {
         Counterexample::schema(),
         VerificationReport::schema(),
         PipelineStatus::schema(),
+        CertificationRequest::schema(),
+        CertificationTask::schema(),
+        CertifiedBox::schema(),
+        CertificationResult::schema(),
     ]
 }
 

@@ -11,7 +11,7 @@ use std::collections::{BTreeMap, BTreeSet, BinaryHeap};
 use std::time::{Duration, Instant};
 
 use super::check::tiling;
-use super::search::Status;
+use super::search::{Leaf, Status};
 use super::ServeBox;
 
 /// A box to decide.
@@ -27,25 +27,6 @@ pub struct Task {
     pub depth: u32,
 }
 
-/// One box of a task's partition as a worker returns it.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Decided {
-    /// The serves.
-    pub serves: ServeBox,
-    /// Its label.
-    pub status: Status,
-    /// For a failing box, a serve that is missed.
-    pub missed: Option<[f32; 4]>,
-    /// Cuts from the task's box.
-    pub depth: u32,
-}
-
-impl From<&super::search::Leaf> for Decided {
-    fn from(leaf: &super::search::Leaf) -> Decided {
-        Decided { serves: leaf.serves, status: leaf.status, missed: leaf.missed, depth: leaf.depth }
-    }
-}
-
 /// A worker's answer to a task.
 #[derive(Clone, Debug, PartialEq)]
 pub struct TaskResult {
@@ -53,8 +34,8 @@ pub struct TaskResult {
     pub id: u64,
     /// The version it was certified for.
     pub version: u64,
-    /// Its box's partition.
-    pub leaves: Vec<Decided>,
+    /// Its box's partition (leaf depths count from the task's box).
+    pub leaves: Vec<Leaf>,
 }
 
 /// What became of a result.
@@ -123,7 +104,7 @@ pub struct Pool {
     waiting: BinaryHeap<Waiting>,
     claimed: BTreeMap<u64, Claim>,
     decided: BTreeSet<u64>,
-    leaves: Vec<Decided>,
+    leaves: Vec<Leaf>,
     volume: f64,
 }
 
@@ -252,7 +233,7 @@ impl Pool {
                 self.add(leaf.serves, depth);
                 added += 1;
             } else {
-                self.leaves.push(Decided { depth, ..leaf });
+                self.leaves.push(Leaf { depth, ..leaf });
             }
         }
         Ok(added)
@@ -268,8 +249,31 @@ impl Pool {
         (self.waiting.len(), self.claimed.len())
     }
 
-    /// The leaves decided so far (open ones only at the depth limit).
-    pub fn leaves(&self) -> &[Decided] {
+    /// The task `worker` holds, if any (a worker asks for one task at a time).
+    pub fn claimed_by(&self, worker: &str) -> Option<Task> {
+        self.claimed.values().find(|c| c.worker == worker).map(|c| c.task)
+    }
+
+    /// Every waiting task becomes an open leaf: the budget ran out. Claimed tasks are still
+    /// answered (or expire, wait, and are abandoned by the next call). How many.
+    pub fn abandon_waiting(&mut self) -> usize {
+        let waiting = std::mem::take(&mut self.waiting);
+        let n = waiting.len();
+        for Waiting(task) in waiting {
+            self.decided.insert(task.id);
+            self.leaves.push(Leaf {
+                serves: task.serves,
+                status: Status::Open,
+                missed: None,
+                proof: None,
+                depth: task.depth,
+            });
+        }
+        n
+    }
+
+    /// The leaves decided so far (open ones only at the depth limit or abandoned).
+    pub fn leaves(&self) -> &[Leaf] {
         &self.leaves
     }
 
@@ -300,10 +304,11 @@ mod tests {
     /// A worker's answer that cuts the task's box in two along x0, with these labels.
     fn halves(task: &Task, first: Status, second: Status) -> TaskResult {
         let (a, b) = task.serves.split(0).expect("wide enough");
-        let leaf = |serves: ServeBox, status: Status| Decided {
+        let leaf = |serves: ServeBox, status: Status| Leaf {
             serves,
             status,
             missed: (status == Status::Failing).then(|| serves.centre()),
+            proof: None,
             depth: 1,
         };
         TaskResult {
@@ -366,6 +371,28 @@ mod tests {
         assert!(certified > 0.0 && failing > 0.0 && certified + failing < 1.0);
     }
 
+    /// When the budget runs out, what waits is open; the claimed task is still taken, and the
+    /// leaves tile the region.
+    #[test]
+    fn abandoned_tasks_are_open_and_claims_still_count() {
+        let mut pool = Pool::new(2, region(), 4, LEASE, 8);
+        let now = Instant::now();
+        let held = pool.claim("w", now).unwrap();
+        assert_eq!(pool.claimed_by("w"), Some(held));
+        assert_eq!(pool.claimed_by("v"), None);
+        let waiting = pool.outstanding().0;
+        assert_eq!(pool.abandon_waiting(), waiting);
+        assert_eq!(pool.claim("v", now), None, "nothing waits any more");
+        assert!(!pool.finished());
+        assert_eq!(pool.complete(halves(&held, Status::Certified, Status::Open)), Ok(1));
+        assert_eq!(pool.abandon_waiting(), 1, "the new deeper task is abandoned too");
+        assert!(pool.finished());
+        let boxes: Vec<ServeBox> = pool.leaves().iter().map(|l| l.serves).collect();
+        tiling(&region(), &boxes).expect("the leaves tile the region");
+        let (certified, failing) = pool.fractions();
+        assert!(certified > 0.0 && certified < 1.0 && failing == 0.0);
+    }
+
     /// Workers that run the real prover on their tasks, one losing its first claim, decide
     /// the region as a single run does.
     #[test]
@@ -380,8 +407,8 @@ mod tests {
         let mut answered = Vec::new();
         while let Some(task) = pool.claim(if answered.len() % 2 == 0 { "a" } else { "b" }, now) {
             let run = certify_region(&config, &Subject::Oracle, &task.serves, &options, &|_| {});
-            let leaves = run.leaves.iter().map(Decided::from).collect();
-            pool.complete(TaskResult { id: task.id, version: 1, leaves }).expect("a partition");
+            let result = TaskResult { id: task.id, version: 1, leaves: run.leaves };
+            pool.complete(result).expect("a partition");
             answered.push(task.id);
         }
         assert!(answered.contains(&lost.id), "the lost task was handed out again");

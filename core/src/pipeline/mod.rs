@@ -31,6 +31,7 @@
 use std::collections::{BTreeMap, BTreeSet};
 
 pub mod book;
+pub mod certification;
 mod checkpoint;
 mod gate;
 pub mod intake;

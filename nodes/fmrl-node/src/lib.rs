@@ -2,6 +2,7 @@
 //! conversions between pong_msgs messages and fmrl-core types. Node binaries stay thin: they
 //! parse arguments here, convert messages here, and call `fmrl-core` for every decision.
 
+pub mod certification;
 pub mod convert;
 pub mod learning;
 pub mod node;

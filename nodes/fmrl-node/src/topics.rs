@@ -77,6 +77,15 @@ pub const PIPELINE_STATUS: PipelineTopic =
     t("pipeline_status", "PipelineStatus", Scope::Pipeline, qos::LATEST, true);
 /// D, for verification.
 pub const DATASET: PipelineTopic = t("dataset", "Dataset", Scope::Pipeline, qos::LATEST, true);
+/// Verifiers asking for boxes of the serve space to certify.
+pub const CERTIFICATION_REQUESTS: PipelineTopic =
+    t("certification_requests", "CertificationRequest", Scope::Pipeline, qos::LOSSLESS, true);
+/// Boxes of the serve space handed to verifiers, from the learner.
+pub const CERTIFICATION_TASKS: PipelineTopic =
+    t("certification_tasks", "CertificationTask", Scope::Pipeline, qos::LOSSLESS, true);
+/// The verifiers' partitions of their boxes.
+pub const CERTIFICATION_RESULTS: PipelineTopic =
+    t("certification_results", "CertificationResult", Scope::Pipeline, qos::LOSSLESS, true);
 /// A pair's game states, each tick.
 pub const STATES: PipelineTopic = t("states", "StateBatch", Scope::Pair, qos::CONTROL_LOOP, false);
 /// A pair's actions, each tick.
@@ -93,7 +102,7 @@ pub const VIEW: PipelineTopic = PipelineTopic {
 };
 
 /// Every topic of the pipeline.
-pub const PIPELINE_TOPICS: [PipelineTopic; 12] = [
+pub const PIPELINE_TOPICS: [PipelineTopic; 15] = [
     TRAJECTORIES,
     FAILURES,
     EXPERT_LABELS,
@@ -103,6 +112,9 @@ pub const PIPELINE_TOPICS: [PipelineTopic; 12] = [
     POLICY_WEIGHTS,
     PIPELINE_STATUS,
     DATASET,
+    CERTIFICATION_REQUESTS,
+    CERTIFICATION_TASKS,
+    CERTIFICATION_RESULTS,
     STATES,
     ACTIONS,
     VIEW,
@@ -137,8 +149,16 @@ pub const ENDPOINTS: [Endpoints; 5] = [
     },
     Endpoints {
         node: "learner",
-        publishes: &[POLICY_WEIGHTS, PIPELINE_STATUS, DATASET],
-        subscribes: &[TRAJECTORIES, FAILURES, EXPERT_LABELS, DATASET_EDITS, VERIFICATION_REPORTS],
+        publishes: &[POLICY_WEIGHTS, PIPELINE_STATUS, DATASET, CERTIFICATION_TASKS],
+        subscribes: &[
+            TRAJECTORIES,
+            FAILURES,
+            EXPERT_LABELS,
+            DATASET_EDITS,
+            VERIFICATION_REPORTS,
+            CERTIFICATION_REQUESTS,
+            CERTIFICATION_RESULTS,
+        ],
     },
     Endpoints {
         node: "diagnoser",
@@ -147,8 +167,13 @@ pub const ENDPOINTS: [Endpoints; 5] = [
     },
     Endpoints {
         node: "verifier",
-        publishes: &[COUNTEREXAMPLES, VERIFICATION_REPORTS],
-        subscribes: &[DATASET, POLICY_WEIGHTS],
+        publishes: &[
+            COUNTEREXAMPLES,
+            VERIFICATION_REPORTS,
+            CERTIFICATION_REQUESTS,
+            CERTIFICATION_RESULTS,
+        ],
+        subscribes: &[DATASET, POLICY_WEIGHTS, CERTIFICATION_TASKS],
     },
 ];
 
@@ -215,6 +240,18 @@ macro_rules! with_pipeline_type {
             }
             "VerificationReport" => {
                 type $T = m::VerificationReport;
+                $body
+            }
+            "CertificationRequest" => {
+                type $T = m::CertificationRequest;
+                $body
+            }
+            "CertificationTask" => {
+                type $T = m::CertificationTask;
+                $body
+            }
+            "CertificationResult" => {
+                type $T = m::CertificationResult;
                 $body
             }
             "PolicyWeights" => {
