@@ -455,6 +455,8 @@ message! {
             DAGGER: &'static str = "dagger" => "string",
             /// Verification and repair.
             VERIFY: &'static str = "verify" => "string",
+            /// Certification over the serve space.
+            CERTIFY: &'static str = "certify" => "string",
             /// Finished.
             DONE: &'static str = "done" => "string",
         }

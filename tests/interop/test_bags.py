@@ -13,6 +13,7 @@ from conftest import fmrl_bin
 SMALL = ["--set", "learner:reinforce_steps=200000", "--set", "learner:max_iterations=3",
          "--set", "learner:serves_per_iteration=3000", "--set", "learner:validation_serves=1000",
          "--set", "learner:repair_rounds=1", "--set", "verifier:eta=0.05", "--set", "learner:eta=0.05",
+         "--set", "learner:certify_budget_s=6", "--set", "learner:certify_task_s=2",
          "--held-out-serves", "1000"]
 
 
@@ -57,4 +58,6 @@ def test_independent_readers_decode_every_recorded_message(tmp_path):
             by_rosbags[connection.topic] += 1
             if connection.msgtype == "pong_msgs/msg/VerificationReport":
                 assert message.worker < message.workers and len(message.query_indices) == message.queries
+            if connection.msgtype == "pong_msgs/msg/CertificationResult":
+                assert message.boxes and all(len(b.lo) == len(b.hi) == 4 for b in message.boxes)
     assert dict(by_rosbags) == recorded

@@ -234,10 +234,13 @@ def test_every_node_drops_samples_that_do_not_decode(trained, tmp_path):
         ("expert_labels", "ExpertLabels", lossless, {"learner": "unreadable expert labels"}),
         ("dataset_edits", "DatasetEdit", lossless, {"learner": "unreadable dataset edit"}),
         ("verification_reports", "VerificationReport", lossless, {"learner": "unreadable verification report"}),
+        ("certification_requests", "CertificationRequest", lossless, {"learner": "unreadable certification request"}),
+        ("certification_results", "CertificationResult", lossless, {"learner": "unreadable certification result"}),
+        ("certification_tasks", "CertificationTask", lossless, {"verifier": "unreadable certification task"}),
         ("counterexamples", "Counterexample", lossless, {"diagnoser": "unreadable counterexample"}),
         ("policy_weights", "PolicyWeights", latest, {n: "unreadable policy weights" for n in ("diagnoser", "verifier", "policy_actor")}),
         ("dataset", "Dataset", latest, {"verifier": "unreadable dataset"}),
-        ("pipeline_status", "PipelineStatus", latest, {"policy_actor": "unreadable pipeline status"}),
+        ("pipeline_status", "PipelineStatus", latest, {n: "unreadable pipeline status" for n in ("policy_actor", "verifier")}),
         ("states", "StateBatch", control, {"policy_actor": "unreadable state batch"}),
     ]
     dp = DomainParticipant(domain)

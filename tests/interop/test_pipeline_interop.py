@@ -40,12 +40,16 @@ TOPICS = {  # name -> pong_msgs type
     f"{NS}/dataset_edits": "DatasetEdit",
     f"{NS}/counterexamples": "Counterexample",
     f"{NS}/verification_reports": "VerificationReport",
+    f"{NS}/certification_requests": "CertificationRequest",
+    f"{NS}/certification_tasks": "CertificationTask",
+    f"{NS}/certification_results": "CertificationResult",
     f"{NS}/pair_0/states": "StateBatch",
     f"{NS}/pair_0/actions": "ActionBatch",
 }
 # Writers of each topic: pong_sim, the actor, the learner, two diagnosers, two verifiers.
 WRITERS = {name: 2 if name.rsplit("/", 1)[1] in ("expert_labels", "dataset_edits", "counterexamples",
-                                                 "verification_reports") else 1 for name in TOPICS}
+                                                 "verification_reports", "certification_requests",
+                                                 "certification_results") else 1 for name in TOPICS}
 VIEW_TOPIC = f"{NS}/pair_0/view"
 PAIR_TOPICS = {f"{NS}/pair_0/states", f"{NS}/pair_0/actions"}  # pong_msgs::qos::CONTROL_LOOP, volatile
 LATEST_TOPICS = {f"{NS}/policy_weights", f"{NS}/pipeline_status", f"{NS}/dataset"}  # pong_msgs::qos::LATEST
@@ -74,7 +78,8 @@ def pipeline(tmp_path, domain, *settings):
     (process, its stderr path, the learner's stdout path)."""
     out = tmp_path / "run"
     small = ["learner:reinforce_steps=200000", "learner:max_iterations=3", "learner:serves_per_iteration=3000",
-             "learner:validation_serves=1000", "learner:repair_rounds=1", "learner:exit_when_done=false"]
+             "learner:validation_serves=1000", "learner:repair_rounds=1", "learner:exit_when_done=false",
+             "learner:certify_budget_s=8", "learner:certify_task_s=2"]
     args = [fmrl_bin(), "launch", "--params-file", str(ROOT / "launch_scripts" / "fmrl_params.yaml"),
             "--out", str(out), "--domain-id", str(domain), "--json", "--time-limit-s", "300",
             "--held-out-serves", "1000", "--diagnosers", "2", "--verifiers", "2"]
@@ -298,13 +303,13 @@ def check_contents(got, late, summary):
     assert versions == sorted(versions) and len(set(versions)) == len(versions), versions
 
     statuses = got[f"{NS}/pipeline_status"]
-    phases = list(c_status.values())  # reinforce, dagger, verify, done: the order of the run
-    assert phases == ["reinforce", "dagger", "verify", "done"], c_status
+    phases = list(c_status.values())  # reinforce, dagger, verify, certify, done: the order of the run
+    assert phases == ["reinforce", "dagger", "verify", "certify", "done"], c_status
     assert all(s.id.producer == learner and s.phase in phases for s in statuses)
     seen = [phases.index(s.phase) for s in statuses]
     assert seen == sorted(seen), "the phases go forward only"
     # The reader joins about a second in, when REINFORCE (about two seconds) may be over.
-    assert set(seen) >= {1, 2, 3}, f"every phase after REINFORCE is announced: {[s.phase for s in statuses]}"
+    assert set(seen) >= {1, 2, 3, 4}, f"every phase after REINFORCE is announced: {[s.phase for s in statuses]}"
     assert statuses[-1].phase == "done" and statuses[-1].labels == summary["labels"]
 
     datasets = got[f"{NS}/dataset"]
@@ -376,6 +381,31 @@ def check_contents(got, late, summary):
         assert cx is not None, f"an edit names no benign counterexample: {e.counterexample}"
         assert observed(e.state) == observed(cx.expert_state) and e.policy_version == cx.policy_version
     assert len(edits) == len(benign), "every benign counterexample becomes one removal"
+
+    # Certification: verifiers ask, the learner hands each a box of the serve space, and each
+    # result partitions a box handed to its verifier, with four coordinates per corner.
+    c_box = constants("CertifiedBox")
+    final = weights[-1].version
+    for r in got[f"{NS}/certification_requests"]:
+        assert r.id.producer in verifiers and r.policy_version == final
+    tasks = {}
+    for t in got[f"{NS}/certification_tasks"]:
+        assert t.id.producer == learner and t.worker in verifiers and t.policy_version == final
+        assert len(t.lo) == len(t.hi) == 4 and all(a <= b for a, b in zip(t.lo, t.hi)) and t.time_limit_seconds > 0
+        tasks[t.task_id] = t
+    results = got[f"{NS}/certification_results"]
+    for r in results:
+        assert r.id.producer in verifiers and r.policy_version == final and r.boxes
+        task = tasks.get(r.task_id)
+        if task is None:
+            continue  # handed out before the reader joined
+        assert task.worker == r.id.producer, "a verifier answers only the tasks sent to it"
+        for b in r.boxes:
+            assert len(b.lo) == len(b.hi) == 4 and b.status in set(c_box.values())
+            assert all(t_lo <= lo <= hi <= t_hi for t_lo, lo, hi, t_hi in zip(task.lo, b.lo, b.hi, task.hi))
+            assert len(b.missed) == (4 if b.status == c_box["FAILING"] else 0)
+            assert len(b.actions) == (b.landing_tick if b.status == c_box["CERTIFIED"] else 0)
+    assert summary["certified_fraction"] > 0 and summary["checker"] == "accepted", summary
 
     # The late joiner's values are the last ones written.
     assert late[f"{NS}/pipeline_status"].phase == "done"

@@ -43,8 +43,8 @@ pub fn log_tails(out: &std::path::Path, lines: usize) -> String {
 }
 
 /// `fmrl launch` arguments for a small pipeline run (a short REINFORCE, three DAgger iterations,
-/// no repair round): the restart and two-hosts tests.
-pub const SMALL_PIPELINE: [&str; 14] = [
+/// no repair round, a few seconds of certification): the restart and two-hosts tests.
+pub const SMALL_PIPELINE: [&str; 18] = [
     "--set",
     "learner:reinforce_steps=200000",
     "--set",
@@ -57,6 +57,10 @@ pub const SMALL_PIPELINE: [&str; 14] = [
     "learner:repair_rounds=0",
     "--set",
     "learner:answer_timeout_s=15.0",
+    "--set",
+    "learner:certify_budget_s=6",
+    "--set",
+    "learner:certify_task_s=2",
     "--held-out-serves",
     "1000",
 ];

@@ -4,8 +4,10 @@
 //! both its policy and the final one must miss at most 3 of the 10,000 held-out serves (the
 //! stopping rule is statistical: the certificate, not this test, is the proof). The run ends
 //! with a verification report, every failure and every verification query handled exactly once
-//! (none twice, none lost). Smaller runs kill one node of each kind but the
-//! learner with SIGKILL in DAgger: the launcher must restart it and the pipeline still finish.
+//! (none twice, none lost), and a certificate of the final policy over the serve space that the
+//! independent checker accepts. Smaller runs kill one node of each kind with SIGKILL in DAgger,
+//! and a verifier in the middle of a certification box: the launcher must restart it and the
+//! pipeline still finish, the certificate losing no box and doubling none.
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -38,9 +40,9 @@ fn the_pipeline_reaches_a_policy_that_passes_held_out_serves_and_shares_work_exa
     let _one = ONE_PIPELINE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let dir = tempfile::tempdir().unwrap();
     let started = Instant::now();
-    let run = launch(dir.path(), private_domain(1), &["--diagnosers", "2", "--verifiers", "2"])
-        .output()
-        .unwrap();
+    let settings =
+        ["--diagnosers", "2", "--verifiers", "2", "--set", "learner:certify_budget_s=30"];
+    let run = launch(dir.path(), private_domain(1), &settings).output().unwrap();
     let stderr = String::from_utf8_lossy(&run.stderr);
     assert!(
         run.status.success(),
@@ -67,7 +69,7 @@ fn the_pipeline_reaches_a_policy_that_passes_held_out_serves_and_shares_work_exa
     // the simulator and actor busy in the playing phases.
     let phases = summary["phases"].as_array().expect("phases in the launch summary");
     let names: Vec<&str> = phases.iter().map(|p| p["phase"].as_str().unwrap()).collect();
-    assert_eq!(names, ["reinforce", "dagger", "verify"], "{phases:?}");
+    assert_eq!(names, ["reinforce", "dagger", "verify", "certify"], "{phases:?}");
     for p in &phases[..2] {
         assert!(p["wall_seconds"].as_f64().unwrap() > 0.0, "{p}");
         assert!(p["cpu_by_node"]["pong_sim"].as_f64().unwrap() > 0.0, "{p}");
@@ -110,10 +112,48 @@ fn the_pipeline_reaches_a_policy_that_passes_held_out_serves_and_shares_work_exa
         assert_eq!(r["unanswered"], 0, "{r}");
         assert!(r["queries"].as_u64().unwrap() > 0);
     }
-    for file in ["final.fmrlpol", "dagger.fmrlpol", "dataset.jsonl"] {
+    check_the_certificate(&summary, dir.path());
+    for file in ["final.fmrlpol", "dagger.fmrlpol", "dataset.jsonl", "certificate.jsonl"] {
         assert!(dir.path().join("learner").join(file).is_file(), "{file} missing");
     }
     check_the_recorded_bag(&dir.path().join("bag"));
+}
+
+/// The launch summary's certificate: the checker accepted the file the learner wrote, its
+/// fractions add up to the whole serve space, some of it is certified, and `fmrl certify
+/// check` (a separate process reading the file) agrees.
+fn check_the_certificate(summary: &serde_json::Value, dir: &Path) {
+    println!(
+        "certificate: {} certified, {} failing boxes, {} open; checker {}",
+        summary["certified_fraction"],
+        summary["failing"],
+        summary["open_fraction"],
+        summary["checker"]
+    );
+    assert_eq!(summary["checker"], "accepted", "{summary}");
+    let fraction = |k: &str| summary[k].as_f64().unwrap_or_else(|| panic!("{k}: {summary}"));
+    let (certified, open) = (fraction("certified_fraction"), fraction("open_fraction"));
+    let failing = summary["learner"]["failing_fraction"].as_f64().unwrap();
+    assert!((certified + failing + open - 1.0).abs() < 1e-9, "{summary}");
+    assert!(certified > 0.0, "{summary}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("learner/report.json")).unwrap())
+            .unwrap();
+    let c = report["certifications"].as_array().and_then(|c| c.last()).expect("a certification");
+    assert!(c["results"].as_u64().unwrap() > 0, "{c}");
+    assert_eq!(c["refused"], 0, "{c}");
+    let learner = dir.join("learner");
+    let checked = Command::new(binary("fmrl"))
+        .args(["certify", "check", "--json", "--policy"])
+        .arg(learner.join("final.fmrlpol"))
+        .arg(learner.join("certificate.jsonl"))
+        .output()
+        .unwrap();
+    assert!(checked.status.success(), "{}", String::from_utf8_lossy(&checked.stderr));
+    let checked: serde_json::Value = serde_json::from_slice(&checked.stdout).unwrap();
+    println!("fmrl certify check: {checked}");
+    let certified = checked["certified_fraction"].as_f64().expect("certified_fraction");
+    assert!((certified - fraction("certified_fraction")).abs() < 1e-12, "{checked}");
 }
 
 /// The run's bag: every recorded serve re-simulates bit for bit, and a copy cut short still
@@ -325,4 +365,77 @@ fn a_killed_verifier_is_restarted_and_the_pipeline_finishes() {
 #[test]
 fn a_killed_recorder_is_restarted_and_the_pipeline_finishes() {
     restart_after_kill("/fmrl/recorder");
+}
+
+/// A verifier killed with SIGKILL in the middle of a certification box: its claim goes back to
+/// the pool (the restarted verifier is a new incarnation), and the certificate at the end still
+/// tiles the serve space — no box lost, none decided twice — and passes the checker.
+#[test]
+fn a_verifier_killed_mid_certification_loses_no_box_and_doubles_none() {
+    let _one = ONE_PIPELINE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let mut settings = fmrl_e2e::SMALL_PIPELINE.to_vec();
+    settings.extend(["--set", "learner:certify_budget_s=25"]);
+    let mut child = launch(dir.path(), private_domain(2), &settings)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let victim = "/fmrl/verifier_0";
+    let victim_log = dir.path().join("logs/fmrl.verifier_0.log");
+    let stderr = child.stderr.take().unwrap();
+    let (mut pid, mut killed, mut restarted) = (None, false, false);
+    let mut log = String::new();
+    for line in BufReader::new(stderr).lines() {
+        let line = line.unwrap();
+        log.push_str(&line);
+        log.push('\n');
+        if line.contains(&format!("started node={victim} ")) && pid.is_none() {
+            pid = line.split("pid=").nth(1).map(|p| p.trim().to_string());
+        }
+        if line.contains("pipeline running") {
+            // Once it has answered a box and holds the next one.
+            let deadline = Instant::now() + Duration::from_secs(600);
+            loop {
+                let text = std::fs::read_to_string(&victim_log).unwrap_or_default();
+                let (began, ended) = (
+                    text.matches("certifying a box").count(),
+                    text.matches("box certified").count(),
+                );
+                if ended >= 1 && began > ended {
+                    break;
+                }
+                assert!(Instant::now() < deadline, "the verifier never certified a box");
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            let pid = pid.clone().expect("the launcher logs each node's pid");
+            assert!(Command::new("kill").args(["-9", &pid]).status().unwrap().success());
+            killed = true;
+        }
+        if line.contains("node died: restarting it") && line.contains(&format!("node={victim} ")) {
+            restarted = true;
+        }
+    }
+    let out = child.wait_with_output().unwrap();
+    assert!(killed && restarted, "the verifier was not killed and restarted:\n{log}");
+    assert!(
+        out.status.success(),
+        "the pipeline must finish after the restart:\n{log}\nthe nodes' logs end:\n{}",
+        fmrl_e2e::log_tails(dir.path(), 25)
+    );
+    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(summary["restarts"][victim], 1, "{summary}");
+    check_the_certificate(&summary, dir.path());
+    let report: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("learner/report.json")).unwrap(),
+    )
+    .unwrap();
+    let c = report["certifications"].as_array().and_then(|c| c.last()).expect("a certification");
+    println!("certification after the kill: {c}");
+    assert!(
+        c["reclaimed"].as_u64().unwrap() >= 1,
+        "the killed verifier's box was handed out again: {c}"
+    );
+    let by = report["answers_by_producer"].as_object().unwrap();
+    assert!(by.contains_key("/fmrl/verifier_0#1"), "the restarted verifier took part: {by:?}");
 }

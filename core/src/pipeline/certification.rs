@@ -11,10 +11,14 @@ use std::time::{Duration, Instant};
 
 use serde::{Deserialize, Serialize};
 
-use crate::certify::cert::{tally, Certificate, Counts, Fractions, SubjectId};
+use super::{Command, Learner, Phase, PipelineError};
+use crate::certify::cert::{policy_id, tally, Certificate, Counts, Fractions, SubjectId};
 use crate::certify::pool::{Pool, Refusal, Task, TaskResult};
 use crate::certify::search::{Leaf, SearchOptions, SearchResult, SearchStats, Status};
+use crate::certify::serve_failure;
 use crate::certify::ServeSpace;
+use crate::delivery::{Arrival, MessageKey};
+use crate::policy::ForwardScratch;
 use crate::pong::PongConfig;
 
 /// Settings of the certification stage.
@@ -31,6 +35,15 @@ pub struct CertificationConfig {
     pub lease_margin_seconds: f64,
     /// Open fraction of the serve space a covering certificate may leave.
     pub open_bound: f64,
+    /// Certifications at most: after one that finds failing boxes, their missed serves are
+    /// diagnosed and DAgger goes on, until a certificate covers the serve space or this many
+    /// were made.
+    #[serde(default = "default_rounds")]
+    pub rounds: usize,
+}
+
+fn default_rounds() -> usize {
+    CertificationConfig::default().rounds
 }
 
 impl Default for CertificationConfig {
@@ -41,6 +54,7 @@ impl Default for CertificationConfig {
             task_seconds: 20.0,
             lease_margin_seconds: 10.0,
             open_bound: 1e-6,
+            rounds: 3,
         }
     }
 }
@@ -55,8 +69,8 @@ impl CertificationConfig {
         if !(self.task_seconds.is_finite() && self.task_seconds > 0.0) {
             return Err("certification task_seconds must be finite and > 0".into());
         }
-        if self.tasks == 0 {
-            return Err("certification tasks must be at least 1".into());
+        if self.tasks == 0 || self.rounds == 0 {
+            return Err("certification tasks and rounds must be at least 1".into());
         }
         if !(0.0..=1.0).contains(&self.open_bound) {
             return Err("certification open_bound must lie in [0, 1]".into());
@@ -208,6 +222,11 @@ impl Stage {
         }
     }
 
+    /// Tasks waiting and claimed.
+    pub fn outstanding(&self) -> (usize, usize) {
+        self.pool.outstanding()
+    }
+
     /// Whether every box is decided.
     pub fn finished(&self) -> bool {
         self.pool.finished()
@@ -250,6 +269,154 @@ impl Stage {
         let options = SearchOptions { threads: 1, ..SearchOptions::default() };
         let result = SearchResult { leaves, stats };
         Certificate::new(subject, pong, &region, &options, &result)
+    }
+}
+
+/// The learner in its certification phase. The stage begins at the first request or clock
+/// tick of the phase, so its budget counts from then.
+impl Learner {
+    /// Verification is over: certify the final policy, or finish if certification is off.
+    pub(super) fn end_verification(&mut self) -> Vec<Command> {
+        if self.config.certification.budget_seconds > 0.0 {
+            self.phase = Phase::Certify;
+            vec![Command::PublishStatus]
+        } else {
+            self.phase = Phase::Done;
+            vec![Command::Finished]
+        }
+    }
+
+    /// Names the learner's own messages (the failure events of failing serves): the node's
+    /// producer name.
+    pub fn set_producer(&mut self, producer: &str) {
+        self.producer = producer.to_string();
+    }
+
+    /// The stage of the current version, begun at `now` if it is new.
+    fn stage(&mut self, now: Instant) -> &mut Stage {
+        let version = self.policy.version;
+        if self.certification.as_ref().is_none_or(|s| s.version() != version) {
+            let stage = Stage::new(&self.pong, version, &self.config.certification, now);
+            self.report.certifications.push(stage.summary(&self.pong, now));
+            self.certification = Some(stage);
+        }
+        self.certification.as_mut().expect("just made")
+    }
+
+    /// A verifier's request (keyed by its message id, whose producer names the verifier) with
+    /// the newest policy version it holds.
+    pub fn on_certification_request(
+        &mut self,
+        key: &MessageKey,
+        held: u64,
+        now: Instant,
+    ) -> Result<Vec<Command>, PipelineError> {
+        if self.requests.accept(key) == Arrival::Duplicate {
+            self.report.duplicates += 1;
+            return Ok(Vec::new());
+        }
+        if self.phase != Phase::Certify {
+            return Ok(Vec::new());
+        }
+        let assignment = self.stage(now).on_request(&key.producer, held, now);
+        let mut commands: Vec<Command> = assignment.map(Command::SendTask).into_iter().collect();
+        commands.extend(self.close_certification_if_done(now));
+        Ok(commands)
+    }
+
+    /// A verifier's partition of its task (keyed by its message id), with its counters. The
+    /// verifier is sent its next task.
+    pub fn on_certification_result(
+        &mut self,
+        key: &MessageKey,
+        result: TaskResult,
+        stats: &SearchStats,
+        now: Instant,
+    ) -> Result<Vec<Command>, PipelineError> {
+        if self.results.accept(key) == Arrival::Duplicate {
+            self.report.duplicates += 1;
+            return Ok(Vec::new());
+        }
+        if self.phase != Phase::Certify || result.version != self.policy.version {
+            self.report.late_answers += 1;
+            return Ok(Vec::new());
+        }
+        *self.report.answers_by_producer.entry(key.producer.clone()).or_default() += 1;
+        let version = result.version;
+        let stage = self.stage(now);
+        // A refused result (late, doubled or invalid) is reported; its verifier asks again.
+        stage.on_result(&key.producer, result, stats, now)?;
+        let next = stage.on_request(&key.producer, version, now);
+        let mut commands: Vec<Command> = next.map(Command::SendTask).into_iter().collect();
+        commands.extend(self.close_certification_if_done(now));
+        Ok(commands)
+    }
+
+    /// The clock: claims whose lease ran out are handed out again, and the stage ends when
+    /// everything is decided or its budget is spent.
+    pub fn on_clock(&mut self, now: Instant) -> Vec<Command> {
+        if self.phase != Phase::Certify {
+            return Vec::new();
+        }
+        self.stage(now).on_tick(now);
+        self.close_certification_if_done(now)
+    }
+
+    fn close_certification_if_done(&mut self, now: Instant) -> Vec<Command> {
+        let Some(stage) = &self.certification else { return Vec::new() };
+        let summary = stage.summary(&self.pong, now);
+        let missed = stage.missed_serves();
+        let finished = stage.finished();
+        if let Some(last) = self.report.certifications.last_mut() {
+            *last = summary.clone();
+        }
+        if !finished {
+            return Vec::new();
+        }
+        let made = self.report.certifications.len();
+        if summary.covers || missed.is_empty() || made >= self.config.certification.rounds {
+            self.phase = Phase::Done;
+            return vec![Command::Finished];
+        }
+        // Failing boxes: their missed serves are this version's failures, diagnosed like
+        // missed rollouts, and DAgger goes on from this version.
+        let mut scratch = ForwardScratch::default();
+        let mut failures = Vec::new();
+        for serve in &missed {
+            let key = MessageKey::new(self.producer.clone(), self.failures_published);
+            let id = self.failures_published;
+            let Some(t) = serve_failure(&self.pong, &self.policy, serve, id, &mut scratch) else {
+                continue; // the checker would refuse such a box; nothing to diagnose
+            };
+            self.failures_published += 1;
+            self.misses_at_version.insert(key.clone());
+            failures.push((key, t));
+        }
+        self.report.failures_seen += failures.len() as u64;
+        self.phase = Phase::Dagger;
+        // The version played its serves already: the iteration closes once these are diagnosed.
+        self.serves_at_version = self.config.dagger.max_serves_per_iteration;
+        self.missed_serves_at_version = 0;
+        vec![Command::PublishFailures(failures)]
+    }
+
+    /// The certificate of the last policy certified, once certification has begun.
+    pub fn certificate(&self, now: Instant) -> Option<Certificate> {
+        let stage = self.certification.as_ref().filter(|s| s.version() == self.policy.version)?;
+        Some(stage.certificate(&self.pong, policy_id(&self.policy), now))
+    }
+
+    pub(super) fn certification_waiting_for(&self) -> String {
+        match &self.certification {
+            None => format!("version {}: certification not begun", self.policy.version),
+            Some(stage) => {
+                let (waiting, claimed) = stage.outstanding();
+                format!(
+                    "version {}: {waiting} boxes waiting, {claimed} with verifiers",
+                    stage.version()
+                )
+            }
+        }
     }
 }
 

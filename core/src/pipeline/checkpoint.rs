@@ -65,6 +65,8 @@ struct State {
     removals: Vec<(MessageKey, PongState)>,
     first_dagger_version: Option<u64>,
     everything_answered: BTreeSet<MessageKey>,
+    #[serde(default)]
+    failures_published: u64,
     report: PipelineReport,
 }
 
@@ -99,6 +101,7 @@ impl Learner {
             removals: self.removals.iter().map(|(k, v)| (k.clone(), *v)).collect(),
             first_dagger_version: self.first_dagger_version,
             everything_answered: self.everything_answered.clone(),
+            failures_published: self.failures_published,
             report: self.report.clone(),
         };
         serde_json::to_vec(&state).unwrap_or_default()
@@ -154,6 +157,11 @@ impl Learner {
             removals: s.removals.into_iter().collect(),
             first_dagger_version: s.first_dagger_version,
             everything_answered: s.everything_answered,
+            certification: None,
+            producer: "/learner".into(),
+            failures_published: s.failures_published,
+            requests: SequenceTracker::new(),
+            results: SequenceTracker::new(),
             report: s.report,
         })
     }

@@ -53,7 +53,7 @@ impl Gate {
                 (d.serves_per_version == 0 || self.serves < d.serves_per_version)
                     && (d.failures_per_version == 0 || self.failures < d.failures_per_version)
             }
-            Phase::Verify | Phase::Done => false,
+            Phase::Verify | Phase::Certify | Phase::Done => false,
         }
     }
 

@@ -37,6 +37,7 @@ mod gate;
 pub mod intake;
 pub mod pace;
 pub mod table;
+use certification::{Assignment, CertificationConfig, CertificationSummary, Stage};
 pub use checkpoint::CheckpointError;
 pub use gate::{Directive, Gate};
 
@@ -67,6 +68,8 @@ pub enum Phase {
     Dagger,
     /// Verification and repair rounds (Algorithm 3).
     Verify,
+    /// Certification of the final policy over the whole serve space.
+    Certify,
     /// Finished.
     Done,
 }
@@ -74,7 +77,7 @@ pub enum Phase {
 impl Phase {
     /// The phase named `name` on the status topic.
     pub fn from_name(name: &str) -> Option<Phase> {
-        [Phase::Reinforce, Phase::Dagger, Phase::Verify, Phase::Done]
+        [Phase::Reinforce, Phase::Dagger, Phase::Verify, Phase::Certify, Phase::Done]
             .into_iter()
             .find(|p| p.as_str() == name)
     }
@@ -85,6 +88,7 @@ impl Phase {
             Phase::Reinforce => "reinforce",
             Phase::Dagger => "dagger",
             Phase::Verify => "verify",
+            Phase::Certify => "certify",
             Phase::Done => "done",
         }
     }
@@ -99,15 +103,25 @@ pub struct PipelineConfig {
     pub dagger: DaggerConfig,
     /// Verification rounds (`rounds` repairs at most) and the fit after each.
     pub repair: RepairConfig,
+    /// Certification of the final policy (a budget of 0 skips it).
+    #[serde(default)]
+    pub certification: CertificationConfig,
 }
 
 /// What the node must do after an event.
-#[derive(Clone, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq)]
 pub enum Command {
     /// Publish [`Learner::policy`] (it has a new version).
     PublishPolicy,
     /// Publish [`Learner::dataset`] for verification round [`Learner::round`].
     PublishDataset,
+    /// Send a verifier a box of the serve space to certify.
+    SendTask(Assignment),
+    /// Only the phase changed: save the state and publish the status.
+    PublishStatus,
+    /// Publish these missed serves (of failing boxes of the certificate) as failure events
+    /// for the diagnosers, each trajectory under its key's id.
+    PublishFailures(Vec<(MessageKey, Trajectory)>),
     /// The run is over: save the results and stop.
     Finished,
 }
@@ -147,6 +161,9 @@ pub enum PipelineError {
     /// REINFORCE could not start.
     #[error(transparent)]
     Reinforce(#[from] ReinforceError),
+    /// A certification result that cannot be taken.
+    #[error("certification result refused: {0}")]
+    Certification(#[from] crate::certify::pool::Refusal),
 }
 
 /// A diagnoser's answer to one failure or genuine counterexample.
@@ -276,6 +293,10 @@ pub struct PipelineReport {
     pub final_validation: Option<EvalReport>,
     /// Whether the last round found no genuine counterexample.
     pub verified: bool,
+    /// Each certification of a policy DAgger and verification handed on, in order; the last
+    /// is the final policy's.
+    #[serde(default)]
+    pub certifications: Vec<CertificationSummary>,
     /// Duplicated messages dropped.
     pub duplicates: u64,
     /// Stale answers (about older versions) that only contributed labels.
@@ -332,6 +353,14 @@ pub struct Learner {
     removals: BTreeMap<MessageKey, PongState>,
     first_dagger_version: Option<u64>,
     everything_answered: BTreeSet<MessageKey>,
+    // Certification (not checkpointed: a restarted learner certifies again)
+    certification: Option<Stage>,
+    /// The producer name of the learner's own messages (failure events of failing serves).
+    producer: String,
+    /// Failure events of failing serves published so far.
+    failures_published: u64,
+    requests: SequenceTracker,
+    results: SequenceTracker,
     report: PipelineReport,
 }
 
@@ -354,6 +383,7 @@ impl Learner {
             return Err(PipelineError::Config("validation_serves must be at least 1".into()));
         }
         config.repair.verify.validate().map_err(|e| PipelineError::Config(e.to_string()))?;
+        config.certification.validate().map_err(PipelineError::Config)?;
         let reinforce = reinforce::Learner::new(&init, &config.reinforce)?;
         let rng = ChaCha8Rng::seed_from_u64(
             SeedStream::new(config.dagger.seed, Purpose::Noise).serve_seed(1),
@@ -401,6 +431,7 @@ impl Learner {
                 rounds: Vec::new(),
                 final_validation: None,
                 verified: false,
+                certifications: Vec::new(),
                 duplicates: 0,
                 late_answers: 0,
                 failures_seen: 0,
@@ -410,6 +441,11 @@ impl Learner {
             },
             first_dagger_version: None,
             everything_answered: BTreeSet::new(),
+            certification: None,
+            producer: "/learner".into(),
+            failures_published: 0,
+            requests: SequenceTracker::new(),
+            results: SequenceTracker::new(),
         })
     }
 
@@ -455,7 +491,7 @@ impl Learner {
     /// The DAgger iteration or verification round under way.
     pub fn iteration(&self) -> u32 {
         match self.phase {
-            Phase::Verify | Phase::Done => self.round,
+            Phase::Verify | Phase::Certify | Phase::Done => self.round,
             _ => self.iteration as u32,
         }
     }
@@ -520,6 +556,7 @@ impl Learner {
                     self.answered.len() + self.removals.len()
                 )
             }
+            Phase::Certify => self.certification_waiting_for(),
             _ => String::new(),
         }
     }
@@ -534,6 +571,8 @@ impl Learner {
             ("expert_labels", &self.diagnoses),
             ("dataset_edits", &self.removals_seen),
             ("verification_reports", &self.reports),
+            ("certification_requests", &self.requests),
+            ("certification_results", &self.results),
         ] {
             let missing: u64 = tracker.producers().map(|p| tracker.missing(p)).sum();
             r.missing_sequences.insert(topic.into(), missing);
@@ -587,7 +626,7 @@ impl Learner {
                 }
                 self.close_iteration_if_ready(false)
             }
-            Phase::Verify | Phase::Done => Ok(Vec::new()),
+            Phase::Verify | Phase::Certify | Phase::Done => Ok(Vec::new()),
         }
     }
 
@@ -620,6 +659,9 @@ impl Learner {
         trajectory: &MessageKey,
         policy_version: u64,
     ) -> Result<Vec<Command>, PipelineError> {
+        if key.producer == self.producer {
+            return Ok(Vec::new()); // its own failure events, awaited since they were made
+        }
         if self.failures.accept(key) == Arrival::Duplicate {
             self.report.duplicates += 1;
             return Ok(Vec::new());
@@ -902,8 +944,7 @@ impl Learner {
             if self.round > 1 {
                 self.policy.info.insert("repaired_by".into(), "algorithm-3".into());
             }
-            self.phase = Phase::Done;
-            return Ok(vec![Command::Finished]);
+            return Ok(self.end_verification());
         }
         for state in std::mem::take(&mut self.removals).values() {
             record.labels_removed += self.dataset.remove_state(state);
@@ -925,8 +966,7 @@ impl Learner {
             self.report.verified = false;
             let validation = self.validate(&self.policy.clone())?;
             self.report.final_validation = Some(validation);
-            self.phase = Phase::Done;
-            return Ok(vec![Command::Finished]);
+            return Ok(self.end_verification());
         }
         self.report.rounds.push(record);
         self.policy = repaired;

@@ -31,6 +31,7 @@ fn small_config() -> PipelineConfig {
             verify: VerifyConfig { threads: 1, ..VerifyConfig::default() },
             ..RepairConfig::default()
         },
+        certification: CertificationConfig { budget_seconds: 0.0, ..Default::default() },
     }
 }
 
@@ -404,11 +405,11 @@ fn bad_inputs_are_refused_and_change_nothing() {
     ));
 }
 
-#[test]
-fn verification_shares_must_cover_d_exactly_once() {
+/// A learner with a random policy brought into verification: one serve per DAgger iteration,
+/// played until a miss, whose diagnosis closes the single iteration with some labels in D.
+fn into_verification(mut config: PipelineConfig) -> Learner {
     let pong = PongConfig::default();
     let init = Policy::new_random(&pong, &crate::policy::DEFAULT_HIDDEN, 4).unwrap();
-    let mut config = dagger_only();
     config.dagger.max_serves_per_iteration = 1;
     config.dagger.max_iterations = 1;
     let mut learner = Learner::new(pong.clone(), config, init).unwrap();
@@ -440,6 +441,29 @@ fn verification_shares_must_cover_d_exactly_once() {
         }
     }
     assert_eq!(learner.phase(), Phase::Verify);
+    learner
+}
+
+/// Both halves of D reported without a counterexample (as the verifiers' `sequence`-th
+/// reports): the round ends verification.
+fn close_verification(learner: &mut Learner, sequence: u64) -> Vec<Command> {
+    let n = learner.dataset().len() as u32;
+    let version = learner.policy().version;
+    let share = |worker: u32| ShareReport {
+        policy_version: version,
+        round: 1,
+        worker,
+        workers: 2,
+        query_indices: (0..n).filter(|i| i % 2 == worker).collect(),
+        summary: VerifySummary::default(),
+    };
+    learner.on_share_report(&MessageKey::new("/v0", sequence), share(0)).unwrap();
+    learner.on_share_report(&MessageKey::new("/v1", sequence), share(1)).unwrap()
+}
+
+#[test]
+fn verification_shares_must_cover_d_exactly_once() {
+    let mut learner = into_verification(dagger_only());
     let n = learner.dataset().len() as u32;
     assert!(n >= 2, "D has {n} labels");
     let version = learner.policy().version;
@@ -467,4 +491,171 @@ fn verification_shares_must_cover_d_exactly_once() {
     // No genuine counterexample was reported: the round ends the run.
     assert_eq!(done, vec![Command::Finished]);
     assert!(learner.report().verified);
+}
+
+/// After verification the learner certifies its policy with two verifiers that run the real
+/// prover in process: each asks, is sent a task, answers and is sent the next; a duplicated
+/// result is dropped, a result for another version is a late answer. Past the budget the
+/// stage ends, and the leaves make a certificate the independent checker accepts.
+#[test]
+fn certification_hands_out_the_serve_space_and_ends_with_a_checked_certificate() {
+    use crate::certify::check::{check, Checked};
+    use crate::certify::pool::TaskResult;
+    use crate::certify::prove::Subject;
+    use crate::certify::search::{certify_region, SearchOptions};
+    use std::time::Instant;
+
+    let mut config = dagger_only();
+    config.certification = CertificationConfig {
+        budget_seconds: 3.0,
+        tasks: 8,
+        task_seconds: 0.5,
+        ..Default::default()
+    };
+    let mut learner = into_verification(config);
+    assert_eq!(close_verification(&mut learner, 0), vec![Command::PublishStatus]);
+    assert_eq!(learner.phase(), Phase::Certify);
+    let version = learner.policy().version;
+    let subject = Subject::policy(learner.policy().clone());
+    let pong = PongConfig::default();
+    let mut sequence = [0u64; 2];
+    let mut key = |w: usize| {
+        sequence[w] += 1;
+        MessageKey::new(["/v0", "/v1"][w], sequence[w] - 1)
+    };
+    let mut inbox: Vec<Assignment> = Vec::new();
+    for w in 0..2 {
+        let k = key(w);
+        assert!(learner
+            .on_certification_request(&k, version - 1, Instant::now())
+            .unwrap()
+            .is_empty());
+        for c in learner.on_certification_request(&key(w), version, Instant::now()).unwrap() {
+            let Command::SendTask(a) = c else { panic!("{c:?}") };
+            inbox.push(a);
+        }
+    }
+    assert_eq!(inbox.len(), 2);
+    let mut finished = false;
+    let mut turns = 0;
+    while !finished {
+        turns += 1;
+        assert!(turns < 10_000, "the stage ends");
+        let Some(a) = inbox.pop() else {
+            finished = learner.on_clock(Instant::now()).contains(&Command::Finished);
+            continue;
+        };
+        let w = usize::from(a.worker == "/v1");
+        let options = SearchOptions {
+            threads: 1,
+            time_limit_seconds: Some(a.time_limit_seconds),
+            ..SearchOptions::default()
+        };
+        let run = certify_region(&pong, &subject, &a.task.serves, &options, &|_| {});
+        let result = TaskResult { id: a.task.id, version, leaves: run.leaves };
+        let k = key(w);
+        let commands = learner
+            .on_certification_result(&k, result.clone(), &run.stats, Instant::now())
+            .unwrap();
+        let again = learner.on_certification_result(&k, result.clone(), &run.stats, Instant::now());
+        assert!(again.unwrap().is_empty(), "a duplicate delivery is dropped");
+        let stale = TaskResult { version: version - 1, ..result };
+        assert!(learner
+            .on_certification_result(&key(w), stale, &run.stats, Instant::now())
+            .unwrap()
+            .is_empty());
+        for c in commands {
+            match c {
+                Command::SendTask(a) => inbox.push(a),
+                Command::Finished => finished = true,
+                other => panic!("{other:?}"),
+            }
+        }
+    }
+    assert_eq!(learner.phase(), Phase::Done);
+    let report = learner.report();
+    let summary = report.certifications.last().cloned().expect("a summary");
+    let f = summary.fractions;
+    assert!((f.certified + f.failing + f.open - 1.0).abs() < 1e-9, "{f:?}");
+    // A random policy misses serves: no certificate of it can cover the serve space.
+    assert!(
+        !summary.covers && summary.counts.certified + summary.counts.failing > 0,
+        "{summary:?}"
+    );
+    assert!(report.late_answers >= 1 && report.duplicates >= 1);
+    let cert = learner.certificate(Instant::now()).expect("a certificate");
+    let checked = check(&cert, &Checked::Policy(learner.policy())).expect("the checker accepts it");
+    assert_eq!((checked.failing, checked.boxes), (summary.counts.failing, summary.counts.total()));
+}
+
+/// A certification that finds a failing box sends the learner back to DAgger: the box's missed
+/// serve is published as a failure of the certified version (under the learner's own name,
+/// which it ignores when the event comes back), its diagnosis joins D, and the iteration waits
+/// for it like for a missed rollout.
+#[test]
+fn a_failing_box_of_the_certificate_is_diagnosed_and_dagger_goes_on() {
+    use crate::certify::pool::TaskResult;
+    use crate::certify::prove::{find_miss, Subject};
+    use crate::certify::search::{Leaf, SearchStats, Status};
+    use std::time::{Duration, Instant};
+
+    let mut config = dagger_only();
+    config.certification =
+        CertificationConfig { budget_seconds: 1.0, tasks: 2, rounds: 2, ..Default::default() };
+    let mut learner = into_verification(config);
+    learner.set_producer("/fmrl/learner");
+    close_verification(&mut learner, 0);
+    let pong = PongConfig::default();
+    let version = learner.policy().version;
+    let t0 = Instant::now();
+    let key = MessageKey::new("/v", 0);
+    let [Command::SendTask(a)] = &learner.on_certification_request(&key, version, t0).unwrap()[..]
+    else {
+        panic!("one task")
+    };
+    let (failing, open) = a.task.serves.split(0).unwrap();
+    let subject = Subject::policy(learner.policy().clone());
+    let missed = find_miss(&pong, &subject, &failing).expect("a random policy misses serves");
+    let leaf = |serves, status, missed| Leaf { serves, status, missed, proof: None, depth: 1 };
+    let leaves = vec![leaf(failing, Status::Failing, Some(missed)), leaf(open, Status::Open, None)];
+    let result = TaskResult { id: a.task.id, version, leaves };
+    let stats = SearchStats::default();
+    learner.on_certification_result(&MessageKey::new("/v", 1), result, &stats, t0).unwrap();
+    // The other task is never answered: past the budget and the lease, it is open.
+    let late = t0 + Duration::from_secs(60);
+    let commands = learner.on_clock(late);
+    let [Command::PublishFailures(failures)] = &commands[..] else { panic!("{commands:?}") };
+    assert_eq!(failures.len(), 1);
+    let (failure_key, trajectory) = &failures[0];
+    assert_eq!(failure_key.producer, "/fmrl/learner");
+    assert_eq!(trajectory.replay(&pong).unwrap().outcome, Outcome::Missed);
+    assert_eq!(trajectory.policy_version, version);
+    assert_eq!(learner.phase(), Phase::Dagger);
+    let summary = learner.report().certifications.last().cloned().unwrap();
+    assert!(summary.counts.failing == 1 && !summary.covers, "{summary:?}");
+    // Its own event coming back over DDS changes nothing.
+    assert!(learner.on_failure(failure_key, failure_key, version).unwrap().is_empty());
+    assert!(learner.waiting_for().contains("1 awaiting diagnosis"), "{}", learner.waiting_for());
+    let labels_before = learner.dataset().len();
+    let mut diagnoser = Diagnoser::new(pong.clone(), DiagnosisConfig::default()).unwrap();
+    let d = diagnoser.diagnose(learner.policy(), trajectory, LabelSource::Rollout).unwrap();
+    let answer = DiagnosisAnswer {
+        failure: failure_key.clone(),
+        policy_version: version,
+        source: LabelSource::Rollout,
+        labels: d.labels.clone(),
+        sim_steps: 0,
+        smt_checks: 0,
+    };
+    let commands = learner.on_diagnosis(&MessageKey::new("/another-diagnoser", 0), answer).unwrap();
+    assert!(learner.dataset().len() > labels_before || d.labels.is_empty());
+    // The version played its serves before certification: the diagnosis closes the iteration,
+    // and past DAgger's iteration limit the refitted policy goes to verification again.
+    assert_eq!(commands, vec![Command::PublishPolicy, Command::PublishDataset]);
+    assert_eq!(learner.phase(), Phase::Verify);
+    assert!(learner.policy().version > version);
+    // Verified without a counterexample, the new version is certified: the second of two.
+    assert_eq!(close_verification(&mut learner, 1), vec![Command::PublishStatus]);
+    assert_eq!(learner.phase(), Phase::Certify);
+    assert_eq!(learner.report().failures_seen, learner.report().dagger_totals.failures);
 }

@@ -312,7 +312,7 @@ pub fn share_report(m: &msg::VerificationReport) -> Result<ShareReport, Conversi
 pub fn directive(m: &msg::PipelineStatus) -> Result<Directive, ConversionError> {
     let phase = Phase::from_name(&m.phase).ok_or_else(|| {
         ConversionError::Inconsistent(format!(
-            "phase '{}' is not reinforce, dagger, verify or done",
+            "phase '{}' is not reinforce, dagger, verify, certify or done",
             m.phase
         ))
     })?;

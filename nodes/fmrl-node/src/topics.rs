@@ -54,7 +54,8 @@ const fn t(
 /// Every finished serve, from the simulators.
 pub const TRAJECTORIES: PipelineTopic =
     t("trajectories", "TrajectoryBatch", Scope::Pipeline, qos::LOSSLESS, true);
-/// Every miss in DAgger, from the simulators, to diagnose.
+/// Every miss in DAgger, from the simulators, and the missed serves of failing boxes of a
+/// certificate, from the learner: to diagnose.
 pub const FAILURES: PipelineTopic =
     t("failures", "FailureEvent", Scope::Pipeline, qos::LOSSLESS, true);
 /// Diagnoses: the labels of a failure or a genuine counterexample.
@@ -149,7 +150,7 @@ pub const ENDPOINTS: [Endpoints; 5] = [
     },
     Endpoints {
         node: "learner",
-        publishes: &[POLICY_WEIGHTS, PIPELINE_STATUS, DATASET, CERTIFICATION_TASKS],
+        publishes: &[POLICY_WEIGHTS, PIPELINE_STATUS, DATASET, CERTIFICATION_TASKS, FAILURES],
         subscribes: &[
             TRAJECTORIES,
             FAILURES,
@@ -173,7 +174,7 @@ pub const ENDPOINTS: [Endpoints; 5] = [
             CERTIFICATION_REQUESTS,
             CERTIFICATION_RESULTS,
         ],
-        subscribes: &[DATASET, POLICY_WEIGHTS, CERTIFICATION_TASKS],
+        subscribes: &[DATASET, POLICY_WEIGHTS, PIPELINE_STATUS, CERTIFICATION_TASKS],
     },
 ];
 

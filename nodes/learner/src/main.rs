@@ -3,18 +3,23 @@
 //! simulators' `trajectories` and `failures`, the diagnosers' `expert_labels` and `dataset_edits` and the
 //! verifiers' `verification_reports`. It publishes versioned `policy_weights` and, per
 //! verification round, the `dataset` D (both RELIABLE + TRANSIENT_LOCAL, so late joiners
-//! catch up), and its phase on `pipeline_status`. When done it writes the final and the DAgger
-//! policies, D and a JSON report into `output_dir`, prints a JSON summary and exits.
+//! catch up), and its phase on `pipeline_status`. Then it certifies the final policy over the
+//! serve space: verifiers ask on `certification_requests`, it hands out boxes on
+//! `certification_tasks` and takes their partitions from `certification_results`. When done
+//! it writes the final and the DAgger policies, D, the certificate with the independent
+//! checker's verdict and a JSON report into `output_dir`, prints a JSON summary and exits.
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
+use fmrl_core::certify::check::{check, Checked};
 use fmrl_core::dagger::DaggerConfig;
+use fmrl_core::pipeline::certification::CertificationConfig;
 use fmrl_core::pipeline::pace::Pace;
 use fmrl_core::pipeline::{Command, Learner, Phase, PipelineConfig, PipelineError};
 use fmrl_core::policy::{Policy, DEFAULT_HIDDEN};
-use fmrl_core::pong::PongConfig;
+use fmrl_core::pong::{Outcome, PongConfig};
 use fmrl_core::reinforce::ReinforceConfig;
 use fmrl_core::verify::repair::RepairConfig;
 use fmrl_core::verify::VerifyConfig;
@@ -26,8 +31,8 @@ use fmrl_node::topics;
 use fmrl_node::{convert, node};
 use futures::{FutureExt, Stream, StreamExt};
 use pong_msgs::{
-    Dataset, DatasetEdit, ExpertLabels, FailureEvent, PipelineStatus, PolicyWeights,
-    TrajectoryBatch, VerificationReport,
+    CertificationRequest, CertificationResult, CertificationTask, Dataset, DatasetEdit,
+    ExpertLabels, FailureEvent, PipelineStatus, PolicyWeights, TrajectoryBatch, VerificationReport,
 };
 use ros2_client::{Publisher, ReadError, Subscription};
 
@@ -39,6 +44,7 @@ fn int(name: &'static str, default: i64, description: &'static str) -> Param {
 fn params() -> Vec<Param> {
     let d = DaggerConfig::default();
     let r = RepairConfig::default();
+    let c = CertificationConfig::default();
     vec![
         int("seed", 0, "seed of the initial weights, validation serves and minibatches"),
         Param {
@@ -58,6 +64,19 @@ fn params() -> Vec<Param> {
             name: "eta",
             default: ParamValue::Double(f64::from(VerifyConfig::default().eta)),
             description: "radius the verifiers use (for the report; set the same on every verifier)",
+            check: Check::PositiveReal,
+        },
+        Param {
+            name: "certify_budget_s",
+            default: ParamValue::Double(c.budget_seconds),
+            description: "wall-clock budget of the final policy's certification over the serve space (0 skips it)",
+            check: Check::NonNegativeReal,
+        },
+        int("certify_tasks", c.tasks as i64, "boxes the serve space is cut into at first for the verifiers"),
+        Param {
+            name: "certify_task_s",
+            default: ParamValue::Double(c.task_seconds),
+            description: "a verifier's budget per box; what it leaves open comes back as smaller boxes",
             check: Check::PositiveReal,
         },
         Param {
@@ -114,6 +133,12 @@ fn config_of(s: &Started) -> anyhow::Result<PipelineConfig> {
             seed,
             verify: VerifyConfig { eta: s.double("eta")? as f32, ..VerifyConfig::default() },
             ..RepairConfig::default()
+        },
+        certification: CertificationConfig {
+            budget_seconds: s.double("certify_budget_s")?,
+            tasks: count("certify_tasks")?,
+            task_seconds: s.double("certify_task_s")?,
+            ..CertificationConfig::default()
         },
     })
 }
@@ -189,8 +214,10 @@ struct Outputs {
     weights: Publisher<PolicyWeights>,
     status: Publisher<PipelineStatus>,
     dataset: Publisher<Dataset>,
-    /// Ids of the weights, D and status messages.
-    ids: [Ids; 3],
+    tasks: Publisher<CertificationTask>,
+    failures: Publisher<FailureEvent>,
+    /// Ids of the weights, D, status and task messages.
+    ids: [Ids; 4],
 }
 
 impl Outputs {
@@ -231,6 +258,21 @@ impl Outputs {
                     tracing::info!(round, queries, version, "verification round");
                     self.dataset.async_publish(m).await.context("cannot publish D")?;
                 }
+                Command::SendTask(a) => {
+                    let m = fmrl_node::certification::task_msg(self.ids[3].take(), a);
+                    tracing::debug!(worker = %a.worker, task = a.task.id, "certification task");
+                    self.tasks.async_publish(m).await.context("cannot publish a task")?;
+                }
+                Command::PublishFailures(failures) => {
+                    tracing::info!(count = failures.len(), "failing serves of the certificate");
+                    for (key, t) in failures {
+                        let id = learning::message_id(&key.producer, key.sequence);
+                        let trajectory = convert::trajectory_msg(t, Outcome::Missed, id.clone());
+                        let m = FailureEvent { id, trajectory };
+                        self.failures.async_publish(m).await.context("cannot publish a failure")?;
+                    }
+                }
+                Command::PublishStatus => {}
                 Command::Finished => finished = true,
             }
         }
@@ -292,6 +334,7 @@ async fn run() -> anyhow::Result<()> {
     let pong = PongConfig::default();
     let settings = Settings::read(&started)?;
     let (mut learner, first_commands) = settings.learner(&pong)?;
+    learner.set_producer(&started.producer());
     if let Some(dir) = settings.checkpoint.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     }
@@ -300,12 +343,16 @@ async fn run() -> anyhow::Result<()> {
     let labels = started.subscription::<ExpertLabels>(&topics::EXPERT_LABELS)?;
     let edits = started.subscription::<DatasetEdit>(&topics::DATASET_EDITS)?;
     let reports = started.subscription::<VerificationReport>(&topics::VERIFICATION_REPORTS)?;
+    let requests = started.subscription::<CertificationRequest>(&topics::CERTIFICATION_REQUESTS)?;
+    let results = started.subscription::<CertificationResult>(&topics::CERTIFICATION_RESULTS)?;
     let producer = started.producer();
     let mut out = Outputs {
         checkpoint: settings.checkpoint.clone(),
         weights: started.publisher(&topics::POLICY_WEIGHTS)?,
         status: started.publisher(&topics::PIPELINE_STATUS)?,
         dataset: started.publisher(&topics::DATASET)?,
+        tasks: started.publisher(&topics::CERTIFICATION_TASKS)?,
+        failures: started.publisher(&topics::FAILURES)?,
         ids: std::array::from_fn(|_| Ids::new(&producer)),
     };
     started.spawn_spinner()?;
@@ -318,7 +365,17 @@ async fn run() -> anyhow::Result<()> {
     let labels_stream = labels.async_stream().fuse();
     let edits_stream = edits.async_stream().fuse();
     let reports_stream = reports.async_stream().fuse();
-    futures::pin_mut!(traj_stream, failure_stream, labels_stream, edits_stream, reports_stream);
+    let requests_stream = requests.async_stream().fuse();
+    let results_stream = results.async_stream().fuse();
+    futures::pin_mut!(
+        traj_stream,
+        failure_stream,
+        labels_stream,
+        edits_stream,
+        reports_stream,
+        requests_stream,
+        results_stream
+    );
     let mut ticker = tokio::time::interval(Duration::from_secs(2));
     let l = &mut learner;
     loop {
@@ -338,6 +395,16 @@ async fn run() -> anyhow::Result<()> {
             m = reports_stream.next() => input(m, "verification report", |(m, _)| {
                 checked(&m.id, "a verification report", learning::share_report(&m), |r| {
                     l.on_share_report(&learning::key(&m.id), r)
+                })
+            }),
+            m = requests_stream.next() => input(m, "certification request", |(m, _)| {
+                let key = learning::key(&m.id);
+                Input::Handled(l.on_certification_request(&key, m.policy_version, Instant::now()))
+            }),
+            m = results_stream.next() => input(m, "certification result", |(m, _)| {
+                let result = fmrl_node::certification::task_result(&m);
+                checked(&m.id, "a certification result", result, |(r, stats)| {
+                    l.on_certification_result(&learning::key(&m.id), r, &stats, Instant::now())
                 })
             }),
             _ = ticker.tick().fuse() => Input::Tick,
@@ -392,6 +459,10 @@ async fn on_tick(
     pace: &mut Pace,
     out: &mut Outputs,
 ) -> anyhow::Result<Option<Result<Vec<Command>, PipelineError>>> {
+    let clock = learner.on_clock(Instant::now());
+    if !clock.is_empty() {
+        return Ok(Some(Ok(clock)));
+    }
     let tick = pace.on_tick(Instant::now(), learner.phase());
     if tick.save {
         out.save_checkpoint(learner, pace)?;
@@ -462,8 +533,9 @@ fn save(learner: &Learner, dir: &std::path::Path) -> anyhow::Result<serde_json::
     let report_path = dir.join("report.json");
     fmrl_core::files::write_atomically(&report_path, text.as_bytes())
         .with_context(|| format!("cannot write {}", report_path.display()))?;
+    let certification = certify_summary(learner, dir)?;
     let last_round = report.rounds.last();
-    Ok(serde_json::json!({
+    let mut summary = serde_json::json!({
         "phase": report.phase,
         "final_policy": final_policy,
         "report": report_path,
@@ -481,5 +553,51 @@ fn save(learner: &Learner, dir: &std::path::Path) -> anyhow::Result<serde_json::
         "failures_diagnosed": report.dagger_totals.failures,
         "answered_twice": report.answered_twice,
         "duplicates": report.duplicates,
-    }))
+    });
+    if let (Some(fields), Some(summary)) = (certification, summary.as_object_mut()) {
+        summary.extend(fields);
+    }
+    Ok(summary)
+}
+
+/// Writes the certificate of the final policy, has the independent checker read it back, and
+/// returns the summary's certification fields (none if certification was skipped).
+fn certify_summary(
+    learner: &Learner,
+    dir: &Path,
+) -> anyhow::Result<Option<serde_json::Map<String, serde_json::Value>>> {
+    let Some(cert) = learner.certificate(Instant::now()) else { return Ok(None) };
+    let path = dir.join("certificate.jsonl");
+    let mut text = Vec::new();
+    cert.write(&mut text).context("cannot encode the certificate")?;
+    fmrl_core::files::write_atomically(&path, &text)
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    let read = fmrl_core::certify::cert::Certificate::read(text.as_slice())
+        .context("the certificate written does not read back")?;
+    let verdict = match check(&read, &Checked::Policy(learner.policy())) {
+        Ok(r) => {
+            tracing::info!(
+                boxes = r.boxes,
+                certified = r.certified_fraction,
+                "certificate checked"
+            );
+            "accepted".to_string()
+        }
+        Err(flaw) => {
+            tracing::error!(%flaw, "the checker refuses the certificate");
+            format!("refused: {flaw}")
+        }
+    };
+    let h = &cert.header;
+    let covers = learner.report().certifications.last().is_some_and(|c| c.covers);
+    let fields = serde_json::json!({
+        "certificate": path,
+        "certified_fraction": h.fractions.certified,
+        "failing": h.counts.failing,
+        "failing_fraction": h.fractions.failing,
+        "open_fraction": h.fractions.open,
+        "certificate_covers": covers,
+        "checker": verdict,
+    });
+    Ok(fields.as_object().cloned())
 }

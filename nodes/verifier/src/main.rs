@@ -4,21 +4,36 @@
 //! worker `worker_index` takes the queries `i` with `i mod workers == worker_index` — against
 //! the policy version the round names, publishes every counterexample (`counterexamples`) and
 //! then a report of its share (`verification_reports`).
+//!
+//! While the learner certifies (its status says `certify`), the verifier asks for work on
+//! `certification_requests` every `request_period_ms` while it has none, partitions each box
+//! it is sent on `certification_tasks` (`fmrl_core::certify::search::certify_region`, within
+//! the task's time limit) and publishes the partition with its evidence on
+//! `certification_results`, which also asks for the next box.
 
-use std::time::Instant;
+use std::collections::BTreeSet;
+use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
+use fmrl_core::certify::prove::Subject;
+use fmrl_core::certify::search::{certify_region, SearchOptions};
 use fmrl_core::pipeline::book::{Lookup, PolicyBook};
+use fmrl_core::pipeline::certification::Assignment;
+use fmrl_core::pipeline::Phase;
 use fmrl_core::policy::Policy;
 use fmrl_core::pong::PongConfig;
 use fmrl_core::verify::{verify_share, Share, VerifyConfig};
+use fmrl_node::certification as cert;
 use fmrl_node::learning::{self, Ids, ShareFigures};
 use fmrl_node::node;
 use fmrl_node::node::{start, Check, Param, Started};
 use fmrl_node::ros_args::ParamValue;
 use fmrl_node::topics;
-use futures::StreamExt;
-use pong_msgs::{Counterexample, Dataset, PolicyWeights, VerificationReport};
+use futures::{FutureExt, StreamExt};
+use pong_msgs::{
+    CertificationRequest, CertificationResult, CertificationTask, Counterexample, Dataset,
+    PipelineStatus, PolicyWeights, VerificationReport,
+};
 use ros2_client::Publisher;
 
 fn params() -> Vec<Param> {
@@ -50,7 +65,13 @@ fn params() -> Vec<Param> {
         Param {
             name: "threads",
             default: ParamValue::Integer(1),
-            description: "worker threads for this verifier's share",
+            description: "worker threads for this verifier's share and its certification boxes",
+            check: Check::Positive,
+        },
+        Param {
+            name: "request_period_ms",
+            default: ParamValue::Integer(1000),
+            description: "while certifying without a box, how often to ask the learner for one",
             check: Check::Positive,
         },
     ]
@@ -131,6 +152,76 @@ impl Verifier {
     }
 }
 
+/// The verifier's part in certification: the task it works on and what it answered.
+struct Certifier {
+    pong: PongConfig,
+    producer: String,
+    threads: usize,
+    request_ids: Ids,
+    result_ids: Ids,
+    /// The learner's phase and policy version, from its status.
+    learner: Option<(Phase, u64)>,
+    /// A task whose policy has not arrived yet.
+    waiting: Option<Assignment>,
+    /// Tasks answered (a task sent again after its answer crossed the request is skipped).
+    answered: BTreeSet<(u64, u64)>,
+}
+
+impl Certifier {
+    /// Takes a task if it is for this verifier and not answered yet.
+    fn take(&mut self, m: &CertificationTask) {
+        if m.worker != self.producer || self.answered.contains(&(m.policy_version, m.task_id)) {
+            return;
+        }
+        match cert::assignment(m, &self.pong) {
+            Ok(a) => self.waiting = Some(a),
+            Err(e) => tracing::warn!(task = m.task_id, "refusing a certification task: {e}"),
+        }
+    }
+
+    /// The request to publish now: while the learner certifies a version this verifier holds,
+    /// and no task is waiting.
+    fn request(&mut self, book: &PolicyBook) -> Option<CertificationRequest> {
+        let (phase, version) = self.learner?;
+        if phase != Phase::Certify || self.waiting.is_some() {
+            return None;
+        }
+        let Lookup::Exact(_) = book.lookup(version) else { return None };
+        Some(CertificationRequest { id: self.request_ids.take(), policy_version: version })
+    }
+
+    /// Partitions the waiting task's box if its policy is here; the result to publish.
+    async fn certify(&mut self, book: &PolicyBook) -> anyhow::Result<Option<CertificationResult>> {
+        let Some(a) = self.waiting.take() else { return Ok(None) };
+        let Lookup::Exact(policy) = book.lookup(a.task.version) else {
+            self.waiting = Some(a);
+            return Ok(None);
+        };
+        tracing::info!(version = a.task.version, task = a.task.id, "certifying a box");
+        let subject = Subject::policy(policy.clone());
+        let options = SearchOptions {
+            threads: self.threads,
+            time_limit_seconds: Some(a.time_limit_seconds),
+            ..SearchOptions::default()
+        };
+        let (pong, task) = (self.pong.clone(), a.task);
+        let run = tokio::task::spawn_blocking(move || {
+            certify_region(&pong, &subject, &task.serves, &options, &|_| {})
+        })
+        .await
+        .context("certification worker")?;
+        self.answered.insert((task.version, task.id));
+        tracing::info!(
+            version = task.version,
+            task = task.id,
+            boxes = run.leaves.len(),
+            seconds = run.stats.seconds,
+            "box certified"
+        );
+        Ok(Some(cert::result_msg(self.result_ids.take(), &task, &run.leaves, &run.stats)))
+    }
+}
+
 /// This verifier's share and verification settings, from its parameters.
 fn settings(started: &Started) -> anyhow::Result<(Share, VerifyConfig)> {
     let (worker, workers) = started.work_share()?;
@@ -156,10 +247,26 @@ async fn run() -> anyhow::Result<()> {
         cx_ids: Ids::new(&started.producer()),
         report_ids: Ids::new(&started.producer()),
     };
+    let mut certifier = Certifier {
+        pong: PongConfig::default(),
+        producer: started.producer(),
+        threads: verifier.config.threads,
+        request_ids: Ids::new(&started.producer()),
+        result_ids: Ids::new(&started.producer()),
+        learner: None,
+        waiting: None,
+        answered: BTreeSet::new(),
+    };
+    let request_period = Duration::from_millis(started.count("request_period_ms")?);
     let datasets = started.subscription::<Dataset>(&topics::DATASET)?;
     let weights = started.subscription::<PolicyWeights>(&topics::POLICY_WEIGHTS)?;
+    let statuses = started.subscription::<PipelineStatus>(&topics::PIPELINE_STATUS)?;
+    let tasks = started.subscription::<CertificationTask>(&topics::CERTIFICATION_TASKS)?;
     let cx_out = started.publisher::<Counterexample>(&topics::COUNTEREXAMPLES)?;
     let reports_out = started.publisher::<VerificationReport>(&topics::VERIFICATION_REPORTS)?;
+    let requests_out =
+        started.publisher::<CertificationRequest>(&topics::CERTIFICATION_REQUESTS)?;
+    let results_out = started.publisher::<CertificationResult>(&topics::CERTIFICATION_RESULTS)?;
     started.spawn_spinner()?;
     tracing::info!(
         worker = share.worker,
@@ -172,7 +279,12 @@ async fn run() -> anyhow::Result<()> {
     let mut done: Option<(u64, u32)> = None;
     let dataset_stream = datasets.async_stream().fuse();
     let weight_stream = weights.async_stream().fuse();
-    futures::pin_mut!(dataset_stream, weight_stream);
+    let status_stream = statuses.async_stream().fuse();
+    let task_stream = tasks.async_stream().fuse();
+    futures::pin_mut!(dataset_stream, weight_stream, status_stream, task_stream);
+    let mut ticker = tokio::time::interval(request_period);
+    // After a long box, one request, not one per period missed.
+    ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     loop {
         futures::select! {
             w = weight_stream.next() => match w {
@@ -185,6 +297,31 @@ async fn run() -> anyhow::Result<()> {
                 Some(Err(e)) => tracing::warn!(error = %e, "unreadable dataset"),
                 None => break,
             },
+            s = status_stream.next() => match s {
+                Some(Ok((m, _))) => match learning::directive(&m) {
+                    Ok(d) => certifier.learner = Some((d.phase, d.policy_version)),
+                    Err(e) => tracing::warn!("refusing a pipeline status: {e}"),
+                },
+                Some(Err(e)) => tracing::warn!(error = %e, "unreadable pipeline status"),
+                None => break,
+            },
+            t = task_stream.next() => match t {
+                Some(Ok((m, _))) => certifier.take(&m),
+                Some(Err(e)) => tracing::warn!(error = %e, "unreadable certification task"),
+                None => break,
+            },
+            _ = ticker.tick().fuse() => {
+                if let Some(r) = certifier.request(&book) {
+                    if let Err(e) = requests_out.async_publish(r).await {
+                        tracing::warn!(error = %e, "cannot publish a certification request");
+                    }
+                }
+            },
+        }
+        if let Some(result) = certifier.certify(&book).await? {
+            if let Err(e) = results_out.async_publish(result).await {
+                tracing::warn!(error = %e, "cannot publish a certification result");
+            }
         }
         let Some(round) = waiting.take() else { continue };
         let id = (round.policy_version, round.round);

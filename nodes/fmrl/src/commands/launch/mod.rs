@@ -238,6 +238,11 @@ pub fn run(args: LaunchArgs) -> anyhow::Result<()> {
         "dagger_held_out": dagger_held.as_ref().map(|h| serde_json::json!({
             "serves": h.serves, "misses": h.misses, "miss_rate": h.miss_rate
         })),
+        // The certificate of the final policy, as the learner's checker found it.
+        "certified_fraction": learner_summary.get("certified_fraction"),
+        "failing": learner_summary.get("failing"),
+        "open_fraction": learner_summary.get("open_fraction"),
+        "checker": learner_summary.get("checker"),
     });
     if args.json {
         print_json(&summary)?;
