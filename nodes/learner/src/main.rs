@@ -72,7 +72,12 @@ fn params() -> Vec<Param> {
             description: "wall-clock budget of the final policy's certification over the serve space (0 skips it)",
             check: Check::NonNegativeReal,
         },
-        int("certify_tasks", c.tasks as i64, "boxes the serve space is cut into at first for the verifiers"),
+        Param {
+            name: "certify_tasks",
+            default: ParamValue::Integer(c.tasks as i64),
+            description: "boxes the serve space is cut into at first for the verifiers",
+            check: Check::Positive,
+        },
         Param {
             name: "certify_task_s",
             default: ParamValue::Double(c.task_seconds),
