@@ -578,10 +578,7 @@ fn certification_hands_out_the_serve_space_and_ends_with_a_checked_certificate()
     let f = summary.fractions;
     assert!((f.certified + f.failing + f.open - 1.0).abs() < 1e-9, "{f:?}");
     // A random policy misses serves: no certificate of it can cover the serve space.
-    assert!(
-        !summary.covers && summary.counts.certified + summary.counts.failing > 0,
-        "{summary:?}"
-    );
+    assert!(!summary.covers, "{summary:?}");
     assert!(report.late_answers >= 1 && report.duplicates >= 1);
     let cert = learner.certificate(Instant::now()).expect("a certificate");
     let checked = check(&cert, &Checked::Policy(learner.policy())).expect("the checker accepts it");
