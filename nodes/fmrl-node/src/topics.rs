@@ -446,7 +446,12 @@ mod tests {
             }
         }
         assert!(endpoints("recorder").is_none());
-        assert_eq!(endpoints("learner").map(|e| e.publishes.len()), Some(3));
+        // The learner alone hands out policies, D and certification boxes.
+        for topic in [POLICY_WEIGHTS, DATASET, CERTIFICATION_TASKS] {
+            let writers =
+                ENDPOINTS.iter().filter(|e| e.publishes.iter().any(|t| t.name == topic.name));
+            assert_eq!(writers.map(|e| e.node).collect::<Vec<_>>(), ["learner"], "{}", topic.name);
+        }
     }
 
     #[test]
