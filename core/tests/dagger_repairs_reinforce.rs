@@ -3,17 +3,19 @@
 //! of the 10,000 held-out serves, with at most 5,000 expert labels. The run stops on a rollout
 //! that found no failure, and its totals are the sum of its iterations' and that rollout's.
 //! Then every pair of its D gets a verdict at the default eta (none unknown), verification finds
-//! genuine counterexamples that the held-out serves did not show, and Algorithm 3 reduces their
-//! number. Default settings throughout; the held-out serves are never seen by training or
-//! validation.
+//! genuine counterexamples that the held-out serves did not show. Algorithm 3 as the paper
+//! writes it reduces their number on the D it leaves; fmrl's fix keeps every label of D, labels
+//! the counterexample states themselves, and takes no refit that misses more validation serves.
+//! Default settings throughout; the held-out serves are never seen by training or validation.
 
 use fmrl_core::controllers::PolicyController;
 use fmrl_core::dagger::{self, DaggerConfig};
+use fmrl_core::dataset::LabelSource;
 use fmrl_core::eval::evaluate;
 use fmrl_core::pong::PongConfig;
 use fmrl_core::reinforce::{self, ReinforceConfig};
 use fmrl_core::seeds::{Purpose, SeedStream, HELD_OUT_SEED};
-use fmrl_core::verify::repair::{repair, RepairConfig};
+use fmrl_core::verify::repair::{repair, RepairConfig, RepairRule};
 use fmrl_core::verify::{verify_dataset, VerifyConfig, VerifySummary};
 
 #[test]
@@ -76,12 +78,38 @@ fn dagger_repairs_reinforce_and_verification_guides_a_further_repair() {
     assert_eq!(before.queries, outcome.dataset.len());
     assert_eq!(before.unknown, 0, "every query gets a verdict");
     assert!(before.genuine > 0, "verification finds failures the held-out serves did not show");
+    let paper = RepairConfig { rule: RepairRule::Paper, ..RepairConfig::default() };
     let repaired =
-        repair(&pong, outcome.policy, outcome.dataset, &RepairConfig::default(), &mut |_| {})
+        repair(&pong, outcome.policy.clone(), outcome.dataset.clone(), &paper, &mut |_| {})
             .unwrap();
     let after = VerifySummary::of(&repaired.after);
-    println!("after repair: {after:?}");
+    println!("after the paper's repair: {after:?}");
     assert!(after.genuine < before.genuine, "{} -> {}", before.genuine, after.genuine);
+
+    let fixed = RepairConfig::default();
+    assert_eq!(fixed.rule, RepairRule::Anchored);
+    let anchored =
+        repair(&pong, outcome.policy.clone(), outcome.dataset.clone(), &fixed, &mut |_| {})
+            .unwrap();
+    println!("after the fixed repair: {:?}", VerifySummary::of(&anchored.after));
+    assert!(!anchored.rounds.is_empty());
+    let kept = |l: &fmrl_core::dataset::ExpertLabel| {
+        anchored.dataset.labels().iter().any(|m| m.state == l.state && m.action == l.action)
+    };
+    assert!(outcome.dataset.labels().iter().all(kept), "every label of D is kept");
+    for r in &anchored.rounds {
+        let (old, new) = r.validation_misses.expect("the fixed rule validates every refit");
+        assert_eq!(r.rejected, new > old, "{r:?}");
+        assert_eq!(r.labels_removed, 0);
+    }
+    // A genuine counterexample that diagnosis corrected labels its own state.
+    let first = &anchored.rounds[0];
+    if first.summary.genuine > first.unavoidable {
+        let cx_states = anchored.dataset.labels().iter().filter(|l| {
+            l.provenance.source == LabelSource::Counterexample && l.provenance.step == 0
+        });
+        assert!(cx_states.count() > 0);
+    }
     let verdicts = |r: &[fmrl_core::verify::QueryResult]| {
         r.iter().map(|q| q.verdict.clone()).collect::<Vec<_>>()
     };
@@ -90,4 +118,5 @@ fn dagger_repairs_reinforce_and_verification_guides_a_further_repair() {
         verdicts(&results),
         "repair starts from the same verification"
     );
+    assert_eq!(verdicts(&anchored.before), verdicts(&results));
 }

@@ -67,6 +67,8 @@ struct State {
     everything_answered: BTreeSet<MessageKey>,
     #[serde(default)]
     failures_published: u64,
+    #[serde(default)]
+    excluded: BTreeSet<[u32; crate::pong::OBS_DIM]>,
     report: PipelineReport,
 }
 
@@ -102,6 +104,7 @@ impl Learner {
             first_dagger_version: self.first_dagger_version,
             everything_answered: self.everything_answered.clone(),
             failures_published: self.failures_published,
+            excluded: self.excluded.clone(),
             report: self.report.clone(),
         };
         serde_json::to_vec(&state).unwrap_or_default()
@@ -155,6 +158,7 @@ impl Learner {
             shares: s.shares.into_iter().collect::<BTreeMap<_, _>>(),
             answered: s.answered.into_iter().collect(),
             removals: s.removals.into_iter().collect(),
+            excluded: s.excluded,
             first_dagger_version: s.first_dagger_version,
             everything_answered: s.everything_answered,
             certification: None,

@@ -15,15 +15,17 @@
 //!    diagnosis join D when they arrive. The policy is then fitted on D and validated in
 //!    process, and the best one on validation is kept. DAgger ends when a version plays its
 //!    full serve quota without a single miss, or at the iteration or label limit.
-//! 3. **Verification.** Round r publishes D and the policy. Each verifier answers its share and
-//!    reports it. Diagnosers answer every genuine counterexample with labels and every benign
-//!    one with a removal. Once every share and every answer is in, the round stops if nothing
-//!    genuine was found or the round limit is reached; otherwise D is edited, the policy is
-//!    fitted and the next round starts. As in [`crate::verify::repair`], the last round verifies
-//!    the policy that is returned. One guard goes beyond the paper: a repaired policy that
-//!    misses more validation serves than DAgger's policy is refused and the run ends with the
-//!    policy of the round: removing the benign pairs (the labels nearest the decision
-//!    boundaries) and refitting can make a policy miss serves it returned.
+//! 3. **Verification.** Round r publishes the queries (D, less the pairs excluded so far) and
+//!    the policy. Each verifier answers its share and reports it. Diagnosers answer every
+//!    genuine counterexample with labels and every benign one with a removal. Once every share
+//!    and every answer is in, the round stops if nothing genuine was found or the round limit
+//!    is reached; otherwise the repair of [`crate::verify::repair`]'s anchored rule follows:
+//!    benign pairs leave the queries but stay in D, the labels join D, the policy is refitted
+//!    near itself (the anchor's fit, with its own actions on its rollouts as extra pairs), and
+//!    the refit replaces it only if it misses no more validation serves; a refused refit ends
+//!    verification with the policy of the round. As there, the last round verifies the policy
+//!    that is returned.
+//! 4. **Certification** ([`certification`]) of the policy verification hands on.
 //!
 //! A late answer (one about an older version) still contributes its labels but does not
 //! count toward the current iteration; a duplicate (same producer and sequence) is dropped.
@@ -51,11 +53,11 @@ use crate::dataset::{Dataset, ExpertLabel, LabelSource};
 use crate::delivery::{Arrival, MessageKey, SequenceTracker};
 use crate::eval::{evaluate, EvalReport};
 use crate::policy::Policy;
-use crate::pong::{Outcome, PongConfig, PongError, PongState};
+use crate::pong::{Outcome, PongConfig, PongError, PongState, OBS_DIM};
 use crate::reinforce::{self, ReinforceConfig, ReinforceError, UpdateStats};
 use crate::seeds::{Purpose, SeedStream};
 use crate::trajectory::{Trajectory, TrajectoryError};
-use crate::verify::repair::RepairConfig;
+use crate::verify::repair::{distillation_pairs, RepairConfig};
 use crate::verify::VerifySummary;
 
 /// The learner's phase.
@@ -245,14 +247,15 @@ pub struct RoundRecord {
     pub workers: u32,
     /// Counterexample answers that never came (timeout).
     pub unanswered: usize,
-    /// Labels added and removed by the repair after it (0 for the last round).
+    /// Labels the repair after it added (0 for the last round).
     pub labels_added: usize,
-    /// Labels removed for benign counterexamples.
-    pub labels_removed: usize,
+    /// Pairs the repair took out of the queries for benign counterexamples (they stay in D).
+    #[serde(default)]
+    pub queries_excluded: usize,
     /// Validation misses of the policy the repair after this round fitted.
     pub repaired_validation_misses: Option<u64>,
     /// Whether that repair was refused for missing more validation serves than the policy
-    /// DAgger delivered (the run then ends with this round's policy).
+    /// verified in this round (verification then ends with this round's policy).
     pub repair_rejected: bool,
 }
 
@@ -351,6 +354,8 @@ pub struct Learner {
     shares: BTreeMap<u32, ShareReport>,
     answered: BTreeMap<MessageKey, Vec<ExpertLabel>>,
     removals: BTreeMap<MessageKey, PongState>,
+    /// Observations of the pairs of D that are no longer queries (benign counterexamples).
+    excluded: BTreeSet<[u32; OBS_DIM]>,
     first_dagger_version: Option<u64>,
     everything_answered: BTreeSet<MessageKey>,
     // Certification (not checkpointed: a restarted learner certifies again)
@@ -413,6 +418,7 @@ impl Learner {
             shares: BTreeMap::new(),
             answered: BTreeMap::new(),
             removals: BTreeMap::new(),
+            excluded: BTreeSet::new(),
             report: PipelineReport {
                 phase,
                 reinforce: UpdateStats {
@@ -486,6 +492,13 @@ impl Learner {
     /// D.
     pub fn dataset(&self) -> &Dataset {
         &self.dataset
+    }
+
+    /// The queries of the current verification round: the pairs of D not excluded for a
+    /// benign counterexample.
+    pub fn queries(&self) -> Vec<ExpertLabel> {
+        let kept = |l: &&ExpertLabel| !self.excluded.contains(&observation_bits(&l.state));
+        self.dataset.labels().iter().filter(kept).cloned().collect()
     }
 
     /// The DAgger iteration or verification round under way.
@@ -760,7 +773,7 @@ impl Learner {
                 other.worker, other.workers
             ));
         }
-        let n = self.dataset.len() as u32;
+        let n = self.queries().len() as u32;
         if let Some(bad) =
             share.query_indices.iter().find(|&&i| i >= n || i % share.workers != share.worker)
         {
@@ -894,6 +907,7 @@ impl Learner {
         self.phase = Phase::Verify;
         self.round = 1;
         self.shares.clear();
+        self.excluded.clear();
         Ok(vec![Command::PublishPolicy, Command::PublishDataset])
     }
 
@@ -926,12 +940,12 @@ impl Learner {
         let mut record = RoundRecord {
             round: self.round,
             policy_version: self.policy.version,
-            queries: self.dataset.len(),
+            queries: self.queries().len(),
             summary: summary.clone(),
             workers,
             unanswered: needed.saturating_sub(have),
             labels_added: 0,
-            labels_removed: 0,
+            queries_excluded: 0,
             repaired_validation_misses: None,
             repair_rejected: false,
         };
@@ -946,19 +960,40 @@ impl Learner {
             }
             return Ok(self.end_verification());
         }
+        let queries = self.queries().len();
         for state in std::mem::take(&mut self.removals).values() {
-            record.labels_removed += self.dataset.remove_state(state);
+            self.excluded.insert(observation_bits(state));
         }
+        record.queries_excluded = queries - self.queries().len();
         for labels in std::mem::take(&mut self.answered).values() {
             record.labels_added +=
                 self.dataset.aggregate(labels, self.config.repair.max_labels).added;
         }
         let version = self.policy.version;
-        let repaired =
-            fit(self.policy.clone(), &self.dataset, &self.config.repair.fit, &mut self.rng);
+        let anchor = &self.config.repair.anchor;
+        let mut training = self.dataset.clone();
+        let pairs = distillation_pairs(
+            &self.pong,
+            &self.policy,
+            anchor.distill_serves,
+            self.config.repair.seed,
+        );
+        training.aggregate(pairs.labels(), usize::MAX);
+        let repaired = fit(self.policy.clone(), &training, &anchor.fit, &mut self.rng);
         let validation = self.validate(&repaired)?;
         record.repaired_validation_misses = Some(validation.misses);
-        let baseline = self.report.dagger_validation.as_ref().map_or(u64::MAX, |v| v.misses);
+        // The policy verified in this round: the one DAgger handed on, or the last refit taken
+        // since (rounds of this verification are about versions from DAgger's on).
+        let handed_on = self.dagger_policy.as_ref().map_or(0, |p| p.version);
+        let baseline = self
+            .report
+            .rounds
+            .iter()
+            .rev()
+            .take_while(|r| r.policy_version >= handed_on)
+            .find_map(|r| r.repaired_validation_misses)
+            .or(self.report.dagger_validation.as_ref().map(|v| v.misses))
+            .unwrap_or(u64::MAX);
         if validation.misses > baseline {
             // Robustness bought with misses is no repair: keep the policy verified this round.
             record.repair_rejected = true;
@@ -975,6 +1010,11 @@ impl Learner {
         self.shares.clear();
         Ok(vec![Command::PublishPolicy, Command::PublishDataset])
     }
+}
+
+/// A state's observation, bit for bit (how D's pairs are matched).
+fn observation_bits(state: &PongState) -> [u32; OBS_DIM] {
+    state.observation().map(f32::to_bits)
 }
 
 #[cfg(test)]

@@ -243,16 +243,21 @@ fn run_pipeline(resume: bool) -> Learner {
         assert_eq!(r.unanswered, 0);
     }
     for r in report.rounds.iter().filter(|r| r.repaired_validation_misses.is_some()) {
-        assert_eq!(r.labels_removed > 0, r.summary.benign > 0, "benign pairs are removed: {r:?}");
+        let excluded = r.queries_excluded > 0;
+        assert_eq!(excluded, r.summary.benign > 0, "benign pairs leave the queries: {r:?}");
     }
-    // A refused repair ends the run; an accepted one never misses more than DAgger's policy.
-    let baseline = report.dagger_validation.as_ref().unwrap().misses;
+    // Benign pairs stay in D: D only grows.
+    assert!(report.rounds.windows(2).all(|w| w[1].queries <= w[0].queries + w[0].labels_added));
+    // A refused repair ends verification; an accepted one misses no more validation serves
+    // than the policy of its round.
+    let mut baseline = report.dagger_validation.as_ref().unwrap().misses;
     for (i, r) in report.rounds.iter().enumerate() {
         if r.repair_rejected {
             assert_eq!(i, report.rounds.len() - 1);
             assert!(r.repaired_validation_misses.unwrap() > baseline);
         } else if let Some(m) = r.repaired_validation_misses {
             assert!(m <= baseline);
+            baseline = m;
         }
     }
     assert!(learner.dagger_policy().is_some());
@@ -267,7 +272,7 @@ fn run_round(
     diagnosers: &mut [Diagnoser],
 ) -> Vec<Command> {
     let policy = learner.policy().clone();
-    let labels = learner.dataset().labels().to_vec();
+    let labels = learner.queries();
     let config = VerifyConfig { threads: 1, ..VerifyConfig::default() };
     let mut commands = Vec::new();
     let mut reports = Vec::new();

@@ -13,7 +13,7 @@ use fmrl_core::pipeline::book::PolicyBook;
 use fmrl_core::pipeline::intake::{Admission, Intake, Ready, Versioned};
 use fmrl_core::policy::{ForwardScratch, Policy};
 use fmrl_core::pong::PongConfig;
-use fmrl_core::verify::repair::counterexample_failure;
+use fmrl_core::verify::repair::{counterexample_failure, counterexample_label};
 use fmrl_core::verify::CounterexampleClass;
 use fmrl_node::learning::{self, Diagnosed, Ids};
 use fmrl_node::node::{start, Check, Param, Started};
@@ -107,11 +107,14 @@ impl Worker {
                             cx.query_index,
                             &mut self.scratch,
                         );
-                        let d = self.diagnoser.diagnose(
+                        let mut d = self.diagnoser.diagnose(
                             policy,
                             &failure,
                             LabelSource::Counterexample,
                         )?;
+                        // The counterexample state itself is labelled too (the repair's fix).
+                        let own = counterexample_label(&failure, &d, cx.query_index as usize);
+                        d.labels.extend(own);
                         let of = Diagnosed {
                             failure: &cx.id,
                             failure_id: cx.query_index,

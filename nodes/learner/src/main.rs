@@ -258,7 +258,7 @@ impl Outputs {
                 Command::PublishDataset => {
                     let id = self.ids[1].take();
                     let (version, round) = (learner.policy().version, learner.round());
-                    let m = learning::dataset_msg(id, version, round, learner.dataset().labels());
+                    let m = learning::dataset_msg(id, version, round, &learner.queries());
                     let queries = m.labels.len();
                     tracing::info!(round, queries, version, "verification round");
                     self.dataset.async_publish(m).await.context("cannot publish D")?;

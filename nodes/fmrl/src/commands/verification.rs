@@ -15,7 +15,7 @@ use fmrl_core::eval::{evaluate, held_out};
 use fmrl_core::pong::PongConfig;
 use fmrl_core::reinforce::{self, ReinforceConfig};
 use fmrl_core::seeds::{Purpose, SeedStream};
-use fmrl_core::verify::repair::{repair, RepairConfig};
+use fmrl_core::verify::repair::{repair, RepairConfig, RepairRule, RoundReport};
 use fmrl_core::verify::{verify_dataset, QueryResult, VerifyConfig, VerifySummary};
 use serde::Serialize;
 
@@ -113,17 +113,50 @@ struct VerificationReport {
     random_test_serves: u64,
     random_test_misses: u64,
     held_out_misses_before: u64,
-    held_out_misses_after: u64,
-    repair_rounds: Vec<fmrl_core::verify::repair::RoundReport>,
-    after: VerifySummary,
-    labels_after: usize,
-    /// The repaired policy verified on the original D (the repair changed D).
-    after_on_original: VerifySummary,
+    /// Algorithm 3 as the paper writes it, and fmrl's fix with its anchor variants; the
+    /// default rule's run is the first anchored one.
+    repairs: Vec<RepairRun>,
     /// Why DAgger stopped, and the serves of the rollout that found no failure if that did.
     dagger_stop: String,
     dagger_clean_serves: Option<u64>,
     /// Hidden ReLUs of the policy.
     relus: usize,
+}
+
+/// One run of Algorithm 3 from the DAgger policy and D.
+#[derive(Serialize)]
+struct RepairRun {
+    /// What differs.
+    name: String,
+    config: RepairConfig,
+    rounds: Vec<RoundReport>,
+    /// Verdicts on the queries the run ended with.
+    after: VerifySummary,
+    /// |D| at the end.
+    labels_after: usize,
+    /// The returned policy verified on the original D.
+    after_on_original: VerifySummary,
+    held_out_misses: u64,
+    seconds: f64,
+}
+
+/// Serves of distillation in the variant that tries it.
+const DISTILL_SERVES: u64 = 200;
+
+/// The variants of Algorithm 3 the experiment compares: the paper's rule, the default fix, and
+/// the fix with distillation and with DAgger's fit instead of the anchor's.
+fn repair_variants(base: &RepairConfig) -> Vec<(String, RepairConfig)> {
+    let anchored = RepairConfig { rule: RepairRule::Anchored, ..base.clone() };
+    let mut distilled = anchored.clone();
+    distilled.anchor.distill_serves = DISTILL_SERVES;
+    let mut dagger_fit = anchored.clone();
+    dagger_fit.anchor.fit = base.fit.clone();
+    vec![
+        ("as the paper writes it".into(), RepairConfig { rule: RepairRule::Paper, ..base.clone() }),
+        ("fixed (the default)".into(), anchored),
+        (format!("fixed, with distillation on {DISTILL_SERVES} serves"), distilled),
+        ("fixed, with DAgger's fit".into(), dagger_fit),
+    ]
 }
 
 /// Runs the experiment.
@@ -175,29 +208,45 @@ pub fn run(args: VerificationArgs, output: &Output) -> anyhow::Result<()> {
     )?;
     let before_eval = held_out(&pong, &policy, 10_000)?;
 
-    tracing::info!("Algorithm 3");
-    let repair_config = RepairConfig {
+    let base = RepairConfig {
         rounds: args.rounds,
         verify: config.clone(),
         seed: args.seed,
         ..RepairConfig::default()
     };
-    let outcome = repair(&pong, policy, dataset.clone(), &repair_config, &mut |r| {
-        tracing::info!(
-            round = r.round,
-            genuine = r.summary.genuine,
-            benign = r.summary.benign,
-            "repair round"
-        );
-    })?;
-    save_policy(&outcome.policy, &dir.join("repaired.fmrlpol"))?;
-    tracing::info!(queries = dataset.len(), "verifying the repaired policy on the original D");
-    let on_original = verify_dataset(&pong, &outcome.policy, &dataset, &config, &|_| {})?;
-    let after_eval = held_out(&pong, &outcome.policy, 10_000)?;
-    let results =
-        RepairResults { eta: args.eta, before: full.clone(), after: outcome.after.clone() };
-    std::fs::write(dir.join("verdicts.json"), serde_json::to_string(&results)?)?;
-    robustness_figures(&results, &args.out_dir.join("robustness"))?;
+    let mut repairs = Vec::new();
+    for (name, repair_config) in repair_variants(&base) {
+        tracing::info!(variant = %name, "Algorithm 3");
+        let started = std::time::Instant::now();
+        let outcome = repair(&pong, policy.clone(), dataset.clone(), &repair_config, &mut |r| {
+            tracing::info!(
+                round = r.round,
+                genuine = r.summary.genuine,
+                benign = r.summary.benign,
+                rejected = r.rejected,
+                "repair round"
+            );
+        })?;
+        let seconds = started.elapsed().as_secs_f64();
+        let on_original = verify_dataset(&pong, &outcome.policy, &dataset, &config, &|_| {})?;
+        if repair_config == base {
+            save_policy(&outcome.policy, &dir.join("repaired.fmrlpol"))?;
+            let results =
+                RepairResults { eta: args.eta, before: full.clone(), after: on_original.clone() };
+            std::fs::write(dir.join("verdicts.json"), serde_json::to_string(&results)?)?;
+            robustness_figures(&results, &args.out_dir.join("robustness"))?;
+        }
+        repairs.push(RepairRun {
+            name,
+            config: repair_config,
+            rounds: outcome.rounds,
+            after: VerifySummary::of(&outcome.after),
+            labels_after: outcome.dataset.len(),
+            after_on_original: VerifySummary::of(&on_original),
+            held_out_misses: held_out(&pong, &outcome.policy, 10_000)?.misses,
+            seconds,
+        });
+    }
 
     let report = VerificationReport {
         seed: args.seed,
@@ -210,11 +259,7 @@ pub fn run(args: VerificationArgs, output: &Output) -> anyhow::Result<()> {
         random_test_serves: random.serves,
         random_test_misses: random.misses,
         held_out_misses_before: before_eval.misses,
-        held_out_misses_after: after_eval.misses,
-        repair_rounds: outcome.rounds.clone(),
-        after: VerifySummary::of(&outcome.after),
-        labels_after: outcome.dataset.len(),
-        after_on_original: VerifySummary::of(&on_original),
+        repairs,
         dagger_stop,
         dagger_clean_serves,
         relus,
@@ -257,7 +302,9 @@ fn markdown(r: &VerificationReport, full: &[QueryResult], command: &str) -> Stri
     let _ = writeln!(md, "## Every pair of D ({} queries)\n", r.labels);
     let _ = writeln!(md, "| policy | queries | robust (bounds) | robust (Z3) | genuine | benign | float artifacts | unknown |\n|---|---:|---:|---:|---:|---:|---:|---:|");
     md.push_str(&row("DAgger policy", &r.full));
-    md.push_str(&row("after Algorithm 3", &r.after));
+    for run in &r.repairs {
+        md.push_str(&row(&format!("after Algorithm 3, {}", run.name), &run.after_on_original));
+    }
     let t = &r.full_timing;
     let _ = writeln!(md, "\nFull verifier (bounds, then attack, then tightened Z3): {:.1} s wall for all queries; per query median {:.3} ms, p95 {:.3} ms, max {:.1} ms.\n", r.full_wall_seconds, 1e3 * t.median_seconds, 1e3 * t.p95_seconds, 1e3 * t.max_seconds);
     let _ = writeln!(
@@ -322,33 +369,70 @@ fn markdown(r: &VerificationReport, full: &[QueryResult], command: &str) -> Stri
         }
         md.push('\n');
     }
-    let _ = writeln!(md, "## Algorithm 3\n");
-    let _ = writeln!(md, "| round | genuine | benign | float artifacts | unknown | labels added | labels removed | unavoidable | |D| after | seconds |\n|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
-    for round in &r.repair_rounds {
-        let s = &round.summary;
-        let _ = writeln!(
-            md,
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.1} |",
-            round.round,
-            s.genuine,
-            s.benign,
-            s.float_artifacts,
-            s.unknown,
-            round.labels_added,
-            round.labels_removed,
-            round.unavoidable,
-            round.labels_total,
-            round.seconds
-        );
-    }
-    let held = match r.held_out_misses_after.cmp(&r.held_out_misses_before) {
-        std::cmp::Ordering::Less => "fewer",
-        std::cmp::Ordering::Equal => "as many",
-        std::cmp::Ordering::Greater => "more",
-    };
-    let _ = writeln!(md, "\nGenuine counterexamples of the policy before repair, on the original D ({} labels): {}. Of the repaired policy: {} on the D the repair left ({} labels; benign counterexamples remove their pair, the paper's rule), and {} on the original D. Held-out misses (10,000 serves): {} before, {} after; the repaired policy misses {held} held-out serves.\n", r.labels, r.full.genuine, r.after.genuine, r.labels_after, r.after_on_original.genuine, r.held_out_misses_before, r.held_out_misses_after);
+    algorithm_3(&mut md, r);
     let _ =
         writeln!(md, "![Figure 1](robustness-before.svg)\n\n![Figure 2](robustness-after.svg)\n");
     let _ = writeln!(md, "Each pair of circles is an expert ball position (ring) and its counterexample (dot), as in the paper's figures 1 and 2.");
     md
+}
+
+/// The Algorithm 3 section: the variants side by side, then the rounds of each.
+fn algorithm_3(md: &mut String, r: &VerificationReport) {
+    let _ = writeln!(md, "## Algorithm 3, as written and fixed\n");
+    let anchor = RepairConfig::default().anchor;
+    let fit = RepairConfig::default().fit;
+    let distill = match anchor.distill_serves {
+        0 => String::new(),
+        n => format!(", plus the previous policy's own actions on the states of {n} of its serves"),
+    };
+    let _ = writeln!(md, "As the paper writes it, a benign counterexample removes its pair from D and the policy is fine-tuned on D with DAgger's fit ({} epochs at step size {}). The fix keeps benign pairs as labels (they leave only the query set), labels the counterexample state itself with the first action of its diagnosed correction, refits near the previous policy ({} epochs at step size {}{distill}), and takes a round's policy only if it misses no more of {} validation serves. The variants change one part of the fix each. Every run starts from the DAgger policy and its D ({} labels); the counts are on that original D, and held-out misses are of 10,000 serves.\n", fit.epochs, fit.learning_rate, anchor.fit.epochs, anchor.fit.learning_rate, anchor.validation_serves, r.labels);
+    let _ = writeln!(md, "| Algorithm 3 | rounds | refits refused | genuine on the original D | benign | |D| after | held-out misses | seconds |\n|---|---:|---:|---:|---:|---:|---:|---:|");
+    let _ = writeln!(
+        md,
+        "| none (the DAgger policy) | 0 | 0 | {} | {} | {} | {} | |",
+        r.full.genuine, r.full.benign, r.labels, r.held_out_misses_before
+    );
+    for run in &r.repairs {
+        let refused = run.rounds.iter().filter(|x| x.rejected).count();
+        let _ = writeln!(
+            md,
+            "| {} | {} | {refused} | {} | {} | {} | {} | {:.1} |",
+            run.name,
+            run.rounds.len(),
+            run.after_on_original.genuine,
+            run.after_on_original.benign,
+            run.labels_after,
+            run.held_out_misses,
+            run.seconds
+        );
+    }
+    for run in &r.repairs {
+        let _ = writeln!(md, "\n### Rounds: {}\n", run.name);
+        let _ = writeln!(md, "| round | genuine | benign | float artifacts | unknown | labels added | labels removed | queries excluded | unavoidable | validation misses (before, after) | refused | |D| after | seconds |\n|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---|---:|---:|");
+        for round in &run.rounds {
+            let s = &round.summary;
+            let validation =
+                round.validation_misses.map_or("".into(), |(a, b)| format!("{a}, {b}"));
+            let _ = writeln!(
+                md,
+                "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {validation} | {} | {} | {:.1} |",
+                round.round,
+                s.genuine,
+                s.benign,
+                s.float_artifacts,
+                s.unknown,
+                round.labels_added,
+                round.labels_removed,
+                round.queries_excluded,
+                round.unavoidable,
+                if round.rejected { "yes" } else { "no" },
+                round.labels_total,
+                round.seconds
+            );
+        }
+        if run.rounds.is_empty() {
+            let _ = writeln!(md, "| (no round: nothing genuine) | | | | | | | | | | | | |");
+        }
+    }
+    md.push('\n');
 }

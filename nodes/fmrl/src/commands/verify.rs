@@ -10,7 +10,7 @@ use fmrl_core::dataset::Dataset;
 use fmrl_core::eval::held_out;
 use fmrl_core::policy::Policy;
 use fmrl_core::pong::{PongConfig, OBS_DIM, OBS_NAMES};
-use fmrl_core::verify::repair::{repair, RepairConfig, RoundReport};
+use fmrl_core::verify::repair::{repair, RepairConfig, RepairRule, RoundReport};
 use fmrl_core::verify::{verify_dataset, QueryResult, VerifyConfig, VerifySummary};
 use serde::Serialize;
 
@@ -121,6 +121,29 @@ pub struct RepairArgs {
     /// Write the verdicts before and after repair (JSON), for `fmrl plot robustness`.
     #[arg(long, value_name = "FILE")]
     pub results_out: Option<PathBuf>,
+    /// `paper`: Algorithm 3 as written (benign pairs leave D, DAgger's fit, every round kept);
+    /// `anchored`: fmrl's fix (benign pairs stay labels, counterexample states labelled, an
+    /// anchored refit taken only if it misses no more validation serves).
+    #[arg(long, value_enum, default_value_t = Rule::Anchored)]
+    pub rule: Rule,
+}
+
+/// The rule of `fmrl repair --rule`.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum Rule {
+    /// As the paper writes it.
+    Paper,
+    /// fmrl's fix.
+    Anchored,
+}
+
+impl From<Rule> for RepairRule {
+    fn from(r: Rule) -> RepairRule {
+        match r {
+            Rule::Paper => RepairRule::Paper,
+            Rule::Anchored => RepairRule::Anchored,
+        }
+    }
 }
 
 /// Summary statistics of query times.
@@ -258,8 +281,12 @@ pub fn run_repair(args: RepairArgs, output: &Output) -> anyhow::Result<()> {
     let verify = args.options.config()?;
     let (policy, dataset) = args.options.load(&pong)?;
     let labels_before = dataset.len();
-    let config =
-        RepairConfig { rounds: args.rounds, verify: verify.clone(), ..RepairConfig::default() };
+    let config = RepairConfig {
+        rounds: args.rounds,
+        verify: verify.clone(),
+        rule: args.rule.into(),
+        ..RepairConfig::default()
+    };
     let before_eval = held_out(&pong, &policy, 10_000)?;
     let bar = output.bar(args.rounds as u64, "rounds");
     let started = std::time::Instant::now();
@@ -275,6 +302,8 @@ pub fn run_repair(args: RepairArgs, output: &Output) -> anyhow::Result<()> {
             unknown = s.unknown,
             labels_added = round.labels_added,
             labels_removed = round.labels_removed,
+            queries_excluded = round.queries_excluded,
+            rejected = round.rejected,
             unavoidable = round.unavoidable,
             seconds = round.seconds,
             "repair round"
