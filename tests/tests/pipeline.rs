@@ -113,6 +113,11 @@ fn the_pipeline_reaches_a_policy_that_passes_held_out_serves_and_shares_work_exa
         assert!(r["queries"].as_u64().unwrap() > 0);
     }
     check_the_certificate(&summary, dir.path());
+    let map = summary["certificate_map"].as_array().expect("the certificate's map");
+    assert_eq!(map.len(), 2, "{map:?}");
+    for file in map {
+        assert!(Path::new(file.as_str().unwrap()).is_file(), "{file} missing");
+    }
     for file in ["final.fmrlpol", "dagger.fmrlpol", "dataset.jsonl", "certificate.jsonl"] {
         assert!(dir.path().join("learner").join(file).is_file(), "{file} missing");
     }

@@ -287,6 +287,21 @@ impl Pool {
     }
 }
 
+/// A worker's answer that cuts the task's box in two along x0, with these labels (a failing
+/// half names its centre as the missed serve), for tests of the pool and its users.
+#[cfg(test)]
+pub(crate) fn halves(task: &Task, first: Status, second: Status) -> TaskResult {
+    let (a, b) = task.serves.split(0).expect("wide enough");
+    let leaf = |serves: ServeBox, status: Status| Leaf {
+        serves,
+        status,
+        missed: (status == Status::Failing).then(|| serves.centre()),
+        proof: None,
+        depth: 1,
+    };
+    TaskResult { id: task.id, version: task.version, leaves: vec![leaf(a, first), leaf(b, second)] }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -299,23 +314,6 @@ mod tests {
 
     fn region() -> ServeBox {
         ServeSpace::of(&PongConfig::default()).bounds
-    }
-
-    /// A worker's answer that cuts the task's box in two along x0, with these labels.
-    fn halves(task: &Task, first: Status, second: Status) -> TaskResult {
-        let (a, b) = task.serves.split(0).expect("wide enough");
-        let leaf = |serves: ServeBox, status: Status| Leaf {
-            serves,
-            status,
-            missed: (status == Status::Failing).then(|| serves.centre()),
-            proof: None,
-            depth: 1,
-        };
-        TaskResult {
-            id: task.id,
-            version: task.version,
-            leaves: vec![leaf(a, first), leaf(b, second)],
-        }
     }
 
     #[test]

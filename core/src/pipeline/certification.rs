@@ -424,28 +424,12 @@ impl Learner {
 mod tests {
     use super::*;
     use crate::certify::check::{check, Checked};
+    use crate::certify::pool::halves;
     use crate::certify::prove::Subject;
     use crate::certify::search::certify_region;
 
     fn config(budget_seconds: f64) -> CertificationConfig {
         CertificationConfig { budget_seconds, tasks: 8, task_seconds: 1.0, ..Default::default() }
-    }
-
-    /// A worker's answer cutting the task's box in two along x0, with these labels.
-    fn halves(task: &Task, first: Status, second: Status) -> TaskResult {
-        let (a, b) = task.serves.split(0).expect("wide enough");
-        let leaf = |serves: crate::certify::ServeBox, status: Status| Leaf {
-            serves,
-            status,
-            missed: (status == Status::Failing).then(|| serves.centre()),
-            proof: None,
-            depth: 1,
-        };
-        TaskResult {
-            id: task.id,
-            version: task.version,
-            leaves: vec![leaf(a, first), leaf(b, second)],
-        }
     }
 
     #[test]

@@ -226,9 +226,11 @@ pub fn run(args: LaunchArgs) -> anyhow::Result<()> {
         )?),
         false => None,
     };
+    let map = certificate_map(&learner_out)?;
     let summary = serde_json::json!({
         "out": out,
         "bag": (!args.no_record).then(|| out.join("bag")),
+        "certificate_map": map,
         "domain_id": domain,
         "wall_seconds": wall,
         "learner": learner_summary,
@@ -415,4 +417,18 @@ async fn supervise(
         })
         .unwrap_or_default();
     Ok((summary, timeline.by_phase(&starts, ended), restarts))
+}
+
+/// Draws the map of the learner's certificate (`certificate-map.png` and `.svg` beside it), if
+/// the learner wrote one; the files drawn.
+fn certificate_map(learner_out: &Path) -> anyhow::Result<Vec<PathBuf>> {
+    let path = learner_out.join("certificate.jsonl");
+    if !path.is_file() {
+        return Ok(Vec::new());
+    }
+    let file =
+        std::fs::File::open(&path).with_context(|| format!("cannot open {}", path.display()))?;
+    let cert = fmrl_core::certify::cert::Certificate::read(std::io::BufReader::new(file))
+        .with_context(|| format!("cannot read the certificate {}", path.display()))?;
+    crate::certmap::write(&cert, &learner_out.join("certificate-map"))
 }
