@@ -46,8 +46,9 @@ TOPICS = {  # name -> pong_msgs type
     f"{NS}/pair_0/states": "StateBatch",
     f"{NS}/pair_0/actions": "ActionBatch",
 }
-# Writers of each topic: pong_sim, the actor, the learner, two diagnosers, two verifiers.
-WRITERS = {name: 2 if name.rsplit("/", 1)[1] in ("expert_labels", "dataset_edits", "counterexamples",
+# Writers of each topic: pong_sim, the actor, the learner, two diagnosers, two verifiers (and
+# failures: pong_sim, and the learner for the missed serves of failing certificate boxes).
+WRITERS = {name: 2 if name.rsplit("/", 1)[1] in ("failures", "expert_labels", "dataset_edits", "counterexamples",
                                                  "verification_reports", "certification_requests",
                                                  "certification_results") else 1 for name in TOPICS}
 VIEW_TOPIC = f"{NS}/pair_0/view"
@@ -288,9 +289,12 @@ def check_contents(got, late, summary):
         assert t.id.producer == sim and t.outcome in set(c_traj.values()) and t.actions and set(t.actions) <= actions_ok
         assert in_field(t.initial_state) and t.initial_state.step == 0
     for f in got[f"{NS}/failures"]:
-        assert f.id.producer == sim and f.trajectory.outcome == c_traj["MISSED"] and f.trajectory.actions
-    # Every failure event pong_sim published is the learner's too.
-    assert max(f.id.sequence for f in got[f"{NS}/failures"]) + 1 == summary["failures_seen"]
+        assert f.id.producer in (sim, learner) and f.trajectory.outcome == c_traj["MISSED"] and f.trajectory.actions
+    # Every failure event pong_sim published is the learner's too, as are the missed serves of
+    # failing certificate boxes the learner published itself.
+    from_sim = max(f.id.sequence for f in got[f"{NS}/failures"] if f.id.producer == sim) + 1
+    from_learner = sum(1 for f in got[f"{NS}/failures"] if f.id.producer == learner)
+    assert from_sim + from_learner == summary["failures_seen"]
 
     weights = got[f"{NS}/policy_weights"]
     for w in weights:
