@@ -113,6 +113,21 @@ pub struct CertificationSummary {
     pub stats: SearchStats,
 }
 
+impl CertificationSummary {
+    /// Whether this certificate is better than `other`: it covers the serve space where the
+    /// other does not, or less of it fails, or (failing as much) more of it is certified.
+    pub fn better_than(&self, other: &CertificationSummary) -> bool {
+        let (a, b) = (&self.fractions, &other.fractions);
+        if self.covers != other.covers {
+            return self.covers;
+        }
+        if a.failing != b.failing {
+            return a.failing < b.failing;
+        }
+        a.certified > b.certified
+    }
+}
+
 /// The certification of one policy version.
 #[derive(Clone, Debug)]
 pub struct Stage {
@@ -373,8 +388,22 @@ impl Learner {
         if !finished {
             return Vec::new();
         }
+        if self.best_certified.as_ref().is_none_or(|(_, _, best)| summary.better_than(best)) {
+            self.best_certified = Some((self.policy.clone(), stage.clone(), summary.clone()));
+        }
         let made = self.report.certifications.len();
         if summary.covers || missed.is_empty() || made >= self.config.certification.rounds {
+            // The run ends with the best certified policy: a later one that certified worse
+            // does not replace it.
+            if let Some((policy, stage, _)) = self.best_certified.take() {
+                if policy.version != self.policy.version {
+                    self.policy = policy;
+                    self.certification = Some(stage);
+                    // The final validation describes the policy the run ends with.
+                    self.report.final_validation = self.validate(&self.policy.clone()).ok();
+                }
+            }
+            self.report.certified_version = Some(self.policy.version);
             self.phase = Phase::Done;
             return vec![Command::Finished];
         }

@@ -162,6 +162,7 @@ impl Learner {
             first_dagger_version: s.first_dagger_version,
             everything_answered: s.everything_answered,
             certification: None,
+            best_certified: None,
             producer: "/learner".into(),
             failures_published: s.failures_published,
             requests: SequenceTracker::new(),

@@ -300,6 +300,9 @@ pub struct PipelineReport {
     /// is the final policy's.
     #[serde(default)]
     pub certifications: Vec<CertificationSummary>,
+    /// The version the run ended with after certification: the best certified one.
+    #[serde(default)]
+    pub certified_version: Option<u64>,
     /// Duplicated messages dropped.
     pub duplicates: u64,
     /// Stale answers (about older versions) that only contributed labels.
@@ -360,6 +363,8 @@ pub struct Learner {
     everything_answered: BTreeSet<MessageKey>,
     // Certification (not checkpointed: a restarted learner certifies again)
     certification: Option<Stage>,
+    /// The best certification so far, with its policy (the run ends with it).
+    best_certified: Option<(Policy, Stage, CertificationSummary)>,
     /// The producer name of the learner's own messages (failure events of failing serves).
     producer: String,
     /// Failure events of failing serves published so far.
@@ -438,6 +443,7 @@ impl Learner {
                 final_validation: None,
                 verified: false,
                 certifications: Vec::new(),
+                certified_version: None,
                 duplicates: 0,
                 late_answers: 0,
                 failures_seen: 0,
@@ -448,6 +454,7 @@ impl Learner {
             first_dagger_version: None,
             everything_answered: BTreeSet::new(),
             certification: None,
+            best_certified: None,
             producer: "/learner".into(),
             failures_published: 0,
             requests: SequenceTracker::new(),
@@ -802,7 +809,7 @@ impl Learner {
         }
     }
 
-    fn validate(&mut self, policy: &Policy) -> Result<EvalReport, PipelineError> {
+    pub(super) fn validate(&mut self, policy: &Policy) -> Result<EvalReport, PipelineError> {
         let stream = SeedStream::new(self.config.dagger.seed, Purpose::Validation);
         let report = evaluate(
             &self.pong,

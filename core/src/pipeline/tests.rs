@@ -659,5 +659,27 @@ fn a_failing_box_of_the_certificate_is_diagnosed_and_dagger_goes_on() {
     // Verified without a counterexample, the new version is certified: the second of two.
     assert_eq!(close_verification(&mut learner, 1), vec![Command::PublishStatus]);
     assert_eq!(learner.phase(), Phase::Certify);
+    // The second certification fails on a whole task (half the serve space, where the first
+    // failed on a quarter): the run ends with the first policy and its certificate.
+    let refitted = learner.policy().version;
+    let t1 = Instant::now();
+    let key = MessageKey::new("/v", 2);
+    let [Command::SendTask(a)] = &learner.on_certification_request(&key, refitted, t1).unwrap()[..]
+    else {
+        panic!("one task")
+    };
+    let subject = Subject::policy(learner.policy().clone());
+    let missed = find_miss(&pong, &subject, &a.task.serves).expect("the refit misses serves");
+    let whole = vec![leaf(a.task.serves, Status::Failing, Some(missed))];
+    let result = TaskResult { id: a.task.id, version: refitted, leaves: whole };
+    learner.on_certification_result(&MessageKey::new("/v", 3), result, &stats, t1).unwrap();
+    assert_eq!(learner.on_clock(t1 + Duration::from_secs(60)), vec![Command::Finished]);
+    let report = learner.report();
+    let [first, second] = &report.certifications[..] else { panic!("two certifications") };
+    assert!(first.better_than(second) && !second.better_than(first));
+    assert_eq!(learner.policy().version, version);
+    assert_eq!(report.certified_version, Some(version));
+    let cert = learner.certificate(Instant::now()).expect("the first policy's certificate");
+    assert_eq!(cert.header.counts.failing, 1);
     assert_eq!(learner.report().failures_seen, learner.report().dagger_totals.failures);
 }
