@@ -112,7 +112,8 @@ fn the_pipeline_reaches_a_policy_that_passes_held_out_serves_and_shares_work_exa
         assert_eq!(r["unanswered"], 0, "{r}");
         assert!(r["queries"].as_u64().unwrap() > 0);
     }
-    check_the_certificate(&summary, dir.path());
+    // DAgger's policy returns most serves: some of S is certified within the budget.
+    assert!(check_the_certificate(&summary, dir.path()) > 0.0, "{summary}");
     let map = summary["certificate_map"].as_array().expect("the certificate's map");
     assert_eq!(map.len(), 2, "{map:?}");
     for file in map {
@@ -125,9 +126,9 @@ fn the_pipeline_reaches_a_policy_that_passes_held_out_serves_and_shares_work_exa
 }
 
 /// The launch summary's certificate: the checker accepted the file the learner wrote, its
-/// fractions add up to the whole serve space, some of it is certified, and `fmrl certify
-/// check` (a separate process reading the file) agrees.
-fn check_the_certificate(summary: &serde_json::Value, dir: &Path) {
+/// fractions add up to the whole serve space, and `fmrl certify check` (a separate process
+/// reading the file) agrees. Returns the certified fraction.
+fn check_the_certificate(summary: &serde_json::Value, dir: &Path) -> f64 {
     println!(
         "certificate: {} certified, {} failing boxes, {} open; checker {}",
         summary["certified_fraction"],
@@ -140,7 +141,6 @@ fn check_the_certificate(summary: &serde_json::Value, dir: &Path) {
     let (certified, open) = (fraction("certified_fraction"), fraction("open_fraction"));
     let failing = summary["learner"]["failing_fraction"].as_f64().unwrap();
     assert!((certified + failing + open - 1.0).abs() < 1e-9, "{summary}");
-    assert!(certified > 0.0, "{summary}");
     let report: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("learner/report.json")).unwrap())
             .unwrap();
@@ -157,8 +157,9 @@ fn check_the_certificate(summary: &serde_json::Value, dir: &Path) {
     assert!(checked.status.success(), "{}", String::from_utf8_lossy(&checked.stderr));
     let checked: serde_json::Value = serde_json::from_slice(&checked.stdout).unwrap();
     println!("fmrl certify check: {checked}");
-    let certified = checked["certified_fraction"].as_f64().expect("certified_fraction");
-    assert!((certified - fraction("certified_fraction")).abs() < 1e-12, "{checked}");
+    let by_checker = checked["certified_fraction"].as_f64().expect("certified_fraction");
+    assert!((by_checker - certified).abs() < 1e-12, "{checked}");
+    certified
 }
 
 /// The run's bag: every recorded serve re-simulates bit for bit, and a copy cut short still
@@ -443,4 +444,61 @@ fn a_verifier_killed_mid_certification_loses_no_box_and_doubles_none() {
     );
     let by = report["answers_by_producer"].as_object().unwrap();
     assert!(by.contains_key("/fmrl/verifier_0#1"), "the restarted verifier took part: {by:?}");
+}
+
+/// `certify_only`: the learner and two verifiers alone certify a given policy over the serve
+/// space (here a random one, which misses serves), without training. The run ends after one
+/// certification, both verifiers took part, and the checker accepts the certificate.
+#[test]
+fn a_certify_only_run_certifies_a_given_policy_with_the_verifiers() {
+    let _one = ONE_PIPELINE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let pong = fmrl_core::pong::PongConfig::default();
+    let policy = fmrl_core::policy::Policy::new_random(&pong, &[16, 16], 7).unwrap();
+    let path = dir.path().join("given.fmrlpol");
+    policy.save(&path).unwrap();
+    let init = format!("learner:init_policy={}", path.display());
+    let settings = [
+        "--only",
+        "learner,verifier",
+        "--verifiers",
+        "2",
+        "--set",
+        "learner:certify_only=true",
+        "--set",
+        &init,
+        "--set",
+        "learner:certify_budget_s=6",
+        "--set",
+        "learner:certify_task_s=1",
+        "--held-out-serves",
+        "1000",
+    ];
+    let run = launch(dir.path(), private_domain(0), &settings).output().unwrap();
+    assert!(
+        run.status.success(),
+        "{}\nthe nodes' logs end:\n{}",
+        String::from_utf8_lossy(&run.stderr),
+        fmrl_e2e::log_tails(dir.path(), 25)
+    );
+    let summary: serde_json::Value = serde_json::from_slice(&run.stdout).unwrap();
+    let names: Vec<&str> = summary["phases"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["phase"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["certify"], "{summary}");
+    assert_eq!(summary["learner"]["dagger_iterations"], 0);
+    assert_eq!(summary["learner"]["policy_version"], policy.version);
+    check_the_certificate(&summary, dir.path());
+    let report: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("learner/report.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(report["certifications"].as_array().unwrap().len(), 1);
+    let by = report["answers_by_producer"].as_object().unwrap();
+    for node in ["/fmrl/verifier_0", "/fmrl/verifier_1"] {
+        assert!(by.contains_key(node), "{node} certified nothing: {by:?}");
+    }
 }

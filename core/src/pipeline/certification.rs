@@ -392,7 +392,8 @@ impl Learner {
             self.best_certified = Some((self.policy.clone(), stage.clone(), summary.clone()));
         }
         let made = self.report.certifications.len();
-        if summary.covers || missed.is_empty() || made >= self.config.certification.rounds {
+        let last = made >= self.config.certification.rounds || self.config.certify_only;
+        if summary.covers || missed.is_empty() || last {
             // The run ends with the best certified policy: a later one that certified worse
             // does not replace it.
             if let Some((policy, stage, _)) = self.best_certified.take() {

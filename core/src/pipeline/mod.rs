@@ -108,6 +108,9 @@ pub struct PipelineConfig {
     /// Certification of the final policy (a budget of 0 skips it).
     #[serde(default)]
     pub certification: CertificationConfig,
+    /// Only certify the initial policy: no training, one certification, then done.
+    #[serde(default)]
+    pub certify_only: bool,
 }
 
 /// What the node must do after an event.
@@ -394,11 +397,20 @@ impl Learner {
         }
         config.repair.verify.validate().map_err(|e| PipelineError::Config(e.to_string()))?;
         config.certification.validate().map_err(PipelineError::Config)?;
+        if config.certify_only && config.certification.budget_seconds <= 0.0 {
+            return Err(PipelineError::Config(
+                "certify_only needs a positive certification budget".into(),
+            ));
+        }
         let reinforce = reinforce::Learner::new(&init, &config.reinforce)?;
         let rng = ChaCha8Rng::seed_from_u64(
             SeedStream::new(config.dagger.seed, Purpose::Noise).serve_seed(1),
         );
-        let phase = if config.reinforce.env_steps > 0 { Phase::Reinforce } else { Phase::Dagger };
+        let phase = match (config.certify_only, config.reinforce.env_steps) {
+            (true, _) => Phase::Certify,
+            (false, 0) => Phase::Dagger,
+            (false, _) => Phase::Reinforce,
+        };
         Ok(Learner {
             pong,
             config,

@@ -32,6 +32,7 @@ fn small_config() -> PipelineConfig {
             ..RepairConfig::default()
         },
         certification: CertificationConfig { budget_seconds: 0.0, ..Default::default() },
+        certify_only: false,
     }
 }
 
@@ -682,4 +683,37 @@ fn a_failing_box_of_the_certificate_is_diagnosed_and_dagger_goes_on() {
     let cert = learner.certificate(Instant::now()).expect("the first policy's certificate");
     assert_eq!(cert.header.counts.failing, 1);
     assert_eq!(learner.report().failures_seen, learner.report().dagger_totals.failures);
+}
+
+/// A certify-only learner starts in certification with its initial policy and ends after one
+/// certification, failing boxes or not; without a budget it is refused.
+#[test]
+fn a_certify_only_learner_certifies_its_policy_once_and_stops() {
+    use crate::certify::pool::halves;
+    use crate::certify::search::{SearchStats, Status};
+    use std::time::{Duration, Instant};
+
+    let pong = PongConfig::default();
+    let init = Policy::new_random(&pong, &crate::policy::DEFAULT_HIDDEN, 4).unwrap();
+    let mut config = small_config();
+    config.certify_only = true;
+    assert!(matches!(
+        Learner::new(pong.clone(), config.clone(), init.clone()),
+        Err(PipelineError::Config(_))
+    ));
+    config.certification =
+        CertificationConfig { budget_seconds: 1.0, tasks: 2, ..Default::default() };
+    let mut learner = Learner::new(pong, config, init.clone()).unwrap();
+    assert_eq!(learner.phase(), Phase::Certify);
+    assert_eq!(learner.start().unwrap(), vec![Command::PublishPolicy]);
+    let t0 = Instant::now();
+    let commands = learner.on_certification_request(&MessageKey::new("/v", 0), init.version, t0);
+    let [Command::SendTask(a)] = &commands.unwrap()[..] else { panic!("one task") };
+    let result = halves(&a.task, Status::Failing, Status::Certified);
+    let stats = SearchStats::default();
+    learner.on_certification_result(&MessageKey::new("/v", 1), result, &stats, t0).unwrap();
+    // A failing box, but no training: the run ends.
+    assert_eq!(learner.on_clock(t0 + Duration::from_secs(60)), vec![Command::Finished]);
+    assert_eq!(learner.policy().version, init.version);
+    assert_eq!(learner.report().certifications.len(), 1);
 }

@@ -67,6 +67,12 @@ fn params() -> Vec<Param> {
             check: Check::PositiveReal,
         },
         Param {
+            name: "certify_only",
+            default: ParamValue::Bool(false),
+            description: "only certify init_policy over the serve space with the verifiers, then stop (no training)",
+            check: Check::Any,
+        },
+        Param {
             name: "certify_budget_s",
             default: ParamValue::Double(c.budget_seconds),
             description: "wall-clock budget of the final policy's certification over the serve space (0 skips it)",
@@ -145,6 +151,7 @@ fn config_of(s: &Started) -> anyhow::Result<PipelineConfig> {
             task_seconds: s.double("certify_task_s")?,
             ..CertificationConfig::default()
         },
+        certify_only: s.boolean("certify_only")?,
     })
 }
 
@@ -162,9 +169,14 @@ struct Settings {
 impl Settings {
     fn read(s: &Started) -> anyhow::Result<Settings> {
         let output_dir = PathBuf::from(s.string("output_dir")?);
+        let config = config_of(s).context("learner parameters")?;
+        let init_policy = s.string("init_policy")?;
+        if config.certify_only && init_policy.is_empty() {
+            anyhow::bail!("certify_only:=true needs the policy to certify: set init_policy");
+        }
         Ok(Settings {
-            config: config_of(s).context("learner parameters")?,
-            init_policy: s.string("init_policy")?,
+            config,
+            init_policy,
             timeout: s.seconds("answer_timeout_s")?.max(Duration::from_millis(100)),
             checkpoint: match s.string("checkpoint_file")? {
                 f if f.is_empty() => output_dir.join("checkpoint.json"),
