@@ -11,7 +11,7 @@
 //! grows D past its capacity; a diagnosis's labels go in whole or not at all, so every label in
 //! D belongs to a complete correction.
 
-use std::collections::HashSet;
+use std::collections::{BTreeSet, HashSet};
 use std::io::Write;
 use std::path::Path;
 
@@ -100,7 +100,12 @@ pub struct Aggregated {
 }
 
 fn key(label: &ExpertLabel) -> ([u32; OBS_DIM], Action) {
-    (label.state.observation().map(f32::to_bits), label.action)
+    (observation_bits(&label.state), label.action)
+}
+
+/// A state's observation, bit for bit: how pairs of D are matched to a state.
+pub fn observation_bits(state: &PongState) -> [u32; OBS_DIM] {
+    state.observation().map(f32::to_bits)
 }
 
 impl Dataset {
@@ -143,11 +148,20 @@ impl Dataset {
     /// Removes every label whose state equals `state` bit for bit (Algorithm 3's rule for a
     /// pair whose counterexample is spurious); returns how many went.
     pub fn remove_state(&mut self, state: &PongState) -> usize {
-        let bits = state.observation().map(f32::to_bits);
+        let bits = observation_bits(state);
         let before = self.labels.len();
-        self.labels.retain(|l| l.state.observation().map(f32::to_bits) != bits);
+        self.labels.retain(|l| observation_bits(&l.state) != bits);
         self.seen = self.labels.iter().map(key).collect();
         before - self.labels.len()
+    }
+
+    /// The labels whose states are not among `excluded` (observations, bit for bit): the
+    /// queries of Algorithm 3 once benign pairs leave them.
+    pub fn without<'a>(
+        &'a self,
+        excluded: &'a BTreeSet<[u32; OBS_DIM]>,
+    ) -> impl Iterator<Item = &'a ExpertLabel> + 'a {
+        self.labels.iter().filter(|l| !excluded.contains(&observation_bits(&l.state)))
     }
 
     /// Writes the dataset file atomically.

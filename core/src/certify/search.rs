@@ -306,15 +306,20 @@ pub fn certify_region(
         }
     });
     let mut shared = shared.into_inner().unwrap_or_else(|e| e.into_inner());
-    shared.leaves.sort_by(|a, b| {
+    sort_leaves(&mut shared.leaves);
+    shared.stats.seconds = start.elapsed().as_secs_f64();
+    progress(Progress { decided: shared.decided, boxes_tried: shared.stats.boxes_tried });
+    SearchResult { leaves: shared.leaves, stats: shared.stats }
+}
+
+/// Sorts a partition's leaves by their lower corner (the order of a certificate's boxes).
+pub fn sort_leaves(leaves: &mut [Leaf]) {
+    leaves.sort_by(|a, b| {
         let key = |l: &Leaf| l.serves.lo.map(super::ordered);
         key(a)
             .cmp(&key(b))
             .then_with(|| b.serves.hi.map(super::ordered).cmp(&a.serves.hi.map(super::ordered)))
     });
-    shared.stats.seconds = start.elapsed().as_secs_f64();
-    progress(Progress { decided: shared.decided, boxes_tried: shared.stats.boxes_tried });
-    SearchResult { leaves: shared.leaves, stats: shared.stats }
 }
 
 /// A tried cut: the worse half's badness, the dimension, both halves' results (a refusal's

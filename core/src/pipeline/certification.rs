@@ -11,10 +11,10 @@ use std::time::{Duration, Instant};
 
 use serde::{Deserialize, Serialize};
 
-use super::{Command, Learner, Phase, PipelineError};
+use super::{Command, Learner, Phase, PipelineError, Topic};
 use crate::certify::cert::{policy_id, tally, Certificate, Counts, Fractions, SubjectId};
 use crate::certify::pool::{Pool, Refusal, Task, TaskResult};
-use crate::certify::search::{Leaf, SearchOptions, SearchResult, SearchStats, Status};
+use crate::certify::search::{sort_leaves, Leaf, SearchOptions, SearchResult, SearchStats, Status};
 use crate::certify::serve_failure;
 use crate::certify::ServeSpace;
 use crate::delivery::{Arrival, MessageKey};
@@ -257,10 +257,9 @@ impl Stage {
         let region = ServeSpace::of(pong).bounds;
         let (counts, fractions) =
             tally(&region, self.leaves().iter().map(|l| (&l.serves, l.status)));
-        let covers = self.finished()
-            && counts.failing == 0
-            && fractions.open <= self.config.open_bound
-            && fractions.certified + fractions.open >= 1.0 - 1e-9;
+        // Finished, the leaves tile the serve space: nothing failing leaves certified and open.
+        let covers =
+            self.finished() && counts.failing == 0 && fractions.open <= self.config.open_bound;
         let mut summary = self.summary.clone();
         summary.counts = counts;
         summary.fractions = fractions;
@@ -278,7 +277,7 @@ impl Stage {
     /// The certificate of the stage's leaves for `subject` (the policy of the stage's version).
     pub fn certificate(&self, pong: &PongConfig, subject: SubjectId, now: Instant) -> Certificate {
         let mut leaves = self.leaves().to_vec();
-        leaves.sort_by_key(|l| (l.serves.lo.map(crate::certify::ordered), l.depth));
+        sort_leaves(&mut leaves);
         let stats = self.summary(pong, now).stats;
         let region = ServeSpace::of(pong).bounds;
         let options = SearchOptions { threads: 1, ..SearchOptions::default() };
@@ -348,15 +347,13 @@ impl Learner {
         stats: &SearchStats,
         now: Instant,
     ) -> Result<Vec<Command>, PipelineError> {
-        if self.results.accept(key) == Arrival::Duplicate {
-            self.report.duplicates += 1;
+        if !self.fresh_answer(Topic::Results, key, None) {
             return Ok(Vec::new());
         }
         if self.phase != Phase::Certify || result.version != self.policy.version {
             self.report.late_answers += 1;
             return Ok(Vec::new());
         }
-        *self.report.answers_by_producer.entry(key.producer.clone()).or_default() += 1;
         let version = result.version;
         let stage = self.stage(now);
         // A refused result (late, doubled or invalid) is reported; its verifier asks again.

@@ -49,7 +49,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::controllers::PolicyController;
 use crate::dagger::{fit, DaggerConfig, StopReason, Totals};
-use crate::dataset::{Dataset, ExpertLabel, LabelSource};
+use crate::dataset::{observation_bits, Dataset, ExpertLabel, LabelSource};
 use crate::delivery::{Arrival, MessageKey, SequenceTracker};
 use crate::eval::{evaluate, EvalReport};
 use crate::policy::Policy;
@@ -328,6 +328,7 @@ enum Topic {
     Diagnoses,
     Removals,
     Reports,
+    Results,
 }
 
 /// The learner's state.
@@ -516,8 +517,11 @@ impl Learner {
     /// The queries of the current verification round: the pairs of D not excluded for a
     /// benign counterexample.
     pub fn queries(&self) -> Vec<ExpertLabel> {
-        let kept = |l: &&ExpertLabel| !self.excluded.contains(&observation_bits(&l.state));
-        self.dataset.labels().iter().filter(kept).cloned().collect()
+        self.dataset.without(&self.excluded).cloned().collect()
+    }
+
+    fn query_count(&self) -> usize {
+        self.dataset.without(&self.excluded).count()
     }
 
     /// The DAgger iteration or verification round under way.
@@ -668,6 +672,7 @@ impl Learner {
             Topic::Diagnoses => &mut self.diagnoses,
             Topic::Removals => &mut self.removals_seen,
             Topic::Reports => &mut self.reports,
+            Topic::Results => &mut self.results,
         };
         if tracker.accept(key) == Arrival::Duplicate {
             self.report.duplicates += 1;
@@ -792,7 +797,7 @@ impl Learner {
                 other.worker, other.workers
             ));
         }
-        let n = self.queries().len() as u32;
+        let n = self.query_count() as u32;
         if let Some(bad) =
             share.query_indices.iter().find(|&&i| i >= n || i % share.workers != share.worker)
         {
@@ -959,7 +964,7 @@ impl Learner {
         let mut record = RoundRecord {
             round: self.round,
             policy_version: self.policy.version,
-            queries: self.queries().len(),
+            queries: self.query_count(),
             summary: summary.clone(),
             workers,
             unanswered: needed.saturating_sub(have),
@@ -979,11 +984,11 @@ impl Learner {
             }
             return Ok(self.end_verification());
         }
-        let queries = self.queries().len();
+        let queries = self.query_count();
         for state in std::mem::take(&mut self.removals).values() {
             self.excluded.insert(observation_bits(state));
         }
-        record.queries_excluded = queries - self.queries().len();
+        record.queries_excluded = queries - self.query_count();
         for labels in std::mem::take(&mut self.answered).values() {
             record.labels_added +=
                 self.dataset.aggregate(labels, self.config.repair.max_labels).added;
@@ -1029,11 +1034,6 @@ impl Learner {
         self.shares.clear();
         Ok(vec![Command::PublishPolicy, Command::PublishDataset])
     }
-}
-
-/// A state's observation, bit for bit (how D's pairs are matched).
-fn observation_bits(state: &PongState) -> [u32; OBS_DIM] {
-    state.observation().map(f32::to_bits)
 }
 
 #[cfg(test)]

@@ -19,6 +19,8 @@
 //!   the previous one only if it misses no more of the validation serves; otherwise the loop
 //!   ends with the previous one.
 
+use std::collections::BTreeSet;
+
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -29,7 +31,7 @@ use super::{
 };
 use crate::controllers::PolicyController;
 use crate::dagger::{fit, FitConfig};
-use crate::dataset::{Dataset, ExpertLabel, LabelSource, Provenance};
+use crate::dataset::{observation_bits, Dataset, ExpertLabel, LabelSource, Provenance};
 use crate::diagnosis::{Diagnoser, Diagnosis, DiagnosisConfig, DiagnosisError};
 use crate::eval::evaluate;
 use crate::policy::{ForwardScratch, Policy};
@@ -267,7 +269,12 @@ pub fn repair(
         ChaCha8Rng::seed_from_u64(SeedStream::new(config.seed, Purpose::Noise).serve_seed(2));
     let mut diagnoser = Diagnoser::new(pong.clone(), config.diagnosis.clone())?;
     let mut scratch = ForwardScratch::default();
-    let mut queries = dataset.clone();
+    // Observations of the pairs taken out of the queries (the anchored rule's benign pairs).
+    let mut excluded = BTreeSet::new();
+    let queries_of = |d: &Dataset, excluded: &BTreeSet<_>| {
+        Dataset::from_labels(d.without(excluded).cloned().collect())
+    };
+    let mut queries = queries_of(&dataset, &excluded);
     let mut before = None;
     let mut rounds = Vec::new();
     let mut misses = if anchored { Some(validation_misses(pong, &policy, config)?) } else { None };
@@ -279,13 +286,13 @@ pub fn repair(
         if summary.genuine == 0 {
             break;
         }
-        let (mut added, mut removed, mut excluded, mut unavoidable) = (0, 0, 0, 0);
+        let (mut added, mut removed, mut excluded_now, mut unavoidable) = (0, 0, 0, 0);
         let mut fixes = Vec::new();
         for r in &results {
             let Verdict::Counterexample { state, class, .. } = &r.verdict else { continue };
             match class {
                 CounterexampleClass::Benign if anchored => {
-                    excluded += queries.remove_state(&r.state)
+                    excluded_now += usize::from(excluded.insert(observation_bits(&r.state)));
                 }
                 CounterexampleClass::Benign => removed += dataset.remove_state(&r.state),
                 CounterexampleClass::FloatArtifact => {}
@@ -306,13 +313,8 @@ pub fn repair(
         }
         for labels in &fixes {
             added += dataset.aggregate(labels, config.max_labels).added;
-            if anchored {
-                queries.aggregate(labels, usize::MAX);
-            }
         }
-        if !anchored {
-            queries = dataset.clone();
-        }
+        queries = queries_of(&dataset, &excluded);
         let version = policy.version;
         let mut fitted = if anchored {
             let mut training = dataset.clone();
@@ -330,7 +332,7 @@ pub fn repair(
             unavoidable,
             labels_added: added,
             labels_removed: removed,
-            queries_excluded: excluded,
+            queries_excluded: excluded_now,
             labels_total: dataset.len(),
             validation_misses: None,
             rejected: false,

@@ -17,7 +17,7 @@ use fmrl_core::certify::check::{check, Checked};
 use fmrl_core::dagger::DaggerConfig;
 use fmrl_core::pipeline::certification::CertificationConfig;
 use fmrl_core::pipeline::pace::Pace;
-use fmrl_core::pipeline::{Command, Learner, Phase, PipelineConfig, PipelineError};
+use fmrl_core::pipeline::{Command, Learner, Phase, PipelineConfig, PipelineError, PipelineReport};
 use fmrl_core::policy::{Policy, DEFAULT_HIDDEN};
 use fmrl_core::pong::{Outcome, PongConfig};
 use fmrl_core::reinforce::ReinforceConfig;
@@ -550,7 +550,7 @@ fn save(learner: &Learner, dir: &std::path::Path) -> anyhow::Result<serde_json::
     let report_path = dir.join("report.json");
     fmrl_core::files::write_atomically(&report_path, text.as_bytes())
         .with_context(|| format!("cannot write {}", report_path.display()))?;
-    let certification = certify_summary(learner, dir)?;
+    let certification = certify_summary(learner, &report, dir)?;
     let last_round = report.rounds.last();
     let mut summary = serde_json::json!({
         "phase": report.phase,
@@ -581,6 +581,7 @@ fn save(learner: &Learner, dir: &std::path::Path) -> anyhow::Result<serde_json::
 /// returns the summary's certification fields (none if certification was skipped).
 fn certify_summary(
     learner: &Learner,
+    report: &PipelineReport,
     dir: &Path,
 ) -> anyhow::Result<Option<serde_json::Map<String, serde_json::Value>>> {
     let Some(cert) = learner.certificate(Instant::now()) else { return Ok(None) };
@@ -606,7 +607,7 @@ fn certify_summary(
         }
     };
     let h = &cert.header;
-    let covers = learner.report().certifications.last().is_some_and(|c| c.covers);
+    let covers = report.certifications.last().is_some_and(|c| c.covers);
     let fields = serde_json::json!({
         "certificate": path,
         "certified_fraction": h.fractions.certified,
