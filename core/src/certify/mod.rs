@@ -56,7 +56,10 @@
 //!   unstable ReLU between `lambda z` and `lambda (z - l)`, `lambda = u / (u - l)`, which holds
 //!   for every `z` in `[l, u]`. The first layer's bounds and the logit differences are taken
 //!   only over the serve-offset pairs whose positions `A(s) + d` lie in the span's hull (a
-//!   linear constraint, bounded by weak duality: [`symbolic::Constraint`]). An offset moves
+//!   linear constraint, bounded by weak duality: [`symbolic::Constraint`]). The pieces of a
+//!   tick that share a reflection map are bounded as one, over the hull of their velocities
+//!   ([`relational::by_reflection`]): a piece enters the inputs only through its map and its
+//!   velocity range, so the joined inputs hold those of every serve of each. An offset moves
 //!   by the step with its addition's rounding; where the clamp may act the paddles it stops
 //!   join at the end of the range, their offsets between the old and the moved ones. On
 //!   landing, `x - p` is an affine form again, checked against the half width (an `f32`, and

@@ -90,6 +90,9 @@ struct Frame<'a> {
     anchor: (f64, f64),
     /// Range of the landing map over the whole box.
     anchor_range: [f64; 2],
+    /// Per tick, the ball pieces joined by reflection map ([`by_reflection`]): the network is
+    /// bounded once per map.
+    maps: Vec<Vec<Piece>>,
 }
 
 impl Frame<'_> {
@@ -293,7 +296,7 @@ impl Frame<'_> {
         match subject {
             Subject::Policy { symbolic, .. } => {
                 let mut possible = ActionSet::EMPTY;
-                for piece in &self.tube.pieces[tick] {
+                for piece in &self.maps[tick] {
                     let inputs = self.inputs(tick, piece, part);
                     let within = self.within(&inputs[4], part);
                     possible =
@@ -321,6 +324,23 @@ impl Frame<'_> {
             lands_on(self.config, piece.x, self.hull(span))
         })
     }
+}
+
+/// The pieces of one tick joined by reflection map, each with the hull of its positions and
+/// velocities. A piece's network inputs depend on it only through its map and its velocity
+/// range, so the joined piece's inputs hold those of every serve of each piece it joins.
+pub fn by_reflection(pieces: &[Piece]) -> Vec<Piece> {
+    let mut out: Vec<Piece> = Vec::with_capacity(pieces.len());
+    for p in pieces {
+        match out.iter_mut().find(|q| q.sign == p.sign && q.shift == p.shift) {
+            Some(q) => {
+                q.x = [q.x[0].min(p.x[0]), q.x[1].max(p.x[1])];
+                q.vx = [q.vx[0].min(p.vx[0]), q.vx[1].max(p.vx[1])];
+            }
+            None => out.push(*p),
+        }
+    }
+    out
 }
 
 fn down32(x: f64) -> f32 {
@@ -448,7 +468,8 @@ pub fn attempt(
     let anchor = (f64::from(anchor_piece.sign), f64::from(anchor_piece.shift));
     let whole_vx = [f64::from(serves.lo[1]), f64::from(serves.hi[1])];
     let range = path(serves, whole_vx, anchor.0, anchor.1, tube.landing_tick as f64).range();
-    let frame = Frame { config, serves, tube: &tube, anchor, anchor_range: range };
+    let maps = tube.pieces.iter().map(|pieces| by_reflection(pieces)).collect();
+    let frame = Frame { config, serves, tube: &tube, anchor, anchor_range: range, maps };
     let RelWorkspace { scratch, spans, next, pending } = work;
     spans.clear();
     let start = Position::absolute(serves.lo[3], serves.hi[3]);
@@ -472,7 +493,7 @@ pub fn attempt(
         for &span in spans.iter() {
             pending.clear();
             let mut bound = |part: &Position| {
-                *bound_passes += tube.pieces[tick].len() as u64;
+                *bound_passes += frame.maps[tick].len() as u64;
                 evaluations += 1;
                 total += 1;
                 if evaluations > limits.max_spans * 16 || total > limits.max_spans * 256 {

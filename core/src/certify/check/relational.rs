@@ -406,6 +406,8 @@ pub(super) fn reprove(
             [lo.min(a), hi.max(b)]
         })
     };
+    // The network is bounded once per reflection map of each tick (the prover's rule).
+    let joined: Vec<Vec<Ball>> = track.balls.iter().map(|balls| join_by_map(balls)).collect();
     let step_error = up(U * up(w + speed) * (1.0 + 1e-9));
     let reach = 2.0 * speed;
     let start = Span::at(serves.lo[3], serves.hi[3]);
@@ -423,7 +425,7 @@ pub(super) fn reprove(
         let bound = |part: &Span| -> (ActionSet, Vec<[f32; 2]>) {
             match net {
                 Some(net) => {
-                    let possible = track.balls[k].iter().fold(ActionSet::EMPTY, |acc, b| {
+                    let possible = joined[k].iter().fold(ActionSet::EMPTY, |acc, b| {
                         let inputs = inputs(k, b, part);
                         let cut =
                             if part.relative { Cut::of(&inputs[4], hull(part)) } else { None };
@@ -528,6 +530,21 @@ pub(super) fn reprove(
         }
     }
     Ok(())
+}
+
+/// The balls of one tick with the same reflection map as one, over the hull of their positions
+/// and velocities: its inputs hold those of every serve of each.
+fn join_by_map(balls: &[Ball]) -> Vec<Ball> {
+    let mut joined: Vec<Ball> = Vec::new();
+    for b in balls {
+        if let Some(j) = joined.iter_mut().find(|j| j.sign == b.sign && j.shift == b.shift) {
+            j.x = [j.x[0].min(b.x[0]), j.x[1].max(b.x[1])];
+            j.v = [j.v[0].min(b.v[0]), j.v[1].max(b.v[1])];
+        } else {
+            joined.push(*b);
+        }
+    }
+    joined
 }
 
 /// The oracle's actions when `x - p` on landing lies in `gap`, the paddle in `p` and the
