@@ -38,13 +38,27 @@ impl Subject {
     /// Plays the serve with coordinates `serve` to its end with the controller's own
     /// computation (the policy's forward pass, or the oracle's prediction).
     pub fn replay(&self, config: &PongConfig, serve: &[f32; 4]) -> Outcome {
-        let mut pong = match Pong::new(config.clone()) {
-            Ok(pong) => pong,
-            Err(_) => return Outcome::Truncated,
-        };
-        if pong.reset_to(serve_state(config, serve)).is_err() {
-            return Outcome::Truncated;
+        self.play(config, serve).map_or(Outcome::Truncated, |(outcome, _)| outcome)
+    }
+
+    /// How far the serve's ball lands beyond the paddle's reach: positive where the serve is
+    /// missed, at most zero where it is returned (minus infinity where the paddle returns it
+    /// from the end of its range, or the serve does not end in a landing). Played like
+    /// [`Self::replay`].
+    pub fn miss_distance(&self, config: &PongConfig, serve: &[f32; 4]) -> f32 {
+        match self.play(config, serve) {
+            Some((Outcome::Missed, gap)) => gap.abs() - config.paddle_half_width,
+            Some((Outcome::Returned, gap)) if gap.abs() <= config.paddle_half_width => {
+                gap.abs() - config.paddle_half_width
+            }
+            _ => f32::NEG_INFINITY,
         }
+    }
+
+    /// The outcome of a serve and `ball x - paddle x` at its end.
+    fn play(&self, config: &PongConfig, serve: &[f32; 4]) -> Option<(Outcome, f32)> {
+        let mut pong = Pong::new(config.clone()).ok()?;
+        pong.reset_to(serve_state(config, serve)).ok()?;
         let oracle = Oracle::new(config.clone());
         let mut scratch = ForwardScratch::default();
         loop {
@@ -54,7 +68,8 @@ impl Subject {
                 Subject::Oracle => oracle.act(&state),
             };
             if let Some(outcome) = pong.step(action).outcome {
-                return outcome;
+                let end = pong.state();
+                return Some((outcome, end.ball_x - end.paddle_x));
             }
         }
     }
@@ -255,7 +270,7 @@ pub fn attempt(
 
 /// Serves drawn at random from a failed box, besides its centre and corners, when it is
 /// searched for a miss: a policy's misses fill regions whose corners are rarely among them.
-pub const RANDOM_PROBES: usize = 16;
+pub const RANDOM_PROBES: usize = 40;
 
 /// The serves a failed box is searched for a miss at: its centre, its corners, and
 /// [`RANDOM_PROBES`] serves drawn uniformly from it by a generator seeded with the box's
@@ -289,9 +304,72 @@ pub fn probes(serves: &ServeBox) -> Vec<[f32; 4]> {
     out
 }
 
-/// A serve of `serves` that `subject` misses, among the [`probes`].
-pub fn find_miss(config: &PongConfig, subject: &Subject, serves: &ServeBox) -> Option<[f32; 4]> {
-    probes(serves).into_iter().find(|s| subject.replay(config, s) == Outcome::Missed)
+/// Replays of the local search for a miss that follows the [`probes`] of a box.
+pub const SEARCH_REPLAYS: u64 = 24;
+
+/// A serve of `serves` that `subject` misses: among the [`probes`], else found by a local
+/// search from the probe whose ball lands furthest beyond the paddle's reach (a pattern
+/// search on [`Subject::miss_distance`] within the box, at most [`SEARCH_REPLAYS`] replays).
+/// A policy's misses fill thin regions, short of reach by a little on their edges, that the
+/// probes alone rarely hit. Deterministic; counts the serves replayed in `replays`.
+pub fn find_miss(
+    config: &PongConfig,
+    subject: &Subject,
+    serves: &ServeBox,
+    replays: &mut u64,
+) -> Option<[f32; 4]> {
+    let mut best = (f32::NEG_INFINITY, serves.centre());
+    for serve in probes(serves) {
+        *replays += 1;
+        let distance = subject.miss_distance(config, &serve);
+        if distance > 0.0 {
+            return Some(serve);
+        }
+        if distance > best.0 {
+            best = (distance, serve);
+        }
+    }
+    if best.0 == f32::NEG_INFINITY {
+        return None;
+    }
+    let (mut distance, mut at) = best;
+    let mut step: [f32; 4] = std::array::from_fn(|d| (serves.hi[d] - serves.lo[d]) / 8.0);
+    let mut left = SEARCH_REPLAYS;
+    while left > 0 && step.iter().any(|&s| s > 0.0) {
+        let mut moved = false;
+        'sweep: for d in 0..4 {
+            for sign in [1.0f32, -1.0] {
+                if step[d] == 0.0 || left == 0 {
+                    continue;
+                }
+                let mut next = at;
+                next[d] = (at[d] + sign * step[d]).clamp(serves.lo[d], serves.hi[d]);
+                if next[d] == at[d] {
+                    continue;
+                }
+                left -= 1;
+                *replays += 1;
+                let d_next = subject.miss_distance(config, &next);
+                if d_next > 0.0 {
+                    return Some(next);
+                }
+                if d_next > distance {
+                    (distance, at, moved) = (d_next, next, true);
+                    break 'sweep;
+                }
+            }
+        }
+        if !moved {
+            // Narrower steps; below an f32 step of the coordinate they stop.
+            for (d, s) in step.iter_mut().enumerate() {
+                *s *= 0.5;
+                if at[d] + *s == at[d] && at[d] - *s == at[d] {
+                    *s = 0.0;
+                }
+            }
+        }
+    }
+    None
 }
 
 /// Field units per unit of paddle-start width when choosing the dimension to cut: the paddle

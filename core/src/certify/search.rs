@@ -446,10 +446,7 @@ fn decide(
             None => (prefix.to_vec(), 1.0),
         },
     };
-    let missed = known.or_else(|| {
-        *replays += super::prove::probes(serves).len() as u64;
-        find_miss(config, subject, serves)
-    });
+    let missed = known.or_else(|| find_miss(config, subject, serves, replays));
     let stop = if missed.is_some() { options.failing_depth } else { options.max_depth };
     if depth >= stop {
         return match missed {

@@ -167,6 +167,50 @@ mod end_to_end {
         landing_bands(config, -config.ball_speed_y_max, -config.ball_speed_y_min)[i].1
     }
 
+    /// The miss distance says what the replay says (positive exactly on a miss), and the
+    /// search for a miss, following it from the probe nearest a miss, finds misses in boxes
+    /// whose probes see none: boxes of a ball chaser (it lags fast balls) where dense sampling
+    /// finds a miss. Every serve it returns lies in its box and is missed.
+    #[test]
+    fn the_search_for_a_miss_finds_misses_the_probes_do_not() {
+        use super::super::prove::{find_miss, probes, SEARCH_REPLAYS};
+        let config = PongConfig::default();
+        let subject = Subject::policy(chaser(&config, None));
+        let space = super::super::ServeSpace::of(&config).bounds;
+        let mut rng = ChaCha8Rng::seed_from_u64(21);
+        let (mut boxes, mut by_search) = (0, 0);
+        for _ in 0..4_000 {
+            if boxes == 12 {
+                break;
+            }
+            let centre = sample(&mut rng, &space);
+            let size = [0.02f32, 0.0015, 0.0004, 0.05];
+            let lo: [f32; 4] =
+                std::array::from_fn(|d| (centre[d] - size[d] / 2.0).max(space.lo[d]));
+            let hi: [f32; 4] = std::array::from_fn(|d| (lo[d] + size[d]).min(space.hi[d]));
+            let b = ServeBox { lo, hi };
+            let missed = |s: &[f32; 4]| subject.replay(&config, s) == Outcome::Missed;
+            if probes(&b).iter().any(missed) || !(0..300).any(|_| missed(&sample(&mut rng, &b))) {
+                continue;
+            }
+            boxes += 1;
+            let mut replays = 0;
+            if let Some(serve) = find_miss(&config, &subject, &b, &mut replays) {
+                assert!(b.contains(&serve) && missed(&serve), "{serve:?} in {b:?}");
+                by_search += 1;
+            }
+            assert!(replays <= probes(&b).len() as u64 + SEARCH_REPLAYS);
+        }
+        for _ in 0..2_000 {
+            let s = sample(&mut rng, &space);
+            let distance = subject.miss_distance(&config, &s);
+            assert_eq!(distance > 0.0, subject.replay(&config, &s) == Outcome::Missed, "{s:?}");
+        }
+        println!("{boxes} boxes with misses the probes do not see: the search found {by_search}");
+        assert!(boxes >= 6, "only {boxes} boxes with hidden misses");
+        assert!(by_search > 0, "the search found none of {boxes}");
+    }
+
     #[test]
     fn a_planted_stay_region_is_never_certified_and_its_failing_serves_miss() {
         let config = PongConfig::default();

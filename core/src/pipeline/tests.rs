@@ -618,7 +618,8 @@ fn a_failing_box_of_the_certificate_is_diagnosed_and_dagger_goes_on() {
     };
     let (failing, open) = a.task.serves.split(0).unwrap();
     let subject = Subject::policy(learner.policy().clone());
-    let missed = find_miss(&pong, &subject, &failing).expect("a random policy misses serves");
+    let missed =
+        find_miss(&pong, &subject, &failing, &mut 0).expect("a random policy misses serves");
     let leaf = |serves, status, missed| Leaf { serves, status, missed, proof: None, depth: 1 };
     let leaves = vec![leaf(failing, Status::Failing, Some(missed)), leaf(open, Status::Open, None)];
     let result = TaskResult { id: a.task.id, version, leaves };
@@ -670,7 +671,8 @@ fn a_failing_box_of_the_certificate_is_diagnosed_and_dagger_goes_on() {
         panic!("one task")
     };
     let subject = Subject::policy(learner.policy().clone());
-    let missed = find_miss(&pong, &subject, &a.task.serves).expect("the refit misses serves");
+    let missed =
+        find_miss(&pong, &subject, &a.task.serves, &mut 0).expect("the refit misses serves");
     let whole = vec![leaf(a.task.serves, Status::Failing, Some(missed))];
     let result = TaskResult { id: a.task.id, version: refitted, leaves: whole };
     learner.on_certification_result(&MessageKey::new("/v", 3), result, &stats, t1).unwrap();
