@@ -190,12 +190,12 @@ fn check_the_recorded_bag(bag: &Path) {
     assert!(d["files"][0]["problem"].as_str().unwrap().contains("damaged"), "{d}");
 }
 
-/// Kills `victim` (a node name of the launch) with SIGKILL once the learner is in DAgger, and
-/// checks that the launcher restarts it and the pipeline still finishes, with no message taken
-/// twice and no label twice in D. A restarted node numbers its messages from 0 again, under a
+/// Kills `victims` (node names of the launch) with SIGKILL once the learner is in DAgger, each
+/// as soon as the launcher restarts the one before, and checks that each is restarted once and
+/// the pipeline still finishes, with no message taken twice and no label twice in D. A restarted node numbers its messages from 0 again, under a
 /// producer name of its own (`<node>#1`): before that, the learner took a restarted simulator's
 /// trajectories for duplicates and waited forever.
-fn restart_after_kill(victim: &str) {
+fn restart_after_kill(victims: &[&str]) {
     let _one = ONE_PIPELINE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let dir = tempfile::tempdir().unwrap();
     let mut child = launch(dir.path(), private_domain(0), &fmrl_e2e::SMALL_PIPELINE)
@@ -205,19 +205,24 @@ fn restart_after_kill(victim: &str) {
         .unwrap();
     let stderr = child.stderr.take().unwrap();
     let learner_log = dir.path().join("logs/fmrl.learner.log");
-    let mut pid = None;
-    let mut restarted = false;
+    let mut pids = std::collections::BTreeMap::new();
+    let mut restarted = Vec::new();
     let mut killed_at = None;
     let mut log = String::new();
+    let kill = |pids: &std::collections::BTreeMap<&str, String>, victim: &str| {
+        let pid = pids.get(victim).expect("the launcher logs each node's pid");
+        assert!(Command::new("kill").args(["-9", pid]).status().unwrap().success());
+    };
     for line in BufReader::new(stderr).lines() {
         let line = line.unwrap();
         log.push_str(&line);
         log.push('\n');
-        if line.contains(&format!("started node={victim} ")) {
-            pid = line.split("pid=").nth(1).map(|p| p.trim().to_string());
+        for &victim in victims {
+            if line.contains(&format!("started node={victim} ")) && !pids.contains_key(victim) {
+                pids.insert(victim, line.split("pid=").nth(1).unwrap_or("").trim().to_string());
+            }
         }
         if line.contains("pipeline running") {
-            let pid = pid.clone().expect("the launcher logs each node's pid");
             // In DAgger, where failures, labels and D are at stake.
             let deadline = Instant::now() + Duration::from_secs(300);
             while Instant::now() < deadline
@@ -228,16 +233,23 @@ fn restart_after_kill(victim: &str) {
             {
                 std::thread::sleep(Duration::from_millis(100));
             }
-            assert!(Command::new("kill").args(["-9", &pid]).status().unwrap().success());
+            kill(&pids, victims[0]);
             killed_at = Some(Instant::now());
         }
-        if line.contains("node died: restarting it") && line.contains(&format!("node={victim} ")) {
-            restarted = true;
+        // Each victim once the one before it is back.
+        let back = victims.iter().position(|v| {
+            line.contains("node died: restarting it") && line.contains(&format!("node={v} "))
+        });
+        if let Some(i) = back {
+            restarted.push(victims[i]);
+            if let Some(next) = victims.get(i + 1) {
+                kill(&pids, next);
+            }
         }
     }
     let out = child.wait_with_output().unwrap();
     assert!(killed_at.is_some(), "the launcher never reported the pipeline running:\n{log}");
-    assert!(restarted, "the killed {victim} was not restarted:\n{log}");
+    assert_eq!(restarted, victims, "each killed node is restarted, once:\n{log}");
     assert!(
         out.status.success(),
         "the pipeline must finish after the restart:\n{log}\nthe nodes' logs end:\n{}",
@@ -245,7 +257,9 @@ fn restart_after_kill(victim: &str) {
     );
     let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(summary["learner"]["phase"], "done");
-    assert_eq!(summary["restarts"][victim], 1, "{summary}");
+    for victim in victims {
+        assert_eq!(summary["restarts"][victim], 1, "{summary}");
+    }
     let report: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(dir.path().join("learner/report.json")).unwrap(),
     )
@@ -257,13 +271,13 @@ fn restart_after_kill(victim: &str) {
         .map(|i| i["undiagnosed"].as_u64().unwrap())
         .sum();
     println!(
-        "killed {victim} in DAgger: restarted, pipeline done {:.0} s later; duplicates {}, \
+        "killed {victims:?} in DAgger: restarted, pipeline done {:.0} s later; duplicates {}, \
          answered twice {}, undiagnosed failures {undiagnosed}",
         killed_at.unwrap().elapsed().as_secs_f64(),
         report["duplicates"],
         report["answered_twice"]
     );
-    if victim != "/fmrl/learner" {
+    if !victims.contains(&"/fmrl/learner") {
         assert_eq!(report["duplicates"], 0, "a message was taken twice");
     } else {
         // The restarted learner got again what its writers still held and dropped what its
@@ -288,7 +302,7 @@ fn restart_after_kill(victim: &str) {
     assert_eq!(in_d.len(), labels.len(), "a label is in D twice");
     // D is the set of labels the diagnosers published, none lost (from the recorder's bag,
     // unless the recorder was the one killed).
-    if victim != "/fmrl/recorder" {
+    if !victims.contains(&"/fmrl/recorder") {
         let published = published_labels(&dir.path().join("bag"));
         println!(
             "D holds {} labels; the diagnosers published {} distinct ones",
@@ -345,32 +359,24 @@ fn published_labels(bag: &Path) -> std::collections::BTreeSet<(String, String)> 
 
 #[test]
 fn a_killed_learner_resumes_from_its_checkpoint_and_d_is_exact() {
-    restart_after_kill("/fmrl/learner");
+    restart_after_kill(&["/fmrl/learner"]);
 }
 
+/// One run for four kinds of node: each is killed as soon as the one before it is back, so
+/// the pipeline loses a simulator, an actor, a diagnoser and a verifier in one DAgger phase.
 #[test]
-fn a_killed_simulator_is_restarted_and_the_pipeline_finishes() {
-    restart_after_kill("/fmrl/pair_0/pong_sim");
-}
-
-#[test]
-fn a_killed_actor_is_restarted_and_the_pipeline_finishes() {
-    restart_after_kill("/fmrl/pair_0/policy_actor");
-}
-
-#[test]
-fn a_killed_diagnoser_is_restarted_and_the_pipeline_finishes() {
-    restart_after_kill("/fmrl/diagnoser_1");
-}
-
-#[test]
-fn a_killed_verifier_is_restarted_and_the_pipeline_finishes() {
-    restart_after_kill("/fmrl/verifier_0");
+fn a_killed_simulator_actor_diagnoser_and_verifier_are_restarted_and_the_pipeline_finishes() {
+    restart_after_kill(&[
+        "/fmrl/pair_0/pong_sim",
+        "/fmrl/pair_0/policy_actor",
+        "/fmrl/diagnoser_1",
+        "/fmrl/verifier_0",
+    ]);
 }
 
 #[test]
 fn a_killed_recorder_is_restarted_and_the_pipeline_finishes() {
-    restart_after_kill("/fmrl/recorder");
+    restart_after_kill(&["/fmrl/recorder"]);
 }
 
 /// A verifier killed with SIGKILL in the middle of a certification box: its claim goes back to
