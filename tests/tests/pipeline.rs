@@ -41,7 +41,7 @@ fn the_pipeline_reaches_a_policy_that_passes_held_out_serves_and_shares_work_exa
     let dir = tempfile::tempdir().unwrap();
     let started = Instant::now();
     let settings =
-        ["--diagnosers", "2", "--verifiers", "2", "--set", "learner:certify_budget_s=30"];
+        ["--diagnosers", "2", "--verifiers", "2", "--set", "learner:certify_budget_s=15"];
     let run = launch(dir.path(), private_domain(1), &settings).output().unwrap();
     let stderr = String::from_utf8_lossy(&run.stderr);
     assert!(

@@ -279,6 +279,9 @@ fn widened(sum: f64, n: f64) -> f64 {
     up(up(sum * up(1.0 + 2.0 * n * ULP)) + n * f64::from_bits(1))
 }
 
+/// Wider vectors where the machine has them: the same operations in the same order (no fused
+/// multiply-add), so the same values.
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2"))]
 fn neuron(w: &[f64], b: f64, layer: &Layer) -> Option<Neuron> {
     let mut z = Aff { c: b, g: [0.0; 4], r: 0.0 };
     // Sums of nonnegative products, bounded by `widened`.
