@@ -164,6 +164,25 @@ impl ServeSpace {
     pub fn volume(&self) -> f64 {
         self.bounds.volume()
     }
+
+    /// The box of `S` given by eight numbers, the lowest then the highest `x0`, `vx`, `vy`,
+    /// `p0`; an error says what is wrong with them.
+    pub fn region(&self, values: &[f32]) -> Result<ServeBox, String> {
+        let &[a, b, c, d, e, f, g, h] = values else {
+            return Err(format!(
+                "a region is 8 numbers (lo x0,vx,vy,p0 then hi x0,vx,vy,p0), not {}",
+                values.len()
+            ));
+        };
+        let region = ServeBox { lo: [a, b, c, d], hi: [e, f, g, h] };
+        if !(0..4).all(|d| region.lo[d] <= region.hi[d]) || !self.bounds.encloses(&region) {
+            return Err(format!(
+                "{values:?} is not a box inside the serve space {:?}..{:?} (give lo x0,vx,vy,p0 then hi x0,vx,vy,p0)",
+                self.bounds.lo, self.bounds.hi
+            ));
+        }
+        Ok(region)
+    }
 }
 
 /// The game state at the start of a serve with coordinates `serve` (as [`crate::pong::serve`]

@@ -10,9 +10,12 @@
 use std::collections::{BTreeMap, BTreeSet, BinaryHeap};
 use std::time::{Duration, Instant};
 
+use super::ball::landing_bands;
 use super::check::tiling;
+use super::prove::split_dimension_for;
 use super::search::{Leaf, Status};
 use super::ServeBox;
+use crate::pong::PongConfig;
 
 /// A box to decide.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -109,30 +112,40 @@ pub struct Pool {
 }
 
 impl Pool {
-    /// The tasks for `version`: `region` cut into `tasks` boxes at least (along the widest
-    /// relative dimension each time), each handed out for `lease`; open leaves `max_depth` cuts
-    /// from the region stay open.
+    /// The tasks for `version` in the game `game`: `region` cut into `tasks` boxes at least,
+    /// each handed out for `lease`; open leaves `max_depth` cuts from the region stay open. The
+    /// tasks are boxes the search itself would reach: the region's landing bands (not counted
+    /// as cuts), then the largest box halved along the dimension a policy's search cuts
+    /// ([`super::prove::split_dimension_for`]), so that sharing the work adds no box to it.
     pub fn new(
+        game: &PongConfig,
         version: u64,
         region: ServeBox,
         tasks: usize,
         lease: Duration,
         max_depth: u32,
     ) -> Pool {
-        let mut boxes = vec![(region, 0u32)];
+        let bands = landing_bands(game, region.lo[2], region.hi[2]);
+        let mut boxes: Vec<(ServeBox, u32, usize)> = bands
+            .iter()
+            .map(|&(tick, [lo, hi])| {
+                let mut b = region;
+                (b.lo[2], b.hi[2]) = (lo, hi);
+                (b, 0, tick)
+            })
+            .collect();
+        if boxes.is_empty() {
+            boxes.push((region, 0, 0));
+        }
         while boxes.len() < tasks {
-            let widest = (0..boxes.len())
+            let largest = (0..boxes.len())
                 .max_by(|&a, &b| boxes[a].0.volume().total_cmp(&boxes[b].0.volume()))
                 .expect("at least one box");
-            let (b, depth) = boxes[widest];
-            let halves = (0..4).filter_map(|d| b.split(d).map(|h| (d, h))).max_by(|x, y| {
-                let width = |d: usize| f64::from(b.hi[d]) - f64::from(b.lo[d]);
-                let span = |d: usize| f64::from(region.hi[d]) - f64::from(region.lo[d]);
-                (width(x.0) / span(x.0)).total_cmp(&(width(y.0) / span(y.0)))
-            });
-            let Some((_, (l, h))) = halves else { break };
-            boxes[widest] = (l, depth + 1);
-            boxes.push((h, depth + 1));
+            let (b, depth, tick) = boxes[largest];
+            let d = split_dimension_for(game, true, &b, tick);
+            let Some((l, h)) = b.split(d) else { break };
+            boxes[largest] = (l, depth + 1, tick);
+            boxes.push((h, depth + 1, tick));
         }
         let mut pool = Pool {
             version,
@@ -145,7 +158,7 @@ impl Pool {
             leaves: Vec::new(),
             volume: region.volume(),
         };
-        for (serves, depth) in boxes {
+        for (serves, depth, _) in boxes {
             pool.add(serves, depth);
         }
         pool
@@ -316,9 +329,32 @@ mod tests {
         ServeSpace::of(&PongConfig::default()).bounds
     }
 
+    /// The serves of `S` of its first landing band (tasks are cut within bands).
+    fn one_band() -> ServeBox {
+        let mut b = region();
+        let bands = crate::certify::ball::landing_bands(&PongConfig::default(), b.lo[2], b.hi[2]);
+        [b.lo[2], b.hi[2]] = bands[0].1;
+        b
+    }
+
+    #[test]
+    fn tasks_lie_in_landing_bands_and_keep_the_paddle_start_whole() {
+        let game = PongConfig::default();
+        let mut pool = Pool::new(&game, 0, region(), 64, LEASE, 8);
+        let bands = crate::certify::ball::landing_bands(&game, region().lo[2], region().hi[2]);
+        let mut count = 0;
+        while let Some(t) = pool.claim("w", Instant::now()) {
+            let [lo, hi] = [t.serves.lo[2], t.serves.hi[2]];
+            assert!(bands.iter().any(|(_, b)| b[0] <= lo && hi <= b[1]), "{t:?} spans two bands");
+            assert_eq!([t.serves.lo[3], t.serves.hi[3]], [region().lo[3], region().hi[3]]);
+            count += 1;
+        }
+        assert!(count >= 64 && bands.len() > 1 && count >= bands.len());
+    }
+
     #[test]
     fn tasks_tile_the_region_and_are_handed_out_largest_first() {
-        let mut pool = Pool::new(3, region(), 10, LEASE, 8);
+        let mut pool = Pool::new(&PongConfig::default(), 3, region(), 10, LEASE, 8);
         let now = Instant::now();
         let mut tasks = Vec::new();
         while let Some(t) = pool.claim("w", now) {
@@ -333,7 +369,7 @@ mod tests {
 
     #[test]
     fn every_box_is_decided_once_however_claims_expire_and_workers_restart() {
-        let mut pool = Pool::new(0, region(), 4, LEASE, 5);
+        let mut pool = Pool::new(&PongConfig::default(), 0, region(), 4, LEASE, 5);
         let t0 = Instant::now();
         let a = pool.claim("a", t0).unwrap();
         let b = pool.claim("b", t0 + LEASE / 2).unwrap();
@@ -373,7 +409,7 @@ mod tests {
     /// leaves tile the region.
     #[test]
     fn abandoned_tasks_are_open_and_claims_still_count() {
-        let mut pool = Pool::new(2, region(), 4, LEASE, 8);
+        let mut pool = Pool::new(&PongConfig::default(), 2, region(), 4, LEASE, 8);
         let now = Instant::now();
         let held = pool.claim("w", now).unwrap();
         assert_eq!(pool.claimed_by("w"), Some(held));
@@ -398,7 +434,7 @@ mod tests {
         let config = PongConfig::default();
         let region = ServeBox { lo: [0.3, 0.0, -0.02, 0.05], hi: [0.4, 0.002, -0.0196, 0.95] };
         let options = SearchOptions { threads: 1, ..SearchOptions::default() };
-        let mut pool = Pool::new(1, region, 6, LEASE, options.max_depth);
+        let mut pool = Pool::new(&PongConfig::default(), 1, region, 6, LEASE, options.max_depth);
         let now = Instant::now();
         let lost = pool.claim("killed", now).expect("a task");
         assert_eq!(pool.release("killed"), 1);
@@ -423,7 +459,7 @@ mod tests {
 
     #[test]
     fn results_for_another_version_an_unknown_task_or_not_a_partition_are_refused() {
-        let mut pool = Pool::new(5, region(), 2, LEASE, 4);
+        let mut pool = Pool::new(&PongConfig::default(), 5, one_band(), 2, LEASE, 4);
         let task = pool.claim("w", Instant::now()).unwrap();
         let mut other = halves(&task, Status::Certified, Status::Certified);
         other.version = 4;

@@ -390,13 +390,22 @@ pub fn split_dimension(
     serves: &ServeBox,
     landing_tick: usize,
 ) -> usize {
+    let reads_vy = matches!(subject, Subject::Policy { .. });
+    split_dimension_for(config, reads_vy, serves, landing_tick)
+}
+
+/// [`split_dimension`] for a controller that reads the ball's `vy` (a policy) or not (the
+/// oracle, for which it is cut last).
+pub fn split_dimension_for(
+    config: &PongConfig,
+    reads_vy: bool,
+    serves: &ServeBox,
+    landing_tick: usize,
+) -> usize {
     let ticks = landing_tick.max(1) as f64;
     let vy_half = f64::from(config.ball_speed_y_max - config.ball_speed_y_min).max(1e-9) / 2.0;
     let w = f64::from(config.width);
-    let vy_weight = match subject {
-        Subject::Policy { .. } => ticks.max(w / vy_half / 2.0),
-        Subject::Oracle => 1e-9,
-    };
+    let vy_weight = if reads_vy { ticks.max(w / vy_half / 2.0) } else { 1e-9 };
     let weights = [1.0, ticks, vy_weight, PADDLE_START_WEIGHT];
     let mut best = 0;
     let mut best_score = -1.0;

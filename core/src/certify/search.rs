@@ -200,6 +200,20 @@ pub fn certify_region(
     options: &SearchOptions,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> SearchResult {
+    certify_region_from(config, subject, region, options, &mut Outlook::default(), progress)
+}
+
+/// [`certify_region`] starting from `outlook`, what earlier runs on the same subject and game
+/// found, and leaving in it what this run adds: a verifier carries it from one task of a
+/// certification to the next, so that each task does not try hopeless large boxes afresh.
+pub fn certify_region_from(
+    config: &PongConfig,
+    subject: &Subject,
+    region: &ServeBox,
+    options: &SearchOptions,
+    outlook: &mut Outlook,
+    progress: &(dyn Fn(Progress) + Sync),
+) -> SearchResult {
     let start = Instant::now();
     let deadline =
         options.time_limit_seconds.map(|t| start + Duration::from_secs_f64(t.clamp(0.0, 1e9)));
@@ -224,7 +238,7 @@ pub fn certify_region(
     }
     let shared = Mutex::new(Shared {
         queue,
-        outlook: Outlook::default(),
+        outlook: *outlook,
         busy: 0,
         leaves,
         decided: 0.0,
@@ -300,6 +314,7 @@ pub fn certify_region(
         }
     });
     let mut shared = shared.into_inner().unwrap_or_else(|e| e.into_inner());
+    *outlook = shared.outlook;
     sort_leaves(&mut shared.leaves);
     shared.stats.seconds = start.elapsed().as_secs_f64();
     progress(Progress { decided: shared.decided, boxes_tried: shared.stats.boxes_tried });

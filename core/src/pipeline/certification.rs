@@ -16,7 +16,7 @@ use crate::certify::cert::{policy_id, tally, Certificate, Counts, Fractions, Sub
 use crate::certify::pool::{Pool, Refusal, Task, TaskResult};
 use crate::certify::search::{sort_leaves, Leaf, SearchOptions, SearchResult, SearchStats, Status};
 use crate::certify::serve_failure;
-use crate::certify::ServeSpace;
+use crate::certify::{ServeBox, ServeSpace};
 use crate::delivery::{Arrival, MessageKey};
 use crate::policy::ForwardScratch;
 use crate::pong::PongConfig;
@@ -40,6 +40,9 @@ pub struct CertificationConfig {
     /// were made.
     #[serde(default = "default_rounds")]
     pub rounds: usize,
+    /// The box of the serve space to certify (`None`: all of it); fractions are of its volume.
+    #[serde(default)]
+    pub region: Option<ServeBox>,
 }
 
 fn default_rounds() -> usize {
@@ -55,11 +58,17 @@ impl Default for CertificationConfig {
             lease_margin_seconds: 10.0,
             open_bound: 1e-6,
             rounds: 3,
+            region: None,
         }
     }
 }
 
 impl CertificationConfig {
+    /// The box certified in the game `pong`.
+    pub fn region_in(&self, pong: &PongConfig) -> ServeBox {
+        self.region.unwrap_or(ServeSpace::of(pong).bounds)
+    }
+
     /// Checks the ranges.
     pub fn validate(&self) -> Result<(), String> {
         let finite = |v: f64| v.is_finite() && v >= 0.0;
@@ -97,7 +106,8 @@ pub struct CertificationSummary {
     pub policy_version: u64,
     /// Boxes per status.
     pub counts: Counts,
-    /// Fractions of the serve space per status; they add up to 1 when finished.
+    /// Fractions of the certified region (the serve space unless the config names a box) per
+    /// status; they add up to 1 when finished.
     pub fractions: Fractions,
     /// Whether the certificate covers the serve space: nothing failing, at most the open bound.
     pub covers: bool,
@@ -158,7 +168,7 @@ impl Stage {
     ) -> Stage {
         let lease = Duration::from_secs_f64(config.task_seconds + config.lease_margin_seconds);
         let max_depth = SearchOptions::default().max_depth;
-        let pool = Pool::new(version, ServeSpace::of(pong).bounds, config.tasks, lease, max_depth);
+        let pool = Pool::new(pong, version, config.region_in(pong), config.tasks, lease, max_depth);
         Stage {
             pool,
             config: config.clone(),
@@ -254,12 +264,16 @@ impl Stage {
 
     /// The figures so far, at `now`.
     pub fn summary(&self, pong: &PongConfig, now: Instant) -> CertificationSummary {
-        let region = ServeSpace::of(pong).bounds;
+        let region = self.config.region_in(pong);
         let (counts, fractions) =
             tally(&region, self.leaves().iter().map(|l| (&l.serves, l.status)));
-        // Finished, the leaves tile the serve space: nothing failing leaves certified and open.
-        let covers =
-            self.finished() && counts.failing == 0 && fractions.open <= self.config.open_bound;
+        // Finished, the leaves tile the region: nothing failing leaves certified and open. Only
+        // a certificate of the whole serve space covers it.
+        let whole = region == ServeSpace::of(pong).bounds;
+        let covers = whole
+            && self.finished()
+            && counts.failing == 0
+            && fractions.open <= self.config.open_bound;
         let mut summary = self.summary.clone();
         summary.counts = counts;
         summary.fractions = fractions;
@@ -279,7 +293,7 @@ impl Stage {
         let mut leaves = self.leaves().to_vec();
         sort_leaves(&mut leaves);
         let stats = self.summary(pong, now).stats;
-        let region = ServeSpace::of(pong).bounds;
+        let region = self.config.region_in(pong);
         let options = SearchOptions { threads: 1, ..SearchOptions::default() };
         let result = SearchResult { leaves, stats };
         Certificate::new(subject, pong, &region, &options, &result)
@@ -494,11 +508,36 @@ mod tests {
         assert_eq!(stage.summary(&pong, now).refused, 1);
     }
 
+    /// A region of one landing band, which the stage cuts into exactly its `tasks` tasks.
+    fn one_band(pong: &PongConfig) -> ServeBox {
+        let mut b = ServeSpace::of(pong).bounds;
+        let bands = crate::certify::ball::landing_bands(pong, b.lo[2], b.hi[2]);
+        [b.lo[2], b.hi[2]] = bands[0].1;
+        b
+    }
+
+    #[test]
+    fn a_certified_region_is_not_a_covered_serve_space() {
+        let pong = PongConfig::default();
+        let now = Instant::now();
+        let config = CertificationConfig { region: Some(one_band(&pong)), ..config(60.0) };
+        let mut stage = Stage::new(&pong, 0, &config, now);
+        while let Some(a) = stage.on_request("/v", 0, now) {
+            let answer = halves(&a.task, Status::Certified, Status::Certified);
+            stage.on_result("/v", answer, &SearchStats::default(), now).expect("taken");
+        }
+        assert!(stage.finished());
+        let s = stage.summary(&pong, now);
+        assert!((s.fractions.certified - 1.0).abs() < 1e-12 && !s.covers, "{s:?}");
+    }
+
     #[test]
     fn past_the_budget_what_waits_is_open_and_claims_out_are_still_taken() {
         let pong = PongConfig::default();
         let t0 = Instant::now();
-        let mut stage = Stage::new(&pong, 0, &config(5.0), t0);
+        let region = one_band(&pong);
+        let config = CertificationConfig { region: Some(region), ..config(5.0) };
+        let mut stage = Stage::new(&pong, 0, &config, t0);
         let held = stage.on_request("/a", 0, t0).expect("a task");
         let failing = stage.on_request("/b", 0, t0).expect("a task");
         let failed = halves(&failing.task, Status::Failing, Status::Certified);
@@ -512,6 +551,12 @@ mod tests {
         let s = stage.summary(&pong, late);
         assert!(!s.covers);
         assert_eq!(s.counts.failing, 1);
+        let cert = stage.certificate(&pong, crate::certify::cert::SubjectId::Oracle, late);
+        let wire = |v: [f32; 4]| v.map(f64::from);
+        assert_eq!(
+            [cert.header.region.lo, cert.header.region.hi],
+            [wire(region.lo), wire(region.hi)]
+        );
         assert_eq!(stage.missed_serves().len(), 1);
         let f = s.fractions;
         assert!((f.certified + f.failing + f.open - 1.0).abs() < 1e-12, "{f:?}");

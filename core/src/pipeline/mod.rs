@@ -398,6 +398,12 @@ impl Learner {
         }
         config.repair.verify.validate().map_err(|e| PipelineError::Config(e.to_string()))?;
         config.certification.validate().map_err(PipelineError::Config)?;
+        if let Some(region) = config.certification.region {
+            let space = crate::certify::ServeSpace::of(&pong);
+            space
+                .region(&[region.lo, region.hi].concat())
+                .map_err(|e| PipelineError::Config(format!("certification region: {e}")))?;
+        }
         if config.certify_only && config.certification.budget_seconds <= 0.0 {
             return Err(PipelineError::Config(
                 "certify_only needs a positive certification budget".into(),

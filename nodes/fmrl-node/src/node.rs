@@ -568,6 +568,14 @@ impl Started {
         })
     }
 
+    /// A `double[]` parameter.
+    pub fn doubles(&self, name: &str) -> Result<&[f64], StartError> {
+        match self.param(name)? {
+            ParamValue::DoubleArray(v) => Ok(v),
+            v => Err(Self::mistyped(name, "double[]", v)),
+        }
+    }
+
     /// A boolean parameter.
     pub fn boolean(&self, name: &str) -> Result<bool, StartError> {
         match self.param(name)? {

@@ -14,6 +14,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
 use fmrl_core::certify::check::{check, Checked};
+use fmrl_core::certify::{ServeBox, ServeSpace};
 use fmrl_core::dagger::DaggerConfig;
 use fmrl_core::pipeline::certification::CertificationConfig;
 use fmrl_core::pipeline::pace::Pace;
@@ -85,6 +86,12 @@ fn params() -> Vec<Param> {
             check: Check::Positive,
         },
         Param {
+            name: "certify_region",
+            default: ParamValue::DoubleArray(Vec::new()),
+            description: "the box of the serve space to certify, lowest then highest x0, vx, vy, p0 (empty: all of it; only all of it can end training as covered)",
+            check: Check::Any,
+        },
+        Param {
             name: "certify_task_s",
             default: ParamValue::Double(c.task_seconds),
             description: "a verifier's budget per box; what it leaves open comes back as smaller boxes",
@@ -121,6 +128,18 @@ fn main() -> std::process::ExitCode {
     node::main_with("learner", run())
 }
 
+/// The `certify_region` parameter: `None` for all of the serve space.
+fn certify_region(s: &Started) -> anyhow::Result<Option<ServeBox>> {
+    let values: Vec<f32> = s.doubles("certify_region")?.iter().map(|&v| v as f32).collect();
+    if values.is_empty() {
+        return Ok(None);
+    }
+    let region = ServeSpace::of(&PongConfig::default())
+        .region(&values)
+        .map_err(|e| anyhow::anyhow!("parameter 'certify_region': {e}"))?;
+    Ok(Some(region))
+}
+
 fn config_of(s: &Started) -> anyhow::Result<PipelineConfig> {
     let count = |name: &str| -> anyhow::Result<usize> { Ok(s.count(name)? as usize) };
     let seed = s.int("seed")? as u64;
@@ -149,6 +168,7 @@ fn config_of(s: &Started) -> anyhow::Result<PipelineConfig> {
             budget_seconds: s.double("certify_budget_s")?,
             tasks: count("certify_tasks")?,
             task_seconds: s.double("certify_task_s")?,
+            region: certify_region(s)?,
             ..CertificationConfig::default()
         },
         certify_only: s.boolean("certify_only")?,

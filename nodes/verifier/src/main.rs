@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
 use fmrl_core::certify::prove::Subject;
-use fmrl_core::certify::search::{certify_region, SearchOptions};
+use fmrl_core::certify::search::{certify_region_from, Outlook, SearchOptions};
 use fmrl_core::pipeline::book::{Lookup, PolicyBook};
 use fmrl_core::pipeline::certification::Assignment;
 use fmrl_core::pipeline::Phase;
@@ -165,6 +165,9 @@ struct Certifier {
     waiting: Option<Assignment>,
     /// Tasks answered (a task sent again after its answer crossed the request is skipped).
     answered: BTreeSet<(u64, u64)>,
+    /// The policy version last certified and what its proof attempts so far found, carried
+    /// from task to task (it only orders work).
+    outlook: (u64, Outlook),
 }
 
 impl Certifier {
@@ -205,11 +208,19 @@ impl Certifier {
             ..SearchOptions::default()
         };
         let (pong, task) = (self.pong.clone(), a.task);
+        let mut outlook = match self.outlook {
+            (version, outlook) if version == task.version => outlook,
+            _ => Outlook::default(),
+        };
         let run = tokio::task::spawn_blocking(move || {
-            certify_region(&pong, &subject, &task.serves, &options, &|_| {})
+            let run =
+                certify_region_from(&pong, &subject, &task.serves, &options, &mut outlook, &|_| {});
+            (run, outlook)
         })
         .await
         .context("certification worker")?;
+        let (run, outlook) = run;
+        self.outlook = (task.version, outlook);
         self.answered.insert((task.version, task.id));
         tracing::info!(
             version = task.version,
@@ -256,6 +267,7 @@ async fn run() -> anyhow::Result<()> {
         learner: None,
         waiting: None,
         answered: BTreeSet::new(),
+        outlook: (0, Outlook::default()),
     };
     let request_period = Duration::from_millis(started.count("request_period_ms")?);
     let datasets = started.subscription::<Dataset>(&topics::DATASET)?;

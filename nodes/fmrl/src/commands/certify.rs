@@ -11,7 +11,7 @@ use fmrl_core::certify::cert::{policy_id, Certificate, SubjectId};
 use fmrl_core::certify::check::{check, CheckReport, Checked};
 use fmrl_core::certify::prove::Subject;
 use fmrl_core::certify::search::{certify_region, Progress, SearchOptions, Status};
-use fmrl_core::certify::{ServeBox, ServeSpace};
+use fmrl_core::certify::ServeSpace;
 use fmrl_core::pong::PongConfig;
 use serde::Serialize;
 
@@ -243,21 +243,7 @@ pub fn run(args: CertifyArgs, output: &Output) -> anyhow::Result<()> {
     let region = match &args.region {
         None => space,
         Some(v) => {
-            if v.len() != 8 {
-                anyhow::bail!(
-                    "--region takes 8 numbers (lo x0,vx,vy,p0 then hi x0,vx,vy,p0), got {}",
-                    v.len()
-                );
-            }
-            let b = ServeBox { lo: [v[0], v[1], v[2], v[3]], hi: [v[4], v[5], v[6], v[7]] };
-            if !(0..4).all(|d| b.lo[d] <= b.hi[d]) || !space.encloses(&b) {
-                anyhow::bail!(
-                    "--region {v:?} is not a box inside the serve space {:?}..{:?} (give lo x0,vx,vy,p0 then hi x0,vx,vy,p0)",
-                    space.lo,
-                    space.hi
-                );
-            }
-            b
+            ServeSpace::of(&config).region(v).map_err(|e| anyhow::anyhow!("--region: {e}"))?
         }
     };
     let result = certify_region(&config, &subject, &region, &options, &report);
