@@ -24,7 +24,7 @@ fn the_quick_bench_measures_every_section_but_the_pipeline() {
         "bench",
         "--quick",
         "--sections",
-        "compute,dds,verifier,recorder,certify",
+        "compute,dds,verifier,recorder,certify,verifiers",
         "--batch-sizes",
         "1,16",
         "--verifier-sample",
@@ -112,6 +112,18 @@ fn the_quick_bench_measures_every_section_but_the_pipeline() {
         assert!(run["bound_passes_per_s"].as_f64().unwrap() > 0.0, "{run}");
     }
 
+    // In process on one thread and on every thread, then one certify-only launch of two
+    // verifier processes; speed-ups are over the first.
+    let runs = r["verifiers"]["runs"].as_array().unwrap();
+    let setups: Vec<u64> = runs.iter().map(|r| r["verifiers"].as_u64().unwrap()).collect();
+    assert_eq!(setups, [0, 0, 2], "{runs:?}");
+    assert_eq!(runs[0]["speedup"].as_f64().unwrap(), 1.0);
+    for run in runs {
+        assert!(run["bound_passes_per_s"].as_f64().unwrap() > 0.0, "{run}");
+        assert!(run["boxes_tried"].as_u64().unwrap() > 0, "{run}");
+    }
+    assert_eq!(runs[2]["checker"], "accepted", "{}", runs[2]);
+
     let targets = r["targets"].as_array().unwrap();
     let names: Vec<&str> = targets.iter().map(|t| t["what"].as_str().unwrap()).collect();
     for expected in ["forward pass", "round trip", "verification", "recorder", "certification"] {
@@ -120,9 +132,15 @@ fn the_quick_bench_measures_every_section_but_the_pipeline() {
     assert!(targets.iter().all(|t| t["met"].is_boolean()));
 
     let text = std::fs::read_to_string(&md).unwrap();
-    for heading in
-        ["## Targets", "## Compute", "## DDS", "## Verifier", "## Recorder", "## Certifier"]
-    {
+    for heading in [
+        "## Targets",
+        "## Compute",
+        "## DDS",
+        "## Verifier",
+        "## Recorder",
+        "## Certifier",
+        "## Certification by verifier processes",
+    ] {
         assert!(text.contains(heading), "{heading} missing from the report");
     }
     assert!(text.contains("Quick run"), "a quick run says so");

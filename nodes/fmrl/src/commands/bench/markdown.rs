@@ -284,6 +284,14 @@ pub fn render(r: &Report) -> String {
             "`{}`: {:.0} s wall, {} misses of the final policy on the held-out serves.\n",
             p.command, p.wall_seconds, p.held_out_misses
         );
+        if let (Some(c), Some(o)) = (p.certified_fraction, p.open_fraction) {
+            let _ = writeln!(
+                w,
+                "Its certificate: {c:.4} of S certified, {} failing boxes, {o:.4} open; the checker: {}.\n",
+                p.failing.unwrap_or(0),
+                p.checker.as_deref().unwrap_or("not run")
+            );
+        }
         let _ = writeln!(w, "| phase | wall | CPU, all nodes | learner | pong_sim | policy_actor | diagnosers | verifiers | recorder |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|");
         for ph in p.phases.as_array().into_iter().flatten() {
             let cpu = |k: &str| {
@@ -303,7 +311,35 @@ pub fn render(r: &Report) -> String {
                 cpu("recorder")
             );
         }
-        let _ = writeln!(w, "\nCPU is sampled from /proc every 200 ms by the launcher and split at the learner's phase changes; 2 cores give at most 2 CPU seconds per wall second.\n");
+        let phased: f64 = p
+            .phases
+            .as_array()
+            .into_iter()
+            .flatten()
+            .filter_map(|ph| ph["wall_seconds"].as_f64())
+            .sum();
+        let _ = writeln!(w, "\nCPU is sampled from /proc every 200 ms by the launcher and split at the learner's phase changes; 2 cores give at most 2 CPU seconds per wall second. The phases take {phased:.1} s of the {:.1} s wall; the other {:.1} s are discovery, the checker's re-proof of the certificate and the held-out evaluation.\n", p.wall_seconds, p.wall_seconds - phased);
+    }
+
+    if let Some(v) = &r.verifiers {
+        let _ = writeln!(w, "## Certification by verifier processes\n");
+        let _ = writeln!(w, "A certify-only launch (`fmrl launch --only learner,verifier --set learner:certify_only=true`, recording off): the learner hands out boxes of the trained policy's region x0, vx, vy, p0 from {:?} to {:?} (the certifier section's) over DDS, and each verifier process proves them on one thread. Beside it, `fmrl certify --region` on the same region in one process. Every run stops at {:.0} s at most; the machine has {} cores, the most a speed-up can reach.\n", v.region[0], v.region[1], v.budget_seconds, v.cores);
+        let _ = writeln!(w, "| setup | threads | seconds | decided | boxes tried | bound passes | speed-up over one in-process thread | checker |\n|---|---:|---:|---:|---:|---:|---:|---|");
+        for run in &v.runs {
+            let _ = writeln!(
+                w,
+                "| {} | {} | {:.1} | {:.6} | {} | {} | {:.2}x | {} |",
+                run.setup,
+                run.threads,
+                run.seconds,
+                run.decided_fraction,
+                run.boxes_tried,
+                rate(run.bound_passes_per_s),
+                run.speedup,
+                run.checker.as_deref().unwrap_or("–")
+            );
+        }
+        let _ = writeln!(w, "\nThe speed-up is the region's volume decided per second over that of one in-process thread; a launch's seconds are its certification stage's, from the learner's report (start-up and the checker excluded), its bound passes summed over the verifiers.\n");
     }
     md
 }

@@ -1,7 +1,8 @@
 //! `fmrl bench`: every hot path measured beside its reference in the same run — simulator and
 //! forward pass against the core's FMA peak, the DDS loop against the same work in one process
 //! and against Cyclone DDS's ddsperf, the verifier's configurations, the recorder against raw
-//! MCAP writes, and the whole pipeline by phase — written to BENCHMARKS.md and, with `--json`,
+//! MCAP writes, the whole pipeline by phase, and certification by verifier processes against
+//! the in-process certifier — written to BENCHMARKS.md and, with `--json`,
 //! printed as one JSON object. Each performance target is checked and reported as met or missed.
 
 mod certify;
@@ -12,6 +13,7 @@ mod nodes;
 mod pipeline;
 mod recorder;
 mod verifier;
+mod verifiers;
 
 use std::path::PathBuf;
 
@@ -37,13 +39,15 @@ pub enum Section {
     Pipeline,
     /// The certifier: boxes and bound passes per second, threads, widths, all of S.
     Certify,
+    /// Certification over DDS with 1, 2 and 4 verifier processes against the in-process rate.
+    Verifiers,
 }
 
 /// Arguments of `fmrl bench`.
 #[derive(Args)]
 pub struct BenchArgs {
     /// Parts to run, comma-separated (default: all).
-    #[arg(long, value_delimiter = ',', default_values = ["compute", "dds", "verifier", "recorder", "pipeline", "certify"])]
+    #[arg(long, value_delimiter = ',', default_values = ["compute", "dds", "verifier", "recorder", "pipeline", "certify", "verifiers"])]
     sections: Vec<Section>,
     /// Shorter timing windows and fewer serves: a smoke run, not figures to quote.
     #[arg(long)]
@@ -120,6 +124,8 @@ pub struct Report {
     pub pipeline: Option<pipeline::Pipeline>,
     /// Certifier figures.
     pub certify: Option<certify::Certify>,
+    /// Certification over DDS by verifier processes.
+    pub verifiers: Option<verifiers::Verifiers>,
     /// The targets.
     pub targets: Vec<Target>,
 }
@@ -275,6 +281,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         recorder: None,
         pipeline: None,
         certify: None,
+        verifiers: None,
         targets: Vec::new(),
     };
     if wants(Section::Compute) {
@@ -312,6 +319,10 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     }
     if wants(Section::Certify) {
         report.certify = Some(certify::run(&policy, args.quick)?);
+    }
+    if wants(Section::Verifiers) {
+        let policy_file = std::fs::canonicalize(&args.policy)?;
+        report.verifiers = Some(verifiers::run(&policy, &policy_file, args.quick, domain, &work)?);
     }
     report.targets = targets(&report);
     if args.work_dir.is_none() {

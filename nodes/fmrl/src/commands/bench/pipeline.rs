@@ -16,13 +16,34 @@ pub struct Pipeline {
     pub wall_seconds: f64,
     /// Misses of the final policy on the held-out serves.
     pub held_out_misses: u64,
+    /// Fraction of the serve space the final policy's certificate certifies.
+    pub certified_fraction: Option<f64>,
+    /// Fraction left open.
+    pub open_fraction: Option<f64>,
+    /// Failing boxes.
+    pub failing: Option<u64>,
+    /// The checker's verdict on the certificate.
+    pub checker: Option<String>,
     /// Per phase: wall seconds, CPU seconds, CPU per node kind (from the launcher).
     pub phases: serde_json::Value,
 }
 
 /// Runs `fmrl launch` into `out` on `domain`, with `extra` arguments.
 pub fn run(out: &Path, domain: u16, extra: &[String]) -> anyhow::Result<Pipeline> {
-    let exe = std::env::current_exe().context("cannot locate the fmrl executable")?;
+    let report = launch(out, domain, extra)?;
+    Ok(Pipeline {
+        command: format!("fmrl launch {}", launch_args(out, domain, extra).join(" ")),
+        wall_seconds: report["wall_seconds"].as_f64().unwrap_or(f64::NAN),
+        held_out_misses: report["held_out"]["misses"].as_u64().unwrap_or(u64::MAX),
+        certified_fraction: report["certified_fraction"].as_f64(),
+        open_fraction: report["open_fraction"].as_f64(),
+        failing: report["failing"].as_u64(),
+        checker: report["checker"].as_str().map(str::to_string),
+        phases: report["phases"].clone(),
+    })
+}
+
+fn launch_args(out: &Path, domain: u16, extra: &[String]) -> Vec<String> {
     let mut args: Vec<String> = vec![
         "--out".into(),
         out.display().to_string(),
@@ -31,7 +52,15 @@ pub fn run(out: &Path, domain: u16, extra: &[String]) -> anyhow::Result<Pipeline
         "--json".into(),
     ];
     args.extend(extra.iter().cloned());
-    tracing::info!(?args, "pipeline: fmrl launch (two to three minutes)");
+    args
+}
+
+/// Runs `fmrl launch --json` into `out` on `domain` with `extra` arguments and returns its
+/// summary.
+pub fn launch(out: &Path, domain: u16, extra: &[String]) -> anyhow::Result<serde_json::Value> {
+    let exe = std::env::current_exe().context("cannot locate the fmrl executable")?;
+    let args = launch_args(out, domain, extra);
+    tracing::info!(?args, "fmrl launch");
     let output = Command::new(exe)
         .arg("launch")
         .args(&args)
@@ -45,12 +74,5 @@ pub fn run(out: &Path, domain: u16, extra: &[String]) -> anyhow::Result<Pipeline
         output.status,
         out.join("logs").display()
     );
-    let report: serde_json::Value =
-        serde_json::from_slice(&output.stdout).context("fmrl launch printed no JSON summary")?;
-    Ok(Pipeline {
-        command: format!("fmrl launch {}", args.join(" ")),
-        wall_seconds: report["wall_seconds"].as_f64().unwrap_or(f64::NAN),
-        held_out_misses: report["held_out"]["misses"].as_u64().unwrap_or(u64::MAX),
-        phases: report["phases"].clone(),
-    })
+    serde_json::from_slice(&output.stdout).context("fmrl launch printed no JSON summary")
 }
