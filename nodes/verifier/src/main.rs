@@ -168,6 +168,8 @@ struct Certifier {
     /// The policy version last certified and what its proof attempts so far found, carried
     /// from task to task (it only orders work).
     outlook: (u64, Outlook),
+    /// The version this verifier last asked a box of.
+    asked: Option<u64>,
 }
 
 impl Certifier {
@@ -190,7 +192,18 @@ impl Certifier {
             return None;
         }
         let Lookup::Exact(_) = book.lookup(version) else { return None };
+        self.asked = Some(version);
         Some(CertificationRequest { id: self.request_ids.take(), policy_version: version })
+    }
+
+    /// The first request for a version, as soon as the learner certifies it and its weights
+    /// are here (later ones wait for the request period).
+    fn first_request(&mut self, book: &PolicyBook) -> Option<CertificationRequest> {
+        let (_, version) = self.learner?;
+        if self.asked == Some(version) {
+            return None;
+        }
+        self.request(book)
     }
 
     /// Partitions the waiting task's box if its policy is here; the result to publish.
@@ -268,6 +281,7 @@ async fn run() -> anyhow::Result<()> {
         waiting: None,
         answered: BTreeSet::new(),
         outlook: (0, Outlook::default()),
+        asked: None,
     };
     let request_period = Duration::from_millis(started.count("request_period_ms")?);
     let datasets = started.subscription::<Dataset>(&topics::DATASET)?;
@@ -329,6 +343,11 @@ async fn run() -> anyhow::Result<()> {
                     }
                 }
             },
+        }
+        if let Some(r) = certifier.first_request(&book) {
+            if let Err(e) = requests_out.async_publish(r).await {
+                tracing::warn!(error = %e, "cannot publish a certification request");
+            }
         }
         if let Some(result) = certifier.certify(&book).await? {
             if let Err(e) = results_out.async_publish(result).await {
