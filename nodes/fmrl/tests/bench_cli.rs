@@ -10,6 +10,14 @@ use std::path::PathBuf;
 
 use common::{error_line, fmrl, json};
 
+fn fmrl_in(dir: &std::path::Path, args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_fmrl"))
+        .current_dir(dir)
+        .args(args)
+        .output()
+        .expect("fmrl runs")
+}
+
 fn artefact(name: &str) -> String {
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../docs/verification").join(name);
     p.display().to_string()
@@ -20,27 +28,32 @@ fn the_quick_bench_measures_every_section_but_the_pipeline() {
     let tmp = tempfile::tempdir().unwrap();
     let md = tmp.path().join("BENCHMARKS.md");
     let (policy, dataset) = (artefact("dagger.fmrlpol"), artefact("dataset.jsonl"));
-    let out = fmrl(&[
-        "bench",
-        "--quick",
-        "--sections",
-        "compute,dds,verifier,recorder,certify,verifiers",
-        "--batch-sizes",
-        "1,16",
-        "--verifier-sample",
-        "3",
-        "--sample-timeout-ms",
-        "1000",
-        "--policy",
-        &policy,
-        "--dataset",
-        &dataset,
-        "--domain-id",
-        "217",
-        "--out",
-        md.to_str().unwrap(),
-        "--json",
-    ]);
+    // From the repository, where the certify-only launch finds its parameters file.
+    let repo = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let out = fmrl_in(
+        &repo,
+        &[
+            "bench",
+            "--quick",
+            "--sections",
+            "compute,dds,verifier,recorder,certify,verifiers",
+            "--batch-sizes",
+            "1,16",
+            "--verifier-sample",
+            "3",
+            "--sample-timeout-ms",
+            "1000",
+            "--policy",
+            &policy,
+            "--dataset",
+            &dataset,
+            "--domain-id",
+            "217",
+            "--out",
+            md.to_str().unwrap(),
+            "--json",
+        ],
+    );
     let r = json(&out);
 
     let c = &r["compute"];
