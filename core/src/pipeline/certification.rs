@@ -282,10 +282,12 @@ impl Stage {
         summary
     }
 
-    /// The missed serves of the failing boxes so far.
+    /// The missed serves of the failing boxes so far, the largest box's first.
     pub fn missed_serves(&self) -> Vec<[f32; 4]> {
-        let failing = self.leaves().iter().filter(|l| l.status == Status::Failing);
-        failing.filter_map(|l| l.missed).collect()
+        let mut failing: Vec<&Leaf> =
+            self.leaves().iter().filter(|l| l.status == Status::Failing).collect();
+        failing.sort_by(|a, b| b.serves.volume().total_cmp(&a.serves.volume()));
+        failing.iter().filter_map(|l| l.missed).collect()
     }
 
     /// The certificate of the stage's leaves for `subject` (the policy of the stage's version).
@@ -420,10 +422,12 @@ impl Learner {
             return vec![Command::Finished];
         }
         // Failing boxes: their missed serves are this version's failures, diagnosed like
-        // missed rollouts, and DAgger goes on from this version.
+        // missed rollouts, and DAgger goes on from this version. An iteration takes as many
+        // as a DAgger iteration collects, the largest boxes' first (a poor policy fails in
+        // thousands of boxes).
         let mut scratch = ForwardScratch::default();
         let mut failures = Vec::new();
-        for serve in &missed {
+        for serve in missed.iter().take(self.config.dagger.failures_per_iteration) {
             let key = MessageKey::new(self.producer.clone(), self.failures_published);
             let id = self.failures_published;
             let Some(t) = serve_failure(&self.pong, &self.policy, serve, id, &mut scratch) else {

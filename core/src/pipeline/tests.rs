@@ -512,10 +512,12 @@ fn certification_hands_out_the_serve_space_and_ends_with_a_checked_certificate()
     use std::time::Instant;
 
     let mut config = dagger_only();
+    // One certification: its failing boxes end the run instead of sending it back to DAgger.
     config.certification = CertificationConfig {
         budget_seconds: 3.0,
         tasks: 8,
         task_seconds: 0.5,
+        rounds: 1,
         ..Default::default()
     };
     let mut learner = into_verification(config);
@@ -605,6 +607,8 @@ fn a_failing_box_of_the_certificate_is_diagnosed_and_dagger_goes_on() {
     let mut config = dagger_only();
     config.certification =
         CertificationConfig { budget_seconds: 1.0, tasks: 2, rounds: 2, ..Default::default() };
+    // Two failing boxes, one failure an iteration: the larger box's serve goes to diagnosis.
+    config.dagger.failures_per_iteration = 1;
     let mut learner = into_verification(config);
     learner.set_producer("/fmrl/learner");
     close_verification(&mut learner, 0);
@@ -616,12 +620,18 @@ fn a_failing_box_of_the_certificate_is_diagnosed_and_dagger_goes_on() {
     else {
         panic!("one task")
     };
-    let (failing, open) = a.task.serves.split(0).unwrap();
+    let (failing, rest) = a.task.serves.split(0).unwrap();
+    let (smaller, open) = rest.split(0).unwrap();
     let subject = Subject::policy(learner.policy().clone());
     let missed =
         find_miss(&pong, &subject, &failing, &mut 0).expect("a random policy misses serves");
+    let also = find_miss(&pong, &subject, &smaller, &mut 0).expect("and misses more");
     let leaf = |serves, status, missed| Leaf { serves, status, missed, proof: None, depth: 1 };
-    let leaves = vec![leaf(failing, Status::Failing, Some(missed)), leaf(open, Status::Open, None)];
+    let leaves = vec![
+        leaf(smaller, Status::Failing, Some(also)),
+        leaf(failing, Status::Failing, Some(missed)),
+        leaf(open, Status::Open, None),
+    ];
     let result = TaskResult { id: a.task.id, version, leaves };
     let stats = SearchStats::default();
     learner.on_certification_result(&MessageKey::new("/v", 1), result, &stats, t0).unwrap();
@@ -631,12 +641,13 @@ fn a_failing_box_of_the_certificate_is_diagnosed_and_dagger_goes_on() {
     let [Command::PublishFailures(failures)] = &commands[..] else { panic!("{commands:?}") };
     assert_eq!(failures.len(), 1);
     let (failure_key, trajectory) = &failures[0];
+    assert_eq!(trajectory.initial_state, crate::certify::serve_state(&pong, &missed));
     assert_eq!(failure_key.producer, "/fmrl/learner");
     assert_eq!(trajectory.replay(&pong).unwrap().outcome, Outcome::Missed);
     assert_eq!(trajectory.policy_version, version);
     assert_eq!(learner.phase(), Phase::Dagger);
     let summary = learner.report().certifications.last().cloned().unwrap();
-    assert!(summary.counts.failing == 1 && !summary.covers, "{summary:?}");
+    assert!(summary.counts.failing == 2 && !summary.covers, "{summary:?}");
     // Its own event coming back over DDS changes nothing.
     assert!(learner.on_failure(failure_key, failure_key, version).unwrap().is_empty());
     assert!(learner.waiting_for().contains("1 awaiting diagnosis"), "{}", learner.waiting_for());
@@ -661,8 +672,8 @@ fn a_failing_box_of_the_certificate_is_diagnosed_and_dagger_goes_on() {
     // Verified without a counterexample, the new version is certified: the second of two.
     assert_eq!(close_verification(&mut learner, 1), vec![Command::PublishStatus]);
     assert_eq!(learner.phase(), Phase::Certify);
-    // The second certification fails on a whole task (half the serve space, where the first
-    // failed on a quarter): the run ends with the first policy and its certificate.
+    // The second certification fails on a whole task (where the first failed on three
+    // quarters of one): the run ends with the first policy and its certificate.
     let refitted = learner.policy().version;
     let t1 = Instant::now();
     let key = MessageKey::new("/v", 2);
@@ -683,7 +694,7 @@ fn a_failing_box_of_the_certificate_is_diagnosed_and_dagger_goes_on() {
     assert_eq!(learner.policy().version, version);
     assert_eq!(report.certified_version, Some(version));
     let cert = learner.certificate(Instant::now()).expect("the first policy's certificate");
-    assert_eq!(cert.header.counts.failing, 1);
+    assert_eq!(cert.header.counts.failing, 2);
     assert_eq!(learner.report().failures_seen, learner.report().dagger_totals.failures);
 }
 
