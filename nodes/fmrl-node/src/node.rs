@@ -4,6 +4,9 @@
 //! output of ros2-client and RustDDS bridged) and on /rosout.
 
 use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
 
 use ros2_client::{
     Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions, ParameterValue,
@@ -66,6 +69,9 @@ pub enum StartError {
     /// `FMRL_INCARNATION` is not a count.
     #[error("FMRL_INCARNATION '{0}' is not a count (the launcher sets it to a node's restarts)")]
     Incarnation(String),
+    /// `FMRL_SETUP_LIMIT_S` is not a duration.
+    #[error("{0}")]
+    SetupLimit(String),
 }
 
 /// A declared parameter: name, default, description and the values it accepts.
@@ -227,6 +233,60 @@ pub struct Started {
     pub default_name: String,
     /// The node's ROS context (its DDS participant), kept for [`Started::spawn_spinner`].
     context: Context,
+    /// Set once the node's endpoints and spinner exist ([`SetupWatchdog`]).
+    set_up: Arc<AtomicBool>,
+}
+
+/// Longest a node may take from creating its DDS participant to running its spinner, unless
+/// `FMRL_SETUP_LIMIT_S` (seconds) says otherwise.
+pub const SETUP_LIMIT: Duration = Duration::from_secs(60);
+
+/// Exit status of a node whose DDS setup stalled.
+pub const EXIT_SETUP_STALLED: i32 = 75;
+
+/// Ends the process if its DDS setup has not finished within [`SETUP_LIMIT`]. RustDDS 0.15.1
+/// can deadlock while endpoints are created: its discovery thread holds the discovery database
+/// while it waits for room in a full channel that only the participant's event loop drains,
+/// and that loop waits for the database (fixed upstream in RustDDS pull request 440, not yet
+/// released). A node stuck there has done no work yet, so it exits and the launcher starts
+/// it again, rather than hang the pipeline.
+struct SetupWatchdog;
+
+impl SetupWatchdog {
+    fn arm(node: &str) -> Result<Arc<AtomicBool>, StartError> {
+        let limit = match std::env::var("FMRL_SETUP_LIMIT_S") {
+            Err(_) => SETUP_LIMIT,
+            Ok(v) => {
+                v.parse::<f64>().ok().and_then(|s| Duration::try_from_secs_f64(s).ok()).ok_or_else(
+                    || {
+                        StartError::SetupLimit(format!(
+                            "FMRL_SETUP_LIMIT_S '{v}' is not a number of seconds >= 0"
+                        ))
+                    },
+                )?
+            }
+        };
+        let done = Arc::new(AtomicBool::new(false));
+        let flag = done.clone();
+        let node = node.to_string();
+        let spawned = std::thread::Builder::new().name("setup watchdog".into()).spawn(move || {
+            let deadline = Instant::now() + limit;
+            while Instant::now() < deadline {
+                if flag.load(Ordering::Acquire) {
+                    return;
+                }
+                std::thread::sleep(Duration::from_millis(100));
+            }
+            if !flag.load(Ordering::Acquire) {
+                tracing::error!(%node, ?limit, "DDS setup stalled (a RustDDS deadlock between discovery and endpoint creation): exiting so that the node is started again");
+                std::process::exit(EXIT_SETUP_STALLED);
+            }
+        });
+        if let Err(e) = spawned {
+            tracing::warn!(error = %e, "no setup watchdog");
+        }
+        Ok(done)
+    }
 }
 
 /// Seconds since the Unix epoch (0 if the clock is before it), for timestamps in summaries.
@@ -357,6 +417,7 @@ pub fn start(default_name: &str, params: &[Param]) -> Result<Started, StartError
     }
     let domain_id = domain_id()?;
     let incarnation = incarnation()?;
+    let set_up = SetupWatchdog::arm(default_name)?;
     let context = if localhost_only() {
         // Advertise loopback only: same-host peers then get loopback's large datagrams, so
         // batches of 256 states travel unfragmented (RustDDS fragments above the interface MTU).
@@ -402,6 +463,7 @@ pub fn start(default_name: &str, params: &[Param]) -> Result<Started, StartError
         incarnation,
         default_name: default_name.to_string(),
         context,
+        set_up,
     })
 }
 
@@ -413,6 +475,7 @@ impl Started {
     /// spinner.
     pub fn spawn_spinner(&mut self) -> Result<(), StartError> {
         let spinner = self.node.spinner().map_err(|e| dds("start the ROS spinner", e))?;
+        self.set_up.store(true, Ordering::Release);
         let context = self.context.clone();
         tokio::spawn(async move {
             let _outlives_the_spinner = context;
