@@ -442,11 +442,12 @@ fn a_verifier_killed_mid_certification_loses_no_box_and_doubles_none() {
         &std::fs::read_to_string(dir.path().join("learner/report.json")).unwrap(),
     )
     .unwrap();
-    let c = report["certifications"].as_array().and_then(|c| c.last()).expect("a certification");
-    println!("certification after the kill: {c}");
+    // The kill falls in the first certification; failing boxes may send DAgger on to more.
+    let all = report["certifications"].as_array().expect("certifications");
+    println!("certifications after the kill: {all:?}");
     assert!(
-        c["reclaimed"].as_u64().unwrap() >= 1,
-        "the killed verifier's box was handed out again: {c}"
+        all.iter().any(|c| c["reclaimed"].as_u64().unwrap() >= 1),
+        "the killed verifier's box was handed out again: {all:?}"
     );
     let by = report["answers_by_producer"].as_object().unwrap();
     assert!(by.contains_key("/fmrl/verifier_0#1"), "the restarted verifier took part: {by:?}");
