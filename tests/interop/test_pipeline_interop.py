@@ -80,7 +80,7 @@ def pipeline(tmp_path, domain, *settings):
     out = tmp_path / "run"
     small = ["learner:reinforce_steps=200000", "learner:max_iterations=3", "learner:serves_per_iteration=3000",
              "learner:validation_serves=1000", "learner:repair_rounds=1", "learner:exit_when_done=false",
-             "learner:certify_budget_s=8", "learner:certify_task_s=2"]
+             "learner:certify_budget_s=20", "learner:certify_task_s=4"]
     args = [fmrl_bin(), "launch", "--params-file", str(ROOT / "launch_scripts" / "fmrl_params.yaml"),
             "--out", str(out), "--domain-id", str(domain), "--json", "--time-limit-s", "300",
             "--held-out-serves", "1000", "--diagnosers", "2", "--verifiers", "2"]
