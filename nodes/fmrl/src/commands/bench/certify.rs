@@ -57,7 +57,8 @@ pub struct Certify {
     pub whole_limit_seconds: f64,
 }
 
-fn summarise(
+/// One run's figures, its fractions of `region`.
+pub(super) fn summarise(
     subject: String,
     options: &SearchOptions,
     region: &ServeBox,

@@ -8,7 +8,7 @@ use std::path::Path;
 
 use anyhow::Context as _;
 use fmrl_core::certify::prove::Subject;
-use fmrl_core::certify::search::{certify_region, SearchOptions, Status};
+use fmrl_core::certify::search::{certify_region, SearchOptions};
 use fmrl_core::policy::Policy;
 use fmrl_core::pong::PongConfig;
 use serde::Serialize;
@@ -76,22 +76,17 @@ pub fn run(
             ..SearchOptions::default()
         };
         let r = certify_region(&config, &subject, &region, &options, &|_| {});
-        let seconds = r.stats.seconds.max(1e-9);
-        let share = |s: Status| {
-            0.0 + r.leaves.iter().filter(|l| l.status == s).map(|l| l.serves.volume()).sum::<f64>()
-                / region.volume()
-        };
-        let certified = share(Status::Certified);
+        let s = super::certify::summarise(String::new(), &options, &region, &r);
         runs.push(Run {
             setup: format!("in process, {threads} thread{}", if threads == 1 { "" } else { "s" }),
             verifiers: 0,
             threads,
-            seconds: r.stats.seconds,
+            seconds: s.seconds,
             boxes_tried: r.stats.boxes_tried,
-            bound_passes_per_s: r.stats.bound_passes as f64 / seconds,
-            decided_fraction: certified + share(Status::Failing),
+            bound_passes_per_s: s.bound_passes_per_s,
+            decided_fraction: s.decided_fraction,
             speedup: 0.0,
-            certified_fraction: certified,
+            certified_fraction: s.certified_fraction,
             checker: None,
         });
     }
