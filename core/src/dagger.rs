@@ -127,6 +127,9 @@ pub enum StopReason {
     DatasetFull,
     /// `max_iterations` ran.
     IterationLimit,
+    /// The missed serves of a certification's failing boxes were diagnosed and fitted (the
+    /// pipeline's one DAgger iteration after a certification).
+    CertificateFailures,
 }
 
 /// Figures of one iteration.

@@ -66,10 +66,14 @@ fn the_pipeline_reaches_a_policy_that_passes_held_out_serves_and_shares_work_exa
     let learner = &summary["learner"];
     assert_eq!(learner["phase"], "done");
     // Wall and CPU per phase, from the launcher's sampling: each phase the learner went through,
-    // the simulator and actor busy in the playing phases.
+    // the simulator and actor busy in the playing phases. A certification with failing boxes
+    // sends DAgger on: one more DAgger iteration, verification and certification each time.
     let phases = summary["phases"].as_array().expect("phases in the launch summary");
     let names: Vec<&str> = phases.iter().map(|p| p["phase"].as_str().unwrap()).collect();
-    assert_eq!(names, ["reinforce", "dagger", "verify", "certify"], "{phases:?}");
+    assert_eq!(names[..4], ["reinforce", "dagger", "verify", "certify"], "{phases:?}");
+    for again in names[4..].chunks(3) {
+        assert_eq!(again, ["dagger", "verify", "certify"], "{phases:?}");
+    }
     for p in &phases[..2] {
         assert!(p["wall_seconds"].as_f64().unwrap() > 0.0, "{p}");
         assert!(p["cpu_by_node"]["pong_sim"].as_f64().unwrap() > 0.0, "{p}");
@@ -80,7 +84,10 @@ fn the_pipeline_reaches_a_policy_that_passes_held_out_serves_and_shares_work_exa
         &std::fs::read_to_string(dir.path().join("learner/report.json")).unwrap(),
     )
     .unwrap();
-    assert_eq!(report["dagger_stop"], "NoFailuresFound", "{}", report["iterations"]);
+    let certifications = report["certifications"].as_array().unwrap().len();
+    assert_eq!(certifications, 1 + names[4..].len() / 3, "{phases:?}");
+    let stop = if certifications == 1 { "NoFailuresFound" } else { "CertificateFailures" };
+    assert_eq!(report["dagger_stop"], stop, "{}", report["iterations"]);
     assert!(report["dagger_handed_on"].is_string(), "{report}");
     // Every failure the simulator reported was diagnosed once, none twice.
     assert!(report["failures_seen"].as_u64().unwrap() > 0);

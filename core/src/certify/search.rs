@@ -56,7 +56,7 @@ pub struct SearchOptions {
     /// A box this many cuts deep that is neither certified nor shown to fail is open.
     pub max_depth: u32,
     /// A box at least this many cuts deep holding a missed serve is labelled failing (shallower
-    /// ones are cut further, to narrow the failing region down).
+    /// ones are cut further, to narrow the failing region down, while the time limit lasts).
     pub failing_depth: u32,
     /// Most paddle spans per proof attempt.
     pub max_spans: usize,
@@ -270,13 +270,7 @@ pub fn certify_region_from(
                     let mut replays = 0;
                     let mut outcomes = Vec::new();
                     let decision = if out_of_time {
-                        Decision::Leaf(Leaf {
-                            serves,
-                            status: Status::Open,
-                            missed: None,
-                            proof: None,
-                            depth,
-                        })
+                        Decision::Leaf(unfinished(serves, depth, missed))
                     } else {
                         let job =
                             Tried { serves: &serves, depth, prefix: &prefix, refused, missed };
@@ -325,6 +319,13 @@ pub fn certify_region_from(
     shared.stats.seconds = start.elapsed().as_secs_f64();
     progress(Progress { decided: shared.decided, boxes_tried: shared.stats.boxes_tried });
     SearchResult { leaves: shared.leaves, stats: shared.stats }
+}
+
+/// The leaf of a box the budget left undecided: failing if it holds a known miss, however
+/// wide (the failing depth only narrows failing regions down), else open.
+fn unfinished(serves: ServeBox, depth: u32, missed: Option<[f32; 4]>) -> Leaf {
+    let status = if missed.is_some() { Status::Failing } else { Status::Open };
+    Leaf { serves, status, missed, proof: None, depth }
 }
 
 /// Sorts a partition's leaves by their lower corner (the order of a certificate's boxes).
@@ -539,6 +540,17 @@ fn decide(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_box_left_undecided_is_failing_when_it_holds_a_known_miss() {
+        let s = ServeSpace::of(&PongConfig::default()).bounds;
+        let open = unfinished(s, 3, None);
+        assert_eq!((open.status, open.missed), (Status::Open, None));
+        let serve = s.centre();
+        let failing = unfinished(s, 3, Some(serve));
+        assert_eq!((failing.status, failing.missed), (Status::Failing, Some(serve)));
+        assert_eq!((failing.serves, failing.depth), (s, 3));
+    }
 
     #[test]
     fn a_size_class_is_skipped_only_on_evidence_that_it_rarely_pays() {

@@ -68,6 +68,8 @@ struct State {
     #[serde(default)]
     failures_published: u64,
     #[serde(default)]
+    held_labels: Vec<Vec<ExpertLabel>>,
+    #[serde(default)]
     excluded: BTreeSet<[u32; crate::pong::OBS_DIM]>,
     report: PipelineReport,
 }
@@ -104,6 +106,7 @@ impl Learner {
             first_dagger_version: self.first_dagger_version,
             everything_answered: self.everything_answered.clone(),
             failures_published: self.failures_published,
+            held_labels: self.held_labels.clone(),
             excluded: self.excluded.clone(),
             report: self.report.clone(),
         };
@@ -161,6 +164,7 @@ impl Learner {
             excluded: s.excluded,
             first_dagger_version: s.first_dagger_version,
             everything_answered: s.everything_answered,
+            held_labels: s.held_labels,
             certification: None,
             best_certified: None,
             producer: "/learner".into(),

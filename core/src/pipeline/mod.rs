@@ -308,8 +308,13 @@ pub struct PipelineReport {
     pub certified_version: Option<u64>,
     /// Duplicated messages dropped.
     pub duplicates: u64,
-    /// Stale answers (about older versions) that only contributed labels.
+    /// Answers that came after their iteration or round closed: a diagnosis of a missed
+    /// serve still gives D its labels (held through a verification round, whose queries D
+    /// fixes), any other such answer changes nothing.
     pub late_answers: u64,
+    /// Labels of late diagnoses that joined D.
+    #[serde(default)]
+    pub late_labels: usize,
     /// Failure events about DAgger's policies (each one a failure to diagnose).
     pub failures_seen: u64,
     /// Answers about a failure or counterexample that had been answered already (work done
@@ -365,6 +370,9 @@ pub struct Learner {
     excluded: BTreeSet<[u32; OBS_DIM]>,
     first_dagger_version: Option<u64>,
     everything_answered: BTreeSet<MessageKey>,
+    /// Labels of missed serves diagnosed during verification (one batch per diagnosis), for D
+    /// once verification is over.
+    held_labels: Vec<Vec<ExpertLabel>>,
     // Certification (not checkpointed: a restarted learner certifies again)
     certification: Option<Stage>,
     /// The best certification so far, with its policy (the run ends with it).
@@ -465,6 +473,7 @@ impl Learner {
                 certified_version: None,
                 duplicates: 0,
                 late_answers: 0,
+                late_labels: 0,
                 failures_seen: 0,
                 answered_twice: 0,
                 answers_by_producer: BTreeMap::new(),
@@ -472,6 +481,7 @@ impl Learner {
             },
             first_dagger_version: None,
             everything_answered: BTreeSet::new(),
+            held_labels: Vec::new(),
             certification: None,
             best_certified: None,
             producer: "/learner".into(),
@@ -735,10 +745,22 @@ impl Learner {
             LabelSource::Rollout => {
                 totals.failures += 1;
                 totals.unavoidable += u64::from(answer.labels.is_empty());
-                if self.phase == Phase::Dagger {
-                    self.dataset.aggregate(&answer.labels, self.config.dagger.max_labels);
-                } else {
-                    self.report.late_answers += 1;
+                match self.phase {
+                    Phase::Dagger => {
+                        self.dataset.aggregate(&answer.labels, self.config.dagger.max_labels);
+                    }
+                    // D is the round's query set: its labels wait for the round's end.
+                    Phase::Verify => {
+                        self.report.late_answers += 1;
+                        self.held_labels.push(answer.labels);
+                    }
+                    Phase::Reinforce | Phase::Certify | Phase::Done => {
+                        self.report.late_answers += 1;
+                        self.report.late_labels += self
+                            .dataset
+                            .aggregate(&answer.labels, self.config.dagger.max_labels)
+                            .added;
+                    }
                 }
                 self.diagnosed.insert(answer.failure);
                 if self.phase == Phase::Dagger {
@@ -898,6 +920,10 @@ impl Learner {
         self.serves_at_version = 0;
         self.missed_serves_at_version = 0;
         self.misses_at_version.clear();
+        if !self.report.certifications.is_empty() {
+            // DAgger went on from a certification: its failures are fitted, so certify again.
+            return self.enter_verification(StopReason::CertificateFailures);
+        }
         let full = self.dataset.len() >= self.config.dagger.max_labels;
         if full {
             return self.enter_verification(StopReason::DatasetFull);

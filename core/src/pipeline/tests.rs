@@ -413,12 +413,10 @@ fn bad_inputs_are_refused_and_change_nothing() {
 
 /// A learner with a random policy brought into verification: one serve per DAgger iteration,
 /// played until a miss, whose diagnosis closes the single iteration with some labels in D.
-fn into_verification(mut config: PipelineConfig) -> Learner {
+fn into_verification(config: PipelineConfig) -> Learner {
     let pong = PongConfig::default();
     let init = Policy::new_random(&pong, &crate::policy::DEFAULT_HIDDEN, 4).unwrap();
-    config.dagger.max_serves_per_iteration = 1;
-    config.dagger.max_iterations = 1;
-    let mut learner = Learner::new(pong.clone(), config, init).unwrap();
+    let mut learner = Learner::new(pong.clone(), one_serve_iteration(config), init).unwrap();
     learner.start().unwrap();
     // One serve per iteration: play until a miss, diagnose it, and DAgger's single
     // iteration closes into verification with some labels in D.
@@ -448,6 +446,13 @@ fn into_verification(mut config: PipelineConfig) -> Learner {
     }
     assert_eq!(learner.phase(), Phase::Verify);
     learner
+}
+
+/// `config` with a single DAgger iteration of one serve.
+fn one_serve_iteration(mut config: PipelineConfig) -> PipelineConfig {
+    config.dagger.max_serves_per_iteration = 1;
+    config.dagger.max_iterations = 1;
+    config
 }
 
 /// Both halves of D reported without a counterexample (as the verifiers' `sequence`-th
@@ -497,6 +502,44 @@ fn verification_shares_must_cover_d_exactly_once() {
     // No genuine counterexample was reported: the round ends the run.
     assert_eq!(done, vec![Command::Finished]);
     assert!(learner.report().verified);
+}
+
+/// A missed serve diagnosed only once verification has begun (its failure event was on its
+/// way when the iteration closed) still gives D its labels, but only after the round: D is the
+/// round's query set, so a label arriving mid-round must not change it.
+#[test]
+fn a_diagnosis_arriving_during_verification_joins_d_once_the_round_is_over() {
+    let mut learner = into_verification(dagger_only());
+    let pong = PongConfig::default();
+    let policy = learner.policy().clone();
+    let mut diagnoser = Diagnoser::new(pong.clone(), DiagnosisConfig::default()).unwrap();
+    let (t, labels) = (5_000..10_000u64)
+        .find_map(|seed| {
+            let (t, outcome) = record_serve(&pong, &policy, seed, seed);
+            let d = diagnoser.diagnose(&policy, &t, LabelSource::Rollout).unwrap();
+            (outcome == Outcome::Missed && !d.labels.is_empty()).then_some((t, d.labels))
+        })
+        .expect("a random policy misses a serve the diagnoser can repair");
+    let fresh = labels.iter().filter(|l| !learner.dataset().labels().contains(l)).count();
+    assert!(fresh > 0);
+    let before = learner.dataset().len();
+    let answer = DiagnosisAnswer {
+        failure: MessageKey::new("/sim", t.id),
+        policy_version: policy.version - 1,
+        source: LabelSource::Rollout,
+        labels,
+        sim_steps: 0,
+        smt_checks: 0,
+    };
+    assert!(learner.on_diagnosis(&MessageKey::new("/d", 9_999), answer).unwrap().is_empty());
+    assert_eq!(learner.dataset().len(), before, "D is fixed while its round runs");
+    assert_eq!(learner.report().late_answers, 1);
+    // Held through a checkpoint, too.
+    let config = one_serve_iteration(dagger_only());
+    let mut learner = Learner::restore(&learner.checkpoint(), &pong, &config).unwrap();
+    close_verification(&mut learner, 0);
+    assert_eq!(learner.dataset().len(), before + fresh);
+    assert_eq!(learner.report().late_labels, fresh);
 }
 
 /// After verification the learner certifies its policy with two verifiers that run the real
@@ -668,6 +711,7 @@ fn a_failing_box_of_the_certificate_is_diagnosed_and_dagger_goes_on() {
     // and past DAgger's iteration limit the refitted policy goes to verification again.
     assert_eq!(commands, vec![Command::PublishPolicy, Command::PublishDataset]);
     assert_eq!(learner.phase(), Phase::Verify);
+    assert_eq!(learner.report().dagger_stop, Some(StopReason::CertificateFailures));
     assert!(learner.policy().version > version);
     // Verified without a counterexample, the new version is certified: the second of two.
     assert_eq!(close_verification(&mut learner, 1), vec![Command::PublishStatus]);

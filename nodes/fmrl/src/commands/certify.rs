@@ -78,7 +78,7 @@ pub struct CertifyArgs {
     /// Cuts after which a box neither certified nor failing is left open.
     #[arg(long, value_name = "N", default_value_t = SearchOptions::default().max_depth)]
     pub max_depth: u32,
-    /// Cuts after which a box holding a missed serve is labelled failing.
+    /// Cuts after which a box holding a missed serve is labelled failing (before them it is cut further, to narrow the failing region down; past the time limit it is failing at once).
     #[arg(long, value_name = "N", default_value_t = SearchOptions::default().failing_depth)]
     pub failing_depth: u32,
     /// How the paddle is tracked over a box: relative to the ball's landing point with
