@@ -76,6 +76,18 @@ pub fn landing_bands(config: &PongConfig, lo: f32, hi: f32) -> Vec<(usize, [f32;
     bands
 }
 
+/// `region` cut along `vy` into its landing bands: `(tick, box)`, faster serves first.
+pub fn band_boxes(config: &PongConfig, region: &ServeBox) -> Vec<(usize, ServeBox)> {
+    landing_bands(config, region.lo[2], region.hi[2])
+        .into_iter()
+        .map(|(tick, [lo, hi])| {
+            let mut b = *region;
+            (b.lo[2], b.hi[2]) = (lo, hi);
+            (tick, b)
+        })
+        .collect()
+}
+
 impl Tube {
     /// The ball over `serves`, whose `vy` range must lie in one landing band; `None` if it does
     /// not or a serve would be truncated.

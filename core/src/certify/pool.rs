@@ -10,7 +10,7 @@
 use std::collections::{BTreeMap, BTreeSet, BinaryHeap};
 use std::time::{Duration, Instant};
 
-use super::ball::landing_bands;
+use super::ball::band_boxes;
 use super::check::tiling;
 use super::prove::split_dimension_for;
 use super::search::{Leaf, Status};
@@ -125,15 +125,8 @@ impl Pool {
         lease: Duration,
         max_depth: u32,
     ) -> Pool {
-        let bands = landing_bands(game, region.lo[2], region.hi[2]);
-        let mut boxes: Vec<(ServeBox, u32, usize)> = bands
-            .iter()
-            .map(|&(tick, [lo, hi])| {
-                let mut b = region;
-                (b.lo[2], b.hi[2]) = (lo, hi);
-                (b, 0, tick)
-            })
-            .collect();
+        let mut boxes: Vec<(ServeBox, u32, usize)> =
+            band_boxes(game, &region).into_iter().map(|(tick, b)| (b, 0, tick)).collect();
         if boxes.is_empty() {
             boxes.push((region, 0, 0));
         }
@@ -331,10 +324,7 @@ mod tests {
 
     /// The serves of `S` of its first landing band (tasks are cut within bands).
     fn one_band() -> ServeBox {
-        let mut b = region();
-        let bands = crate::certify::ball::landing_bands(&PongConfig::default(), b.lo[2], b.hi[2]);
-        [b.lo[2], b.hi[2]] = bands[0].1;
-        b
+        band_boxes(&PongConfig::default(), &region())[0].1
     }
 
     #[test]

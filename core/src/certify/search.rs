@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::pong::{Action, PongConfig};
 
-use super::ball::landing_bands;
+use super::ball::band_boxes;
 use super::prove::{attempt, find_miss, split_dimension, Proof, ProofLimits, Subject, Workspace};
 use super::{ServeBox, ServeSpace};
 
@@ -218,13 +218,10 @@ pub fn certify_region_from(
     let deadline =
         options.time_limit_seconds.map(|t| start + Duration::from_secs_f64(t.clamp(0.0, 1e9)));
     let volume = region.volume();
-    let bands = landing_bands(config, region.lo[2], region.hi[2]);
+    let bands = band_boxes(config, region);
     let mut queue = std::collections::BinaryHeap::new();
     let mut leaves = Vec::new();
-    for (_, [lo, hi]) in bands.iter().rev() {
-        let mut b = *region;
-        b.lo[2] = *lo;
-        b.hi[2] = *hi;
+    for &(_, b) in bands.iter().rev() {
         queue.push(Job::new(b, 0, Vec::new(), None, None));
     }
     if bands.is_empty() {
@@ -326,6 +323,14 @@ pub fn certify_region_from(
 fn unfinished(serves: ServeBox, depth: u32, missed: Option<[f32; 4]>) -> Leaf {
     let status = if missed.is_some() { Status::Failing } else { Status::Open };
     Leaf { serves, status, missed, proof: None, depth }
+}
+
+/// The missed serves of the failing leaves, the largest box's first (a poor policy fails in
+/// thousands of boxes: the widest failing regions are diagnosed first).
+pub fn missed_serves(leaves: &[Leaf]) -> Vec<[f32; 4]> {
+    let mut failing: Vec<&Leaf> = leaves.iter().filter(|l| l.status == Status::Failing).collect();
+    failing.sort_by(|a, b| b.serves.volume().total_cmp(&a.serves.volume()));
+    failing.iter().filter_map(|l| l.missed).collect()
 }
 
 /// Sorts a partition's leaves by their lower corner (the order of a certificate's boxes).

@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 use super::{Command, Learner, Phase, PipelineError, Topic};
 use crate::certify::cert::{policy_id, tally, Certificate, Counts, Fractions, SubjectId};
 use crate::certify::pool::{Pool, Refusal, Task, TaskResult};
-use crate::certify::search::{sort_leaves, Leaf, SearchOptions, SearchResult, SearchStats, Status};
+use crate::certify::search::{sort_leaves, Leaf, SearchOptions, SearchResult, SearchStats};
 use crate::certify::serve_failure;
 use crate::certify::{ServeBox, ServeSpace};
 use crate::delivery::{Arrival, MessageKey};
@@ -284,10 +284,7 @@ impl Stage {
 
     /// The missed serves of the failing boxes so far, the largest box's first.
     pub fn missed_serves(&self) -> Vec<[f32; 4]> {
-        let mut failing: Vec<&Leaf> =
-            self.leaves().iter().filter(|l| l.status == Status::Failing).collect();
-        failing.sort_by(|a, b| b.serves.volume().total_cmp(&a.serves.volume()));
-        failing.iter().filter_map(|l| l.missed).collect()
+        crate::certify::search::missed_serves(self.leaves())
     }
 
     /// The certificate of the stage's leaves for `subject` (the policy of the stage's version).
@@ -475,7 +472,7 @@ mod tests {
     use crate::certify::check::{check, Checked};
     use crate::certify::pool::halves;
     use crate::certify::prove::Subject;
-    use crate::certify::search::certify_region;
+    use crate::certify::search::{certify_region, Status};
 
     fn config(budget_seconds: f64) -> CertificationConfig {
         CertificationConfig { budget_seconds, tasks: 8, task_seconds: 1.0, ..Default::default() }
@@ -518,10 +515,7 @@ mod tests {
 
     /// A region of one landing band, which the stage cuts into exactly its `tasks` tasks.
     fn one_band(pong: &PongConfig) -> ServeBox {
-        let mut b = ServeSpace::of(pong).bounds;
-        let bands = crate::certify::ball::landing_bands(pong, b.lo[2], b.hi[2]);
-        [b.lo[2], b.hi[2]] = bands[0].1;
-        b
+        crate::certify::ball::band_boxes(pong, &ServeSpace::of(pong).bounds)[0].1
     }
 
     #[test]

@@ -38,6 +38,7 @@ mod checkpoint;
 mod gate;
 pub mod intake;
 pub mod pace;
+pub mod sequential;
 pub mod table;
 use certification::{Assignment, CertificationConfig, CertificationSummary, Stage};
 pub use checkpoint::CheckpointError;
@@ -275,6 +276,9 @@ pub enum HandedOn {
 /// Everything a run measured, for the learner's report file.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct PipelineReport {
+    /// The learner's settings (in [`Learner::report`]; a checkpoint holds them apart).
+    #[serde(default, skip_deserializing)]
+    pub config: Option<PipelineConfig>,
     /// The phase reached.
     pub phase: Phase,
     /// REINFORCE totals.
@@ -452,6 +456,7 @@ impl Learner {
             removals: BTreeMap::new(),
             excluded: BTreeSet::new(),
             report: PipelineReport {
+                config: None,
                 phase,
                 reinforce: UpdateStats {
                     update: 0,
@@ -616,6 +621,7 @@ impl Learner {
     /// The run's figures so far.
     pub fn report(&self) -> PipelineReport {
         let mut r = self.report.clone();
+        r.config = Some(self.config.clone());
         r.phase = self.phase;
         for (topic, tracker) in [
             ("trajectories", &self.trajectories),

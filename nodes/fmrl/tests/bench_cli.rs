@@ -159,6 +159,52 @@ fn the_quick_bench_measures_every_section_but_the_pipeline() {
     assert!(text.contains("Quick run"), "a quick run says so");
 }
 
+/// The pipeline section on a small launch: the launch's learner parameters (read back from
+/// its report) run again in one process, phase after phase, and the two wall times are set side
+/// by side as a ratio and a target.
+#[test]
+fn the_pipeline_section_sets_a_launch_beside_its_work_in_one_process() {
+    let tmp = tempfile::tempdir().unwrap();
+    let md = tmp.path().join("BENCHMARKS.md");
+    let repo = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let mut args = vec!["bench", "--sections", "pipeline", "--domain-id", "218", "--json"];
+    args.extend(["--out", md.to_str().unwrap()]);
+    for setting in [
+        "learner:reinforce_steps=100000",
+        "learner:max_iterations=2",
+        "learner:serves_per_iteration=2000",
+        "learner:validation_serves=500",
+        "learner:repair_rounds=0",
+        "learner:certify_budget_s=3",
+        "learner:certify_task_s=1.5",
+    ] {
+        args.extend(["--launch-arg", "--set", "--launch-arg", setting]);
+    }
+    args.extend(["--launch-arg", "--no-record", "--launch-arg", "--held-out-serves"]);
+    args.extend(["--launch-arg", "500"]);
+    let r = json(&fmrl_in(&repo, &args));
+    let p = &r["pipeline"];
+    let alone = &p["in_process"];
+    let phases = alone["phases"].as_array().unwrap();
+    let names: Vec<&str> = phases.iter().map(|ph| ph["phase"].as_str().unwrap()).collect();
+    assert_eq!(names, ["reinforce", "dagger", "verify", "certify", "check"], "{alone}");
+    let sum: f64 = phases.iter().map(|ph| ph["seconds"].as_f64().unwrap()).sum();
+    assert!((alone["wall_seconds"].as_f64().unwrap() - sum).abs() < 1e-9, "{alone}");
+    // The same parameters: the launch's REINFORCE budget, run to the end.
+    assert!(alone["reinforce_steps"].as_u64().unwrap() >= 100_000, "{alone}");
+    assert_eq!(alone["checker"], "accepted", "{alone}");
+    let ratio = p["wall_seconds"].as_f64().unwrap() / alone["wall_seconds"].as_f64().unwrap();
+    assert!((p["wall_ratio"].as_f64().unwrap() - ratio).abs() < 1e-9, "{p}");
+    assert!(p["certifications"].as_u64().unwrap() >= 1, "{p}");
+    let targets = r["targets"].as_array().unwrap();
+    let names: Vec<&str> = targets.iter().map(|t| t["what"].as_str().unwrap()).collect();
+    for expected in ["in one process", "from a built tree"] {
+        assert!(names.iter().any(|n| n.contains(expected)), "no {expected} target in {names:?}");
+    }
+    let text = std::fs::read_to_string(&md).unwrap();
+    assert!(text.contains("### The same work in one process"), "{text}");
+}
+
 #[test]
 fn bad_bench_arguments_are_refused() {
     let out = fmrl(&["bench", "--sections", "nonsense"]);

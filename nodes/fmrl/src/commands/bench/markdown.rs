@@ -319,6 +319,7 @@ pub fn render(r: &Report) -> String {
             .filter_map(|ph| ph["wall_seconds"].as_f64())
             .sum();
         let _ = writeln!(w, "\nCPU is sampled from /proc every 200 ms by the launcher and split at the learner's phase changes; 2 cores give at most 2 CPU seconds per wall second. The phases take {phased:.1} s of the {:.1} s wall; the other {:.1} s are discovery, the checker's re-proof of the certificate and the held-out evaluation.\n", p.wall_seconds, p.wall_seconds - phased);
+        in_process(w, p, phased);
     }
 
     if let Some(v) = &r.verifiers {
@@ -342,4 +343,42 @@ pub fn render(r: &Report) -> String {
         let _ = writeln!(w, "\nThe speed-up is the region's volume decided per second over that of one in-process thread; a launch's seconds are its certification stage's, from the learner's report (start-up and the checker excluded), its bound passes summed over the verifiers.\n");
     }
     md
+}
+
+/// The launch beside its learner parameters run in one process.
+fn in_process(w: &mut String, p: &super::pipeline::Pipeline, phased: f64) {
+    let q = &p.in_process;
+    let launched = |phase: &str| -> f64 {
+        p.phases
+            .as_array()
+            .into_iter()
+            .flatten()
+            .filter(|ph| ph["phase"] == phase)
+            .filter_map(|ph| ph["wall_seconds"].as_f64())
+            .sum()
+    };
+    let alone = |phase: &str| -> f64 {
+        q.phases.iter().filter(|ph| ph.phase == phase).map(|ph| ph.seconds).sum()
+    };
+    let _ = writeln!(w, "### The same work in one process\n");
+    let _ = writeln!(w, "The launch's learner parameters (from its report.json) run in this process through the core functions, phase after phase, certifying on every core (`fmrl_core::pipeline::sequential`). A certification with failing boxes sends DAgger on for one iteration, in both. In one process: {} REINFORCE ticks, {} DAgger iterations (the first run stopped: {:?}), {} labels, {} refits by Algorithm 3, {} certifications. The launch: {} DAgger iterations, {} certifications. Each row sums a phase over its repetitions.\n", q.reinforce_steps, q.dagger_iterations, q.dagger_stop, q.labels, q.repairs, q.certifications, p.dagger_iterations, p.certifications);
+    let _ = writeln!(w, "| phase | launch | one process | ratio |\n|---|---:|---:|---:|");
+    let row = |w: &mut String, name: &str, a: f64, b: f64| {
+        let _ = writeln!(w, "| {name} | {a:.1} s | {b:.1} s | {:.2}x |", a / b);
+    };
+    for phase in ["reinforce", "dagger", "verify", "certify"] {
+        row(w, phase, launched(phase), alone(phase));
+    }
+    row(
+        w,
+        "checker (launch: with discovery and held-out evaluation)",
+        p.wall_seconds - phased,
+        alone("check"),
+    );
+    row(w, "all", p.wall_seconds, q.wall_seconds);
+    if let (Some(c), Some(f)) = (&q.counts, &q.fractions) {
+        let _ = writeln!(w, "\nIn one process the certificate has {} boxes: {:.4} certified, {} failing boxes, {:.4} open; the checker: {}.\n", c.total(), f.certified, c.failing, f.open, q.checker.as_deref().unwrap_or("not run"));
+    } else {
+        let _ = writeln!(w);
+    }
 }

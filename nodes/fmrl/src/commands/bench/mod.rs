@@ -203,6 +203,32 @@ fn targets(r: &Report) -> Vec<Target> {
             met: rec.cpu_of_one_core < 0.05 && rec.dropped == 0,
         });
     }
+    if let Some(p) = &r.pipeline {
+        t.push(Target {
+            what: "the whole pipeline against the same work in one process".into(),
+            goal: "at most 1.5x the in-process wall time",
+            measured: format!(
+                "{:.0} s against {:.0} s, {:.2}x",
+                p.wall_seconds, p.in_process.wall_seconds, p.wall_ratio
+            ),
+            met: p.wall_ratio <= 1.5,
+        });
+        let covered = p.failing == Some(0) && p.open_fraction.is_some_and(|o| o <= 1e-6);
+        t.push(Target {
+            what: "`fmrl launch` with the parameters file, from a built tree".into(),
+            goal: "a certified policy (nothing failing, at most 1e-6 open) within 10 minutes",
+            measured: format!(
+                "{:.0} s; {}",
+                p.wall_seconds,
+                match (p.certified_fraction, p.open_fraction, p.failing) {
+                    (Some(c), Some(o), Some(f)) =>
+                        format!("{c:.4} of S certified, {f} failing boxes, {o:.2e} open"),
+                    _ => "no certificate".into(),
+                }
+            ),
+            met: covered && p.wall_seconds <= 600.0,
+        });
+    }
     if let Some(c) = &r.certify {
         let w = &c.whole;
         t.push(Target {

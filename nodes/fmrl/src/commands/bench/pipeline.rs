@@ -1,10 +1,14 @@
 //! The whole pipeline: `fmrl launch` with its defaults (recording on), its wall time and the
-//! CPU of every node kind in each of the learner's phases.
+//! CPU of every node kind in each of the learner's phases; then the same parameters run in one
+//! process through the core functions (`fmrl_core::pipeline::sequential`), side by side.
 
 use std::path::Path;
 use std::process::{Command, Stdio};
 
 use anyhow::Context as _;
+use fmrl_core::pipeline::sequential::{self, SequentialRun};
+use fmrl_core::pipeline::PipelineConfig;
+use fmrl_core::pong::PongConfig;
 use serde::Serialize;
 
 /// The pipeline figures.
@@ -26,14 +30,38 @@ pub struct Pipeline {
     pub checker: Option<String>,
     /// Per phase: wall seconds, CPU seconds, CPU per node kind (from the launcher).
     pub phases: serde_json::Value,
+    /// DAgger iterations of the launch (certification-driven ones included).
+    pub dagger_iterations: usize,
+    /// Certifications of the launch.
+    pub certifications: usize,
+    /// The launch's learner parameters run in this process, certifying on every core.
+    pub in_process: SequentialRun,
+    /// The launch's wall time over the in-process run's.
+    pub wall_ratio: f64,
 }
 
 /// Runs `fmrl launch` into `out` on `domain`, with `extra` arguments.
 pub fn run(out: &Path, domain: u16, extra: &[String]) -> anyhow::Result<Pipeline> {
     let report = launch(out, domain, extra)?;
+    let learner_report = out.join("learner").join("report.json");
+    let text = std::fs::read_to_string(&learner_report)
+        .with_context(|| format!("cannot read {}", learner_report.display()))?;
+    let learner: serde_json::Value = serde_json::from_str(&text)
+        .with_context(|| format!("{} is not JSON", learner_report.display()))?;
+    let config: PipelineConfig = serde_json::from_value(learner["config"].clone())
+        .with_context(|| format!("{} holds no learner parameters", learner_report.display()))?;
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    tracing::info!(cores, "the launch's work in one process");
+    let in_process = sequential::run(&PongConfig::default(), &config, cores)
+        .context("the in-process run of the launch's parameters")?;
+    let wall_seconds = report["wall_seconds"].as_f64().unwrap_or(f64::NAN);
     Ok(Pipeline {
+        wall_ratio: wall_seconds / in_process.wall_seconds,
+        dagger_iterations: learner["iterations"].as_array().map_or(0, Vec::len),
+        certifications: learner["certifications"].as_array().map_or(0, Vec::len),
+        in_process,
         command: format!("fmrl launch {}", launch_args(out, domain, extra).join(" ")),
-        wall_seconds: report["wall_seconds"].as_f64().unwrap_or(f64::NAN),
+        wall_seconds,
         held_out_misses: report["held_out"]["misses"].as_u64().unwrap_or(u64::MAX),
         certified_fraction: report["certified_fraction"].as_f64(),
         open_fraction: report["open_fraction"].as_f64(),
