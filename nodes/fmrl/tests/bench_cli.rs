@@ -187,7 +187,14 @@ fn the_pipeline_section_sets_a_launch_beside_its_work_in_one_process() {
     let alone = &p["in_process"];
     let phases = alone["phases"].as_array().unwrap();
     let names: Vec<&str> = phases.iter().map(|ph| ph["phase"].as_str().unwrap()).collect();
-    assert_eq!(names, ["reinforce", "dagger", "verify", "certify", "check"], "{alone}");
+    // A certification with failing boxes sends DAgger on, as in the launch.
+    let certifications = alone["certifications"].as_u64().unwrap() as usize;
+    let mut expected = vec!["reinforce"];
+    for _ in 0..certifications {
+        expected.extend(["dagger", "verify", "certify"]);
+    }
+    expected.push("check");
+    assert_eq!(names, expected, "{alone}");
     let sum: f64 = phases.iter().map(|ph| ph["seconds"].as_f64().unwrap()).sum();
     assert!((alone["wall_seconds"].as_f64().unwrap() - sum).abs() < 1e-9, "{alone}");
     // The same parameters: the launch's REINFORCE budget, run to the end.
