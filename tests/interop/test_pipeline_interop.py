@@ -74,13 +74,13 @@ def constants(name):
 
 @contextlib.contextmanager
 def pipeline(tmp_path, domain, *settings):
-    """`fmrl launch` on `domain` with the small settings of the end-to-end test plus `settings`;
-    the learner stays up when done, so every node runs until the launcher is stopped. Yields
+    """`fmrl launch` on `domain` with the small settings of the end-to-end test plus `settings`,
+    certifying once (the checks follow one pass through the phases); the learner stays up when done, so every node runs until the launcher is stopped. Yields
     (process, its stderr path, the learner's stdout path)."""
     out = tmp_path / "run"
     small = ["learner:reinforce_steps=200000", "learner:max_iterations=3", "learner:serves_per_iteration=3000",
              "learner:validation_serves=1000", "learner:repair_rounds=1", "learner:exit_when_done=false",
-             "learner:certify_budget_s=20", "learner:certify_task_s=4"]
+             "learner:certify_budget_s=20", "learner:certify_task_s=4", "learner:certify_rounds=1"]
     args = [fmrl_bin(), "launch", "--params-file", str(ROOT / "launch_scripts" / "fmrl_params.yaml"),
             "--out", str(out), "--domain-id", str(domain), "--json", "--time-limit-s", "300",
             "--held-out-serves", "1000", "--diagnosers", "2", "--verifiers", "2"]
@@ -311,7 +311,10 @@ def check_contents(got, late, summary):
     assert phases == ["reinforce", "dagger", "verify", "certify", "done"], c_status
     assert all(s.id.producer == learner and s.phase in phases for s in statuses)
     seen = [phases.index(s.phase) for s in statuses]
-    assert seen == sorted(seen), "the phases go forward only"
+    # The phases go forward, but for a certification with failing boxes, which sends DAgger on.
+    steps = [(a, b) for a, b in zip(seen, seen[1:]) if a != b]
+    back = (phases.index("certify"), phases.index("dagger"))
+    assert all(b > a or (a, b) == back for a, b in steps), [s.phase for s in statuses]
     # The reader joins about a second in, when REINFORCE (about two seconds) may be over.
     assert set(seen) >= {1, 2, 3, 4}, f"every phase after REINFORCE is announced: {[s.phase for s in statuses]}"
     assert statuses[-1].phase == "done" and statuses[-1].labels == summary["labels"]

@@ -86,6 +86,12 @@ fn params() -> Vec<Param> {
             check: Check::Positive,
         },
         Param {
+            name: "certify_rounds",
+            default: ParamValue::Integer(c.rounds as i64),
+            description: "certifications at most: while some remain, one with failing boxes sends DAgger on with their missed serves",
+            check: Check::Positive,
+        },
+        Param {
             name: "certify_region",
             default: ParamValue::DoubleArray(Vec::new()),
             description: "the box of the serve space to certify, lowest then highest x0, vx, vy, p0 (empty: all of it; only all of it can end training as covered)",
@@ -168,6 +174,7 @@ fn config_of(s: &Started) -> anyhow::Result<PipelineConfig> {
             budget_seconds: s.double("certify_budget_s")?,
             tasks: count("certify_tasks")?,
             task_seconds: s.double("certify_task_s")?,
+            rounds: count("certify_rounds")?,
             region: certify_region(s)?,
             ..CertificationConfig::default()
         },
