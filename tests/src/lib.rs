@@ -43,8 +43,10 @@ pub fn log_tails(out: &std::path::Path, lines: usize) -> String {
 }
 
 /// `fmrl launch` arguments for a small pipeline run (a short REINFORCE, three DAgger iterations,
-/// no repair round, a few seconds of certification): the restart and two-hosts tests.
-pub const SMALL_PIPELINE: [&str; 18] = [
+/// no repair round, one certification of a few seconds): the restart and two-hosts tests. One
+/// certification: with more, failures of the version certification sends back to DAgger are
+/// still being diagnosed when the run ends, and their labels never reach D.
+pub const SMALL_PIPELINE: [&str; 20] = [
     "--set",
     "learner:reinforce_steps=200000",
     "--set",
@@ -61,6 +63,8 @@ pub const SMALL_PIPELINE: [&str; 18] = [
     "learner:certify_budget_s=6",
     "--set",
     "learner:certify_task_s=2",
+    "--set",
+    "learner:certify_rounds=1",
     "--held-out-serves",
     "1000",
 ];

@@ -449,7 +449,7 @@ fn a_verifier_killed_mid_certification_loses_no_box_and_doubles_none() {
         &std::fs::read_to_string(dir.path().join("learner/report.json")).unwrap(),
     )
     .unwrap();
-    // The kill falls in the first certification; failing boxes may send DAgger on to more.
+    // The kill falls in the one certification of the run.
     let all = report["certifications"].as_array().expect("certifications");
     println!("certifications after the kill: {all:?}");
     assert!(
