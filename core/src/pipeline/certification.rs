@@ -312,8 +312,7 @@ impl Learner {
             self.phase = Phase::Certify;
             vec![Command::PublishStatus]
         } else {
-            self.phase = Phase::Done;
-            vec![Command::Finished]
+            self.finish()
         }
     }
 
@@ -419,8 +418,7 @@ impl Learner {
                 }
             }
             self.report.certified_version = Some(self.policy.version);
-            self.phase = Phase::Done;
-            return vec![Command::Finished];
+            return self.finish();
         }
         // Failing boxes: their missed serves are this version's failures, diagnosed like
         // missed rollouts, and DAgger goes on from this version. An iteration takes as many

@@ -70,6 +70,10 @@ struct State {
     #[serde(default)]
     held_labels: Vec<Vec<ExpertLabel>>,
     #[serde(default)]
+    undiagnosed: BTreeSet<MessageKey>,
+    #[serde(default)]
+    finishing: bool,
+    #[serde(default)]
     excluded: BTreeSet<[u32; crate::pong::OBS_DIM]>,
     report: PipelineReport,
 }
@@ -107,6 +111,8 @@ impl Learner {
             everything_answered: self.everything_answered.clone(),
             failures_published: self.failures_published,
             held_labels: self.held_labels.clone(),
+            undiagnosed: self.undiagnosed.clone(),
+            finishing: self.finishing,
             excluded: self.excluded.clone(),
             report: self.report.clone(),
         };
@@ -165,6 +171,8 @@ impl Learner {
             first_dagger_version: s.first_dagger_version,
             everything_answered: s.everything_answered,
             held_labels: s.held_labels,
+            undiagnosed: s.undiagnosed,
+            finishing: s.finishing,
             certification: None,
             best_certified: None,
             producer: "/learner".into(),

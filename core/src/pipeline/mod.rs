@@ -377,6 +377,11 @@ pub struct Learner {
     /// Labels of missed serves diagnosed during verification (one batch per diagnosis), for D
     /// once verification is over.
     held_labels: Vec<Vec<ExpertLabel>>,
+    /// The simulators' failure events of DAgger's versions not yet diagnosed (trajectory ids):
+    /// the run finishes only once they are, or after the answer timeout.
+    undiagnosed: BTreeSet<MessageKey>,
+    /// Done, but waiting for those diagnoses before it says `Finished`.
+    finishing: bool,
     // Certification (not checkpointed: a restarted learner certifies again)
     certification: Option<Stage>,
     /// The best certification so far, with its policy (the run ends with it).
@@ -487,6 +492,8 @@ impl Learner {
             first_dagger_version: None,
             everything_answered: BTreeSet::new(),
             held_labels: Vec::new(),
+            undiagnosed: BTreeSet::new(),
+            finishing: false,
             certification: None,
             best_certified: None,
             producer: "/learner".into(),
@@ -614,6 +621,9 @@ impl Learner {
                 )
             }
             Phase::Certify => self.certification_waiting_for(),
+            Phase::Done if self.finishing => {
+                format!("done: {} failures awaiting diagnosis", self.undiagnosed.len())
+            }
             _ => String::new(),
         }
     }
@@ -727,6 +737,9 @@ impl Learner {
         }
         if self.first_dagger_version.is_some_and(|v| policy_version >= v) {
             self.report.failures_seen += 1;
+            if !self.diagnosed.contains(trajectory) {
+                self.undiagnosed.insert(trajectory.clone());
+            }
         }
         if self.phase != Phase::Dagger || policy_version != self.policy.version {
             return Ok(Vec::new());
@@ -768,11 +781,13 @@ impl Learner {
                             .added;
                     }
                 }
+                self.undiagnosed.remove(&answer.failure);
                 self.diagnosed.insert(answer.failure);
-                if self.phase == Phase::Dagger {
-                    return self.close_iteration_if_ready(false);
+                match self.phase {
+                    Phase::Dagger => self.close_iteration_if_ready(false),
+                    Phase::Done if self.finishing => Ok(self.finish()),
+                    _ => Ok(Vec::new()),
                 }
-                Ok(Vec::new())
             }
             LabelSource::Counterexample => {
                 if self.phase != Phase::Verify || answer.policy_version != self.policy.version {
@@ -856,7 +871,29 @@ impl Learner {
         match self.phase {
             Phase::Dagger => self.close_iteration_if_ready(true),
             Phase::Verify => self.close_round_if_ready(true),
+            Phase::Done if self.finishing => {
+                self.undiagnosed.clear();
+                Ok(self.finish())
+            }
             _ => Ok(Vec::new()),
+        }
+    }
+
+    /// Whether answers are due: the node gives up on them after its timeout
+    /// ([`Learner::give_up_waiting`]).
+    pub fn awaiting_answers(&self) -> bool {
+        matches!(self.phase, Phase::Dagger | Phase::Verify) || self.finishing
+    }
+
+    /// The run is done: `Finished` once every failure event seen from the simulators is
+    /// diagnosed (so that D holds every label published for them), else nothing yet.
+    pub(super) fn finish(&mut self) -> Vec<Command> {
+        self.phase = Phase::Done;
+        self.finishing = !self.undiagnosed.is_empty();
+        if self.finishing {
+            Vec::new()
+        } else {
+            vec![Command::Finished]
         }
     }
 

@@ -70,11 +70,11 @@ impl Pace {
         self.inputs_since_save = 0;
     }
 
-    /// What to do on a tick at `now` in `phase`. Giving up counts as progress, so the next
+    /// What to do on a tick at `now`, `awaiting` answers or not
+    /// ([`super::Learner::awaiting_answers`]). Giving up counts as progress, so the next
     /// give-up comes a timeout later.
-    pub fn on_tick(&mut self, now: Instant, phase: Phase) -> Tick {
-        let waiting = matches!(phase, Phase::Dagger | Phase::Verify);
-        let give_up = waiting && now.duration_since(self.last_progress) > self.timeout;
+    pub fn on_tick(&mut self, now: Instant, awaiting: bool) -> Tick {
+        let give_up = awaiting && now.duration_since(self.last_progress) > self.timeout;
         if give_up {
             self.last_progress = now;
         }
@@ -102,11 +102,11 @@ mod tests {
     fn the_checkpoint_is_saved_on_a_tick_only_after_inputs() {
         let t0 = Instant::now();
         let mut pace = Pace::new(TIMEOUT, t0, 0.0, Phase::Reinforce, 0);
-        assert!(!pace.on_tick(t0, Phase::Reinforce).save);
+        assert!(!pace.on_tick(t0, false).save);
         pace.on_input(t0, 0.0, Phase::Reinforce, 0, 0);
-        assert!(pace.on_tick(t0, Phase::Reinforce).save);
+        assert!(pace.on_tick(t0, false).save);
         pace.saved();
-        assert!(!pace.on_tick(t0, Phase::Reinforce).save);
+        assert!(!pace.on_tick(t0, false).save);
     }
 
     #[test]
@@ -114,20 +114,19 @@ mod tests {
         let t0 = Instant::now();
         let later = |s: u64| t0 + Duration::from_secs(s);
         let mut pace = Pace::new(TIMEOUT, t0, 0.0, Phase::Dagger, 1);
-        assert!(!pace.on_tick(later(10), Phase::Dagger).give_up, "not past the timeout");
-        assert!(pace.on_tick(later(11), Phase::Dagger).give_up);
-        assert!(!pace.on_tick(later(20), Phase::Dagger).give_up, "the give-up was progress");
+        assert!(!pace.on_tick(later(10), true).give_up, "not past the timeout");
+        assert!(pace.on_tick(later(11), true).give_up);
+        assert!(!pace.on_tick(later(20), true).give_up, "the give-up was progress");
         // Inputs without commands are no progress; commands are.
         pace.on_input(later(15), 0.0, Phase::Dagger, 1, 0);
-        assert!(pace.on_tick(later(22), Phase::Dagger).give_up);
+        assert!(pace.on_tick(later(22), true).give_up);
         pace.on_input(later(25), 0.0, Phase::Dagger, 1, 2);
-        assert!(!pace.on_tick(later(34), Phase::Dagger).give_up);
-        assert!(pace.on_tick(later(36), Phase::Dagger).give_up);
-        // REINFORCE and Done wait for nobody.
+        assert!(!pace.on_tick(later(34), true).give_up);
+        assert!(pace.on_tick(later(36), true).give_up);
+        // A learner awaiting no answer never gives up.
         let mut pace = Pace::new(TIMEOUT, t0, 0.0, Phase::Reinforce, 0);
-        assert!(!pace.on_tick(later(100), Phase::Reinforce).give_up);
-        assert!(!pace.on_tick(later(100), Phase::Done).give_up);
-        assert!(pace.on_tick(later(100), Phase::Verify).give_up);
+        assert!(!pace.on_tick(later(100), false).give_up);
+        assert!(pace.on_tick(later(100), true).give_up);
     }
 
     #[test]
@@ -138,7 +137,7 @@ mod tests {
         assert_eq!(pace.on_input(later(1), 101.0, Phase::Reinforce, 0, 0), None);
         assert_eq!(pace.on_input(later(5), 105.0, Phase::Dagger, 1, 0), Some((Phase::Dagger, 1)));
         assert_eq!(pace.on_input(later(12), 112.0, Phase::Dagger, 2, 0), Some((Phase::Dagger, 2)));
-        assert!(!pace.on_tick(later(21), Phase::Dagger).give_up, "iteration 2 began at 12 s");
+        assert!(!pace.on_tick(later(21), true).give_up, "iteration 2 began at 12 s");
         assert_eq!(pace.on_input(later(30), 130.0, Phase::Verify, 2, 0), Some((Phase::Verify, 2)));
         let starts: Vec<(Phase, f64)> = pace.phase_starts().to_vec();
         assert_eq!(

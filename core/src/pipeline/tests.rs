@@ -542,6 +542,50 @@ fn a_diagnosis_arriving_during_verification_joins_d_once_the_round_is_over() {
     assert_eq!(learner.report().late_labels, fresh);
 }
 
+/// A failure event that arrives after its iteration closed is still awaited: the run does not
+/// finish before its diagnosis (whose labels join D), or before the answer timeout gives up.
+#[test]
+fn the_run_finishes_only_once_every_failure_seen_is_diagnosed() {
+    let pong = PongConfig::default();
+    let mut diagnoser = Diagnoser::new(pong.clone(), DiagnosisConfig::default()).unwrap();
+    for give_up in [false, true] {
+        let mut learner = into_verification(dagger_only());
+        let policy = learner.policy().clone();
+        let (t, labels) = (5_000..10_000u64)
+            .find_map(|seed| {
+                let (t, outcome) = record_serve(&pong, &policy, seed, seed);
+                let d = diagnoser.diagnose(&policy, &t, LabelSource::Rollout).unwrap();
+                (outcome == Outcome::Missed && !d.labels.is_empty()).then_some((t, d.labels))
+            })
+            .expect("a random policy misses a serve the diagnoser can repair");
+        let trajectory = MessageKey::new("/sim", t.id);
+        let event = MessageKey::new("/sim-failures", 1_000);
+        learner.on_failure(&event, &trajectory, policy.version - 1).unwrap();
+        // Verification ends the run (no certification here), but one failure is undiagnosed.
+        assert!(close_verification(&mut learner, 0).is_empty());
+        assert_eq!(learner.phase(), Phase::Done);
+        assert!(learner.awaiting_answers());
+        assert!(learner.waiting_for().contains("1 failures awaiting"), "{}", learner.waiting_for());
+        let before = learner.dataset().len();
+        let commands = if give_up {
+            learner.give_up_waiting().unwrap()
+        } else {
+            let answer = DiagnosisAnswer {
+                failure: trajectory,
+                policy_version: policy.version - 1,
+                source: LabelSource::Rollout,
+                labels,
+                sim_steps: 0,
+                smt_checks: 0,
+            };
+            learner.on_diagnosis(&MessageKey::new("/d", 9_999), answer).unwrap()
+        };
+        assert_eq!(commands, vec![Command::Finished]);
+        assert!(!learner.awaiting_answers());
+        assert_eq!(learner.dataset().len() > before, !give_up);
+    }
+}
+
 /// After verification the learner certifies its policy with two verifiers that run the real
 /// prover in process: each asks, is sent a task, answers and is sent the next; a duplicated
 /// result is dropped, a result for another version is a late answer. Past the budget the

@@ -507,7 +507,7 @@ async fn on_tick(
     if !clock.is_empty() {
         return Ok(Some(Ok(clock)));
     }
-    let tick = pace.on_tick(Instant::now(), learner.phase());
+    let tick = pace.on_tick(Instant::now(), learner.awaiting_answers());
     if tick.save {
         out.save_checkpoint(learner, pace)?;
     }
