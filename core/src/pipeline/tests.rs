@@ -448,6 +448,18 @@ fn into_verification(config: PipelineConfig) -> Learner {
     learner
 }
 
+/// A serve `policy` misses (beyond those `into_verification` plays) and its diagnosis's labels.
+fn repairable_miss(pong: &PongConfig, policy: &Policy) -> (Trajectory, Vec<ExpertLabel>) {
+    let mut diagnoser = Diagnoser::new(pong.clone(), DiagnosisConfig::default()).unwrap();
+    (5_000..10_000u64)
+        .find_map(|seed| {
+            let (t, outcome) = record_serve(pong, policy, seed, seed);
+            let d = diagnoser.diagnose(policy, &t, LabelSource::Rollout).unwrap();
+            (outcome == Outcome::Missed && !d.labels.is_empty()).then_some((t, d.labels))
+        })
+        .expect("a random policy misses a serve the diagnoser can repair")
+}
+
 /// `config` with a single DAgger iteration of one serve.
 fn one_serve_iteration(mut config: PipelineConfig) -> PipelineConfig {
     config.dagger.max_serves_per_iteration = 1;
@@ -512,14 +524,7 @@ fn a_diagnosis_arriving_during_verification_joins_d_once_the_round_is_over() {
     let mut learner = into_verification(dagger_only());
     let pong = PongConfig::default();
     let policy = learner.policy().clone();
-    let mut diagnoser = Diagnoser::new(pong.clone(), DiagnosisConfig::default()).unwrap();
-    let (t, labels) = (5_000..10_000u64)
-        .find_map(|seed| {
-            let (t, outcome) = record_serve(&pong, &policy, seed, seed);
-            let d = diagnoser.diagnose(&policy, &t, LabelSource::Rollout).unwrap();
-            (outcome == Outcome::Missed && !d.labels.is_empty()).then_some((t, d.labels))
-        })
-        .expect("a random policy misses a serve the diagnoser can repair");
+    let (t, labels) = repairable_miss(&pong, &policy);
     let fresh = labels.iter().filter(|l| !learner.dataset().labels().contains(l)).count();
     assert!(fresh > 0);
     let before = learner.dataset().len();
@@ -547,17 +552,10 @@ fn a_diagnosis_arriving_during_verification_joins_d_once_the_round_is_over() {
 #[test]
 fn the_run_finishes_only_once_every_failure_seen_is_diagnosed() {
     let pong = PongConfig::default();
-    let mut diagnoser = Diagnoser::new(pong.clone(), DiagnosisConfig::default()).unwrap();
     for give_up in [false, true] {
         let mut learner = into_verification(dagger_only());
         let policy = learner.policy().clone();
-        let (t, labels) = (5_000..10_000u64)
-            .find_map(|seed| {
-                let (t, outcome) = record_serve(&pong, &policy, seed, seed);
-                let d = diagnoser.diagnose(&policy, &t, LabelSource::Rollout).unwrap();
-                (outcome == Outcome::Missed && !d.labels.is_empty()).then_some((t, d.labels))
-            })
-            .expect("a random policy misses a serve the diagnoser can repair");
+        let (t, labels) = repairable_miss(&pong, &policy);
         let trajectory = MessageKey::new("/sim", t.id);
         let event = MessageKey::new("/sim-failures", 1_000);
         learner.on_failure(&event, &trajectory, policy.version - 1).unwrap();
