@@ -243,6 +243,16 @@ impl DaggerConfig {
     }
 }
 
+/// `policy` on `config`'s validation serves (the set that picks the best policy).
+pub fn validate(
+    pong: &PongConfig,
+    config: &DaggerConfig,
+    policy: &Policy,
+) -> Result<EvalReport, PongError> {
+    let stream = SeedStream::new(config.seed, Purpose::Validation);
+    evaluate(pong, &mut PolicyController::new(policy), stream, config.validation_serves)
+}
+
 /// Runs Algorithm 1 from `init`. `on_iteration` sees every iteration's figures and the
 /// retrained policy.
 pub fn train(
@@ -253,14 +263,10 @@ pub fn train(
 ) -> Result<DaggerOutcome, DaggerError> {
     config.validate()?;
     let serves = SeedStream::new(config.seed, Purpose::Training);
-    let validation = SeedStream::new(config.seed, Purpose::Validation);
     let mut rng =
         ChaCha8Rng::seed_from_u64(SeedStream::new(config.seed, Purpose::Noise).serve_seed(1));
-    let validate = |policy: &Policy| {
-        evaluate(pong, &mut PolicyController::new(policy), validation, config.validation_serves)
-    };
     let mut totals = Totals::default();
-    let initial_validation = validate(&init)?;
+    let initial_validation = validate(pong, config, &init)?;
     totals.validation_steps += initial_validation.steps;
     let mut best = (init.clone(), initial_validation.clone(), 0);
     let mut policy = init;
@@ -323,7 +329,7 @@ pub fn train(
             policy = fit(start, &dataset, &config.fit, &mut rng);
             policy.version = version + 1;
         }
-        let report = validate(&policy)?;
+        let report = validate(pong, config, &policy)?;
         totals.validation_steps += report.steps;
         let is_best = added > 0 && report.misses <= best.1.misses;
         if is_best {

@@ -305,8 +305,7 @@ impl Learner {
     /// Verification is over: certify the final policy, or finish if certification is off.
     pub(super) fn end_verification(&mut self) -> Vec<Command> {
         for labels in std::mem::take(&mut self.held_labels) {
-            self.report.late_labels +=
-                self.dataset.aggregate(&labels, self.config.dagger.max_labels).added;
+            self.join_late(&labels);
         }
         if self.config.certification.budget_seconds > 0.0 {
             self.phase = Phase::Certify;

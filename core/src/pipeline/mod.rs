@@ -48,11 +48,10 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::controllers::PolicyController;
 use crate::dagger::{fit, DaggerConfig, StopReason, Totals};
 use crate::dataset::{observation_bits, Dataset, ExpertLabel, LabelSource};
 use crate::delivery::{Arrival, MessageKey, SequenceTracker};
-use crate::eval::{evaluate, EvalReport};
+use crate::eval::EvalReport;
 use crate::policy::Policy;
 use crate::pong::{Outcome, PongConfig, PongError, PongState, OBS_DIM};
 use crate::reinforce::{self, ReinforceConfig, ReinforceError, UpdateStats};
@@ -775,10 +774,7 @@ impl Learner {
                     }
                     Phase::Reinforce | Phase::Certify | Phase::Done => {
                         self.report.late_answers += 1;
-                        self.report.late_labels += self
-                            .dataset
-                            .aggregate(&answer.labels, self.config.dagger.max_labels)
-                            .added;
+                        self.join_late(&answer.labels);
                     }
                 }
                 self.undiagnosed.remove(&answer.failure);
@@ -879,6 +875,12 @@ impl Learner {
         }
     }
 
+    /// Adds the labels of a late diagnosis to D, counted as late.
+    pub(super) fn join_late(&mut self, labels: &[ExpertLabel]) {
+        self.report.late_labels +=
+            self.dataset.aggregate(labels, self.config.dagger.max_labels).added;
+    }
+
     /// Whether answers are due: the node gives up on them after its timeout
     /// ([`Learner::give_up_waiting`]).
     pub fn awaiting_answers(&self) -> bool {
@@ -898,13 +900,7 @@ impl Learner {
     }
 
     pub(super) fn validate(&mut self, policy: &Policy) -> Result<EvalReport, PipelineError> {
-        let stream = SeedStream::new(self.config.dagger.seed, Purpose::Validation);
-        let report = evaluate(
-            &self.pong,
-            &mut PolicyController::new(policy),
-            stream,
-            self.config.dagger.validation_serves,
-        )?;
+        let report = crate::dagger::validate(&self.pong, &self.config.dagger, policy)?;
         self.report.dagger_totals.validation_steps += report.steps;
         Ok(report)
     }

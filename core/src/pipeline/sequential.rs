@@ -21,11 +21,9 @@ use crate::certify::check::{check, Checked};
 use crate::certify::prove::Subject;
 use crate::certify::search::{certify_region, missed_serves, sort_leaves, SearchOptions};
 use crate::certify::serve_failure;
-use crate::controllers::PolicyController;
 use crate::dagger::{self, StopReason};
 use crate::dataset::LabelSource;
 use crate::diagnosis::Diagnoser;
-use crate::eval::evaluate;
 use crate::policy::{ForwardScratch, Policy, DEFAULT_HIDDEN};
 use crate::pong::PongConfig;
 use crate::reinforce;
@@ -165,14 +163,7 @@ pub fn run(
         let version = policy.version;
         policy = dagger::fit(policy, &dataset, &config.dagger.fit, &mut rng);
         policy.version = version + 1;
-        let validation = SeedStream::new(config.dagger.seed, Purpose::Validation);
-        evaluate(
-            pong,
-            &mut PolicyController::new(&policy),
-            validation,
-            config.dagger.validation_serves,
-        )
-        .map_err(dagger::DaggerError::from)?;
+        dagger::validate(pong, &config.dagger, &policy).map_err(dagger::DaggerError::from)?;
         dagger_iterations += 1;
         timed("dagger", started);
     };

@@ -203,6 +203,8 @@ fn the_pipeline_section_sets_a_launch_beside_its_work_in_one_process() {
     let ratio = p["wall_seconds"].as_f64().unwrap() / alone["wall_seconds"].as_f64().unwrap();
     assert!((p["wall_ratio"].as_f64().unwrap() - ratio).abs() < 1e-9, "{p}");
     assert!(p["certifications"].as_u64().unwrap() >= 1, "{p}");
+    // A barely trained policy's certificate covers nothing: the target is missed.
+    assert_eq!(p["covers"], false, "{p}");
     let targets = r["targets"].as_array().unwrap();
     let names: Vec<&str> = targets.iter().map(|t| t["what"].as_str().unwrap()).collect();
     for expected in ["in one process", "from a built tree"] {

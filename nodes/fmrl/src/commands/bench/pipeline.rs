@@ -34,6 +34,9 @@ pub struct Pipeline {
     pub dagger_iterations: usize,
     /// Certifications of the launch.
     pub certifications: usize,
+    /// Whether the final certificate covers the serve space (the learner's rule: nothing
+    /// failing, at most its open bound open).
+    pub covers: bool,
     /// The launch's learner parameters run in this process, certifying on every core.
     pub in_process: SequentialRun,
     /// The launch's wall time over the in-process run's.
@@ -59,6 +62,10 @@ pub fn run(out: &Path, domain: u16, extra: &[String]) -> anyhow::Result<Pipeline
         wall_ratio: wall_seconds / in_process.wall_seconds,
         dagger_iterations: learner["iterations"].as_array().map_or(0, Vec::len),
         certifications: learner["certifications"].as_array().map_or(0, Vec::len),
+        covers: learner["certifications"]
+            .as_array()
+            .and_then(|c| c.last())
+            .is_some_and(|c| c["covers"] == true),
         in_process,
         command: format!("fmrl launch {}", launch_args(out, domain, extra).join(" ")),
         wall_seconds,
