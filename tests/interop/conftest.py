@@ -16,6 +16,13 @@ def fmrl_bin() -> str:
     return path
 
 
+# `fmrl launch --set` settings of a small pipeline run: a short REINFORCE, three DAgger
+# iterations, one repair round and one certification (the checks follow one pass through the
+# phases; each certification with failing boxes would send DAgger on again).
+SMALL_PIPELINE = ["learner:reinforce_steps=200000", "learner:max_iterations=3", "learner:serves_per_iteration=3000",
+                  "learner:validation_serves=1000", "learner:repair_rounds=1", "learner:certify_rounds=1"]
+
+
 def fmrl(*args: str) -> str:
     done = subprocess.run([fmrl_bin(), "--quiet", "--log-level", "warn", *args], capture_output=True, text=True)
     assert done.returncode == 0, f"fmrl {' '.join(args)} failed: {done.stderr}"

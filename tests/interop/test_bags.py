@@ -8,13 +8,10 @@ import os
 import pathlib
 import subprocess
 
-from conftest import fmrl_bin
+from conftest import SMALL_PIPELINE, fmrl_bin
 
-SMALL = ["--set", "learner:reinforce_steps=200000", "--set", "learner:max_iterations=3",
-         "--set", "learner:serves_per_iteration=3000", "--set", "learner:validation_serves=1000",
-         "--set", "learner:repair_rounds=1", "--set", "verifier:eta=0.05", "--set", "learner:eta=0.05",
-         "--set", "learner:certify_budget_s=6", "--set", "learner:certify_task_s=2",
-         "--held-out-serves", "1000"]
+SMALL = [arg for s in SMALL_PIPELINE + ["verifier:eta=0.05", "learner:eta=0.05", "learner:certify_budget_s=6",
+                                       "learner:certify_task_s=2"] for arg in ("--set", s)] + ["--held-out-serves", "1000"]
 
 
 def test_independent_readers_decode_every_recorded_message(tmp_path):

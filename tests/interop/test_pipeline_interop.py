@@ -22,7 +22,7 @@ import time
 
 from rosidl_adapter.parser import parse_message_string
 
-from conftest import ROOT, fmrl_bin
+from conftest import ROOT, SMALL_PIPELINE, fmrl_bin
 from test_cyclone import idl_types
 
 NS = "/fmrl"
@@ -74,13 +74,10 @@ def constants(name):
 
 @contextlib.contextmanager
 def pipeline(tmp_path, domain, *settings):
-    """`fmrl launch` on `domain` with the small settings of the end-to-end test plus `settings`,
-    certifying once (the checks follow one pass through the phases); the learner stays up when done, so every node runs until the launcher is stopped. Yields
+    """`fmrl launch` on `domain` with the small pipeline settings plus `settings`; the learner stays up when done, so every node runs until the launcher is stopped. Yields
     (process, its stderr path, the learner's stdout path)."""
     out = tmp_path / "run"
-    small = ["learner:reinforce_steps=200000", "learner:max_iterations=3", "learner:serves_per_iteration=3000",
-             "learner:validation_serves=1000", "learner:repair_rounds=1", "learner:exit_when_done=false",
-             "learner:certify_budget_s=20", "learner:certify_task_s=4", "learner:certify_rounds=1"]
+    small = SMALL_PIPELINE + ["learner:exit_when_done=false", "learner:certify_budget_s=20", "learner:certify_task_s=4"]
     args = [fmrl_bin(), "launch", "--params-file", str(ROOT / "launch_scripts" / "fmrl_params.yaml"),
             "--out", str(out), "--domain-id", str(domain), "--json", "--time-limit-s", "300",
             "--held-out-serves", "1000", "--diagnosers", "2", "--verifiers", "2"]
