@@ -1,5 +1,5 @@
-//! Hot paths of training and evaluation under criterion: simulator ticks and policy forward
-//! passes. Run with `cargo bench -p fmrl-core --bench hot_paths`. BENCHMARKS.md comes from
+//! Hot paths of training, evaluation and certification under criterion: simulator ticks,
+//! policy forward passes, and the certifier's symbolic bound pass. Run with `cargo bench -p fmrl-core --bench hot_paths`. BENCHMARKS.md comes from
 //! `fmrl bench` (scripts/bench.sh), which measures these beside their references.
 
 use criterion::{black_box, criterion_group, criterion_main, BatchSize, Criterion, Throughput};
@@ -86,9 +86,35 @@ fn forward(c: &mut Criterion) {
     group.finish();
 }
 
+/// One symbolic bound pass of the certifier over affine inputs, as a relational proof attempt
+/// makes them (five inputs over four variables), with and without the hull constraint.
+fn symbolic_pass(c: &mut Criterion) {
+    use fmrl_core::certify::symbolic::{Constraint, Form, SymScratch, SymbolicNet};
+    let config = PongConfig::default();
+    let policy = Policy::new_random(&config, &DEFAULT_HIDDEN, 1).unwrap();
+    let net = SymbolicNet::new(&policy.net);
+    let centre = [0.4, 0.6, 0.012, -0.015, 0.45];
+    let inputs: [Form; OBS_DIM] = std::array::from_fn(|d| Form {
+        c: centre[d],
+        g: std::array::from_fn(|v| if d == 2 || d == 3 { 1e-5 } else { 1e-3 } * (v + d) as f64),
+        r: 1e-7,
+    });
+    let spread = inputs[4].spread();
+    let hull = Constraint { a: inputs[4].g, lo: -spread / 4.0, hi: spread / 4.0 };
+    let mut group = c.benchmark_group("symbolic_pass_5_32_32_3");
+    group.throughput(Throughput::Elements(1));
+    for (name, constraint) in [("whole_box", None), ("within_hull", Some(&hull))] {
+        group.bench_function(name, |b| {
+            let mut scratch = SymScratch::default();
+            b.iter(|| black_box(net.actions_within(black_box(&inputs), constraint, &mut scratch)))
+        });
+    }
+    group.finish();
+}
+
 mod harness {
     #![allow(missing_docs)]
     use super::*;
-    criterion_group!(benches, simulator, forward);
+    criterion_group!(benches, simulator, forward, symbolic_pass);
 }
 criterion_main!(harness::benches);

@@ -16,6 +16,8 @@
 //! gives a sound bound). Deeper layers are bounded over the whole box: sound, as every
 //! relaxation holds over a superset of the points.
 
+use multiversion::multiversion;
+
 use crate::policy::Mlp;
 use crate::pong::{NUM_ACTIONS, OBS_DIM};
 
@@ -67,8 +69,7 @@ impl Form {
     /// without one).
     pub fn range_within(&self, constraint: Option<&Constraint>) -> [f64; 2] {
         let Some(k) = constraint else { return self.range() };
-        let neg = self.g.map(|v| -v);
-        let (up, down) = (k.max_of(&self.g), k.max_of(&neg));
+        let (up, down) = k.max_both(&self.g);
         let slack = F64_SLACK * (self.c.abs() + up.abs() + down.abs() + self.r);
         [self.c - down - self.r - slack, self.c + up + self.r + slack]
     }
@@ -120,6 +121,37 @@ impl Constraint {
         }
         best
     }
+
+    /// `(max_of(g), max_of(-g))` at once, with the same operations: the candidate `-t` for
+    /// `-g` has the same terms `|g_i - t a_i|` as `t` for `g` (negation and division are
+    /// exact in sign), so each is computed once.
+    #[inline(always)]
+    pub fn max_both(&self, g: &[f64; VARS]) -> (f64, f64) {
+        let terms = |t: f64| {
+            let mut spread = 0.0;
+            let mut mag = 0.0;
+            for (&gi, &ai) in g.iter().zip(&self.a) {
+                spread += (gi - t * ai).abs();
+                mag += gi.abs() + (t * ai).abs();
+            }
+            (spread, mag)
+        };
+        let bound = |t: f64, spread: f64, mag: f64| {
+            let end = if t >= 0.0 { t * self.hi } else { t * self.lo };
+            spread + end + F64_SLACK * (mag + end.abs())
+        };
+        let (spread, mag) = terms(0.0);
+        let (mut up, mut down) = (bound(0.0, spread, mag), bound(0.0, spread, mag));
+        for (&gi, &ai) in g.iter().zip(&self.a) {
+            let t = gi / ai;
+            if ai != 0.0 && t.is_finite() {
+                let (spread, mag) = terms(t);
+                up = up.min(bound(t, spread, mag));
+                down = down.min(bound(-t, spread, mag));
+            }
+        }
+        (up, down)
+    }
 }
 
 /// The network prepared for symbolic bounds.
@@ -148,11 +180,47 @@ struct Layer {
 /// Reusable buffers of [`SymbolicNet::actions`].
 #[derive(Clone, Debug, Default)]
 pub struct SymScratch {
-    forms: Vec<Form>,
-    magnitude: Vec<f64>,
-    next: Vec<Form>,
-    next_magnitude: Vec<f64>,
+    forms: Forms,
+    next: Forms,
     sums: Sums,
+}
+
+/// One layer's forms, one array per part (the loops over neurons vectorise), with an upper
+/// bound of each value's magnitude.
+#[derive(Clone, Debug, Default)]
+struct Forms {
+    c: Vec<f64>,
+    g: [Vec<f64>; VARS],
+    r: Vec<f64>,
+    magnitude: Vec<f64>,
+}
+
+impl Forms {
+    fn clear(&mut self) {
+        self.resize(0);
+    }
+
+    fn resize(&mut self, n: usize) {
+        for v in
+            [&mut self.c, &mut self.r, &mut self.magnitude].into_iter().chain(self.g.iter_mut())
+        {
+            v.clear();
+            v.resize(n, 0.0);
+        }
+    }
+
+    fn push(&mut self, form: Form, magnitude: f64) {
+        self.c.push(form.c);
+        for (v, g) in self.g.iter_mut().zip(form.g) {
+            v.push(g);
+        }
+        self.r.push(form.r);
+        self.magnitude.push(magnitude);
+    }
+
+    fn len(&self) -> usize {
+        self.c.len()
+    }
 }
 
 impl SymbolicNet {
@@ -207,9 +275,33 @@ impl SymbolicNet {
         constraint: Option<&Constraint>,
         scratch: &mut SymScratch,
     ) -> ActionSet {
-        let SymScratch { forms, magnitude, next, next_magnitude, sums } = scratch;
+        actions_within(self, inputs, constraint, scratch)
+    }
+}
+
+/// [`SymbolicNet::actions_within`], compiled for the widest vectors the machine has (picked at
+/// run time). Wider vectors change no result: Rust never fuses a multiplication and an addition
+/// on its own, so each operation rounds as in plain code.
+#[multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2"))]
+fn actions_within(
+    net: &SymbolicNet,
+    inputs: &[Form; OBS_DIM],
+    constraint: Option<&Constraint>,
+    scratch: &mut SymScratch,
+) -> ActionSet {
+    net.pass(inputs, constraint, scratch)
+}
+
+impl SymbolicNet {
+    #[inline(always)]
+    fn pass(
+        &self,
+        inputs: &[Form; OBS_DIM],
+        constraint: Option<&Constraint>,
+        scratch: &mut SymScratch,
+    ) -> ActionSet {
+        let SymScratch { forms, next, sums } = scratch;
         forms.clear();
-        magnitude.clear();
         // Normalised input fl(fl(v - o) * s) = (v - o) s + error, |error| <= (2u + u^2)|v - o||s|.
         for (d, input) in inputs.iter().enumerate() {
             let [lo, hi] = input.range();
@@ -226,8 +318,7 @@ impl SymbolicNet {
             };
             form.r += F64_SLACK * (form.c.abs() + form.spread() + form.r);
             let [a, b] = form.range();
-            magnitude.push(a.abs().max(b.abs()));
-            forms.push(form);
+            forms.push(form, a.abs().max(b.abs()));
         }
         let hidden = self.layers.len() - 1;
         for (depth, layer) in self.layers[..hidden].iter().enumerate() {
@@ -236,49 +327,19 @@ impl SymbolicNet {
             let n = layer.outputs;
             let acc = &mut *sums;
             acc.resize(n);
-            layer_forms(layer, forms, magnitude, acc);
-            next.clear();
-            next_magnitude.clear();
-            for j in 0..n {
-                let mut z = Form {
-                    c: acc.c[j],
-                    g: [acc.g[0][j], acc.g[1][j], acc.g[2][j], acc.g[3][j]],
-                    r: acc.r[j],
-                };
-                let s = acc.s[j];
-                z.r += layer.gamma * s
-                    + (layer.inputs + 1) as f64 * UNDERFLOW
-                    + F64_SLACK * (s + z.spread() + z.r);
-                let size = z.c.abs() + z.spread() + z.r;
-                if !(size.is_finite() && size < OVERFLOW) {
-                    return ActionSet::ALL;
-                }
-                let [l, u] = z.range_within(constraint);
-                // ReLU: exact where stable; else between lambda z and the chord lambda (z - l).
-                let (h, top) = if l >= 0.0 {
-                    (z, u)
-                } else if u <= 0.0 {
-                    (Form::default(), 0.0)
-                } else {
-                    let lambda = u / (u - l);
-                    let mut h = z.combine(lambda, &Form::default(), 0.0);
-                    h.c -= 0.5 * lambda * l;
-                    h.r -= 0.5 * lambda * l;
-                    h.r += F64_SLACK * (h.c.abs() + h.spread() + h.r);
-                    (h, u)
-                };
-                next.push(h);
-                next_magnitude.push(top.max(0.0));
+            layer_forms(layer, forms, acc);
+            let under = (layer.inputs + 1) as f64 * UNDERFLOW;
+            if !relu_forms(acc, layer.gamma, under, constraint, next) {
+                return ActionSet::ALL;
             }
             std::mem::swap(forms, next);
-            std::mem::swap(magnitude, next_magnitude);
         }
         let last = &self.layers[hidden];
         let mut logit_error = [0.0f64; NUM_ACTIONS];
         for (j, e) in logit_error.iter_mut().enumerate().take(last.outputs) {
             let row = &last.w[j * last.inputs..(j + 1) * last.inputs];
             let s: f64 = last.b[j].abs()
-                + row.iter().zip(magnitude.iter()).map(|(w, m)| w.abs() * m).sum::<f64>();
+                + row.iter().zip(forms.magnitude.iter()).map(|(w, m)| w.abs() * m).sum::<f64>();
             *e = last.gamma * s + (last.inputs + 1) as f64 * UNDERFLOW + F64_SLACK * s;
         }
         if logit_error.iter().any(|e| !e.is_finite() || *e >= OVERFLOW) {
@@ -290,13 +351,12 @@ impl SymbolicNet {
             let mut diff = Form::constant(*bias);
             let mut s = bias.abs();
             for (k, &wk) in w.iter().enumerate() {
-                let h = &forms[k];
-                diff.c += wk * h.c;
+                diff.c += wk * forms.c[k];
                 for v in 0..VARS {
-                    diff.g[v] += wk * h.g[v];
+                    diff.g[v] += wk * forms.g[v][k];
                 }
-                diff.r += wk.abs() * h.r;
-                s += wk.abs() * magnitude[k];
+                diff.r += wk.abs() * forms.r[k];
+                s += wk.abs() * forms.magnitude[k];
             }
             let upper =
                 diff.range_within(constraint)[1] + logit_error[a] + logit_error[b] + F64_SLACK * s;
@@ -317,9 +377,20 @@ struct Sums {
     g: [Vec<f64>; VARS],
     r: Vec<f64>,
     s: Vec<f64>,
+    /// Per neuron: the coefficients' spread, and the lowest and highest value.
+    spread: Vec<f64>,
+    l: Vec<f64>,
+    u: Vec<f64>,
 }
 
 impl Sums {
+    fn bounds(&mut self, n: usize) {
+        for v in [&mut self.spread, &mut self.l, &mut self.u] {
+            v.clear();
+            v.resize(n, 0.0);
+        }
+    }
+
     fn resize(&mut self, n: usize) {
         for v in [&mut self.c, &mut self.r, &mut self.s].into_iter().chain(self.g.iter_mut()) {
             v.clear();
@@ -328,32 +399,115 @@ impl Sums {
     }
 }
 
-/// `b + W h` of `layer` over the forms `h` of magnitudes at most `magnitude`: centres,
-/// coefficients, remainders, and `|b| + |W| magnitude` for the rounding bound.
-fn layer_forms(layer: &Layer, forms: &[Form], magnitude: &[f64], acc: &mut Sums) {
+/// `b + W h` of `layer` over the forms `h`: centres, coefficients, remainders, and `|b| + |W|
+/// magnitude` for the rounding bound.
+#[inline(always)]
+fn layer_forms(layer: &Layer, forms: &Forms, acc: &mut Sums) {
     let n = layer.outputs;
     acc.c.copy_from_slice(&layer.b);
     for (s, b) in acc.s.iter_mut().zip(&layer.b) {
         *s = b.abs();
     }
-    for (k, h) in forms.iter().enumerate() {
+    for k in 0..forms.len() {
         let w = &layer.wt[k * n..(k + 1) * n];
         let aw = &layer.abs_wt[k * n..(k + 1) * n];
-        let m = magnitude[k];
+        let (hc, hr, m) = (forms.c[k], forms.r[k], forms.magnitude[k]);
+        let (c, r, s) = (&mut acc.c[..n], &mut acc.r[..n], &mut acc.s[..n]);
         for j in 0..n {
-            acc.c[j] += w[j] * h.c;
-            acc.r[j] += aw[j] * h.r;
-            acc.s[j] += aw[j] * m;
+            c[j] += w[j] * hc;
+            r[j] += aw[j] * hr;
+            s[j] += aw[j] * m;
         }
         for v in 0..VARS {
-            let g = h.g[v];
+            let g = forms.g[v][k];
             if g != 0.0 {
-                for (a, &wj) in acc.g[v].iter_mut().zip(w) {
+                for (a, &wj) in acc.g[v][..n].iter_mut().zip(w) {
                     *a += wj * g;
                 }
             }
         }
     }
+}
+
+/// The hidden layer's forms after ReLU from the sums `acc` of its pre-activations: each gains
+/// the `f32` pass's rounding bound `gamma s + under` in its remainder, is bounded (over the
+/// part of the box where `constraint` holds, if one is given) and relaxed. Every neuron is
+/// computed by the same operations, in the same order, as [`Form::range`],
+/// [`Form::range_within`] and [`Form::combine`] would; written per part so that the loop
+/// vectorises. False if a value may overflow `f32`.
+#[inline(always)]
+fn relu_forms(
+    acc: &mut Sums,
+    gamma: f64,
+    under: f64,
+    constraint: Option<&Constraint>,
+    out: &mut Forms,
+) -> bool {
+    let n = acc.c.len();
+    out.resize(n);
+    acc.bounds(n);
+    let Sums { c, g, r, s, spread, l, u } = acc;
+    let (c, s, r, spread, l, u) =
+        (&c[..n], &s[..n], &mut r[..n], &mut spread[..n], &mut l[..n], &mut u[..n]);
+    let [g0, g1, g2, g3] = g;
+    let (g0, g1, g2, g3) = (&g0[..n], &g1[..n], &g2[..n], &g3[..n]);
+    let mut finite = true;
+    for j in 0..n {
+        let sp = g0[j].abs() + g1[j].abs() + g2[j].abs() + g3[j].abs();
+        let rj = r[j] + (gamma * s[j] + under + F64_SLACK * (s[j] + sp + r[j]));
+        let size = c[j].abs() + sp + rj;
+        finite &= size.is_finite() && size < OVERFLOW;
+        let wide = sp + rj;
+        let slack = F64_SLACK * (c[j].abs() + wide);
+        (spread[j], r[j], l[j], u[j]) = (sp, rj, c[j] - wide - slack, c[j] + wide + slack);
+    }
+    if !finite {
+        return false;
+    }
+    if let Some(k) = constraint {
+        for j in 0..n {
+            let (up, down) = k.max_both(&[g0[j], g1[j], g2[j], g3[j]]);
+            let slack = F64_SLACK * (c[j].abs() + up.abs() + down.abs() + r[j]);
+            (l[j], u[j]) = (c[j] - down - r[j] - slack, c[j] + up + r[j] + slack);
+        }
+    }
+    let Forms { c: oc, g: og, r: or, magnitude: om } = out;
+    let (oc, or, om) = (&mut oc[..n], &mut or[..n], &mut om[..n]);
+    let [o0, o1, o2, o3] = og;
+    let (o0, o1, o2, o3) = (&mut o0[..n], &mut o1[..n], &mut o2[..n], &mut o3[..n]);
+    for j in 0..n {
+        // ReLU: exact where stable; else between lambda z and the chord lambda (z - l).
+        let (lj, uj) = (l[j], u[j]);
+        let lambda = uj / (uj - lj);
+        let cut = 0.5 * lambda * lj;
+        let hg = [
+            lambda * g0[j] + 0.0,
+            lambda * g1[j] + 0.0,
+            lambda * g2[j] + 0.0,
+            lambda * g3[j] + 0.0,
+        ];
+        let hc = lambda * c[j] + 0.0 - cut;
+        let mut hr = lambda.abs() * r[j] + 0.0 - cut;
+        hr += F64_SLACK * (hc.abs() + (hg[0].abs() + hg[1].abs() + hg[2].abs() + hg[3].abs()) + hr);
+        let (stable, dead) = (lj >= 0.0, uj <= 0.0);
+        let pick = |z: f64, h: f64| {
+            if stable {
+                z
+            } else if dead {
+                0.0
+            } else {
+                h
+            }
+        };
+        oc[j] = pick(c[j], hc);
+        o0[j] = pick(g0[j], hg[0]);
+        o1[j] = pick(g1[j], hg[1]);
+        o2[j] = pick(g2[j], hg[2]);
+        o3[j] = pick(g3[j], hg[3]);
+        or[j] = pick(r[j], hr);
+        om[j] = if dead { 0.0 } else { uj.max(0.0) };
+    }
+    true
 }
 
 #[cfg(test)]
@@ -446,6 +600,27 @@ mod tests {
             }
         }
         assert!(tighter > 100, "the cut tightens the bound ({tighter} cases)");
+    }
+
+    /// The fused bound of both signs is the two bounds, bit for bit (random and degenerate
+    /// coefficients: zeros, ties).
+    #[test]
+    fn max_both_is_max_of_each_sign_bit_for_bit() {
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        for case in 0..5_000 {
+            let pick = |rng: &mut ChaCha8Rng| match rng.random_range(0..4) {
+                0 => 0.0,
+                1 => 0.5,
+                _ => rng.random_range(-1.0..1.0),
+            };
+            let g: [f64; VARS] = std::array::from_fn(|_| pick(&mut rng));
+            let a: [f64; VARS] = std::array::from_fn(|_| pick(&mut rng));
+            let lo = rng.random_range(-1.0..0.5);
+            let k = Constraint { a, lo, hi: lo + rng.random_range(0.0..1.0) };
+            let (up, down) = k.max_both(&g);
+            assert_eq!(up.to_bits(), k.max_of(&g).to_bits(), "case {case}: {g:?} {k:?}");
+            assert_eq!(down.to_bits(), k.max_of(&g.map(|v| -v)).to_bits(), "case {case}");
+        }
     }
 
     /// The network's actions over the points of affine inputs where a constraint holds: every
