@@ -44,8 +44,8 @@ pub fn log_tails(out: &std::path::Path, lines: usize) -> String {
 
 /// `fmrl launch` arguments for a small pipeline run (a short REINFORCE, three DAgger iterations,
 /// no repair round, one certification of a few seconds): the restart and two-hosts tests. One
-/// certification: with more, failures of the version certification sends back to DAgger are
-/// still being diagnosed when the run ends, and their labels never reach D.
+/// certification keeps them short; the healthy run's test covers certification sending DAgger
+/// on.
 pub const SMALL_PIPELINE: [&str; 20] = [
     "--set",
     "learner:reinforce_steps=200000",

@@ -40,8 +40,17 @@ fn the_pipeline_reaches_a_policy_that_passes_held_out_serves_and_shares_work_exa
     let _one = ONE_PIPELINE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let dir = tempfile::tempdir().unwrap();
     let started = Instant::now();
-    let settings =
-        ["--diagnosers", "2", "--verifiers", "2", "--set", "learner:certify_budget_s=15"];
+    // Two certifications: the first one's failing boxes send DAgger on once.
+    let settings = [
+        "--diagnosers",
+        "2",
+        "--verifiers",
+        "2",
+        "--set",
+        "learner:certify_budget_s=15",
+        "--set",
+        "learner:certify_rounds=2",
+    ];
     let run = launch(dir.path(), private_domain(1), &settings).output().unwrap();
     let stderr = String::from_utf8_lossy(&run.stderr);
     assert!(
