@@ -100,7 +100,8 @@ impl Constraint {
     /// An upper bound of `g . e` over `e` in `[-1, 1]^VARS` with `lo <= a . e <= hi`, by weak
     /// duality: for every `t`, `g . e = (g - t a) . e + t a . e <= sum |g - t a| + t (hi or lo)`.
     /// The least such bound lies at `t = 0` or where a term `|g_i - t a_i|` vanishes. The
-    /// bound's own `f64` rounding is covered by a slack on the terms' magnitudes.
+    /// bound's own `f64` rounding is covered by a slack on the terms' magnitudes. The pass uses
+    /// [`Self::max_both`], which a test holds to this plain form bit for bit.
     pub fn max_of(&self, g: &[f64; VARS]) -> f64 {
         let value = |t: f64| {
             let mut spread = 0.0;
