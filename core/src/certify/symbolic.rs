@@ -378,15 +378,14 @@ struct Sums {
     g: [Vec<f64>; VARS],
     r: Vec<f64>,
     s: Vec<f64>,
-    /// Per neuron: the coefficients' spread, and the lowest and highest value.
-    spread: Vec<f64>,
+    /// Per neuron: the lowest and highest value.
     l: Vec<f64>,
     u: Vec<f64>,
 }
 
 impl Sums {
     fn bounds(&mut self, n: usize) {
-        for v in [&mut self.spread, &mut self.l, &mut self.u] {
+        for v in [&mut self.l, &mut self.u] {
             v.clear();
             v.resize(n, 0.0);
         }
@@ -447,9 +446,8 @@ fn relu_forms(
     let n = acc.c.len();
     out.resize(n);
     acc.bounds(n);
-    let Sums { c, g, r, s, spread, l, u } = acc;
-    let (c, s, r, spread, l, u) =
-        (&c[..n], &s[..n], &mut r[..n], &mut spread[..n], &mut l[..n], &mut u[..n]);
+    let Sums { c, g, r, s, l, u } = acc;
+    let (c, s, r, l, u) = (&c[..n], &s[..n], &mut r[..n], &mut l[..n], &mut u[..n]);
     let [g0, g1, g2, g3] = g;
     let (g0, g1, g2, g3) = (&g0[..n], &g1[..n], &g2[..n], &g3[..n]);
     let mut finite = true;
@@ -460,7 +458,7 @@ fn relu_forms(
         finite &= size.is_finite() && size < OVERFLOW;
         let wide = sp + rj;
         let slack = F64_SLACK * (c[j].abs() + wide);
-        (spread[j], r[j], l[j], u[j]) = (sp, rj, c[j] - wide - slack, c[j] + wide + slack);
+        (r[j], l[j], u[j]) = (rj, c[j] - wide - slack, c[j] + wide + slack);
     }
     if !finite {
         return false;
