@@ -56,10 +56,12 @@ pub const LATEST: QosProfile = QosProfile::publisher_default()
     .durability(Durability::TransientLocal)
     .history(History::KeepLast { depth: 1 });
 
-/// The live view for RViz and Foxglove: BEST_EFFORT, VOLATILE, KEEP_LAST(1); a dropped frame
-/// is replaced by the next.
+/// The live view for RViz and Foxglove: RELIABLE, VOLATILE, KEEP_LAST(1). A reliable writer
+/// matches reliable readers (RViz's displays subscribe so by default) and best-effort ones
+/// (Foxglove); a frame that finds the send window full is dropped at once (`WhenFull::Fail`)
+/// and replaced by the next, so a slow viewer never holds up the game.
 pub const VIEW: QosProfile = QosProfile::subscription_default()
-    .reliability(Reliability::BestEffort)
+    .reliability(Reliability::Reliable { when_full: WhenFull::Fail })
     .durability(Durability::Volatile)
     .history(History::KeepLast { depth: 1 });
 
@@ -91,7 +93,10 @@ mod tests {
         let latest = QosPolicies::from(&LATEST);
         assert_eq!(latest.durability(), Some(policy::Durability::TransientLocal));
         assert_eq!(latest.history(), Some(policy::History::KeepLast { depth: 1 }));
-        assert_eq!(QosPolicies::from(&VIEW).reliability(), Some(policy::Reliability::BestEffort));
+        assert!(matches!(
+            QosPolicies::from(&VIEW).reliability(),
+            Some(policy::Reliability::Reliable { .. })
+        ));
     }
 
     #[test]

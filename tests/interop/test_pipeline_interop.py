@@ -460,14 +460,18 @@ def test_rclpy_lists_the_pipeline_reaches_every_node_and_sees_the_view(tmp_path,
         rclpy.init(domain_id=domain)
         try:
             probe = rclpy.create_node("fmrl_pipeline_probe")
-            view_qos = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE,
-                                  history=HistoryPolicy.KEEP_LAST, depth=1)
-            views = []
-            probe.create_subscription(MarkerArray, VIEW_TOPIC, views.append, view_qos)
+            # The view reaches a reader with rclpy's default QoS (reliable, as RViz's displays)
+            # and a best-effort one (as Foxglove's).
+            best_effort = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE,
+                                     history=HistoryPolicy.KEEP_LAST, depth=1)
+            views, best_effort_views = [], []
+            probe.create_subscription(MarkerArray, VIEW_TOPIC, views.append, 10)
+            probe.create_subscription(MarkerArray, VIEW_TOPIC, best_effort_views.append, best_effort)
             deadline = time.time() + 30
             nodes, topics = set(), {}
             while time.time() < deadline and not (
-                    NODES <= nodes and all(topics.get(k) == [v] for k, v in expected.items()) and views):
+                    NODES <= nodes and all(topics.get(k) == [v] for k, v in expected.items()) and views
+                    and best_effort_views):
                 rclpy.spin_once(probe, timeout_sec=0.1)
                 nodes = set(probe.get_node_names_and_namespaces())
                 topics = dict(probe.get_topic_names_and_types())
@@ -477,7 +481,8 @@ def test_rclpy_lists_the_pipeline_reaches_every_node_and_sees_the_view(tmp_path,
                 assert topics.get(name) == [type_name], (name, topics.get(name))
             print(f"nodes, topics and view after {time.time() - started:.1f} s")
 
-            assert views, "no MarkerArray arrived on the view"
+            assert views, "no MarkerArray arrived on the view for a reader with rclpy's default QoS"
+            assert best_effort_views, "no MarkerArray arrived on the view for a best-effort reader"
             markers = views[-1].markers
             # view_games: 4 in fmrl_params.yaml; four markers per game (field, paddle, opponent, ball).
             assert len(markers) == 4 * 4 and len({(m.ns, m.id) for m in markers}) == len(markers)

@@ -164,7 +164,6 @@ def test_view_types_match_the_kilted_msg_files():
 
 def test_rclpy_receives_the_marker_array_view(tmp_path, monkeypatch):
     import rclpy
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     from visualization_msgs.msg import Marker, MarkerArray
 
     domain = 190 + os.getpid() % 10
@@ -185,12 +184,9 @@ def test_rclpy_receives_the_marker_array_view(tmp_path, monkeypatch):
         rclpy.init()
         try:
             node = rclpy.create_node("fmrl_view_probe")
-            # pong_msgs::qos::VIEW: best effort, volatile, keep last 1. A reliable reader would
-            # not match a best-effort writer.
-            view_qos = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE,
-                                  history=HistoryPolicy.KEEP_LAST, depth=1)
+            # rclpy's default QoS, as RViz's displays subscribe: reliable, volatile, keep last 10.
             received = []
-            node.create_subscription(MarkerArray, "/view", received.append, view_qos)
+            node.create_subscription(MarkerArray, "/view", received.append, 10)
             deadline = time.time() + 30
             while time.time() < deadline and not received:
                 rclpy.spin_once(node, timeout_sec=0.2)

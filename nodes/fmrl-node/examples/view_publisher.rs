@@ -73,7 +73,7 @@ async fn run() -> anyhow::Result<()> {
     loop {
         tick.tick().await;
         let markers = game_markers(&states, &config, FRAME_ID, Time::now());
-        // Best effort: a frame that cannot be sent is replaced by the next one.
+        // A frame that finds the send window full is dropped and replaced by the next one.
         if let Err(e) = view.async_publish(markers).await {
             tracing::warn!(error = %e, "cannot publish the view");
         }
