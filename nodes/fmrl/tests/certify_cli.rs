@@ -43,6 +43,22 @@ fn a_certificate_is_written_checked_and_refused_when_tampered() {
     let report = json(&fmrl(&["certify", "check", cert_str, "--controller", "oracle", "--json"]));
     assert_eq!(report["certified"].as_u64().unwrap(), parts[0]);
 
+    // --fail-on: a covering certificate passes.
+    let covering = dir.path().join("covering.jsonl");
+    let out = fmrl(&[
+        "certify",
+        "--controller",
+        "oracle",
+        "--region",
+        REGION,
+        "--out",
+        covering.to_str().unwrap(),
+        "--json",
+        "--fail-on",
+        "failing,open",
+    ]);
+    assert_eq!(json(&out)["certified"], json(&out)["boxes"]);
+
     // One certified box relabelled open, the totals left as they were: refused.
     let tampered = dir.path().join("tampered.jsonl");
     let once = text.replacen("\"status\":\"certified\"", "\"status\":\"open\"", 1);
@@ -62,6 +78,31 @@ fn a_certificate_is_written_checked_and_refused_when_tampered() {
     ]));
     let out = fmrl(&["certify", "check", cert_str, "--policy", policy.to_str().unwrap()]);
     assert!(error_line(&out).contains("not for the policy"));
+
+    // A poor policy's certificate, cut short, has failing or open boxes: --fail-on fails,
+    // after writing the certificate and printing its summary.
+    let cut = dir.path().join("cut.jsonl");
+    let out = fmrl(&[
+        "certify",
+        "--policy",
+        policy.to_str().unwrap(),
+        "--region",
+        REGION,
+        "--time-limit",
+        "0.5",
+        "--out",
+        cut.to_str().unwrap(),
+        "--json",
+        "--fail-on",
+        "failing,open",
+    ]);
+    let printed: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let undecided = printed["failing"].as_u64().unwrap() + printed["open"].as_u64().unwrap();
+    assert!(undecided > 0, "{printed}");
+    assert!(cut.exists(), "the certificate is written before the run fails");
+    let line = error_line(&out);
+    assert_eq!(out.status.code(), Some(1), "{line}");
+    assert!(line.contains(" boxes (") && line.contains("--fail-on"), "{line}");
 
     // Both proof methods certify the region; the header names the one used and the checker
     // re-proves each by it.

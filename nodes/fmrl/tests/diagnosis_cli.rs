@@ -246,6 +246,34 @@ fn verification_commands_refuse_bad_input_and_report_verdicts() {
             >= report["timing"]["median_seconds"].as_f64().unwrap()
     );
 
+    // --fail-on: the report is printed either way; the exit status is 1 exactly when the run
+    // found what was named. A wide box makes the poor policy act otherwise somewhere.
+    let wide = ["verify", "--policy", p, "--dataset", ds, "--eta", "0.3", "--json"];
+    let found = json(&fmrl(&wide))["summary"].clone();
+    let counterexamples = ["genuine", "benign", "float_artifacts"]
+        .iter()
+        .map(|k| found[*k].as_u64().unwrap())
+        .sum::<u64>();
+    assert!(counterexamples > 0, "a box of radius 0.3 holds a counterexample: {found}");
+    for (finding, count) in [
+        ("counterexample", counterexamples),
+        ("genuine", found["genuine"].as_u64().unwrap()),
+        ("unknown", found["unknown"].as_u64().unwrap()),
+    ] {
+        let out = fmrl(&[&wide[..], &["--fail-on", finding]].concat());
+        let printed: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert_eq!(printed["summary"]["queries"], found["queries"], "{finding}");
+        if count > 0 {
+            let line = error_line(&out);
+            assert_eq!(out.status.code(), Some(1), "{finding}: {line}");
+            assert!(line.contains(&format!("{count} ")) && line.contains("--fail-on"), "{line}");
+        } else {
+            assert!(out.status.success(), "{finding}: nothing found, yet it failed");
+        }
+    }
+    let out = fmrl(&["verify", "--policy", p, "--dataset", ds, "--fail-on", "everything"]);
+    assert_eq!(out.status.code(), Some(2), "an unknown finding is a usage error");
+
     for eta in ["0", "-0.1", "NaN", "inf"] {
         let e = error_line(&fmrl(&["verify", "--policy", p, "--dataset", ds, "--eta", eta]));
         assert!(e.contains("eta"), "{eta}: {e}");

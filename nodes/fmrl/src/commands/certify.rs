@@ -85,6 +85,39 @@ pub struct CertifyArgs {
     /// symbolic network bounds, or as absolute positions with interval bounds.
     #[arg(long, value_enum, default_value_t = ProofMethod::Relational)]
     pub method: ProofMethod,
+    /// Exit non-zero (1) after writing the certificate when it has boxes of these labels
+    /// (comma-separated), so that a script or CI can gate on a covering certificate.
+    #[arg(long, value_enum, value_delimiter = ',', value_name = "LABEL")]
+    pub fail_on: Vec<CertifyFinding>,
+}
+
+/// What `fmrl certify --fail-on` fails on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum CertifyFinding {
+    /// A failing box: a serve that the controller misses.
+    Failing,
+    /// An open box: serves about which the run proves nothing.
+    Open,
+}
+
+/// The error `--fail-on` asks for, if the certificate has boxes of any of `findings`.
+fn failed_on(findings: &[CertifyFinding], summary: &Summary) -> anyhow::Result<()> {
+    let found: Vec<String> = findings
+        .iter()
+        .filter_map(|f| match f {
+            CertifyFinding::Failing => (summary.failing > 0).then(|| {
+                format!(
+                    "{} failing boxes ({:.3e} of the volume)",
+                    summary.failing, summary.failing_fraction
+                )
+            }),
+            CertifyFinding::Open => (summary.open > 0).then(|| {
+                format!("{} open boxes ({:.3e} of the volume)", summary.open, summary.open_fraction)
+            }),
+        })
+        .collect();
+    anyhow::ensure!(found.is_empty(), "the certificate has {} (--fail-on)", found.join(" and "));
+    Ok(())
 }
 
 /// The proof methods of `fmrl certify`.
@@ -256,7 +289,9 @@ pub fn run(args: CertifyArgs, output: &Output) -> anyhow::Result<()> {
     }
     let summary = Summary::of(&cert);
     if args.json {
-        return print_json(&Written { summary, out: args.out.clone() });
+        let verdict = failed_on(&args.fail_on, &summary);
+        print_json(&Written { summary, out: args.out.clone() })?;
+        return verdict;
     }
     println!("subject      {}", describe(&summary.subject));
     println!("certificate  {}", args.out.display());
@@ -278,7 +313,7 @@ pub fn run(args: CertifyArgs, output: &Output) -> anyhow::Result<()> {
     for s in summary.failing_serves.iter().take(5) {
         println!("missed serve x0 {} vx {} vy {} p0 {}", s[0], s[1], s[2], s[3]);
     }
-    Ok(())
+    failed_on(&args.fail_on, &summary)
 }
 
 fn describe(id: &SubjectId) -> String {

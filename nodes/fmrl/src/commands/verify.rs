@@ -102,6 +102,52 @@ pub struct VerifyArgs {
     /// Write every query's verdict (JSON Lines).
     #[arg(long, value_name = "FILE")]
     pub results_out: Option<PathBuf>,
+    /// Exit non-zero (1) after the report when the run finds any of these (comma-separated),
+    /// so that a script or CI can gate on it.
+    #[arg(long, value_enum, value_delimiter = ',', value_name = "FINDING")]
+    pub fail_on: Vec<VerifyFinding>,
+}
+
+/// What `fmrl verify --fail-on` fails on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum VerifyFinding {
+    /// A genuine counterexample: a state near a pair of D where the policy acts otherwise and
+    /// the game's outcome differs.
+    Genuine,
+    /// Any counterexample: genuine, benign or a float artifact.
+    Counterexample,
+    /// A query Z3 did not decide within its time limit.
+    Unknown,
+}
+
+impl VerifyFinding {
+    /// How many of the summary's queries this finding counts.
+    fn count(self, s: &VerifySummary) -> usize {
+        match self {
+            VerifyFinding::Genuine => s.genuine,
+            VerifyFinding::Counterexample => s.genuine + s.benign + s.float_artifacts,
+            VerifyFinding::Unknown => s.unknown,
+        }
+    }
+
+    fn what(self) -> &'static str {
+        match self {
+            VerifyFinding::Genuine => "genuine counterexamples",
+            VerifyFinding::Counterexample => "counterexamples",
+            VerifyFinding::Unknown => "undecided queries",
+        }
+    }
+}
+
+/// The error `--fail-on` asks for, if the summary has any of `findings`.
+fn failed_on(findings: &[VerifyFinding], s: &VerifySummary) -> anyhow::Result<()> {
+    let found: Vec<String> = findings
+        .iter()
+        .filter(|f| f.count(s) > 0)
+        .map(|f| format!("{} {}", f.count(s), f.what()))
+        .collect();
+    ensure!(found.is_empty(), "verification found {} (--fail-on)", found.join(" and "));
+    Ok(())
 }
 
 /// Arguments of `fmrl repair`.
@@ -208,7 +254,8 @@ pub fn run_verify(args: VerifyArgs, output: &Output) -> anyhow::Result<()> {
         dims: args.options.dims.clone(),
     };
     if args.options.json {
-        return print_json(&report);
+        print_json(&report)?;
+        return failed_on(&args.fail_on, &report.summary);
     }
     print_summary(&report.summary);
     let t = &report.timing;
@@ -220,7 +267,7 @@ pub fn run_verify(args: VerifyArgs, output: &Output) -> anyhow::Result<()> {
         wall_seconds,
         config.threads
     );
-    Ok(())
+    failed_on(&args.fail_on, &report.summary)
 }
 
 fn print_summary(s: &VerifySummary) {
