@@ -362,14 +362,17 @@ fn coerce(default: &ParamValue, value: ParamValue) -> Option<ParamValue> {
     }
 }
 
-/// Starts logging (to stderr, level from `--log-level`, else `RUST_LOG`, else info) with the
+/// The log filter by the one rule of every fmrl program: an explicit `--log-level` wins over
+/// `RUST_LOG` (the command line is the more specific), which wins over `info`. An empty
+/// `RUST_LOG` counts as unset.
+pub fn log_filter(flag: Option<&str>, rust_log: Option<&str>) -> String {
+    flag.or(rust_log.filter(|v| !v.trim().is_empty())).unwrap_or("info").to_string()
+}
+
+/// Starts logging (to stderr, level by [`log_filter`]) with the
 /// `log` records of ros2-client and RustDDS bridged into `tracing`.
 pub fn init_logging(ros: &RosArgs) {
-    let level = ros
-        .log_level
-        .clone()
-        .or_else(|| std::env::var("RUST_LOG").ok())
-        .unwrap_or_else(|| "info".into());
+    let level = log_filter(ros.log_level.as_deref(), std::env::var("RUST_LOG").ok().as_deref());
     // RustDDS is chatty at info; its warnings still show.
     let filter = format!("{level},rustdds=warn,ros2_client=warn");
     let _ = tracing_log::LogTracer::init();
@@ -728,6 +731,14 @@ mod tests {
     fn a_restarted_node_produces_under_a_name_of_its_own() {
         assert_eq!(producer_name("/fmrl/pair_0/pong_sim", 0), "/fmrl/pair_0/pong_sim");
         assert_eq!(producer_name("/fmrl/pair_0/pong_sim", 2), "/fmrl/pair_0/pong_sim#2");
+    }
+
+    #[test]
+    fn the_command_line_log_level_wins_over_rust_log() {
+        assert_eq!(log_filter(Some("warn"), Some("debug")), "warn");
+        assert_eq!(log_filter(None, Some("debug")), "debug");
+        assert_eq!(log_filter(None, Some(" ")), "info");
+        assert_eq!(log_filter(None, None), "info");
     }
 
     fn param(default: ParamValue, check: Check) -> Param {

@@ -35,19 +35,18 @@ impl<'a> MakeWriter<'a> for Output {
 }
 
 impl Output {
-    /// Starts logging at `level` (a `tracing` filter such as `info` or `fmrl=debug`); `RUST_LOG`
-    /// overrides it. Progress bars are hidden when stderr is not a terminal or `quiet` is set.
-    pub fn init(level: &str, quiet: bool) -> anyhow::Result<Output> {
+    /// Starts logging at `level` (a `tracing` filter such as `info` or `fmrl=debug`), by the rule
+    /// the nodes follow ([`fmrl_node::node::log_filter`]). Progress bars are hidden when stderr
+    /// is not a terminal or `quiet` is set.
+    pub fn init(level: Option<&str>, quiet: bool) -> anyhow::Result<Output> {
         let bars = MultiProgress::new();
         if quiet {
             bars.set_draw_target(ProgressDrawTarget::hidden());
         }
         let output = Output { bars };
-        let filter = match std::env::var("RUST_LOG") {
-            Ok(env) if !env.is_empty() => EnvFilter::try_new(env),
-            _ => EnvFilter::try_new(level),
-        }
-        .map_err(|e| anyhow::anyhow!("invalid log level '{level}': {e}"))?;
+        let level = fmrl_node::node::log_filter(level, std::env::var("RUST_LOG").ok().as_deref());
+        let filter = EnvFilter::try_new(&level)
+            .map_err(|e| anyhow::anyhow!("invalid log level '{level}': {e}"))?;
         tracing_subscriber::fmt()
             .with_env_filter(filter)
             .with_writer(output.clone())

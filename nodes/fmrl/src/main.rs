@@ -16,9 +16,10 @@ use clap::{error::ErrorKind, Parser, Subcommand};
 #[derive(Parser)]
 #[command(name = "fmrl", version, about, long_about = None)]
 struct Cli {
-    /// Log filter (error, warn, info, debug, trace, or a tracing directive); RUST_LOG overrides it.
-    #[arg(long, global = true, default_value = "info")]
-    log_level: String,
+    /// Log filter (error, warn, info, debug, trace, or a tracing directive); it wins over
+    /// RUST_LOG, which wins over info.
+    #[arg(long, global = true, value_name = "FILTER")]
+    log_level: Option<String>,
     /// Hide progress bars.
     #[arg(long, global = true)]
     quiet: bool,
@@ -70,7 +71,7 @@ fn main() -> ExitCode {
         Err(e) => return usage_error(e),
     };
     let quiet = cli.quiet || commands::wants_json(&cli.command);
-    let output = match logging::Output::init(&cli.log_level, quiet) {
+    let output = match logging::Output::init(cli.log_level.as_deref(), quiet) {
         Ok(output) => output,
         Err(e) => {
             eprintln!("fmrl: error: {e:#}");

@@ -62,6 +62,31 @@ fn trained_policy_is_written_and_evaluated() {
     assert!(String::from_utf8_lossy(&table.stdout).contains("misses"));
 }
 
+/// `--log-level` wins over `RUST_LOG`, which wins over `info` (the nodes' rule too).
+#[test]
+fn the_log_level_flag_wins_over_rust_log() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("p.fmrlpol");
+    let train = |rust_log: Option<&str>, flag: Option<&str>| {
+        let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_fmrl"));
+        cmd.env_remove("RUST_LOG");
+        if let Some(v) = rust_log {
+            cmd.env("RUST_LOG", v);
+        }
+        if let Some(v) = flag {
+            cmd.args(["--log-level", v]);
+        }
+        cmd.args(["train", "reinforce", "--steps", "2000", "--eval-serves", "0", "--out"]);
+        let output = cmd.arg(&out).output().expect("fmrl runs");
+        assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+        String::from_utf8_lossy(&output.stderr).contains("REINFORCE training")
+    };
+    assert!(train(None, None), "info by default");
+    assert!(!train(Some("error"), None), "RUST_LOG without the flag");
+    assert!(train(Some("error"), Some("info")), "the flag over RUST_LOG");
+    assert!(!train(Some("info"), Some("error")), "the flag over RUST_LOG");
+}
+
 #[test]
 fn bad_arguments_get_one_clear_line() {
     assert_one_line_error(&fmrl(&["eval", "--controller", "perfect"]), "possible values");
