@@ -1,7 +1,8 @@
 """rclpy from the PyPI ROS 2 wheels (Fast DDS) sees fmrl's nodes as ordinary ROS 2 nodes: it
 lists them with their namespaces, lists their topics with the pong_msgs types, and gets and sets
 a parameter on each through the rcl_interfaces parameter services; a value of the wrong type is
-refused and the node keeps its old value and keeps running. The live view's standard types
+refused and the node keeps its old value and keeps running, and the refusal's log record arrives
+on /rosout (unless the node was started with --disable-rosout-logs). The live view's standard types
 (visualization_msgs/MarkerArray and what it contains) match the ROS 2 Kilted .msg files of the
 PyPI wheels, and an rclpy subscriber decodes the view a Rust node publishes."""
 import json
@@ -47,7 +48,7 @@ def probe_then_nodes(trained, tmp_path):
         subprocess.Popen([str(binaries / "pong_sim"), "--ros-args", "-r", "__ns:=/ros", "-p", "serves:=10"],
                          env=env, stdout=subprocess.DEVNULL, stderr=open(tmp_path / "pong_sim.log", "w")),
         subprocess.Popen([str(binaries / "policy_actor"), "--ros-args", "-r", "__ns:=/ros", "-r", "states:=/nowhere/states",
-                          "-p", f"policy_file:={trained / 'reinforce.fmrlpol'}"],
+                          "-p", f"policy_file:={trained / 'reinforce.fmrlpol'}", "--disable-rosout-logs"],
                          env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL),
     ]
     try:
@@ -62,10 +63,15 @@ def probe_then_nodes(trained, tmp_path):
 
 def test_rclpy_lists_nodes_topics_and_reaches_parameters(probe_then_nodes):
     import rclpy
-    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.msg import Log, Parameter, ParameterType, ParameterValue
     from rcl_interfaces.srv import GetParameters, SetParameters
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
     probe, log_path = probe_then_nodes
+    records = []
+    probe.create_subscription(Log, "/rosout", records.append,
+                              QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                                         durability=DurabilityPolicy.TRANSIENT_LOCAL))
     wanted = {("pong_sim", "/ros"), ("policy_actor", "/ros")}
     deadline = time.time() + 30
     while time.time() < deadline and not wanted <= set(probe.get_node_names_and_namespaces()):
@@ -123,6 +129,22 @@ def test_rclpy_lists_nodes_topics_and_reaches_parameters(probe_then_nodes):
     log = log_path.read_text()
     assert log.count("refusing a parameter value") == 2 and 'parameter="envs"' in log, log
 
+    # The same two records on /rosout, as rcl_interfaces/msg/Log under the node's logger name.
+    deadline = time.time() + 10
+    refusals = []
+    while time.time() < deadline and len(refusals) < 2:
+        rclpy.spin_once(probe, timeout_sec=0.2)
+        refusals = [r for r in records if "refusing a parameter value" in r.msg]
+    assert len(refusals) == 2, [(r.name, r.msg) for r in records]
+    for r in refusals:
+        assert r.name == "ros.pong_sim" and r.level == Log.WARN, r
+        assert 'parameter=envs' in r.msg or 'parameter="envs"' in r.msg, r.msg
+        assert r.file.endswith(".rs") and r.line > 0 and r.function, r
+        assert abs(r.stamp.sec - time.time()) < 60, r.stamp
+    # pong_sim writes /rosout; policy_actor, started with --disable-rosout-logs, does not.
+    writers = {(w.node_namespace, w.node_name) for w in probe.get_publishers_info_by_topic("/rosout")}
+    assert ("/ros", "pong_sim") in writers and ("/ros", "policy_actor") not in writers, writers
+
 
 def view_publisher() -> str:
     """The view_publisher example of fmrl-node, beside the fmrl binary (FMRL_BIN)."""
@@ -172,7 +194,8 @@ def test_rclpy_receives_the_marker_array_view(tmp_path, monkeypatch):
     log = tmp_path / "view_publisher.log"
     with open(log, "w") as err:
         # The root namespace, as RViz users run it: the topic must be /view (not //view).
-        proc = subprocess.Popen([view_publisher(), "--games", "3"],
+        # Its records go to /rosout only.
+        proc = subprocess.Popen([view_publisher(), "--games", "3", "--ros-args", "--disable-stdout-logs"],
                                 stdout=subprocess.PIPE, stderr=err, text=True, env=dict(os.environ))
     try:
         ready, _, _ = select.select([proc.stdout], [], [], 30)
@@ -185,12 +208,19 @@ def test_rclpy_receives_the_marker_array_view(tmp_path, monkeypatch):
         try:
             node = rclpy.create_node("fmrl_view_probe")
             # rclpy's default QoS, as RViz's displays subscribe: reliable, volatile, keep last 10.
+            from rcl_interfaces.msg import Log
+            from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+            records = []
+            node.create_subscription(Log, "/rosout", records.append,
+                                     QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                                                durability=DurabilityPolicy.TRANSIENT_LOCAL))
             received = []
             node.create_subscription(MarkerArray, "/view", received.append, 10)
             deadline = time.time() + 30
-            while time.time() < deadline and not received:
+            while time.time() < deadline and not (received and records):
                 rclpy.spin_once(node, timeout_sec=0.2)
             assert received, f"no MarkerArray arrived on /view: {log.read_text()}"
+            assert any(r.name == "view_publisher" for r in records), [(r.name, r.msg) for r in records]
             topics = dict(node.get_topic_names_and_types())
             assert topics.get("/view") == ["visualization_msgs/msg/MarkerArray"], topics
             assert "//view" not in topics, topics
@@ -201,6 +231,7 @@ def test_rclpy_receives_the_marker_array_view(tmp_path, monkeypatch):
         proc.send_signal(signal.SIGINT)
         code = proc.wait(timeout=10)
     assert code == 0, f"view_publisher must exit cleanly on SIGINT: {log.read_text()}"
+    assert log.read_text() == "", "--disable-stdout-logs leaves stderr empty"
 
     markers = received[0].markers
     assert len(markers) == 4 * len(states)

@@ -8,5 +8,6 @@ pub mod learning;
 pub mod node;
 pub mod receive;
 pub mod ros_args;
+pub mod rosout;
 pub mod topics;
 pub mod view;

@@ -369,20 +369,31 @@ pub fn log_filter(flag: Option<&str>, rust_log: Option<&str>) -> String {
     flag.or(rust_log.filter(|v| !v.trim().is_empty())).unwrap_or("info").to_string()
 }
 
-/// Starts logging (to stderr, level by [`log_filter`]) with the
+/// This process's `/rosout` layer, connected to the node once it exists.
+static ROSOUT: std::sync::OnceLock<crate::rosout::RosoutLayer> = std::sync::OnceLock::new();
+
+/// Starts logging (to stderr unless `--disable-stdout-logs`, and to `/rosout` once the node
+/// exists unless `--disable-rosout-logs`; level by [`log_filter`], libraries' by
+/// `--log-level crate:=level`) with the
 /// `log` records of ros2-client and RustDDS bridged into `tracing`.
 pub fn init_logging(ros: &RosArgs) {
+    use tracing_subscriber::layer::SubscriberExt;
     let level = log_filter(ros.log_level.as_deref(), std::env::var("RUST_LOG").ok().as_deref());
-    // RustDDS is chatty at info; its warnings still show.
-    let filter = format!("{level},rustdds=warn,ros2_client=warn");
+    // RustDDS is chatty at info; its warnings still show unless a --log-level says otherwise.
+    let mut filter = format!("{level},rustdds=warn,ros2_client=warn");
+    for (logger, level) in &ros.logger_levels {
+        filter.push_str(&format!(",{logger}={level}"));
+    }
+    let filter = tracing_subscriber::EnvFilter::try_new(&filter).unwrap_or_else(|e| {
+        eprintln!("warning: log filter '{filter}' is invalid ({e}); logging at info");
+        "info".into()
+    });
+    let stderr = (!ros.disable_stdout_logs)
+        .then(|| tracing_subscriber::fmt::layer().with_writer(std::io::stderr).with_ansi(false));
+    let rosout = (!ros.disable_rosout_logs).then(|| ROSOUT.get_or_init(Default::default).clone());
     let _ = tracing_log::LogTracer::init();
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_new(filter).unwrap_or_else(|_| "info".into()),
-        )
-        .with_writer(std::io::stderr)
-        .with_ansi(false)
-        .try_init();
+    let subscriber = tracing_subscriber::registry().with(filter).with(stderr).with(rosout);
+    let _ = tracing::subscriber::set_global_default(subscriber);
 }
 
 fn dds(what: &'static str, e: impl std::error::Error + Send + Sync + 'static) -> StartError {
@@ -446,7 +457,7 @@ pub fn start(default_name: &str, params: &[Param]) -> Result<Started, StartError
     }
     let checks = params.iter().map(|p| (p.name.to_string(), p.default.clone(), p.check)).collect();
     let mut options = NodeOptions::new()
-        .enable_rosout(true)
+        .enable_rosout(!ros.disable_rosout_logs)
         // ros2-client refuses undeclared names and type changes before any validator runs,
         // without a log line; letting them through to `validator` refuses them the same
         // way, with one.
@@ -456,6 +467,9 @@ pub fn start(default_name: &str, params: &[Param]) -> Result<Started, StartError
         options = options.declare_parameter(k, to_ros(v));
     }
     let node = context.new_node(node_name, options).map_err(|e| dds("create the node", e))?;
+    if let Some(rosout) = ROSOUT.get() {
+        rosout.attach(&node);
+    }
     tracing::info!(node = %node.fully_qualified_name(), domain_id, incarnation, "node started");
     Ok(Started {
         node,

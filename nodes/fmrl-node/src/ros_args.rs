@@ -4,8 +4,10 @@
 //! Supported: `-p`/`--param name:=value` (the value read as YAML, as rcl does),
 //! `--params-file FILE` (`node_name:` or `/**:` with `ros__parameters:`; a fully qualified
 //! `/ns/node:` key also matches), `-r`/`--remap [node:]from:=to` including `__ns:=` and
-//! `__node:=`, and `--log-level [logger:=]level`. Anything else after `--ros-args` is an error,
-//! so a typo is not silently ignored.
+//! `__node:=`, `--log-level [logger:=]level` (the node's own logger by its name or its dotted
+//! fully qualified name, or a library's by its crate, e.g. `rustdds:=debug`), and
+//! `--enable-`/`--disable-rosout-logs` and `--enable-`/`--disable-stdout-logs`. Anything else
+//! after `--ros-args` is an error, so a typo is not silently ignored.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -87,6 +89,12 @@ pub struct RosArgs {
     pub node_name: Option<String>,
     /// `--log-level` for this node's logger (or all loggers).
     pub log_level: Option<String>,
+    /// `--log-level logger:=level` for other loggers (libraries, by crate name), in order.
+    pub logger_levels: Vec<(String, String)>,
+    /// `--disable-rosout-logs`: records go to stderr only.
+    pub disable_rosout_logs: bool,
+    /// `--disable-stdout-logs`: records go to `/rosout` only (rcl's name; fmrl logs to stderr).
+    pub disable_stdout_logs: bool,
     /// Parameter files read, in order.
     pub params_files: Vec<PathBuf>,
 }
@@ -95,7 +103,7 @@ pub struct RosArgs {
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum RosArgsError {
     /// The argument is not one ROS knows.
-    #[error("unknown ROS argument '{0}' (supported: -p/--param, --params-file, -r/--remap, --log-level)")]
+    #[error("unknown ROS argument '{0}' (supported: -p/--param, --params-file, -r/--remap, --log-level, --enable-/--disable-rosout-logs, --enable-/--disable-stdout-logs)")]
     Unknown(String),
     /// The option needs a value.
     #[error("'{0}' needs a value")]
@@ -180,17 +188,30 @@ pub fn parse(args: &[String], node: &str) -> Result<RosArgs, RosArgsError> {
             "--log-level" => {
                 let text = value()?;
                 match text.split_once(":=") {
-                    Some((logger, level)) if logger == node => {
-                        out.log_level = Some(level.to_string())
+                    Some((logger, level)) => {
+                        out.logger_levels.push((logger.to_string(), log_level(level)?))
                     }
-                    Some(_) => {}
-                    None => out.log_level = Some(text),
+                    None => out.log_level = Some(log_level(&text)?),
                 }
             }
+            "--disable-rosout-logs" => out.disable_rosout_logs = true,
+            "--enable-rosout-logs" => out.disable_rosout_logs = false,
+            "--disable-stdout-logs" => out.disable_stdout_logs = true,
+            "--enable-stdout-logs" => out.disable_stdout_logs = false,
             other => return Err(RosArgsError::Unknown(other.to_string())),
         }
     }
     let name = out.node_name.clone().unwrap_or_else(|| node.to_string());
+    // The node's own logger, by its name or its dotted fully qualified name, as rcl names it.
+    let namespace = out.namespace.clone().unwrap_or_default();
+    let dotted = crate::rosout::logger_name(&format!("{}/{name}", namespace.trim_end_matches('/')));
+    let (own, others): (Vec<_>, Vec<_>) = std::mem::take(&mut out.logger_levels)
+        .into_iter()
+        .partition(|(logger, _)| *logger == name || *logger == node || *logger == dotted);
+    if let Some((_, level)) = own.into_iter().last() {
+        out.log_level = Some(level);
+    }
+    out.logger_levels = others;
     for file in &files {
         for (k, v) in read_params_file(file, &name, out.namespace.as_deref())? {
             out.params.insert(k, v);
@@ -201,6 +222,24 @@ pub fn parse(args: &[String], node: &str) -> Result<RosArgs, RosArgsError> {
         out.params.insert(k, v);
     }
     Ok(out)
+}
+
+/// A `--log-level` severity as rcl spells it (any case: debug, info, warn, error, fatal; `unset`
+/// is refused, as fmrl has no logger hierarchy to inherit from), as a `tracing` level.
+fn log_level(text: &str) -> Result<String, RosArgsError> {
+    let level = match text.to_ascii_lowercase().as_str() {
+        "debug" => "debug",
+        "info" => "info",
+        "warn" | "warning" => "warn",
+        "error" | "fatal" => "error",
+        _ => {
+            return Err(RosArgsError::BadValue {
+                name: "--log-level".into(),
+                reason: format!("'{text}' is not a severity (debug, info, warn, error, fatal)"),
+            })
+        }
+    };
+    Ok(level.to_string())
 }
 
 /// Reads a parameter value the way rcl does: as a YAML scalar or flow sequence.
@@ -406,6 +445,24 @@ mod tests {
         assert_eq!(ros.log_level.as_deref(), Some("debug"));
         let other = parse(&args("--log-level learner:=warn"), "pong_sim").unwrap();
         assert_eq!(other.log_level, None);
+        assert_eq!(other.logger_levels, vec![("learner".to_string(), "warn".to_string())]);
+    }
+
+    #[test]
+    fn log_levels_name_loggers_as_rcl_does() {
+        let ros = parse(
+            &args("-r __ns:=/fmrl/pair_0 --log-level WARN --log-level fmrl.pair_0.pong_sim:=Debug --log-level rustdds:=info --disable-rosout-logs --disable-stdout-logs"),
+            "pong_sim",
+        )
+        .unwrap();
+        assert_eq!(ros.log_level.as_deref(), Some("debug"), "the dotted name is the node's");
+        assert_eq!(ros.logger_levels, vec![("rustdds".to_string(), "info".to_string())]);
+        assert!(ros.disable_rosout_logs && ros.disable_stdout_logs);
+        let fatal = parse(&args("--log-level fatal --enable-rosout-logs"), "pong_sim").unwrap();
+        assert_eq!(fatal.log_level.as_deref(), Some("error"));
+        assert!(!fatal.disable_rosout_logs);
+        let e = parse(&args("--log-level loud"), "pong_sim").unwrap_err();
+        assert!(e.to_string().contains("'loud' is not a severity"), "{e}");
     }
 
     #[test]
