@@ -1,8 +1,8 @@
 # ROS 2 parameters of the fmrl pipeline (used by `fmrl launch`, launch_scripts/pipeline.sh and
 # launch_scripts/fmrl.launch.py). Node names: the launcher starts /fmrl/learner,
 # /fmrl/diagnoser_<k>, /fmrl/verifier_<k> and, per simulator/actor pair,
-# /fmrl/pair_<i>/pong_sim and /fmrl/pair_<i>/policy_actor. Each node documents its parameters
-# in the README (and `ros2 param describe`).
+# /fmrl/pair_<i>/pong_sim and /fmrl/pair_<i>/policy_actor. Each node's parameters are in
+# ARCHITECTURE.md's parameter table (and `ros2 param describe`).
 /**:
   ros__parameters: {}
 

@@ -420,17 +420,17 @@ def check_contents(got, late, summary):
 # ---------------------------------------------------------------------------------------------
 # rclpy (Fast DDS)
 
-# One harmless parameter per node (the nodes read parameters at start-up, so a new value is
-# only stored): its value as launched (fmrl_params.yaml and the launcher's -p) and a new one.
+# One harmless parameter per node: its value as launched (fmrl_params.yaml and the launcher's
+# -p), a new one, and whether the node takes it while running (else it refuses it).
 PARAMETERS = {
-    f"{NS}/learner": ("answer_timeout_s", 120.0, 90.5),
-    f"{NS}/pair_0/pong_sim": ("view_games", 4, 3),
-    f"{NS}/pair_0/policy_actor": ("seed", 0, 7),
-    f"{NS}/diagnoser_0": ("max_pending", 10000, 5000),
-    f"{NS}/diagnoser_1": ("max_pending", 10000, 4000),
-    f"{NS}/verifier_0": ("threads", 1, 2),
-    f"{NS}/verifier_1": ("threads", 1, 3),
-    f"{NS}/recorder": ("flush_interval_ms", 1000, 500),
+    f"{NS}/learner": ("answer_timeout_s", 120.0, 90.5, False),
+    f"{NS}/pair_0/pong_sim": ("view_games", 4, 3, True),
+    f"{NS}/pair_0/policy_actor": ("seed", 0, 7, False),
+    f"{NS}/diagnoser_0": ("max_pending", 10000, 5000, False),
+    f"{NS}/diagnoser_1": ("max_pending", 10000, 4000, False),
+    f"{NS}/verifier_0": ("threads", 1, 2, False),
+    f"{NS}/verifier_1": ("threads", 1, 3, False),
+    f"{NS}/recorder": ("flush_interval_ms", 1000, 500, False),
 }
 
 
@@ -508,7 +508,7 @@ def test_rclpy_lists_the_pipeline_reaches_every_node_and_sees_the_view(tmp_path,
                 return {ParameterType.PARAMETER_INTEGER: v.integer_value,
                         ParameterType.PARAMETER_DOUBLE: v.double_value}.get(v.type, ("type", v.type))
 
-            for node, (param, launched, new) in PARAMETERS.items():
+            for node, (param, launched, new, live) in PARAMETERS.items():
                 shared = node.rsplit("/", 1)[1].startswith(("diagnoser_", "verifier_"))
                 names = [param] + (["worker_index", "workers"] if shared else [])
                 got = call(node, "get_parameters", GetParameters.Request(names=names)).values
@@ -521,9 +521,12 @@ def test_rclpy_lists_the_pipeline_reaches_every_node_and_sees_the_view(tmp_path,
                     ParameterValue(type=kind, integer_value=new)
                 result = call(node, "set_parameters",
                               SetParameters.Request(parameters=[Parameter(name=param, value=value)]))
-                assert len(result.results) == 1 and result.results[0].successful, (node, result)
+                assert len(result.results) == 1 and result.results[0].successful == live, (node, result)
+                if not live:
+                    assert "read-only" in result.results[0].reason, (node, result)
                 again = call(node, "get_parameters", GetParameters.Request(names=[param])).values
-                assert len(again) == 1 and again[0].type == kind and value_of(again[0]) == new, (node, again)
+                kept = new if live else launched
+                assert len(again) == 1 and again[0].type == kind and value_of(again[0]) == kept, (node, again)
             print(f"parameters checked after {time.time() - started:.1f} s")
             probe.destroy_node()
         finally:

@@ -63,8 +63,8 @@ def probe_then_nodes(trained, tmp_path):
 
 def test_rclpy_lists_nodes_topics_and_reaches_parameters(probe_then_nodes):
     import rclpy
-    from rcl_interfaces.msg import Log, Parameter, ParameterType, ParameterValue
-    from rcl_interfaces.srv import GetParameters, SetParameters
+    from rcl_interfaces.msg import Log, Parameter, ParameterEvent, ParameterType, ParameterValue
+    from rcl_interfaces.srv import DescribeParameters, GetParameters, ListParameters, SetParameters
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
     probe, log_path = probe_then_nodes
@@ -72,6 +72,8 @@ def test_rclpy_lists_nodes_topics_and_reaches_parameters(probe_then_nodes):
     probe.create_subscription(Log, "/rosout", records.append,
                               QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                                          durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    events = []
+    probe.create_subscription(ParameterEvent, "/parameter_events", events.append, 1000)
     wanted = {("pong_sim", "/ros"), ("policy_actor", "/ros")}
     deadline = time.time() + 30
     while time.time() < deadline and not wanted <= set(probe.get_node_names_and_namespaces()):
@@ -101,8 +103,9 @@ def test_rclpy_lists_nodes_topics_and_reaches_parameters(probe_then_nodes):
         assert future.result() is not None, name
         return future.result()
 
+    # Live parameters (read again by the node after a change) are set.
     for node, param, new_value in [("/ros/pong_sim", "action_timeout_ms", 12345),
-                                   ("/ros/policy_actor", "policy_file", "/tmp/other.fmrlpol")]:
+                                   ("/ros/policy_actor", "exploration", "greedy")]:
         got = call(GetParameters, f"{node}/get_parameters", GetParameters.Request(names=[param]))
         assert len(got.values) == 1 and got.values[0].type in (ParameterType.PARAMETER_INTEGER, ParameterType.PARAMETER_STRING)
         if isinstance(new_value, int):
@@ -114,6 +117,31 @@ def test_rclpy_lists_nodes_topics_and_reaches_parameters(probe_then_nodes):
         assert result.results[0].successful, result
         again = call(GetParameters, f"{node}/get_parameters", GetParameters.Request(names=[param])).values[0]
         assert (again.integer_value if isinstance(new_value, int) else again.string_value) == new_value
+    # The change is announced on /parameter_events under the node's name.
+    deadline = time.time() + 10
+    while time.time() < deadline and not any(e.node == "/ros/pong_sim" for e in events):
+        rclpy.spin_once(probe, timeout_sec=0.2)
+    changed = [(p.name, p.value.integer_value) for e in events if e.node == "/ros/pong_sim"
+               for p in e.changed_parameters]
+    assert changed == [("action_timeout_ms", 12345)], changed
+    # A parameter read once at start refuses a new value with the reason, rather than keep it
+    # and ignore it.
+    other = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value="/tmp/other.fmrlpol")
+    refused = call(SetParameters, "/ros/policy_actor/set_parameters",
+                   SetParameters.Request(parameters=[Parameter(name="policy_file", value=other)]))
+    assert not refused.results[0].successful and "read-only" in refused.results[0].reason, refused
+    # Descriptions, read-only flags, accepted values and ranges, as `ros2 param describe` shows.
+    described = call(DescribeParameters, "/ros/pong_sim/describe_parameters",
+                     DescribeParameters.Request(names=["envs", "view_hz", "stream", "use_sim_time", "nope"]))
+    envs, view_hz, stream, sim_time, nope = described.descriptors
+    assert envs.description == "games stepped per batch" and envs.read_only, envs
+    assert envs.type == ParameterType.PARAMETER_INTEGER and envs.integer_range[0].from_value == 1, envs
+    assert not view_hz.read_only and view_hz.floating_point_range[0].from_value == 0.0, view_hz
+    assert "evaluation" in stream.additional_constraints and stream.read_only, stream
+    assert sim_time.type == ParameterType.PARAMETER_BOOL, sim_time
+    assert nope.type == ParameterType.PARAMETER_NOT_SET, nope
+    listed = call(ListParameters, "/ros/pong_sim/list_parameters", ListParameters.Request()).result.names
+    assert {"envs", "view_hz", "view_games", "use_sim_time"} <= set(listed), listed
     # A value of the wrong type is refused, and the node answers on.
     wrong = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value="many")
     refused = call(SetParameters, "/ros/pong_sim/set_parameters",
@@ -128,6 +156,7 @@ def test_rclpy_lists_nodes_topics_and_reaches_parameters(probe_then_nodes):
     assert still.type == ParameterType.PARAMETER_INTEGER and still.integer_value == 64
     log = log_path.read_text()
     assert log.count("refusing a parameter value") == 2 and 'parameter="envs"' in log, log
+    assert 'parameter set parameter="action_timeout_ms" value=12345' in log, log
 
     # The same two records on /rosout, as rcl_interfaces/msg/Log under the node's logger name.
     deadline = time.time() + 10
@@ -144,6 +173,61 @@ def test_rclpy_lists_nodes_topics_and_reaches_parameters(probe_then_nodes):
     # pong_sim writes /rosout; policy_actor, started with --disable-rosout-logs, does not.
     writers = {(w.node_namespace, w.node_name) for w in probe.get_publishers_info_by_topic("/rosout")}
     assert ("/ros", "pong_sim") in writers and ("/ros", "policy_actor") not in writers, writers
+
+
+def test_a_live_parameter_takes_effect_while_the_node_runs(trained, tmp_path):
+    """pong_sim reads its live parameters again after a change: view_games set through the
+    parameter service changes the very next frames of the view, while the pair plays on."""
+    import rclpy
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+    from visualization_msgs.msg import MarkerArray
+
+    domain = 170 + os.getpid() % 10
+    os.environ["ROS_DOMAIN_ID"] = str(domain)
+    os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+    rclpy.init()
+    probe = rclpy.create_node("fmrl_live_probe")
+    frames = []
+    probe.create_subscription(MarkerArray, "/live/view", frames.append, 10)
+    settled = time.time() + SETTLE_S
+    while time.time() < settled:
+        rclpy.spin_once(probe, timeout_sec=0.1)
+    binaries = pathlib.Path(fmrl_bin()).parent
+    log = tmp_path / "pong_sim.log"
+    procs = [
+        subprocess.Popen([str(binaries / "pong_sim"), "--ros-args", "-r", "__ns:=/live", "-p", "view_hz:=20.0"],
+                         stdout=subprocess.DEVNULL, stderr=open(log, "w")),
+        subprocess.Popen([str(binaries / "policy_actor"), "--ros-args", "-r", "__ns:=/live",
+                          "-p", f"policy_file:={trained / 'reinforce.fmrlpol'}"],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL),
+    ]
+    try:
+        def frame_with(markers):
+            deadline = time.time() + 30
+            while time.time() < deadline:
+                rclpy.spin_once(probe, timeout_sec=0.1)
+                if any(len(f.markers) == markers for f in frames):
+                    return True
+                assert all(p.poll() is None for p in procs), log.read_text()
+            return False
+
+        # Four markers per game shown; four games by default.
+        assert frame_with(16), f"no frame of four games: {log.read_text()}"
+        client = probe.create_client(SetParameters, "/live/pong_sim/set_parameters")
+        assert client.wait_for_service(timeout_sec=10)
+        two = ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=2)
+        future = client.call_async(SetParameters.Request(parameters=[Parameter(name="view_games", value=two)]))
+        rclpy.spin_until_future_complete(probe, future, timeout_sec=10)
+        assert future.result().results[0].successful, future.result()
+        frames.clear()
+        assert frame_with(8), f"no frame of two games after the change: {[len(f.markers) for f in frames]}"
+    finally:
+        probe.destroy_node()
+        rclpy.shutdown()
+        for p in procs:
+            p.terminate()
+            assert p.wait(timeout=10) == 0, "a node must exit cleanly on SIGTERM"
 
 
 def view_publisher() -> str:

@@ -31,18 +31,21 @@ fn params() -> Vec<Param> {
             default: ParamValue::Integer(0),
             description: "this diagnoser's index among `workers`, from 0",
             check: Check::NonNegative,
+            live: false,
         },
         Param {
             name: "workers",
             default: ParamValue::Integer(1),
             description: "diagnosers sharing the work",
             check: Check::Positive,
+            live: false,
         },
         Param {
             name: "max_pending",
             default: ParamValue::Integer(10_000),
             description: "items held while waiting for their policy version",
             check: Check::Positive,
+            live: false,
         },
     ]
 }

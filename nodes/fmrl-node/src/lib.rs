@@ -6,6 +6,7 @@ pub mod certification;
 pub mod convert;
 pub mod learning;
 pub mod node;
+pub mod parameters;
 pub mod receive;
 pub mod ros_args;
 pub mod rosout;

@@ -4,6 +4,8 @@
 //! output of ros2-client and RustDDS bridged) and on /rosout.
 
 use std::collections::BTreeMap;
+
+use crate::parameters::{ParamStore, ParameterServices, USE_SIM_TIME};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -84,6 +86,9 @@ pub struct Param {
     pub description: &'static str,
     /// Values accepted beyond the type.
     pub check: Check,
+    /// Whether the node reads it again after each change (it takes effect while the node
+    /// runs); a parameter read once at start refuses changes ([`crate::parameters`]).
+    pub live: bool,
 }
 
 /// The JSON description of `params` as the command line `ros` sets them
@@ -100,6 +105,7 @@ pub fn describe(node: &str, params: &[Param], ros: &RosArgs) -> serde_json::Valu
                 "value": value.unwrap_or(&p.default).to_string(),
                 "description": p.description,
                 "accepts": p.check.to_string(),
+                "live": p.live,
             })
         })
         .collect();
@@ -178,7 +184,7 @@ pub fn accept(param: &Param, value: ParamValue) -> Result<ParamValue, String> {
     }
 }
 
-fn from_ros(v: &ParameterValue) -> Option<ParamValue> {
+pub(crate) fn from_ros(v: &ParameterValue) -> Option<ParamValue> {
     Some(match v {
         ParameterValue::Boolean(b) => ParamValue::Bool(*b),
         ParameterValue::Integer(i) => ParamValue::Integer(*i),
@@ -192,35 +198,14 @@ fn from_ros(v: &ParameterValue) -> Option<ParamValue> {
     })
 }
 
-/// The check ros2-client runs on every parameter change (the parameter services included):
-/// an undeclared name, a wrong type or a value out of range is refused with a log line, and
-/// the node keeps its value.
-fn validator(
-    params: Vec<(String, ParamValue, Check)>,
-) -> impl Fn(&str, &ParameterValue) -> Result<(), String> + Send + Sync {
-    move |name: &str, value: &ParameterValue| {
-        let Some((_, default, check)) = params.iter().find(|(n, _, _)| n == name) else {
-            let reason = format!("'{name}' is not a parameter of this node");
-            tracing::warn!(parameter = name, ?value, "refusing a parameter value: {reason}");
-            return Err(reason);
-        };
-        let param = Param { name: "", default: default.clone(), description: "", check: *check };
-        let verdict = from_ros(value)
-            .ok_or_else(|| format!("{value:?} is not a parameter value"))
-            .and_then(|v| accept(&param, v).map(|_| ()));
-        if let Err(reason) = &verdict {
-            tracing::warn!(parameter = name, ?value, "refusing a parameter value: {reason}");
-        }
-        verdict
-    }
-}
-
 /// A started node with its resolved settings.
 pub struct Started {
     /// The ros2-client node.
     pub node: Node,
-    /// Parameter values after defaults, files and `-p` overrides.
-    pub params: BTreeMap<String, ParamValue>,
+    /// Parameter values: defaults, then files and `-p` overrides, then changes while running.
+    pub store: Arc<ParamStore>,
+    /// The parameter services, until [`Started::spawn_spinner`] runs them.
+    services: Option<ParameterServices>,
     /// The parsed `--ros-args`.
     pub ros_args: RosArgs,
     /// The program's own arguments (those outside `--ros-args`).
@@ -339,7 +324,7 @@ pub fn localhost_only() -> bool {
     range.trim().eq_ignore_ascii_case("localhost") || old.trim() == "1"
 }
 
-fn to_ros(v: &ParamValue) -> ParameterValue {
+pub(crate) fn to_ros(v: &ParamValue) -> ParameterValue {
     match v {
         ParamValue::Bool(b) => ParameterValue::Boolean(*b),
         ParamValue::Integer(i) => ParameterValue::Integer(*i),
@@ -455,25 +440,28 @@ pub fn start(default_name: &str, params: &[Param]) -> Result<Started, StartError
             return Err(StartError::Parameter { name: p.name.into(), reason });
         }
     }
-    let checks = params.iter().map(|p| (p.name.to_string(), p.default.clone(), p.check)).collect();
-    let mut options = NodeOptions::new()
-        .enable_rosout(!ros.disable_rosout_logs)
-        // ros2-client refuses undeclared names and type changes before any validator runs,
-        // without a log line; letting them through to `validator` refuses them the same
-        // way, with one.
-        .allow_undeclared_parameters(true)
-        .parameter_validator(Box::new(validator(checks)));
-    for (k, v) in &values {
-        options = options.declare_parameter(k, to_ros(v));
-    }
-    let node = context.new_node(node_name, options).map_err(|e| dds("create the node", e))?;
+    // fmrl answers the parameter services from its own store (crate::parameters).
+    let options =
+        NodeOptions::new().enable_rosout(!ros.disable_rosout_logs).start_parameter_services(false);
+    let mut node = context.new_node(node_name, options).map_err(|e| dds("create the node", e))?;
     if let Some(rosout) = ROSOUT.get() {
         rosout.attach(&node);
     }
+    let sim_time = values.get(USE_SIM_TIME) == Some(&ParamValue::Bool(true));
+    let store = Arc::new(ParamStore::new(params, values));
+    if sim_time {
+        // ros2-client's clock follows /clock once its own use_sim_time is set.
+        node.set_parameter(USE_SIM_TIME, ParameterValue::Boolean(true))
+            .map_err(|reason| StartError::Parameter { name: USE_SIM_TIME.into(), reason })?;
+    }
+    let services =
+        ParameterServices::new(&mut node, store.clone(), &context.get_parameter_events_topic())
+            .map_err(|e| dds("create the parameter services", e))?;
     tracing::info!(node = %node.fully_qualified_name(), domain_id, incarnation, "node started");
     Ok(Started {
         node,
-        params: values,
+        store,
+        services: Some(services),
         ros_args: ros,
         own_args,
         domain_id,
@@ -492,6 +480,9 @@ impl Started {
     /// spinner.
     pub fn spawn_spinner(&mut self) -> Result<(), StartError> {
         let spinner = self.node.spinner().map_err(|e| dds("start the ROS spinner", e))?;
+        if let Some(services) = self.services.take() {
+            tokio::spawn(services.serve());
+        }
         self.set_up.store(true, Ordering::Release);
         let context = self.context.clone();
         tokio::spawn(async move {
@@ -586,11 +577,22 @@ impl Started {
             .create_topic(&parsed, MessageTypeName::new(package, type_name), qos)
             .map_err(|e| dds("create a topic", e))
     }
+}
 
-    /// A declared parameter's value; a name the node does not declare is an error, never a
-    /// silent default.
-    fn param(&self, name: &str) -> Result<&ParamValue, StartError> {
-        self.params.get(name).ok_or_else(|| StartError::Undeclared(name.into()))
+/// A started node reads its parameters through its store.
+impl std::ops::Deref for Started {
+    type Target = ParamStore;
+    fn deref(&self) -> &ParamStore {
+        &self.store
+    }
+}
+
+/// Typed reads of the current values (ranges are checked where parameters are declared).
+impl ParamStore {
+    /// A declared parameter's current value; a name the node does not declare is an error,
+    /// never a silent default.
+    fn param(&self, name: &str) -> Result<ParamValue, StartError> {
+        self.get(name).ok_or_else(|| StartError::Undeclared(name.into()))
     }
 
     /// A declared value of another type than the accessor's (a node's own mistake).
@@ -604,16 +606,16 @@ impl Started {
     /// An integer parameter.
     pub fn int(&self, name: &str) -> Result<i64, StartError> {
         match self.param(name)? {
-            ParamValue::Integer(i) => Ok(*i),
-            v => Err(Self::mistyped(name, "integer", v)),
+            ParamValue::Integer(i) => Ok(i),
+            v => Err(Self::mistyped(name, "integer", &v)),
         }
     }
 
     /// A double parameter.
     pub fn double(&self, name: &str) -> Result<f64, StartError> {
         match self.param(name)? {
-            ParamValue::Double(d) => Ok(*d),
-            v => Err(Self::mistyped(name, "double", v)),
+            ParamValue::Double(d) => Ok(d),
+            v => Err(Self::mistyped(name, "double", &v)),
         }
     }
 
@@ -649,18 +651,18 @@ impl Started {
     }
 
     /// A `double[]` parameter.
-    pub fn doubles(&self, name: &str) -> Result<&[f64], StartError> {
+    pub fn doubles(&self, name: &str) -> Result<Vec<f64>, StartError> {
         match self.param(name)? {
             ParamValue::DoubleArray(v) => Ok(v),
-            v => Err(Self::mistyped(name, "double[]", v)),
+            v => Err(Self::mistyped(name, "double[]", &v)),
         }
     }
 
     /// A boolean parameter.
     pub fn boolean(&self, name: &str) -> Result<bool, StartError> {
         match self.param(name)? {
-            ParamValue::Bool(b) => Ok(*b),
-            v => Err(Self::mistyped(name, "bool", v)),
+            ParamValue::Bool(b) => Ok(b),
+            v => Err(Self::mistyped(name, "bool", &v)),
         }
     }
 
@@ -676,8 +678,8 @@ impl Started {
     /// A string parameter.
     pub fn string(&self, name: &str) -> Result<String, StartError> {
         match self.param(name)? {
-            ParamValue::String(s) => Ok(s.clone()),
-            v => Err(Self::mistyped(name, "string", v)),
+            ParamValue::String(s) => Ok(s),
+            v => Err(Self::mistyped(name, "string", &v)),
         }
     }
 }
@@ -756,7 +758,7 @@ mod tests {
     }
 
     fn param(default: ParamValue, check: Check) -> Param {
-        Param { name: "p", default, description: "", check }
+        Param { name: "p", default, description: "", check, live: true }
     }
 
     #[test]
@@ -771,10 +773,5 @@ mod tests {
         let mode = param(ParamValue::String("auto".into()), Check::OneOf(&["auto", "greedy"]));
         assert!(accept(&mode, ParamValue::String("greedy".into())).is_ok());
         assert!(accept(&mode, ParamValue::String("fast".into())).unwrap_err().contains("one of"));
-        let check = validator(vec![("envs".into(), ParamValue::Integer(64), Check::Positive)]);
-        assert!(check("envs", &ParameterValue::Integer(2)).is_ok());
-        assert!(check("envs", &ParameterValue::Integer(-2)).is_err());
-        assert!(check("envs", &ParameterValue::Double(2.0)).is_err());
-        assert!(check("nothing", &ParameterValue::Integer(2)).is_err());
     }
 }

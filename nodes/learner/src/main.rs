@@ -39,7 +39,7 @@ use ros2_client::{Publisher, ReadError, Subscription};
 
 /// A count parameter (>= 0; the learner refuses zeros where it needs at least 1).
 fn int(name: &'static str, default: i64, description: &'static str) -> Param {
-    Param { name, default: ParamValue::Integer(default), description, check: Check::NonNegative }
+    Param { name, default: ParamValue::Integer(default), description, check: Check::NonNegative, live: false }
 }
 
 fn params() -> Vec<Param> {
@@ -53,6 +53,7 @@ fn params() -> Vec<Param> {
             default: ParamValue::String(String::new()),
             description: "start from this policy file instead of fresh weights",
             check: Check::Any,
+            live: false,
         },
         int("reinforce_steps", 3_000_000, "REINFORCE warm-up budget in environment ticks (0 skips it)"),
         int("max_labels", d.max_labels as i64, "largest |D|"),
@@ -66,66 +67,77 @@ fn params() -> Vec<Param> {
             default: ParamValue::Double(f64::from(VerifyConfig::default().eta)),
             description: "radius the verifiers use (for the report; set the same on every verifier)",
             check: Check::PositiveReal,
+            live: false,
         },
         Param {
             name: "certify_only",
             default: ParamValue::Bool(false),
             description: "only certify init_policy over the serve space with the verifiers, then stop (no training)",
             check: Check::Any,
+            live: false,
         },
         Param {
             name: "certify_budget_s",
             default: ParamValue::Double(c.budget_seconds),
             description: "wall-clock budget of the final policy's certification over the serve space (0 skips it)",
             check: Check::NonNegativeReal,
+            live: false,
         },
         Param {
             name: "certify_tasks",
             default: ParamValue::Integer(c.tasks as i64),
             description: "boxes the serve space is cut into at first for the verifiers",
             check: Check::Positive,
+            live: false,
         },
         Param {
             name: "certify_rounds",
             default: ParamValue::Integer(c.rounds as i64),
             description: "certifications at most: while some remain, one with failing boxes sends DAgger on with their missed serves",
             check: Check::Positive,
+            live: false,
         },
         Param {
             name: "certify_region",
             default: ParamValue::DoubleArray(Vec::new()),
             description: "the box of the serve space to certify, lowest then highest x0, vx, vy, p0 (empty: all of it; only all of it can end training as covered)",
             check: Check::Any,
+            live: false,
         },
         Param {
             name: "certify_task_s",
             default: ParamValue::Double(c.task_seconds),
             description: "a verifier's budget per box; what it leaves open comes back as smaller boxes",
             check: Check::PositiveReal,
+            live: false,
         },
         Param {
             name: "answer_timeout_s",
             default: ParamValue::Double(120.0),
             description: "longest wait for missing diagnoses or verification shares before going on without them",
             check: Check::PositiveReal,
+            live: false,
         },
         Param {
             name: "output_dir",
             default: ParamValue::String("bags/learner".into()),
             description: "where the policies, D and report.json go",
             check: Check::Any,
+            live: false,
         },
         Param {
             name: "checkpoint_file",
             default: ParamValue::String(String::new()),
             description: "the learner's state, replaced atomically before every publication and every 2 s (empty: <output_dir>/checkpoint.json); a learner started with one resumes from it, and removes it when done",
             check: Check::Any,
+            live: false,
         },
         Param {
             name: "exit_when_done",
             default: ParamValue::Bool(true),
             description: "exit after writing the results (else keep publishing the final policy)",
             check: Check::Any,
+            live: false,
         },
     ]
 }

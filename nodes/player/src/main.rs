@@ -26,42 +26,49 @@ fn params() -> Vec<Param> {
             default: ParamValue::String(String::new()),
             description: "bag directory or .mcap file to play",
             check: Check::Any,
+            live: false,
         },
         Param {
             name: "rate",
             default: ParamValue::Double(1.0),
             description: "playback speed (2.0: twice as fast)",
             check: Check::PositiveReal,
+            live: false,
         },
         Param {
             name: "loop",
             default: ParamValue::Bool(false),
             description: "play again from the start when done",
             check: Check::Any,
+            live: false,
         },
         Param {
             name: "topics",
             default: ParamValue::StringArray(Vec::new()),
             description: "topics to play (empty: all)",
             check: Check::Any,
+            live: false,
         },
         Param {
             name: "start_offset",
             default: ParamValue::Double(0.0),
             description: "seconds into the bag to start at",
             check: Check::NonNegativeReal,
+            live: false,
         },
         Param {
             name: "clock",
             default: ParamValue::Bool(true),
             description: "publish the recorded time on /clock",
             check: Check::Any,
+            live: false,
         },
         Param {
             name: "wait_for_subscribers_s",
             default: ParamValue::Double(0.0),
             description: "before playing, wait up to this long for a subscriber on every topic",
             check: Check::NonNegativeReal,
+            live: false,
         },
     ]
 }
@@ -123,20 +130,20 @@ fn apply_flags(started: &mut Started) -> anyhow::Result<()> {
             "--rate" | "-r" => {
                 let r = number(a, args.get(i + 1))?;
                 anyhow::ensure!(r > 0.0, "--rate must be > 0");
-                started.params.insert("rate".into(), ParamValue::Double(r));
+                started.store.preset("rate", ParamValue::Double(r));
                 i += 2;
             }
             "--start-offset" => {
                 let s = number(a, args.get(i + 1))?;
-                started.params.insert("start_offset".into(), ParamValue::Double(s));
+                started.store.preset("start_offset", ParamValue::Double(s));
                 i += 2;
             }
             "--loop" | "-l" => {
-                started.params.insert("loop".into(), ParamValue::Bool(true));
+                started.store.preset("loop", ParamValue::Bool(true));
                 i += 1;
             }
             "--no-clock" => {
-                started.params.insert("clock".into(), ParamValue::Bool(false));
+                started.store.preset("clock", ParamValue::Bool(false));
                 i += 1;
             }
             "--topics" => {
@@ -144,13 +151,13 @@ fn apply_flags(started: &mut Started) -> anyhow::Result<()> {
                     args[i + 1..].iter().take_while(|t| !t.starts_with("--")).cloned().collect();
                 anyhow::ensure!(!topics.is_empty(), "--topics needs at least one topic");
                 i += 1 + topics.len();
-                started.params.insert("topics".into(), ParamValue::StringArray(topics));
+                started.store.preset("topics", ParamValue::StringArray(topics));
             }
             flag if flag.starts_with('-') => anyhow::bail!(
                 "unknown option '{flag}' (use --rate, --loop, --topics, --start-offset, --no-clock)"
             ),
             bag => {
-                started.params.insert("bag".into(), ParamValue::String(bag.into()));
+                started.store.preset("bag", ParamValue::String(bag.into()));
                 i += 1;
             }
         }
@@ -175,8 +182,8 @@ impl Settings {
     fn read(started: &Started) -> anyhow::Result<Settings> {
         Ok(Settings {
             bag: started.string("bag")?,
-            topics: match started.params.get("topics") {
-                Some(ParamValue::StringArray(t)) => t.clone(),
+            topics: match started.store.get("topics") {
+                Some(ParamValue::StringArray(t)) => t,
                 _ => Vec::new(),
             },
             rate: started.double("rate")?,

@@ -31,18 +31,21 @@ fn params() -> Vec<Param> {
             default: ParamValue::String(String::new()),
             description: "policy to act with until weights arrive on policy_weights",
             check: Check::Any,
+            live: false,
         },
         Param {
             name: "exploration",
             default: ParamValue::String("auto".into()),
             description: "greedy, sample, or auto (sample during the REINFORCE phase)",
             check: Check::OneOf(&["greedy", "sample", "auto"]),
+            live: true,
         },
         Param {
             name: "seed",
             default: ParamValue::Integer(0),
             description: "seed of the sampling noise",
             check: Check::NonNegative,
+            live: false,
         },
     ]
 }
@@ -154,6 +157,18 @@ impl Actor {
 }
 
 /// The policy of the `policy_file` parameter, if one is given.
+/// The `exploration` parameter's current value (checked where it is declared).
+fn read_exploration(started: &fmrl_node::node::Started) -> anyhow::Result<Exploration> {
+    Ok(match started.string("exploration")?.as_str() {
+        "greedy" => Exploration::Greedy,
+        "sample" => Exploration::Sample,
+        "auto" => Exploration::Auto,
+        other => {
+            anyhow::bail!("parameter exploration must be greedy, sample or auto, not '{other}'")
+        }
+    })
+}
+
 fn initial_policy(file: &str) -> anyhow::Result<Option<Policy>> {
     if file.is_empty() {
         return Ok(None);
@@ -165,14 +180,7 @@ fn initial_policy(file: &str) -> anyhow::Result<Option<Policy>> {
 
 async fn run() -> anyhow::Result<()> {
     let mut started = start("policy_actor", &params())?;
-    let exploration = match started.string("exploration")?.as_str() {
-        "greedy" => Exploration::Greedy,
-        "sample" => Exploration::Sample,
-        "auto" => Exploration::Auto,
-        other => {
-            anyhow::bail!("parameter exploration must be greedy, sample or auto, not '{other}'")
-        }
-    };
+    let exploration = read_exploration(&started)?;
     let noise = SeedStream::new(started.int("seed")? as u64, Purpose::Noise).serve_seed(3);
     let mut actor = Actor {
         config: PongConfig::default(),
@@ -197,6 +205,7 @@ async fn run() -> anyhow::Result<()> {
     let weight_stream = weights.async_stream().fuse();
     let status_stream = status.async_stream().fuse();
     futures::pin_mut!(state_stream, weight_stream, status_stream);
+    let mut seen = started.version();
     loop {
         futures::select! {
             m = status_stream.next() => match m {
@@ -211,6 +220,10 @@ async fn run() -> anyhow::Result<()> {
             },
             s = state_stream.next() => match s {
                 Some(Ok((batch, _))) => {
+                    if started.version() != seen {
+                        seen = started.version();
+                        actor.exploration = read_exploration(&started)?;
+                    }
                     let Some(reply) = actor.answer(batch) else { continue };
                     if let Err(e) = actions.async_publish(reply).await {
                         tracing::warn!(error = %e, "cannot publish actions");

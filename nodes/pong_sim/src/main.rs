@@ -41,60 +41,70 @@ fn params() -> Vec<Param> {
             default: ParamValue::Integer(64),
             description: "games stepped per batch",
             check: Check::Positive,
+            live: false,
         },
         Param {
             name: "seed",
             default: ParamValue::Integer(1),
             description: "seed of the serve stream",
             check: Check::NonNegative,
+            live: false,
         },
         Param {
             name: "stream",
             default: ParamValue::String("evaluation".into()),
             description: "serve stream: evaluation or training",
             check: Check::OneOf(&["evaluation", "training"]),
+            live: false,
         },
         Param {
             name: "serves",
             default: ParamValue::Integer(0),
             description: "serves to play, 0 for no limit",
             check: Check::NonNegative,
+            live: false,
         },
         Param {
             name: "action_timeout_ms",
             default: ParamValue::Integer(10_000),
             description: "longest wait for an action batch (0: no limit)",
             check: Check::NonNegative,
+            live: true,
         },
         Param {
             name: "spin_wait_us",
             default: ParamValue::Integer(0),
             description: "busy-wait up to this many microseconds for each action batch before sleeping: a shorter round trip where a core is free, at that core's cost (0: off)",
             check: Check::NonNegative,
+            live: true,
         },
         Param {
             name: "reinforce_envs",
             default: ParamValue::Integer(64),
             description: "games stepped during the REINFORCE phase (at most envs)",
             check: Check::Positive,
+            live: false,
         },
         Param {
             name: "trajectory_batch_ms",
             default: ParamValue::Integer(10),
             description: "finished serves gather this many ms (0: a step), then go out as TrajectoryBatch samples of one datagram",
             check: Check::NonNegative,
+            live: true,
         },
         Param {
             name: "view_hz",
             default: ParamValue::Double(10.0),
             description: "frames per second of the MarkerArray view (0: off)",
             check: Check::NonNegativeReal,
+            live: true,
         },
         Param {
             name: "view_games",
             default: ParamValue::Integer(4),
             description: "games shown in the view",
             check: Check::NonNegative,
+            live: true,
         },
     ]
 }
@@ -103,7 +113,7 @@ fn main() -> std::process::ExitCode {
     fmrl_node::node::main_with("pong_sim", run())
 }
 
-/// The parameters, read once at start.
+/// The parameters: read at start, and again after a change (only the live ones can change).
 struct Settings {
     envs: usize,
     serves: u64,
@@ -370,7 +380,13 @@ async fn run() -> anyhow::Result<()> {
     sim.states.wait_for_subscription(&started.node).await;
     tracing::info!(max_sample_bytes = sim.pending.max_sample, "trajectory samples");
     let play_started = Instant::now();
+    let mut seen = started.version();
     while table.playing() {
+        if started.version() != seen {
+            seen = started.version();
+            sim.settings = Settings::read(&started)?;
+            sim.pending.period = sim.settings.trajectory_period;
+        }
         sim.follow_learner(table.batch_step()).await?;
         sim.show(&table).await;
         let request = table.request(sim.stepped(&table));

@@ -25,48 +25,56 @@ fn params() -> Vec<Param> {
             default: ParamValue::String(String::new()),
             description: "bag directory to create (empty: bags/recording-<UTC time>); a node restarted by the launcher for the n-th time writes <output>.<n>",
             check: Check::Any,
+            live: false,
         },
         Param {
             name: "topics",
             default: ParamValue::StringArray(Vec::new()),
             description: "full names of the topics to record (empty: the pipeline's defaults)",
             check: Check::Any,
+            live: false,
         },
         Param {
             name: "pipeline_namespace",
             default: ParamValue::String("/fmrl".into()),
             description: "namespace of the pipeline whose default topics are recorded",
             check: Check::Any,
+            live: false,
         },
         Param {
             name: "pairs",
             default: ParamValue::Integer(1),
             description: "simulator/actor pairs whose view is recorded by default",
             check: Check::Positive,
+            live: false,
         },
         Param {
             name: "flush_interval_ms",
             default: ParamValue::Integer(1000),
             description: "longest time between flushes: what a crash can lose",
             check: Check::Positive,
+            live: false,
         },
         Param {
             name: "split_s",
             default: ParamValue::Integer(0),
             description: "start a new file after this many seconds of recording (0: never)",
             check: Check::NonNegative,
+            live: false,
         },
         Param {
             name: "poll_interval_ms",
             default: ParamValue::Integer(5),
             description: "take arrived messages every this many ms (0: wake for each message)",
             check: Check::NonNegative,
+            live: false,
         },
         Param {
             name: "split_mb",
             default: ParamValue::Integer(256),
             description: "start a new file after this many MB of messages (0: never)",
             check: Check::NonNegative,
+            live: false,
         },
     ]
 }
@@ -178,8 +186,8 @@ struct Settings {
 impl Settings {
     /// Ranges are checked where the parameters are declared ([`params`]).
     fn read(started: &Started) -> anyhow::Result<Settings> {
-        let mut names: Vec<String> = match started.params.get("topics") {
-            Some(ParamValue::StringArray(t)) => t.clone(),
+        let mut names: Vec<String> = match started.store.get("topics") {
+            Some(ParamValue::StringArray(t)) => t,
             _ => Vec::new(),
         };
         if names.is_empty() {

@@ -43,36 +43,42 @@ fn params() -> Vec<Param> {
             default: ParamValue::Integer(0),
             description: "this verifier's index among `workers`, from 0",
             check: Check::NonNegative,
+            live: false,
         },
         Param {
             name: "workers",
             default: ParamValue::Integer(1),
             description: "verifiers sharing each round",
             check: Check::Positive,
+            live: false,
         },
         Param {
             name: "eta",
             default: ParamValue::Double(f64::from(VerifyConfig::default().eta)),
             description: "radius of the perturbation box (field units)",
             check: Check::PositiveReal,
+            live: false,
         },
         Param {
             name: "timeout_ms",
             default: ParamValue::Integer(i64::from(VerifyConfig::default().timeout_ms)),
             description: "Z3 time limit per query",
             check: Check::Positive,
+            live: false,
         },
         Param {
             name: "threads",
             default: ParamValue::Integer(1),
             description: "worker threads for this verifier's share and its certification boxes",
             check: Check::Positive,
+            live: false,
         },
         Param {
             name: "request_period_ms",
             default: ParamValue::Integer(1000),
             description: "while certifying without a box, how often to ask the learner for one",
             check: Check::Positive,
+            live: false,
         },
     ]
 }

@@ -17,6 +17,7 @@ fn params() -> Vec<Param> {
         default: ParamValue::Integer(20_000),
         description: "trajectories to publish",
         check: Check::Positive,
+        live: false,
     }]
 }
 

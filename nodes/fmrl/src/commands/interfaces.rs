@@ -51,14 +51,16 @@ pub fn node_parameters() -> anyhow::Result<Vec<serde_json::Value>> {
 
 /// The parameter table: one row per node and parameter.
 pub fn parameter_table(nodes: &[serde_json::Value]) -> String {
-    let mut t = String::from("| node | parameter | type | default | accepts | meaning |\n");
-    t.push_str("|---|---|---|---|---|---|\n");
+    let mut t =
+        String::from("| node | parameter | type | default | accepts | while running | meaning |\n");
+    t.push_str("|---|---|---|---|---|---|---|\n");
     for node in nodes {
         let name = node["node"].as_str().unwrap_or("?");
         for p in node["parameters"].as_array().into_iter().flatten() {
             let cell = |k: &str| p[k].as_str().unwrap_or("").replace('|', "\\|");
+            let live = if p["live"].as_bool() == Some(true) { "takes effect" } else { "refused" };
             t.push_str(&format!(
-                "| {name} | `{}` | {} | `{}` | {} | {} |\n",
+                "| {name} | `{}` | {} | `{}` | {} | {live} | {} |\n",
                 cell("name"),
                 cell("type"),
                 cell("default"),
