@@ -1,7 +1,9 @@
-"""fmrl's exports read by independent tools: onnxruntime runs the exported policy and must
-agree with fmrl's own forward pass; every VNN-LIB property and VNN-COMP verdict fmrl writes is
-re-checked with onnxruntime (sat witnesses must satisfy the property; unsat boxes must hold no
-violation among random samples)."""
+"""fmrl's exports read by independent tools: onnxruntime runs the exported policy (the batched
+model and the batch-1 model VNN-COMP tools read) and must agree with fmrl's own forward pass;
+every VNN-LIB property and VNN-COMP verdict fmrl writes is re-checked with onnxruntime (sat
+witnesses must satisfy the property; unsat boxes must hold no violation among random samples);
+and Marabou (maraboupy from PyPI) reads policy.onnx and the .vnnlib files as they are and
+reaches fmrl's verdicts."""
 import re
 
 import numpy as np
@@ -33,6 +35,17 @@ def test_onnxruntime_matches_fmrl_forward(trained, tmp_path):
         print(f"{name}: max |fmrl - onnxruntime| = {diff:.2e} over 1000 inputs")
         assert diff <= 1e-5, diff
         assert (ours.argmax(axis=1) == theirs.argmax(axis=1)).all()
+        # The batch-1 model: fixed shapes, no broadcasting, the same logits bit for bit.
+        one = tmp_path / f"{name}_1.onnx"
+        fmrl("export", "onnx", "--policy", str(trained / f"{name}.fmrlpol"), "--out", str(one), "--batch", "1")
+        graph = onnx.load(str(one)).graph
+        onnx.checker.check_model(onnx.load(str(one)), full_check=True)
+        assert {n.op_type for n in graph.node} == {"Add", "Gemm", "Relu"}, [n.op_type for n in graph.node]
+        dims = [d.dim_value for d in graph.input[0].type.tensor_type.shape.dim]
+        assert dims == [1, 5], dims
+        session = ort.InferenceSession(str(one))
+        rows = np.concatenate([session.run(None, {"obs": x[i:i + 1]})[0] for i in range(200)])
+        assert np.array_equal(rows, theirs[:200]), np.abs(rows - theirs[:200]).max()
 
 
 def parse_vnnlib(text):
@@ -54,7 +67,7 @@ def test_vnnlib_verdicts_hold_under_onnxruntime(trained, tmp_path):
     out = tmp_path / "vnn"
     fmrl("export", "vnnlib", "--policy", str(trained / "dagger.fmrlpol"), "--dataset", str(trained / "d.jsonl"),
          "--out-dir", str(out), "--results")
-    session = ort.InferenceSession(str(out / "policy.onnx"))
+    session = ort.InferenceSession(str(out / "policy_batch.onnx"))
     instances = (out / "instances.csv").read_text().splitlines()
     assert instances, "no instances"
     rng = np.random.default_rng(11)
@@ -82,3 +95,35 @@ def test_vnnlib_verdicts_hold_under_onnxruntime(trained, tmp_path):
             raise AssertionError(f"{prop}: verdict {verdict[0]}")
     print(f"{len(instances)} instances: {counts}")
     assert counts["unsat"] > 0
+
+
+# Marabou decides most of these queries in milliseconds; a few unsat ones take it many seconds,
+# so the test gives each query a time limit, and asks every sat instance and every tenth unsat.
+MARABOU_TIMEOUT_S = 5
+UNSAT_STRIDE = 10
+
+
+def test_marabou_reaches_fmrls_verdicts_on_the_export(trained, tmp_path):
+    from maraboupy import Marabou
+
+    out = tmp_path / "vnn"
+    fmrl("export", "vnnlib", "--policy", str(trained / "dagger.fmrlpol"), "--dataset", str(trained / "d.jsonl"),
+         "--out-dir", str(out), "--results")
+    props = [line.split(",")[1] for line in (out / "instances.csv").read_text().splitlines()]
+    ours = {p: (out / p.replace(".vnnlib", ".result")).read_text().split("\n", 1)[0] for p in props}
+    chosen = [p for i, p in enumerate(props) if ours[p] == "sat" or i % UNSAT_STRIDE == 0]
+    options = Marabou.createOptions(verbosity=0, timeoutInSeconds=MARABOU_TIMEOUT_S)
+    decided = {"sat": 0, "unsat": 0}
+    undecided = []
+    for prop in chosen:
+        # As VNN-COMP users run it: the model and the property file as written.
+        network = Marabou.read_onnx(str(out / "policy.onnx"))
+        verdict, _, _ = network.solve(propertyFilename=str(out / prop), options=options, verbose=False)
+        if verdict in decided:
+            assert verdict == ours[prop], f"{prop}: Marabou says {verdict}, fmrl {ours[prop]}"
+            decided[verdict] += 1
+        else:
+            undecided.append((prop, verdict))
+    print(f"Marabou on {len(chosen)} of {len(props)} instances: {decided} as fmrl, undecided {undecided}")
+    assert decided["unsat"] > 0 and decided["sat"] > 0, (decided, undecided)
+    assert len(undecided) <= len(chosen) // 10, undecided

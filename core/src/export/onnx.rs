@@ -3,6 +3,15 @@
 //! file) and `Relu` per layer. Input `obs` is `[batch, 5]` float, output `logits` is
 //! `[batch, 3]`; the action is the argmax (ties to the lowest index).
 //!
+//! [`Batch::One`] is the form VNN-COMP tools such as Marabou parse: the batch is fixed at 1; the
+//! offset is subtracted as an `Add` of its negation with the input's shape `[1, 5]` (no
+//! element-wise operation broadcasts, and maraboupy 2.0 adds where it should subtract a
+//! constant); and the scale is a `Gemm` by the diagonal matrix of the scales (Marabou
+//! multiplies by scalars only). `v + (-o)` is `v - o` exactly, a diagonal product rounds like
+//! the element-wise one (the other terms add exact zeros), and the normalisation is not folded
+//! into the first layer's weights, so both models compute what fmrl's forward pass computes,
+//! rounding for rounding.
+//!
 //! The protobuf is written directly (the schema is small and stable): field numbers follow
 //! onnx.proto (ModelProto, GraphProto, NodeProto, TensorProto, ValueInfoProto).
 
@@ -74,9 +83,21 @@ fn node(op: &str, name: &str, inputs: &[&str], output: &str, trans_b: bool) -> M
     n
 }
 
-fn value_info(name: &str, width: usize) -> Message {
+/// The batch dimension of an exported model.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Batch {
+    /// A symbolic batch dimension (`batch`): any number of rows per run.
+    Any,
+    /// One row per run, and no broadcasting (what VNN-COMP tools parse).
+    One,
+}
+
+fn value_info(name: &str, width: usize, rows: Batch) -> Message {
     let mut batch = Message::default();
-    batch.string(2, "batch");
+    match rows {
+        Batch::Any => batch.string(2, "batch"),
+        Batch::One => batch.int(1, 1),
+    };
     let mut features = Message::default();
     features.int(1, width as u64);
     let mut shape = Message::default();
@@ -90,13 +111,29 @@ fn value_info(name: &str, width: usize) -> Message {
     info
 }
 
-/// The ONNX bytes of `policy`.
-pub fn to_onnx(policy: &Policy) -> Vec<u8> {
+/// The ONNX bytes of `policy`, with a batch dimension of `rows`.
+pub fn to_onnx(policy: &Policy, rows: Batch) -> Vec<u8> {
     let net = &policy.net;
     let inputs = net.input_dim();
     let mut graph = Message::default();
-    graph.message(1, &node("Sub", "normalise_offset", &["obs", "input_offset"], "centred", false));
-    graph.message(1, &node("Mul", "normalise_scale", &["centred", "input_scale"], "h0", false));
+    let (centre, scale) = match rows {
+        Batch::Any => (
+            node("Sub", "normalise_offset", &["obs", "input_offset"], "centred", false),
+            node("Mul", "normalise_scale", &["centred", "input_scale"], "h0", false),
+        ),
+        Batch::One => (
+            node("Add", "normalise_offset", &["obs", "input_offset_negated"], "centred", false),
+            node(
+                "Gemm",
+                "normalise_scale",
+                &["centred", "input_scale", "input_scale_bias"],
+                "h0",
+                true,
+            ),
+        ),
+    };
+    graph.message(1, &centre);
+    graph.message(1, &scale);
     let last = net.layers().len() - 1;
     for (l, _) in net.layers().iter().enumerate() {
         let (w, b) = (format!("W{l}"), format!("b{l}"));
@@ -111,8 +148,22 @@ pub fn to_onnx(policy: &Policy) -> Vec<u8> {
         }
     }
     graph.string(2, &format!("fmrl_policy_v{}", policy.version));
-    graph.message(5, &tensor("input_offset", &[inputs], net.input_offset()));
-    graph.message(5, &tensor("input_scale", &[inputs], net.input_scale()));
+    match rows {
+        Batch::Any => {
+            graph.message(5, &tensor("input_offset", &[inputs], net.input_offset()));
+            graph.message(5, &tensor("input_scale", &[inputs], net.input_scale()));
+        }
+        Batch::One => {
+            let negated: Vec<f32> = net.input_offset().iter().map(|o| -o).collect();
+            graph.message(5, &tensor("input_offset_negated", &[1, inputs], &negated));
+            let mut diagonal = vec![0.0f32; inputs * inputs];
+            for (d, &s) in net.input_scale().iter().enumerate() {
+                diagonal[d * inputs + d] = s;
+            }
+            graph.message(5, &tensor("input_scale", &[inputs, inputs], &diagonal));
+            graph.message(5, &tensor("input_scale_bias", &[inputs], &vec![0.0; inputs]));
+        }
+    }
     for (l, layer) in net.layers().iter().enumerate() {
         let (rows, cols) = layer.weights.dim();
         let w: Vec<f32> = layer.weights.iter().copied().collect();
@@ -120,8 +171,8 @@ pub fn to_onnx(policy: &Policy) -> Vec<u8> {
         graph.message(5, &tensor(&format!("W{l}"), &[rows, cols], &w));
         graph.message(5, &tensor(&format!("b{l}"), &[rows], &b));
     }
-    graph.message(11, &value_info("obs", inputs));
-    graph.message(12, &value_info("logits", net.output_dim()));
+    graph.message(11, &value_info("obs", inputs, rows));
+    graph.message(12, &value_info("logits", net.output_dim(), rows));
     let mut opset = Message::default();
     opset.string(1, "").int(2, OPSET);
     let mut model = Message::default();

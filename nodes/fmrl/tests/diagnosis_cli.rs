@@ -274,6 +274,29 @@ fn verification_commands_refuse_bad_input_and_report_verdicts() {
     let out = fmrl(&["verify", "--policy", p, "--dataset", ds, "--fail-on", "everything"]);
     assert_eq!(out.status.code(), Some(2), "an unknown finding is a usage error");
 
+    // The exports report what they wrote.
+    let model = dir.path().join("p.onnx");
+    let written = json(&fmrl(&[
+        "export",
+        "onnx",
+        "--policy",
+        p,
+        "--out",
+        model.to_str().unwrap(),
+        "--batch",
+        "1",
+        "--json",
+    ]));
+    assert_eq!(written["batch"], "1");
+    assert!(model.exists());
+    let vnn = dir.path().join("vnn");
+    let vnn_dir = vnn.to_str().unwrap();
+    let args = ["export", "vnnlib", "--policy", p, "--dataset", ds, "--out-dir", vnn_dir, "--json"];
+    let written = json(&fmrl(&args));
+    let instances = std::fs::read_to_string(vnn.join("instances.csv")).unwrap();
+    assert_eq!(written["properties"].as_u64().unwrap(), instances.lines().count() as u64);
+    assert!(vnn.join("policy.onnx").exists() && vnn.join("policy_batch.onnx").exists());
+
     for eta in ["0", "-0.1", "NaN", "inf"] {
         let e = error_line(&fmrl(&["verify", "--policy", p, "--dataset", ds, "--eta", eta]));
         assert!(e.contains("eta"), "{eta}: {e}");

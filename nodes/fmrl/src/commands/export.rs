@@ -22,6 +22,16 @@ pub enum ExportCommand {
     Vnnlib(VnnlibArgs),
 }
 
+impl ExportCommand {
+    /// Whether it prints JSON.
+    pub fn json(&self) -> bool {
+        match self {
+            ExportCommand::Onnx(a) => a.json,
+            ExportCommand::Vnnlib(a) => a.options.json,
+        }
+    }
+}
+
 /// Arguments of `fmrl export onnx`.
 #[derive(Args)]
 pub struct OnnxArgs {
@@ -31,6 +41,13 @@ pub struct OnnxArgs {
     /// The ONNX file to write.
     #[arg(long, value_name = "FILE.onnx")]
     pub out: PathBuf,
+    /// The batch dimension: `any` rows per run, or `1` with no broadcasting (the form VNN-COMP
+    /// tools such as Marabou read).
+    #[arg(long, value_parser = ["any", "1"], default_value = "any")]
+    pub batch: String,
+    /// Print one JSON object (what was written).
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// Arguments of `fmrl export vnnlib`.
@@ -51,8 +68,14 @@ pub fn run(command: ExportCommand) -> anyhow::Result<()> {
     match command {
         ExportCommand::Onnx(args) => {
             let policy = load_policy(&args.policy)?;
-            std::fs::write(&args.out, onnx::to_onnx(&policy))
+            let rows = if args.batch == "1" { onnx::Batch::One } else { onnx::Batch::Any };
+            std::fs::write(&args.out, onnx::to_onnx(&policy, rows))
                 .with_context(|| format!("cannot write '{}'", args.out.display()))?;
+            if args.json {
+                return print_json(&serde_json::json!({
+                    "out": args.out, "batch": args.batch, "policy_version": policy.version,
+                }));
+            }
             println!("wrote {}", args.out.display());
             Ok(())
         }
@@ -70,7 +93,10 @@ fn export_vnnlib(args: VnnlibArgs) -> anyhow::Result<()> {
         let path = dir.join(name);
         std::fs::write(&path, text).with_context(|| format!("cannot write '{}'", path.display()))
     };
-    write("policy.onnx", &onnx::to_onnx(&policy))?;
+    // VNN-COMP's form (batch 1, no broadcasting) for the instances; the batched model for
+    // tools that run many states at once.
+    write("policy.onnx", &onnx::to_onnx(&policy, onnx::Batch::One))?;
+    write("policy_batch.onnx", &onnx::to_onnx(&policy, onnx::Batch::Any))?;
     let timeout = f64::from(config.timeout_ms) / 1000.0;
     let mut instances = String::new();
     for (i, label) in dataset.labels().iter().enumerate() {
@@ -90,8 +116,14 @@ fn export_vnnlib(args: VnnlibArgs) -> anyhow::Result<()> {
             write(&format!("query_{:05}.result", r.index), text.as_bytes())?;
         }
     }
+    if args.options.json {
+        return print_json(&serde_json::json!({
+            "out_dir": dir, "properties": dataset.len(), "results": args.results,
+            "models": ["policy.onnx", "policy_batch.onnx"], "instances": "instances.csv",
+        }));
+    }
     println!(
-        "wrote {} VNN-LIB properties, policy.onnx and instances.csv to {}",
+        "wrote {} VNN-LIB properties, policy.onnx (batch 1), policy_batch.onnx and instances.csv to {}",
         dataset.len(),
         dir.display()
     );
