@@ -137,6 +137,11 @@ fn a_recorded_serve_renders_to_png_svg_and_gif() {
         let head = String::from_utf8_lossy(&bytes[..bytes.len().min(200)]).to_string();
         assert!(bytes.starts_with(magic) || head.contains("<svg"), "{name}");
     }
+    let out = tmp.path().join("j.png");
+    let args = ["bag", "render", path, "--episode", "2", "--json", "--out"];
+    let done = json(&fmrl(&[&args[..], &[out.to_str().unwrap()]].concat()));
+    assert!(done["frames"].as_u64().unwrap() > 1 && out.exists(), "{done}");
+    assert!(done["caption"].as_str().unwrap().contains("#2"), "{done}");
     let bad = fmrl(&["bag", "render", path, "--out", tmp.path().join("e.bmp").to_str().unwrap()]);
     assert!(error_line(&bad).contains(".png, .svg or .gif"));
     let none = fmrl(&[

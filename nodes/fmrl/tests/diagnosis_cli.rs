@@ -212,6 +212,14 @@ fn the_experiment_writes_its_table_json_and_plots() {
     assert!(md.contains("| DAgger + diagnosis") && md.contains("--budgets 200000,1000000"));
     let png = std::fs::read(out.join("learning-curve.png")).unwrap();
     assert_eq!(&png[1..4], b"PNG");
+    // The curve again from the JSON, by `fmrl plot learning`, which reports what it wrote.
+    let again = dir.path().join("again");
+    let input = out.join("sample-efficiency.json");
+    let args = ["plot", "learning", "--input", input.to_str().unwrap(), "--out"];
+    let written = json(&fmrl(&[&args[..], &[again.to_str().unwrap(), "--json"]].concat()));
+    let files = written["written"].as_array().unwrap();
+    assert_eq!(files.len(), 2, "{written}");
+    assert!(files.iter().all(|f| Path::new(f.as_str().unwrap()).exists()), "{written}");
     let bad = error_line(&fmrl(&[
         "experiment",
         "sample-efficiency",

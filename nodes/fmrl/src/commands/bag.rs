@@ -45,6 +45,9 @@ pub struct RenderArgs {
     /// Picture to write: .png, .svg or .gif.
     #[arg(long)]
     pub out: PathBuf,
+    /// Print one JSON object (the picture, its caption and its frames).
+    #[arg(long)]
+    pub json: bool,
 }
 
 impl BagCommand {
@@ -53,7 +56,7 @@ impl BagCommand {
         match self {
             BagCommand::Info(a) | BagCommand::Resimulate(a) => a.json,
             BagCommand::Episodes(a) => a.bag.json,
-            BagCommand::Render(_) => false,
+            BagCommand::Render(a) => a.json,
         }
     }
 }
@@ -333,6 +336,11 @@ fn render(args: RenderArgs) -> anyhow::Result<()> {
         }
     };
     crate::render::render(&config, &states, &caption, &args.out)?;
+    if args.json {
+        return print_json(
+            &serde_json::json!({ "out": args.out, "caption": caption, "frames": states.len() }),
+        );
+    }
     println!("{}", args.out.display());
     Ok(())
 }

@@ -31,7 +31,7 @@ pub fn wants_json(command: &Command) -> bool {
         Command::Train(train) => train.json(),
         Command::Diagnose(args) => args.json,
         Command::Experiment(e) => e.json(),
-        Command::Plot(_) => false,
+        Command::Plot(p) => p.json(),
         Command::Export(e) => e.json(),
         Command::Forward(_) => true,
         Command::Interfaces(args) => args.json,

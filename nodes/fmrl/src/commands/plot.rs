@@ -91,6 +91,9 @@ pub struct RobustnessArgs {
     /// Output path prefix; `-before` and `-after`, `.svg` and `.png` are appended.
     #[arg(long, default_value = "docs/robustness")]
     pub out: PathBuf,
+    /// Print one JSON object (the files written).
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// Arguments of `fmrl plot learning`.
@@ -102,6 +105,30 @@ pub struct LearningArgs {
     /// Output path without extension; `.svg` and `.png` are written.
     #[arg(long, default_value = "docs/learning-curve")]
     pub out: PathBuf,
+    /// Print one JSON object (the files written).
+    #[arg(long)]
+    pub json: bool,
+}
+
+impl PlotCommand {
+    /// Whether it prints JSON.
+    pub fn json(&self) -> bool {
+        match self {
+            PlotCommand::Learning(a) => a.json,
+            PlotCommand::Robustness(a) => a.json,
+        }
+    }
+}
+
+/// What a plot command wrote, as text or one JSON object.
+fn report(written: &[PathBuf], json: bool) -> anyhow::Result<()> {
+    if json {
+        return super::print_json(&serde_json::json!({ "written": written }));
+    }
+    for path in written {
+        println!("wrote {}", path.display());
+    }
+    Ok(())
 }
 
 /// Runs a plot command.
@@ -116,8 +143,7 @@ pub fn run(command: PlotCommand) -> anyhow::Result<()> {
                 })?;
             let (svg, png) = (args.out.with_extension("svg"), args.out.with_extension("png"));
             super::experiment::learning_curve(&result, &svg, &png)?;
-            println!("wrote {} and {}", svg.display(), png.display());
-            Ok(())
+            report(&[svg, png], args.json)
         }
         PlotCommand::Robustness(args) => {
             let text = std::fs::read_to_string(&args.results)
@@ -128,10 +154,7 @@ pub fn run(command: PlotCommand) -> anyhow::Result<()> {
                     args.results.display()
                 )
             })?;
-            for path in robustness_figures(&results, &args.out)? {
-                println!("wrote {}", path.display());
-            }
-            Ok(())
+            report(&robustness_figures(&results, &args.out)?, args.json)
         }
     }
 }
