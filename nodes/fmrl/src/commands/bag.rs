@@ -14,6 +14,7 @@ use fmrl_node::topics::from_cdr;
 use serde::Serialize;
 
 use super::print_json;
+use crate::logging::Output;
 
 /// `fmrl bag` subcommands.
 #[derive(Subcommand)]
@@ -168,11 +169,11 @@ fn episodes(bag: &BagRead) -> (Vec<(Episode, fmrl_core::trajectory::Trajectory)>
 }
 
 /// Runs `fmrl bag ...`.
-pub fn run(command: BagCommand) -> anyhow::Result<()> {
+pub fn run(command: BagCommand, output: &Output) -> anyhow::Result<()> {
     match command {
         BagCommand::Info(args) => info(args),
         BagCommand::Episodes(args) => list_episodes(args),
-        BagCommand::Resimulate(args) => resimulate(args),
+        BagCommand::Resimulate(args) => resimulate(args, output),
         BagCommand::Render(args) => render(args),
     }
 }
@@ -257,14 +258,16 @@ fn list_episodes(args: EpisodesArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn resimulate(args: BagArgs) -> anyhow::Result<()> {
+fn resimulate(args: BagArgs, output: &Output) -> anyhow::Result<()> {
     let bag = read(&args.bag)?;
     warn_damage(&bag);
     let config = PongConfig::default();
     let (all, undecodable) = episodes(&bag);
     let (mut identical, mut differing, mut unreplayable) = (0u64, Vec::new(), 0u64);
     let mut from_seed = 0u64;
+    let bar = output.bar(all.len() as u64, "episodes re-simulated");
     for (episode, trajectory) in &all {
+        bar.inc(1);
         match trajectory.resimulate(&config, episode.outcome) {
             Ok(r) if r.identical() => {
                 identical += 1;
@@ -279,6 +282,7 @@ fn resimulate(args: BagArgs) -> anyhow::Result<()> {
             }
         }
     }
+    bar.finish_and_clear();
     let summary = serde_json::json!({
         "episodes": all.len(),
         "identical": identical,

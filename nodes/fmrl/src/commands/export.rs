@@ -11,6 +11,7 @@ use fmrl_core::verify::{query_box, verify_dataset};
 
 use super::verify::VerifyOptions;
 use super::{load_policy, print_json};
+use crate::logging::Output;
 
 /// Export formats.
 #[derive(Subcommand)]
@@ -64,7 +65,7 @@ pub struct VnnlibArgs {
 }
 
 /// Runs an export.
-pub fn run(command: ExportCommand) -> anyhow::Result<()> {
+pub fn run(command: ExportCommand, output: &Output) -> anyhow::Result<()> {
     match command {
         ExportCommand::Onnx(args) => {
             let policy = load_policy(&args.policy)?;
@@ -79,11 +80,11 @@ pub fn run(command: ExportCommand) -> anyhow::Result<()> {
             println!("wrote {}", args.out.display());
             Ok(())
         }
-        ExportCommand::Vnnlib(args) => export_vnnlib(args),
+        ExportCommand::Vnnlib(args) => export_vnnlib(args, output),
     }
 }
 
-fn export_vnnlib(args: VnnlibArgs) -> anyhow::Result<()> {
+fn export_vnnlib(args: VnnlibArgs, output: &Output) -> anyhow::Result<()> {
     let pong = PongConfig::default();
     let config = args.options.config()?;
     let (policy, dataset) = args.options.load(&pong)?;
@@ -110,7 +111,9 @@ fn export_vnnlib(args: VnnlibArgs) -> anyhow::Result<()> {
     }
     write("instances.csv", instances.as_bytes())?;
     if args.results {
-        let results = verify_dataset(&pong, &policy, &dataset, &config, &|_| {})?;
+        let bar = output.bar(dataset.len() as u64, "queries verified");
+        let results = verify_dataset(&pong, &policy, &dataset, &config, &|_| bar.inc(1))?;
+        bar.finish_and_clear();
         for r in &results {
             let text = vnnlib::result(r, |x| policy.net.forward(x));
             write(&format!("query_{:05}.result", r.index), text.as_bytes())?;
