@@ -1,55 +1,59 @@
-"""ros2 launch file for ROS 2 users: the same processes, names, remaps and parameters file as
-`fmrl launch` (nodes/fmrl/src/commands/launch/plan.rs), each node respawned if it dies.
+"""ros2 launch file of the fmrl pipeline, written by `fmrl launch --emit-launch-file` (with
+the same options as the run it stands for) from the plan `fmrl launch` runs
+(nodes/fmrl/src/commands/launch/launch_file.rs); regenerate it rather than edit it. Run it
+from the repository root (the paths in PLAN are relative to it):
 
-    ros2 launch launch_scripts/fmrl.launch.py bin_dir:=target/release diagnosers:=2 verifiers:=2
+    ros2 launch launch_scripts/fmrl.launch.py bin_dir:=target/release
 
-The nodes are plain executables (pure Rust, no colcon package), so they are started with
-ExecuteProcess rather than launch_ros's Node. PyPI has no wheel of ROS 2's `launch`, so this file
-is not exercised by the test suite; `fmrl launch` is, and the two must stay in step.
+A node that dies is started again with FMRL_INCARNATION one higher, up to MAX_RESTARTS times; a
+node that finishes stays finished; the launch shuts down when the learner exits.
 """
 import os
 
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, OpaqueFunction, ExecuteProcess
+from launch.actions import (DeclareLaunchArgument, EmitEvent, ExecuteProcess, LogInfo,
+                            OpaqueFunction, RegisterEventHandler)
+from launch.event_handlers import OnProcessExit
+from launch.events import Shutdown
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-SHARED_PAIR_TOPICS = ["trajectories", "failures", "pipeline_status", "policy_weights"]
+# (fully qualified node name, binary, arguments), in start order.
+PLAN = [
+    ("/fmrl/recorder", "recorder", ["--ros-args", "-r", "__ns:=/fmrl", "-r", "__node:=recorder", "--params-file", "launch_scripts/fmrl_params.yaml", "-p", "output:=bags/ros2-launch/bag", "-p", "pipeline_namespace:=/fmrl", "-p", "pairs:=1"]),
+    ("/fmrl/learner", "learner", ["--ros-args", "-r", "__ns:=/fmrl", "-r", "__node:=learner", "--params-file", "launch_scripts/fmrl_params.yaml", "-p", "output_dir:=bags/ros2-launch/learner"]),
+    ("/fmrl/pair_0/pong_sim", "pong_sim", ["--ros-args", "-r", "__ns:=/fmrl/pair_0", "-r", "__node:=pong_sim", "--params-file", "launch_scripts/fmrl_params.yaml", "-r", "trajectories:=/fmrl/trajectories", "-r", "failures:=/fmrl/failures", "-r", "pipeline_status:=/fmrl/pipeline_status", "-r", "policy_weights:=/fmrl/policy_weights", "-p", "seed:=1000"]),
+    ("/fmrl/pair_0/policy_actor", "policy_actor", ["--ros-args", "-r", "__ns:=/fmrl/pair_0", "-r", "__node:=policy_actor", "--params-file", "launch_scripts/fmrl_params.yaml", "-r", "trajectories:=/fmrl/trajectories", "-r", "failures:=/fmrl/failures", "-r", "pipeline_status:=/fmrl/pipeline_status", "-r", "policy_weights:=/fmrl/policy_weights", "-p", "seed:=0"]),
+    ("/fmrl/diagnoser_0", "diagnoser", ["--ros-args", "-r", "__ns:=/fmrl", "-r", "__node:=diagnoser_0", "--params-file", "launch_scripts/fmrl_params.yaml", "-p", "worker_index:=0", "-p", "workers:=2"]),
+    ("/fmrl/diagnoser_1", "diagnoser", ["--ros-args", "-r", "__ns:=/fmrl", "-r", "__node:=diagnoser_1", "--params-file", "launch_scripts/fmrl_params.yaml", "-p", "worker_index:=1", "-p", "workers:=2"]),
+    ("/fmrl/verifier_0", "verifier", ["--ros-args", "-r", "__ns:=/fmrl", "-r", "__node:=verifier_0", "--params-file", "launch_scripts/fmrl_params.yaml", "-p", "worker_index:=0", "-p", "workers:=2"]),
+    ("/fmrl/verifier_1", "verifier", ["--ros-args", "-r", "__ns:=/fmrl", "-r", "__node:=verifier_1", "--params-file", "launch_scripts/fmrl_params.yaml", "-p", "worker_index:=1", "-p", "workers:=2"]),
+]
+MAX_RESTARTS = 3
+# The node whose exit ends the launch.
+FINAL = "/fmrl/learner"
 
 
-def node(bin_dir, binary, namespace, name, params_file, extra):
-    return ExecuteProcess(
-        cmd=[os.path.join(bin_dir, binary), "--ros-args", "-r", f"__ns:={namespace}",
-             "-r", f"__node:={name}", "--params-file", params_file] + extra,
-        name=f"{namespace}/{name}", output="log", respawn=True, respawn_delay=1.0)
+def start(bin_dir, node, binary, args, incarnation):
+    """The node's process and the handler of its exit."""
+    process = ExecuteProcess(cmd=[os.path.join(bin_dir, binary)] + args, name=node, output="log",
+                             additional_env={"FMRL_INCARNATION": str(incarnation)})
+
+    def exited(event, context):
+        if node == FINAL:
+            return [EmitEvent(event=Shutdown(reason=f"{node} exited with {event.returncode}"))]
+        if event.returncode == 0:
+            return [LogInfo(msg=f"{node} finished")]
+        if incarnation >= MAX_RESTARTS:
+            return [EmitEvent(event=Shutdown(reason=f"{node} died {incarnation + 1} times"))]
+        return start(bin_dir, node, binary, args, incarnation + 1)
+
+    return [process, RegisterEventHandler(OnProcessExit(target_action=process, on_exit=exited))]
 
 
 def processes(context):
-    get = lambda key: context.launch_configurations[key]
-    bin_dir, params, ns = get("bin_dir"), get("params_file"), get("namespace")
-    out = [node(bin_dir, "learner", ns, "learner", params, ["-p", f"output_dir:={get('output_dir')}"])]
-    for i in range(int(get("pairs"))):
-        pair = f"{ns}/pair_{i}"
-        shared = [a for t in SHARED_PAIR_TOPICS for a in ("-r", f"{t}:={ns}/{t}")]
-        out.append(node(bin_dir, "pong_sim", pair, "pong_sim", params, shared + ["-p", f"seed:={1000 + i}"]))
-        out.append(node(bin_dir, "policy_actor", pair, "policy_actor", params, shared + ["-p", f"seed:={i}"]))
-    for binary, key in [("diagnoser", "diagnosers"), ("verifier", "verifiers")]:
-        count = int(get(key))
-        for k in range(count):
-            out.append(node(bin_dir, binary, ns, f"{binary}_{k}", params,
-                            ["-p", f"worker_index:={k}", "-p", f"workers:={count}"]))
-    return out
+    bin_dir = context.launch_configurations["bin_dir"]
+    return [action for node, binary, args in PLAN for action in start(bin_dir, node, binary, args, 0)]
 
 
 def generate_launch_description():
-    defaults = {
-        "bin_dir": os.path.join(HERE, "..", "target", "release"),
-        "params_file": os.path.join(HERE, "fmrl_params.yaml"),
-        "namespace": "/fmrl",
-        "output_dir": os.path.join(HERE, "..", "bags", "ros2-launch"),
-        "pairs": "1",
-        "diagnosers": "2",
-        "verifiers": "2",
-    }
-    return LaunchDescription(
-        [DeclareLaunchArgument(k, default_value=v) for k, v in defaults.items()]
-        + [OpaqueFunction(function=processes)])
+    return LaunchDescription([DeclareLaunchArgument("bin_dir", default_value="target/release"),
+                              OpaqueFunction(function=processes)])

@@ -7,6 +7,7 @@
 //! `<out>/bag` (a rosbag2 directory of MCAP files).
 
 pub(crate) mod cpu;
+mod launch_file;
 mod plan;
 
 use std::path::{Path, PathBuf};
@@ -76,6 +77,13 @@ pub struct LaunchArgs {
     /// Print one JSON object.
     #[arg(long)]
     pub json: bool,
+    /// Write the plan as a `ros2 launch` file (`-` for stdout) and exit without running it; the
+    /// results directory then defaults to bags/ros2-launch.
+    #[arg(long, value_name = "FILE")]
+    emit_launch_file: Option<PathBuf>,
+    /// Print the plan (every process with its arguments) and exit without running it.
+    #[arg(long)]
+    dry_run: bool,
 }
 
 struct Running {
@@ -150,6 +158,35 @@ fn terminate(child: &Child) {
     }
 }
 
+/// `--emit-launch-file` and `--dry-run`: the plan, as a launch file or as JSON.
+fn emit(args: &LaunchArgs, specs: &[ProcessSpec]) -> anyhow::Result<()> {
+    if let Some(file) = &args.emit_launch_file {
+        let text = launch_file::render(specs, args.max_restarts);
+        if file.as_os_str() == "-" {
+            print!("{text}");
+            return Ok(());
+        }
+        std::fs::write(file, text).with_context(|| format!("cannot write '{}'", file.display()))?;
+        if !args.json {
+            println!("wrote {}", file.display());
+            return Ok(());
+        }
+    }
+    let processes: Vec<serde_json::Value> = specs
+        .iter()
+        .map(|s| serde_json::json!({ "node": s.node, "binary": s.binary, "args": s.args }))
+        .collect();
+    let plan = serde_json::json!({
+        "processes": processes,
+        "max_restarts": args.max_restarts,
+        "launch_file": args.emit_launch_file,
+    });
+    if args.json || args.dry_run {
+        return print_json(&plan);
+    }
+    Ok(())
+}
+
 /// Runs the launch.
 pub fn run(args: LaunchArgs) -> anyhow::Result<()> {
     let overrides =
@@ -173,12 +210,12 @@ pub fn run(args: LaunchArgs) -> anyhow::Result<()> {
             _ => 0,
         },
     };
-    let out = args
-        .out
-        .clone()
-        .unwrap_or_else(|| PathBuf::from(format!("bags/run-{}", crate::machine::utc_stamp())));
+    let planning_only = args.emit_launch_file.is_some() || args.dry_run;
+    let out = args.out.clone().unwrap_or_else(|| match planning_only {
+        true => PathBuf::from("bags/ros2-launch"),
+        false => PathBuf::from(format!("bags/run-{}", crate::machine::utc_stamp())),
+    });
     let logs = out.join("logs");
-    std::fs::create_dir_all(&logs).with_context(|| format!("cannot create {}", logs.display()))?;
     let layout = Layout {
         namespace: args.namespace.clone(),
         pairs: args.pairs,
@@ -188,6 +225,10 @@ pub fn run(args: LaunchArgs) -> anyhow::Result<()> {
     };
     let learner_out = out.join("learner");
     let specs = select(plan(&layout, &args.params_file, &learner_out, &overrides)?, &args.only)?;
+    if planning_only {
+        return emit(&args, &specs);
+    }
+    std::fs::create_dir_all(&logs).with_context(|| format!("cannot create {}", logs.display()))?;
     let has_learner = specs.iter().any(|s| s.binary == "learner");
     let nodes: Vec<String> = specs.iter().map(|s| s.node.clone()).collect();
     let bin_dir = node_dir()?;
