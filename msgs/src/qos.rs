@@ -65,9 +65,21 @@ pub const VIEW: QosProfile = QosProfile::subscription_default()
     .durability(Durability::Volatile)
     .history(History::KeepLast { depth: 1 });
 
+/// A node's reader of `/clock` under `use_sim_time`, as rclcpp's clock subscription:
+/// BEST_EFFORT (it matches reliable and best-effort clocks), VOLATILE, KEEP_LAST(1).
+pub const CLOCK: QosProfile = QosProfile::subscription_default()
+    .reliability(Reliability::BestEffort)
+    .durability(Durability::Volatile)
+    .history(History::KeepLast { depth: 1 });
+
 /// Every named profile with its name.
-pub const PROFILES: [(&str, QosProfile); 4] =
-    [("LOSSLESS", LOSSLESS), ("CONTROL_LOOP", CONTROL_LOOP), ("LATEST", LATEST), ("VIEW", VIEW)];
+pub const PROFILES: [(&str, QosProfile); 5] = [
+    ("LOSSLESS", LOSSLESS),
+    ("CONTROL_LOOP", CONTROL_LOOP),
+    ("LATEST", LATEST),
+    ("VIEW", VIEW),
+    ("CLOCK", CLOCK),
+];
 
 /// The name of `profile` if it is one of the named profiles.
 pub fn profile_name(profile: &QosProfile) -> Option<&'static str> {

@@ -177,10 +177,14 @@ def test_rclpy_lists_nodes_topics_and_reaches_parameters(probe_then_nodes):
 
 def test_a_live_parameter_takes_effect_while_the_node_runs(trained, tmp_path):
     """pong_sim reads its live parameters again after a change: view_games set through the
-    parameter service changes the very next frames of the view, while the pair plays on."""
+    parameter service changes the very next frames of the view, while the pair plays on. Started
+    with use_sim_time:=true, it stamps the view with the time rclpy publishes on /clock, and the
+    view's frame id is its parameter."""
     import rclpy
+    from builtin_interfaces.msg import Time
     from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
     from rcl_interfaces.srv import SetParameters
+    from rosgraph_msgs.msg import Clock
     from visualization_msgs.msg import MarkerArray
 
     domain = 170 + os.getpid() % 10
@@ -190,13 +194,15 @@ def test_a_live_parameter_takes_effect_while_the_node_runs(trained, tmp_path):
     probe = rclpy.create_node("fmrl_live_probe")
     frames = []
     probe.create_subscription(MarkerArray, "/live/view", frames.append, 10)
+    clock = probe.create_publisher(Clock, "/clock", 10)
     settled = time.time() + SETTLE_S
     while time.time() < settled:
         rclpy.spin_once(probe, timeout_sec=0.1)
     binaries = pathlib.Path(fmrl_bin()).parent
     log = tmp_path / "pong_sim.log"
     procs = [
-        subprocess.Popen([str(binaries / "pong_sim"), "--ros-args", "-r", "__ns:=/live", "-p", "view_hz:=20.0"],
+        subprocess.Popen([str(binaries / "pong_sim"), "--ros-args", "-r", "__ns:=/live", "-p", "view_hz:=20.0",
+                          "-p", "use_sim_time:=true", "-p", "view_frame_id:=pong"],
                          stdout=subprocess.DEVNULL, stderr=open(log, "w")),
         subprocess.Popen([str(binaries / "policy_actor"), "--ros-args", "-r", "__ns:=/live",
                           "-p", f"policy_file:={trained / 'reinforce.fmrlpol'}"],
@@ -206,8 +212,9 @@ def test_a_live_parameter_takes_effect_while_the_node_runs(trained, tmp_path):
         def frame_with(markers):
             deadline = time.time() + 30
             while time.time() < deadline:
+                clock.publish(Clock(clock=Time(sec=1234, nanosec=5)))
                 rclpy.spin_once(probe, timeout_sec=0.1)
-                if any(len(f.markers) == markers for f in frames):
+                if any(len(f.markers) == markers and f.markers[0].header.stamp.sec == 1234 for f in frames):
                     return True
                 assert all(p.poll() is None for p in procs), log.read_text()
             return False
@@ -222,6 +229,7 @@ def test_a_live_parameter_takes_effect_while_the_node_runs(trained, tmp_path):
         assert future.result().results[0].successful, future.result()
         frames.clear()
         assert frame_with(8), f"no frame of two games after the change: {[len(f.markers) for f in frames]}"
+        assert {m.header.frame_id for f in frames for m in f.markers} == {"pong"}
     finally:
         probe.destroy_node()
         rclpy.shutdown()

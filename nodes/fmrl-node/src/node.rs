@@ -6,6 +6,7 @@
 use std::collections::BTreeMap;
 
 use crate::parameters::{ParamStore, ParameterServices, USE_SIM_TIME};
+use pong_msgs::view::{Clock, StdMessage};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -198,6 +199,12 @@ pub(crate) fn from_ros(v: &ParameterValue) -> Option<ParamValue> {
     })
 }
 
+/// The time on `/clock`, read by a task of the node (0 until the first sample).
+struct SimClock {
+    reader: Arc<ros2_client::Subscription<Clock>>,
+    latest: Arc<std::sync::Mutex<pong_msgs::view::Time>>,
+}
+
 /// A started node with its resolved settings.
 pub struct Started {
     /// The ros2-client node.
@@ -206,6 +213,8 @@ pub struct Started {
     pub store: Arc<ParamStore>,
     /// The parameter services, until [`Started::spawn_spinner`] runs them.
     services: Option<ParameterServices>,
+    /// Under `use_sim_time`, the latest time on `/clock`.
+    clock: Option<SimClock>,
     /// The parsed `--ros-args`.
     pub ros_args: RosArgs,
     /// The program's own arguments (those outside `--ros-args`).
@@ -405,8 +414,9 @@ pub fn start(default_name: &str, params: &[Param]) -> Result<Started, StartError
     for p in params {
         values.insert(p.name.to_string(), p.default.clone());
     }
+    let builtin = crate::parameters::use_sim_time();
     for (name, value) in &ros.params {
-        let Some(p) = params.iter().find(|p| p.name == name) else {
+        let Some(p) = params.iter().chain([&builtin]).find(|p| p.name == name) else {
             tracing::warn!(parameter = %name, "ignoring a parameter this node does not declare");
             continue;
         };
@@ -447,13 +457,25 @@ pub fn start(default_name: &str, params: &[Param]) -> Result<Started, StartError
     if let Some(rosout) = ROSOUT.get() {
         rosout.attach(&node);
     }
-    let sim_time = values.get(USE_SIM_TIME) == Some(&ParamValue::Bool(true));
+    // ros2-client 0.12's own sim time reads /clock as builtin_interfaces/Time, a type no ROS 2
+    // clock publishes: the node reads rosgraph_msgs/Clock itself.
+    let clock = if values.get(USE_SIM_TIME) == Some(&ParamValue::Bool(true)) {
+        let name = ros2_client::Name::new("/", "clock").map_err(|e| StartError::Parameter {
+            name: USE_SIM_TIME.into(),
+            reason: e.to_string(),
+        })?;
+        let kind = MessageTypeName::new(Clock::PACKAGE, Clock::NAME);
+        let topic = node
+            .create_topic(&name, kind, &pong_msgs::qos::CLOCK)
+            .map_err(|e| dds("create the /clock topic", e))?;
+        let reader = node
+            .create_subscription::<Clock>(&topic, None)
+            .map_err(|e| dds("subscribe to /clock", e))?;
+        Some(SimClock { reader: Arc::new(reader), latest: Arc::default() })
+    } else {
+        None
+    };
     let store = Arc::new(ParamStore::new(params, values));
-    if sim_time {
-        // ros2-client's clock follows /clock once its own use_sim_time is set.
-        node.set_parameter(USE_SIM_TIME, ParameterValue::Boolean(true))
-            .map_err(|reason| StartError::Parameter { name: USE_SIM_TIME.into(), reason })?;
-    }
     let services =
         ParameterServices::new(&mut node, store.clone(), &context.get_parameter_events_topic())
             .map_err(|e| dds("create the parameter services", e))?;
@@ -462,6 +484,7 @@ pub fn start(default_name: &str, params: &[Param]) -> Result<Started, StartError
         node,
         store,
         services: Some(services),
+        clock,
         ros_args: ros,
         own_args,
         domain_id,
@@ -483,6 +506,20 @@ impl Started {
         if let Some(services) = self.services.take() {
             tokio::spawn(services.serve());
         }
+        if let Some(clock) = &self.clock {
+            let (reader, latest) = (clock.reader.clone(), clock.latest.clone());
+            tokio::spawn(async move {
+                use futures::StreamExt;
+                let stream = reader.async_stream();
+                futures::pin_mut!(stream);
+                while let Some(next) = stream.next().await {
+                    match next {
+                        Ok((m, _)) => *latest.lock().unwrap_or_else(|e| e.into_inner()) = m.clock,
+                        Err(e) => tracing::warn!(error = %e, "unreadable /clock sample"),
+                    }
+                }
+            });
+        }
         self.set_up.store(true, Ordering::Release);
         let context = self.context.clone();
         tokio::spawn(async move {
@@ -492,6 +529,15 @@ impl Started {
             }
         });
         Ok(())
+    }
+
+    /// The node's clock: the time on `/clock` when started with `use_sim_time:=true` (the
+    /// player publishes it), else the system clock.
+    pub fn now(&self) -> pong_msgs::view::Time {
+        match &self.clock {
+            Some(c) => *c.latest.lock().unwrap_or_else(|e| e.into_inner()),
+            None => pong_msgs::view::Time::now(),
+        }
     }
 
     /// The producer name for this node's message ids (see [`producer_name`]).

@@ -27,6 +27,17 @@ use crate::ros_args::ParamValue;
 /// The built-in parameter every ROS 2 node has.
 pub const USE_SIM_TIME: &str = "use_sim_time";
 
+/// `use_sim_time`, as every node declares it.
+pub fn use_sim_time() -> Param {
+    Param {
+        name: USE_SIM_TIME,
+        default: ParamValue::Bool(false),
+        description: "stamp messages with the time on /clock (set at start)",
+        check: Check::Any,
+        live: false,
+    }
+}
+
 /// One declared parameter.
 #[derive(Clone, Debug)]
 struct Declared {
@@ -61,15 +72,15 @@ impl ParamStore {
             .collect();
         let mut values = values;
         if !declared.iter().any(|d| d.name == USE_SIM_TIME) {
+            let p = use_sim_time();
+            values.entry(USE_SIM_TIME.into()).or_insert(p.default.clone());
             declared.push(Declared {
-                name: USE_SIM_TIME.into(),
-                default: ParamValue::Bool(false),
-                description: "stamp messages and logs with the time on /clock (set at start)"
-                    .into(),
-                check: Check::Any,
-                live: false,
+                name: p.name.into(),
+                default: p.default,
+                description: p.description.into(),
+                check: p.check,
+                live: p.live,
             });
-            values.entry(USE_SIM_TIME.into()).or_insert(ParamValue::Bool(false));
         }
         ParamStore { declared, values: Mutex::new(values), version: AtomicU64::new(0) }
     }

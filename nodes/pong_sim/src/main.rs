@@ -100,6 +100,13 @@ fn params() -> Vec<Param> {
             live: true,
         },
         Param {
+            name: "view_frame_id",
+            default: ParamValue::String("map".into()),
+            description: "frame id of the view's markers",
+            check: Check::Any,
+            live: true,
+        },
+        Param {
             name: "view_games",
             default: ParamValue::Integer(4),
             description: "games shown in the view",
@@ -125,6 +132,7 @@ struct Settings {
     trajectory_period: Duration,
     view_period: Option<Duration>,
     view_games: usize,
+    view_frame_id: String,
 }
 
 impl Settings {
@@ -151,6 +159,7 @@ impl Settings {
                 _ => None,
             },
             view_games: started.count("view_games")? as usize,
+            view_frame_id: started.string("view_frame_id")?,
         })
     }
 }
@@ -248,14 +257,15 @@ impl Sim {
         self.pending.publish(batch_step, all, &self.trajectories, &self.failures).await
     }
 
-    async fn show(&mut self, table: &Table) {
+    /// Publishes the view if its period has passed, stamped `now` (the node's clock).
+    async fn show(&mut self, table: &Table, now: Time) {
         let Some(period) = self.settings.view_period else { return };
         if self.last_view.is_some_and(|t| t.elapsed() < period) {
             return;
         }
         self.last_view = Some(Instant::now());
         let shown = &table.states()[..self.settings.view_games.min(table.width())];
-        let markers = game_markers(shown, &self.config, "map", Time::now());
+        let markers = game_markers(shown, &self.config, &self.settings.view_frame_id, now);
         if let Err(e) = self.view.async_publish(markers).await {
             tracing::debug!(error = %e, "cannot publish the view");
         }
@@ -388,7 +398,7 @@ async fn run() -> anyhow::Result<()> {
             sim.pending.period = sim.settings.trajectory_period;
         }
         sim.follow_learner(table.batch_step()).await?;
-        sim.show(&table).await;
+        sim.show(&table, started.now()).await;
         let request = table.request(sim.stepped(&table));
         let (actions, version) = sim.exchange(&table, &request).await?;
         // Published while the actor computes the next step: off the round trip.
