@@ -39,7 +39,13 @@ use ros2_client::{Publisher, ReadError, Subscription};
 
 /// A count parameter (>= 0; the learner refuses zeros where it needs at least 1).
 fn int(name: &'static str, default: i64, description: &'static str) -> Param {
-    Param { name, default: ParamValue::Integer(default), description, check: Check::NonNegative, live: false }
+    Param {
+        name,
+        default: ParamValue::Integer(default),
+        description,
+        check: Check::NonNegative,
+        live: false,
+    }
 }
 
 fn params() -> Vec<Param> {
