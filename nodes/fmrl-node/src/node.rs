@@ -603,20 +603,13 @@ impl Started {
         type_name: &str,
         qos: &QosProfile,
     ) -> Result<rustdds::Topic, StartError> {
-        let remapped = self
-            .ros_args
-            .remaps
-            .iter()
-            .find(|(from, _)| from == name)
-            .map_or(name, |(_, to)| to.as_str());
-        // ros2-client 0.12 joins the namespace and a relative name with '/', which in the root
-        // namespace gives `rt//view`, a topic ROS 2 tools list as `//view`: there a relative
-        // name is resolved to the absolute `/view` here.
-        let resolved = if !remapped.starts_with('/') && self.node.namespace() == "/" {
-            format!("/{remapped}")
-        } else {
-            remapped.to_string()
-        };
+        // Expanded to a fully qualified name before the rules apply, as rcl does; in the root
+        // namespace this also keeps ros2-client 0.12 from joining `/` and a relative name into
+        // `rt//view`.
+        let node_name =
+            self.ros_args.node_name.clone().unwrap_or_else(|| self.default_name.clone());
+        let resolved = self.ros_args.remapped(name, self.node.namespace(), &node_name);
+        let remapped = resolved.as_str();
         let parsed = Name::parse(&resolved)
             .map_err(|source| StartError::Name { name: remapped.into(), source })?;
         self.node

@@ -3,11 +3,15 @@
 //!
 //! Supported: `-p`/`--param name:=value` (the value read as YAML, as rcl does),
 //! `--params-file FILE` (`node_name:` or `/**:` with `ros__parameters:`; a fully qualified
-//! `/ns/node:` key also matches), `-r`/`--remap [node:]from:=to` including `__ns:=` and
-//! `__node:=`, `--log-level [logger:=]level` (the node's own logger by its name or its dotted
+//! `/ns/node:` key, or the same nested by namespace, `ns:` `node:`, also matches),
+//! `-r`/`--remap [node:]from:=to` including `__ns:=` and `__node:=` (names expanded to fully
+//! qualified ones before they are compared, `rostopic://` and `rosservice://` schemes, a node
+//! prefix matched against the name after `__node:=`), `-e`/`--enclave`,
+//! `--log-level [logger:=]level` (the node's own logger by its name or its dotted
 //! fully qualified name, or a library's by its crate, e.g. `rustdds:=debug`), and
 //! `--enable-`/`--disable-rosout-logs` and `--enable-`/`--disable-stdout-logs`. Anything else
-//! after `--ros-args` is an error, so a typo is not silently ignored.
+//! after `--ros-args` is an error, so a typo is not silently ignored; `--log-config-file` is
+//! refused with what to use instead.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -81,8 +85,12 @@ impl std::fmt::Display for ParamValue {
 pub struct RosArgs {
     /// Parameter overrides, later ones winning (files first, then `-p`, in order).
     pub params: BTreeMap<String, ParamValue>,
-    /// Topic and service remappings `from -> to` that apply to this node.
+    /// Topic remappings `from -> to` that apply to this node (a `node:` prefix matched against
+    /// its name after `__node:=`; `rosservice://` rules left out), in order: the first rule
+    /// that matches a name wins, as in rcl. Names are as given; [`resolve`] expands them.
     pub remaps: Vec<(String, String)>,
+    /// `--enclave`/`-e`: the security enclave (for DDS Security).
+    pub enclave: Option<String>,
     /// `__ns:=` if given.
     pub namespace: Option<String>,
     /// `__node:=` if given.
@@ -103,8 +111,11 @@ pub struct RosArgs {
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum RosArgsError {
     /// The argument is not one ROS knows.
-    #[error("unknown ROS argument '{0}' (supported: -p/--param, --params-file, -r/--remap, --log-level, --enable-/--disable-rosout-logs, --enable-/--disable-stdout-logs)")]
+    #[error("unknown ROS argument '{0}' (supported: -p/--param, --params-file, -r/--remap, -e/--enclave, --log-level, --enable-/--disable-rosout-logs, --enable-/--disable-stdout-logs)")]
     Unknown(String),
+    /// An argument rcl knows that fmrl does not support.
+    #[error("{0}")]
+    Unsupported(String),
     /// The option needs a value.
     #[error("'{0}' needs a value")]
     MissingValue(String),
@@ -146,6 +157,54 @@ pub fn split(args: &[String], node: &str) -> Result<(Vec<String>, RosArgs), RosA
     Ok((own, parse(&ros, node)?))
 }
 
+/// A remap rule's left side as `(node prefix, name)`: `node:from`, or `from`. A `://` scheme
+/// (`rostopic://states`) is part of the name, not a prefix.
+fn split_rule(lhs: &str) -> (Option<&str>, &str) {
+    let body_at = lhs.find("://").map_or(0, |i| {
+        // `node:rostopic://x`: the prefix ends at the colon before the scheme.
+        lhs[..i].rfind(':').map_or(0, |c| c + 1)
+    });
+    let (head, scheme_and_name) = lhs.split_at(body_at);
+    if body_at > 0 {
+        return (Some(head.trim_end_matches(':')), scheme_and_name);
+    }
+    if lhs.contains("://") {
+        return (None, lhs);
+    }
+    match lhs.split_once(':') {
+        Some((target, from)) if !target.is_empty() && !from.is_empty() => (Some(target), from),
+        _ => (None, lhs),
+    }
+}
+
+/// The fully qualified form of a topic name as rcl expands it for a node named `node` in
+/// `namespace`: absolute names stay, `~/x` is under the node, others under the namespace.
+pub fn resolve(name: &str, namespace: &str, node: &str) -> String {
+    let ns = namespace.trim_end_matches('/');
+    if name.starts_with('/') {
+        name.to_string()
+    } else if let Some(private) = name.strip_prefix("~/") {
+        format!("{ns}/{node}/{private}")
+    } else if name == "~" {
+        format!("{ns}/{node}")
+    } else {
+        format!("{ns}/{name}")
+    }
+}
+
+impl RosArgs {
+    /// The name `name` (relative to `namespace`, for the node `node`) becomes after the remap
+    /// rules: the first rule whose fully qualified `from` equals the name's wins, and its `to`
+    /// is expanded the same way; unmatched names are returned expanded.
+    pub fn remapped(&self, name: &str, namespace: &str, node: &str) -> String {
+        let full = resolve(name, namespace, node);
+        self.remaps
+            .iter()
+            .find(|(from, _)| resolve(from, namespace, node) == full)
+            .map_or(full, |(_, to)| resolve(to, namespace, node))
+    }
+}
+
 fn assignment(text: &str) -> Result<(&str, &str), RosArgsError> {
     text.split_once(":=").ok_or_else(|| RosArgsError::NotAssignment(text.to_string()))
 }
@@ -153,6 +212,7 @@ fn assignment(text: &str) -> Result<(&str, &str), RosArgsError> {
 /// Parses the arguments that follow `--ros-args`.
 pub fn parse(args: &[String], node: &str) -> Result<RosArgs, RosArgsError> {
     let mut out = RosArgs::default();
+    let mut rules: Vec<(Option<String>, String, String)> = Vec::new();
     let mut files = Vec::new();
     let mut overrides = Vec::new();
     let mut it = args.iter();
@@ -169,21 +229,26 @@ pub fn parse(args: &[String], node: &str) -> Result<RosArgs, RosArgsError> {
             "-r" | "--remap" => {
                 let text = value()?;
                 let (lhs, to) = assignment(&text)?;
-                // `node:from:=to` applies only to that node.
-                let from = match lhs.rsplit_once(':') {
-                    Some((target, from)) if !target.is_empty() && !from.is_empty() => {
-                        if target != node {
-                            continue;
-                        }
-                        from
-                    }
-                    _ => lhs,
-                };
+                let (target, from) = split_rule(lhs);
                 match from {
-                    "__ns" => out.namespace = Some(to.to_string()),
-                    "__node" | "__name" => out.node_name = Some(to.to_string()),
-                    _ => out.remaps.push((from.to_string(), to.to_string())),
+                    // Matched against the node's own name, as rcl does.
+                    "__ns" if target.is_none_or(|t| t == node) => {
+                        out.namespace = Some(to.to_string())
+                    }
+                    "__node" | "__name" if target.is_none_or(|t| t == node) => {
+                        out.node_name = Some(to.to_string())
+                    }
+                    "__ns" | "__node" | "__name" => {}
+                    _ => rules.push((target.map(str::to_string), from.to_string(), to.to_string())),
                 }
+            }
+            "-e" | "--enclave" => out.enclave = Some(value()?),
+            "--log-config-file" => {
+                return Err(RosArgsError::Unsupported(
+                    "--log-config-file: fmrl's nodes log through tracing, not a logging \
+                     backend configuration; use --log-level [logger:=]severity"
+                        .into(),
+                ))
             }
             "--log-level" => {
                 let text = value()?;
@@ -202,6 +267,16 @@ pub fn parse(args: &[String], node: &str) -> Result<RosArgs, RosArgsError> {
         }
     }
     let name = out.node_name.clone().unwrap_or_else(|| node.to_string());
+    // Topic rules with a node prefix apply to the node by its name after `__node:=`.
+    for (target, from, to) in rules {
+        if target.is_none_or(|t| t == name) {
+            if let Some(from) = from.strip_prefix("rostopic://") {
+                out.remaps.push((from.to_string(), to.trim_start_matches("rostopic://").into()));
+            } else if !from.starts_with("rosservice://") {
+                out.remaps.push((from, to));
+            }
+        }
+    }
     // The node's own logger, by its name or its dotted fully qualified name, as rcl names it.
     let namespace = out.namespace.clone().unwrap_or_default();
     let dotted = crate::rosout::logger_name(&format!("{}/{name}", namespace.trim_end_matches('/')));
@@ -339,20 +414,55 @@ pub fn read_params_file(
         .ok_or_else(|| err("the top level must map node names to ros__parameters".into()))?;
     let ns = namespace.unwrap_or("").trim_end_matches('/');
     let fqn = format!("{ns}/{name}");
+    // Node keys, flat (`/fmrl/pair_0/pong_sim:`) or nested by namespace (`fmrl:` `pair_0:`
+    // `pong_sim:`), each with its ros__parameters.
+    let mut sections = Vec::new();
+    node_sections(map, "", &mut sections).map_err(err)?;
+    let matches = |key: &str, wild: bool| {
+        let key = key.trim_start_matches('/');
+        if wild {
+            key.contains('*') && glob_matches(key, fqn.trim_start_matches('/'))
+        } else {
+            key == name || key == fqn.trim_start_matches('/')
+        }
+    };
     let mut out = BTreeMap::new();
-    let wildcards = map.keys().filter_map(|k| k.as_str()).filter(|k| {
-        k.contains('*') && glob_matches(k.trim_start_matches('/'), fqn.trim_start_matches('/'))
-    });
-    let exact = [name, fqn.as_str(), fqn.trim_start_matches('/')];
-    for key in wildcards.chain(exact) {
-        let Some(section) = map.get(key) else { continue };
-        let params = section
-            .get("ros__parameters")
-            .and_then(|p| p.as_mapping())
-            .ok_or_else(|| err(format!("'{key}' has no ros__parameters map")))?;
-        flatten(params, "", &mut out).map_err(|e| err(e.to_string()))?;
+    // Wildcards first, then the node's own keys, later keys winning, as rcl applies them.
+    for wild in [true, false] {
+        for (key, params) in &sections {
+            if matches(key, wild) {
+                flatten(params, "", &mut out).map_err(|e| err(e.to_string()))?;
+            }
+        }
     }
     Ok(out)
+}
+
+/// The `(node key, ros__parameters)` sections of a parameters file, nested keys joined by `/`.
+fn node_sections<'a>(
+    map: &'a serde_yaml::Mapping,
+    prefix: &str,
+    out: &mut Vec<(String, &'a serde_yaml::Mapping)>,
+) -> Result<(), String> {
+    for (k, v) in map {
+        let key = k.as_str().ok_or_else(|| format!("the key {k:?} is not a node name"))?;
+        let path = if prefix.is_empty() {
+            key.to_string()
+        } else {
+            format!("{}/{}", prefix.trim_end_matches('/'), key.trim_start_matches('/'))
+        };
+        let inner = v.as_mapping().ok_or_else(|| format!("'{path}' has no ros__parameters map"))?;
+        match inner.get("ros__parameters") {
+            Some(params) => {
+                let params = params
+                    .as_mapping()
+                    .ok_or_else(|| format!("'{path}' has no ros__parameters map"))?;
+                out.push((path, params));
+            }
+            None => node_sections(inner, &path, out)?,
+        }
+    }
+    Ok(())
 }
 
 /// Whether `text` matches the ROS 2 node-name pattern `pattern` (`*`: any characters but `/`,
@@ -509,11 +619,64 @@ mod tests {
     fn mistakes_are_errors() {
         assert_eq!(parse(&args("-p"), "n").unwrap_err(), RosArgsError::MissingValue("-p".into()));
         assert!(matches!(parse(&args("-p envs=16"), "n"), Err(RosArgsError::NotAssignment(_))));
-        assert!(matches!(parse(&args("--enclave x"), "n"), Err(RosArgsError::Unknown(_))));
+        assert!(matches!(
+            parse(&args("--disable-external-lib-logs"), "n"),
+            Err(RosArgsError::Unknown(_))
+        ));
+        let e = parse(&args("--log-config-file log.conf"), "n").unwrap_err();
+        assert!(e.to_string().contains("--log-level"), "{e}");
         assert!(matches!(parse(&args("-p x:={a: 1}"), "n"), Err(RosArgsError::BadValue { .. })));
         assert!(matches!(
             parse(&args("--params-file /no/such.yaml"), "n"),
             Err(RosArgsError::ParamsFile { .. })
         ));
+    }
+
+    /// rcl's remap grammar (rcl/src/remap.c, rcl_remap_topic_name and its tests): a rule's
+    /// names are expanded to fully qualified names before they are compared; `node:` prefixes
+    /// are matched against the node's name after `__node:=`; `rostopic://` rules apply to
+    /// topics and `rosservice://` ones do not; the first matching rule wins.
+    #[test]
+    fn remap_rules_match_as_rcl_expands_them() {
+        let ros = parse(
+            &args("-r __node:=sim2 -r /fmrl/pair_0/states:=/other/states -r pong_sim:actions:=/a -r sim2:failures:=/f -r rostopic://view:=shown -r rosservice://trajectories:=/no -r ~/debug:=/d -r states:=/second -e /fmrl/pong_sim"),
+            "pong_sim",
+        )
+        .unwrap();
+        let (ns, node) = ("/fmrl/pair_0", "sim2");
+        assert_eq!(ros.remapped("states", ns, node), "/other/states", "by its full name");
+        assert_eq!(
+            ros.remapped("actions", ns, node),
+            "/fmrl/pair_0/actions",
+            "not the name it had"
+        );
+        assert_eq!(ros.remapped("failures", ns, node), "/f", "the name after __node:=");
+        assert_eq!(ros.remapped("view", ns, node), "/fmrl/pair_0/shown", "to is relative too");
+        assert_eq!(ros.remapped("trajectories", ns, node), "/fmrl/pair_0/trajectories");
+        assert_eq!(ros.remapped("~/debug", ns, node), "/d");
+        assert_eq!(ros.remapped("status", "/", node), "/status", "the root namespace");
+        assert_eq!(ros.enclave.as_deref(), Some("/fmrl/pong_sim"));
+        assert_eq!(ros.node_name.as_deref(), Some("sim2"));
+        // __ns and __node rules with a prefix name the node by its own name.
+        let other = parse(&args("-r learner:__ns:=/x -r pong_sim:__ns:=/y"), "pong_sim").unwrap();
+        assert_eq!(other.namespace.as_deref(), Some("/y"));
+    }
+
+    #[test]
+    fn params_files_may_nest_node_keys_by_namespace() {
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("p.yaml");
+        std::fs::write(
+            &file,
+            "fmrl:\n  pair_0:\n    pong_sim:\n      ros__parameters:\n        envs: 8\n  '*':\n    ros__parameters:\n      seed: 3\n/fmrl/pair_1/pong_sim:\n  ros__parameters:\n    envs: 9\n",
+        )
+        .unwrap();
+        let p = read_params_file(&file, "pong_sim", Some("/fmrl/pair_0")).unwrap();
+        assert_eq!(p["envs"], ParamValue::Integer(8));
+        assert!(!p.contains_key("seed"), "'/fmrl/*' does not reach into /fmrl/pair_0");
+        let q = read_params_file(&file, "pong_sim", Some("/fmrl/pair_1")).unwrap();
+        assert_eq!(q["envs"], ParamValue::Integer(9));
+        let r = read_params_file(&file, "learner", Some("/fmrl")).unwrap();
+        assert_eq!(r["seed"], ParamValue::Integer(3), "a nested wildcard");
     }
 }
