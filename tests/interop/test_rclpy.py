@@ -28,6 +28,18 @@ from conftest import ROOT, fmrl_bin
 SETTLE_S = 3.0
 
 
+def rosout_records(node):
+    """The list the rcl_interfaces/msg/Log records on /rosout go into, read with rcl's rosout QoS
+    (reliable, transient local)."""
+    from rcl_interfaces.msg import Log
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    records = []
+    node.create_subscription(Log, "/rosout", records.append,
+                             QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                                        durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    return records
+
+
 @pytest.fixture
 def probe_then_nodes(trained, tmp_path):
     """An rclpy probe node that has run SETTLE_S, then pong_sim and policy_actor in /ros."""
@@ -65,13 +77,9 @@ def test_rclpy_lists_nodes_topics_and_reaches_parameters(probe_then_nodes):
     import rclpy
     from rcl_interfaces.msg import Log, Parameter, ParameterEvent, ParameterType, ParameterValue
     from rcl_interfaces.srv import DescribeParameters, GetParameters, ListParameters, SetParameters
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
     probe, log_path = probe_then_nodes
-    records = []
-    probe.create_subscription(Log, "/rosout", records.append,
-                              QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
-                                         durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    records = rosout_records(probe)
     events = []
     probe.create_subscription(ParameterEvent, "/parameter_events", events.append, 1000)
     wanted = {("pong_sim", "/ros"), ("policy_actor", "/ros")}
@@ -299,13 +307,8 @@ def test_rclpy_receives_the_marker_array_view(tmp_path, monkeypatch):
         rclpy.init()
         try:
             node = rclpy.create_node("fmrl_view_probe")
+            records = rosout_records(node)
             # rclpy's default QoS, as RViz's displays subscribe: reliable, volatile, keep last 10.
-            from rcl_interfaces.msg import Log
-            from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-            records = []
-            node.create_subscription(Log, "/rosout", records.append,
-                                     QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
-                                                durability=DurabilityPolicy.TRANSIENT_LOCAL))
             received = []
             node.create_subscription(MarkerArray, "/view", received.append, 10)
             deadline = time.time() + 30

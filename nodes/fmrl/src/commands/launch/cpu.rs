@@ -82,15 +82,19 @@ mod tests {
 
     #[test]
     fn own_process_uses_cpu() {
+        // Busy until the reading rises (on a loaded machine the wall time this takes varies).
         let before = process_cpu_seconds(std::process::id()).expect("own /proc stat");
         let mut x = 0u64;
         let started = std::time::Instant::now();
-        while started.elapsed().as_millis() < 100 {
-            x = x.wrapping_mul(6364136223846793005).wrapping_add(1);
+        let mut after = before;
+        while after - before < 0.05 && started.elapsed().as_secs() < 30 {
+            for _ in 0..1_000_000 {
+                x = x.wrapping_mul(6364136223846793005).wrapping_add(1);
+            }
+            after = process_cpu_seconds(std::process::id()).unwrap();
         }
         std::hint::black_box(x);
-        let after = process_cpu_seconds(std::process::id()).unwrap();
-        assert!(after - before >= 0.05, "{before} -> {after}");
+        assert!(after - before >= 0.05, "{before} -> {after} after 30 s of computing");
         assert_eq!(process_cpu_seconds(u32::MAX), None);
     }
 
