@@ -4,7 +4,8 @@
 //! stops the other nodes (SIGTERM; the recorder last, which then indexes the bag), evaluates the
 //! final policy on the held-out serves and prints a summary. SIGINT or SIGTERM to the launcher
 //! stops every node cleanly. Unless `--no-record`, a recorder writes every pipeline topic to
-//! `<out>/bag` (a rosbag2 directory of MCAP files).
+//! `<out>/bag` (a rosbag2 directory of MCAP files). `--dry-run` prints the plan instead of
+//! running it, and `--emit-launch-file` writes it as a `ros2 launch` file ([`launch_file`]).
 
 pub(crate) mod cpu;
 mod launch_file;
