@@ -40,6 +40,16 @@ def rosout_records(node):
     return records
 
 
+def stop(probe, procs):
+    """Ends the rclpy probe, then each node by SIGTERM, on which it must exit cleanly."""
+    import rclpy
+    probe.destroy_node()
+    rclpy.shutdown()
+    for p in procs:
+        p.terminate()
+        assert p.wait(timeout=10) == 0, "a node must exit cleanly on SIGTERM"
+
+
 @pytest.fixture
 def probe_then_nodes(trained, tmp_path):
     """An rclpy probe node that has run SETTLE_S, then pong_sim and policy_actor in /ros."""
@@ -66,11 +76,7 @@ def probe_then_nodes(trained, tmp_path):
     try:
         yield probe, tmp_path / "pong_sim.log"
     finally:
-        probe.destroy_node()
-        rclpy.shutdown()
-        for p in procs:
-            p.terminate()
-            assert p.wait(timeout=10) == 0, "a node must exit cleanly on SIGTERM"
+        stop(probe, procs)
 
 
 def test_rclpy_lists_nodes_topics_and_reaches_parameters(probe_then_nodes):
@@ -239,11 +245,7 @@ def test_a_live_parameter_takes_effect_while_the_node_runs(trained, tmp_path):
         assert frame_with(8), f"no frame of two games after the change: {[len(f.markers) for f in frames]}"
         assert {m.header.frame_id for f in frames for m in f.markers} == {"pong"}
     finally:
-        probe.destroy_node()
-        rclpy.shutdown()
-        for p in procs:
-            p.terminate()
-            assert p.wait(timeout=10) == 0, "a node must exit cleanly on SIGTERM"
+        stop(probe, procs)
 
 
 def view_publisher() -> str:

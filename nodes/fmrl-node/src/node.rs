@@ -4,18 +4,18 @@
 //! output of ros2-client and RustDDS bridged) and on /rosout.
 
 use std::collections::BTreeMap;
-
-use crate::parameters::{ParamStore, ParameterServices, USE_SIM_TIME};
-use pong_msgs::view::{Clock, StdMessage};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
+
+use pong_msgs::view::{Clock, StdMessage};
 
 use ros2_client::{
     Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions, ParameterValue,
     QosProfile,
 };
 
+use crate::parameters::{ParamStore, ParameterServices, USE_SIM_TIME};
 use crate::ros_args::{self, ParamValue, RosArgs, RosArgsError};
 use crate::topics::PipelineTopic;
 
@@ -78,6 +78,7 @@ pub enum StartError {
 }
 
 /// A declared parameter: name, default, description and the values it accepts.
+#[derive(Clone, Debug)]
 pub struct Param {
     /// Parameter name.
     pub name: &'static str,
@@ -609,9 +610,8 @@ impl Started {
         let node_name =
             self.ros_args.node_name.clone().unwrap_or_else(|| self.default_name.clone());
         let resolved = self.ros_args.remapped(name, self.node.namespace(), &node_name);
-        let remapped = resolved.as_str();
         let parsed = Name::parse(&resolved)
-            .map_err(|source| StartError::Name { name: remapped.into(), source })?;
+            .map_err(|source| StartError::Name { name: resolved.clone(), source })?;
         self.node
             .create_topic(&parsed, MessageTypeName::new(package, type_name), qos)
             .map_err(|e| dds("create a topic", e))

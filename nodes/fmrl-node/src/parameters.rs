@@ -38,20 +38,10 @@ pub fn use_sim_time() -> Param {
     }
 }
 
-/// One declared parameter.
-#[derive(Clone, Debug)]
-struct Declared {
-    name: String,
-    default: ParamValue,
-    description: String,
-    check: Check,
-    live: bool,
-}
-
 /// A node's parameter values and what each accepts.
 #[derive(Debug)]
 pub struct ParamStore {
-    declared: Vec<Declared>,
+    declared: Vec<Param>,
     values: Mutex<BTreeMap<String, ParamValue>>,
     /// Bumped by every accepted change.
     version: AtomicU64,
@@ -60,27 +50,12 @@ pub struct ParamStore {
 impl ParamStore {
     /// The store of `params` holding `values` (already checked), and `use_sim_time`.
     pub fn new(params: &[Param], values: BTreeMap<String, ParamValue>) -> ParamStore {
-        let mut declared: Vec<Declared> = params
-            .iter()
-            .map(|p| Declared {
-                name: p.name.to_string(),
-                default: p.default.clone(),
-                description: p.description.to_string(),
-                check: p.check,
-                live: p.live,
-            })
-            .collect();
+        let mut declared = params.to_vec();
         let mut values = values;
         if !declared.iter().any(|d| d.name == USE_SIM_TIME) {
             let p = use_sim_time();
             values.entry(USE_SIM_TIME.into()).or_insert(p.default.clone());
-            declared.push(Declared {
-                name: p.name.into(),
-                default: p.default,
-                description: p.description.into(),
-                check: p.check,
-                live: p.live,
-            });
+            declared.push(p);
         }
         ParamStore { declared, values: Mutex::new(values), version: AtomicU64::new(0) }
     }
@@ -95,16 +70,23 @@ impl ParamStore {
         self.lock().insert(name.to_string(), value);
     }
 
-    /// How many changes were accepted so far: a node compares it with the count it last saw.
+    /// How many changes were accepted so far.
     pub fn version(&self) -> u64 {
         self.version.load(Ordering::Acquire)
+    }
+
+    /// Whether a change was accepted since the version in `seen`, which it moves on: a node
+    /// that sees one reads its live parameters again.
+    pub fn changed_since(&self, seen: &mut u64) -> bool {
+        let now = self.version();
+        std::mem::replace(seen, now) != now
     }
 
     fn lock(&self) -> std::sync::MutexGuard<'_, BTreeMap<String, ParamValue>> {
         self.values.lock().unwrap_or_else(|e| e.into_inner())
     }
 
-    fn declared(&self, name: &str) -> Option<&Declared> {
+    fn declared(&self, name: &str) -> Option<&Param> {
         self.declared.iter().find(|d| d.name == name)
     }
 
@@ -117,14 +99,7 @@ impl ParamStore {
             return Err(format!("'{name}' cannot be undeclared"));
         }
         let given = from_ros(value).ok_or_else(|| format!("{value:?} is not a parameter value"))?;
-        let param = Param {
-            name: "",
-            default: d.default.clone(),
-            description: "",
-            check: d.check,
-            live: d.live,
-        };
-        let accepted = accept(&param, given)?;
+        let accepted = accept(d, given)?;
         if !d.live && self.get(name).as_ref() != Some(&accepted) {
             return Err(format!(
                 "'{name}' is read-only while the node runs (it is read once at start): restart \
@@ -199,7 +174,7 @@ impl ParamStore {
         raw::ParameterDescriptor {
             name: name.to_string(),
             r#type: raw::ParameterValue::from(to_ros(&d.default)).ptype,
-            description: d.description.clone(),
+            description: d.description.to_string(),
             additional_constraints,
             read_only: !d.live,
             dynamic_typing: false,
@@ -280,58 +255,13 @@ impl ParameterServices {
         events: &rustdds::Topic,
     ) -> Result<ParameterServices, ros2_client::CreateError> {
         let fqn = node.fully_qualified_name();
-        // ros2-client's own parameter services use this QoS.
-        let qos = QosProfile::publisher_default().history(History::KeepLast { depth: 1 });
-        let name = |service: &str| {
-            Name::new(&fqn, service).map_err(|e| ros2_client::CreateError::BadParameter {
-                reason: format!("service name {fqn}/{service}: {e}"),
-            })
-        };
-        let mapping = ServiceMapping::Enhanced;
-        let kind = |t: &str| ServiceTypeName::new("rcl_interfaces", t);
         Ok(ParameterServices {
-            get: node.create_server(
-                mapping,
-                &name("get_parameters")?,
-                &kind("GetParameters"),
-                qos.clone(),
-                qos.clone(),
-            )?,
-            types: node.create_server(
-                mapping,
-                &name("get_parameter_types")?,
-                &kind("GetParameterTypes"),
-                qos.clone(),
-                qos.clone(),
-            )?,
-            set: node.create_server(
-                mapping,
-                &name("set_parameters")?,
-                &kind("SetParameters"),
-                qos.clone(),
-                qos.clone(),
-            )?,
-            atomic: node.create_server(
-                mapping,
-                &name("set_parameters_atomically")?,
-                &kind("SetParametersAtomically"),
-                qos.clone(),
-                qos.clone(),
-            )?,
-            list: node.create_server(
-                mapping,
-                &name("list_parameters")?,
-                &kind("ListParameters"),
-                qos.clone(),
-                qos.clone(),
-            )?,
-            describe: node.create_server(
-                mapping,
-                &name("describe_parameters")?,
-                &kind("DescribeParameters"),
-                qos.clone(),
-                qos,
-            )?,
+            get: server(node, &fqn, "get_parameters", "GetParameters")?,
+            types: server(node, &fqn, "get_parameter_types", "GetParameterTypes")?,
+            set: server(node, &fqn, "set_parameters", "SetParameters")?,
+            atomic: server(node, &fqn, "set_parameters_atomically", "SetParametersAtomically")?,
+            list: server(node, &fqn, "list_parameters", "ListParameters")?,
+            describe: server(node, &fqn, "describe_parameters", "DescribeParameters")?,
             events: node.create_publisher(events, None)?,
             node: fqn,
             store,
@@ -409,6 +339,26 @@ impl ParameterServices {
     }
 }
 
+/// The server `<node>/<service>` of the rcl_interfaces service type `kind`, named as rclcpp
+/// names it, with the QoS ros2-client's own parameter services use.
+fn server<Req, Resp>(
+    node: &mut Node,
+    fqn: &str,
+    service: &str,
+    kind: &str,
+) -> Result<ros2_client::Server<Req, Resp>, ros2_client::CreateError>
+where
+    Req: ros2_client::Message + Clone + 'static,
+    Resp: ros2_client::Message + 'static,
+{
+    let name = Name::new(fqn, service).map_err(|e| ros2_client::CreateError::BadParameter {
+        reason: format!("service name {fqn}/{service}: {e}"),
+    })?;
+    let qos = QosProfile::publisher_default().history(History::KeepLast { depth: 1 });
+    let kind = ServiceTypeName::new("rcl_interfaces", kind);
+    node.create_server(ServiceMapping::Enhanced, &name, &kind, qos.clone(), qos)
+}
+
 fn answer<E: std::fmt::Debug>(sent: Result<(), E>) {
     if let Err(e) = sent {
         tracing::warn!(error = ?e, "cannot answer a parameter request");
@@ -465,6 +415,9 @@ mod tests {
         assert_eq!(s.get("view.hz"), Some(ParamValue::Double(20.0)), "integers become doubles");
         assert_eq!(s.get("envs"), Some(ParamValue::Integer(64)));
         assert_eq!(s.version(), 2);
+        let mut seen = 0;
+        assert!(s.changed_since(&mut seen) && seen == 2);
+        assert!(!s.changed_since(&mut seen), "nothing new since");
     }
 
     #[test]

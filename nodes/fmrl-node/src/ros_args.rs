@@ -158,21 +158,14 @@ pub fn split(args: &[String], node: &str) -> Result<(Vec<String>, RosArgs), RosA
 }
 
 /// A remap rule's left side as `(node prefix, name)`: `node:from`, or `from`. A `://` scheme
-/// (`rostopic://states`) is part of the name, not a prefix.
+/// (`rostopic://states`) is part of the name: the prefix ends at the colon before it.
 fn split_rule(lhs: &str) -> (Option<&str>, &str) {
-    let body_at = lhs.find("://").map_or(0, |i| {
-        // `node:rostopic://x`: the prefix ends at the colon before the scheme.
-        lhs[..i].rfind(':').map_or(0, |c| c + 1)
-    });
-    let (head, scheme_and_name) = lhs.split_at(body_at);
-    if body_at > 0 {
-        return (Some(head.trim_end_matches(':')), scheme_and_name);
-    }
-    if lhs.contains("://") {
-        return (None, lhs);
-    }
-    match lhs.split_once(':') {
-        Some((target, from)) if !target.is_empty() && !from.is_empty() => (Some(target), from),
+    let colon = match lhs.find("://") {
+        Some(scheme) => lhs[..scheme].rfind(':'),
+        None => lhs.find(':'),
+    };
+    match colon {
+        Some(c) if c > 0 && c + 1 < lhs.len() => (Some(&lhs[..c]), &lhs[c + 1..]),
         _ => (None, lhs),
     }
 }

@@ -16,7 +16,7 @@
 use std::cell::Cell;
 use std::fmt::Write as _;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::mpsc::{sync_channel, SyncSender, TrySendError};
+use std::sync::mpsc::{sync_channel, SyncSender};
 use std::sync::{Arc, OnceLock};
 
 use ros2_client::builtin_interfaces::Time;
@@ -116,9 +116,9 @@ impl<S: Subscriber> Layer<S> for RosoutLayer {
             function: meta.module_path().unwrap_or(meta.target()).to_string(),
             line: meta.line().unwrap_or(0),
         };
-        if let Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) =
-            sink.queue.try_send(record)
-        {
+        // Full or closed: the record is dropped, and it and the drops it carried are counted
+        // again for the next record that gets through.
+        if sink.queue.try_send(record).is_err() {
             self.dropped.fetch_add(dropped + 1, Ordering::Relaxed);
         }
     }

@@ -57,7 +57,8 @@ fn a_certificate_is_written_checked_and_refused_when_tampered() {
         "--fail-on",
         "failing,open",
     ]);
-    assert_eq!(json(&out)["certified"], json(&out)["boxes"]);
+    let covered = json(&out);
+    assert_eq!(covered["certified"], covered["boxes"], "{covered}");
 
     // One certified box relabelled open, the totals left as they were: refused.
     let tampered = dir.path().join("tampered.jsonl");

@@ -220,8 +220,7 @@ async fn run() -> anyhow::Result<()> {
             },
             s = state_stream.next() => match s {
                 Some(Ok((batch, _))) => {
-                    if started.version() != seen {
-                        seen = started.version();
+                    if started.changed_since(&mut seen) {
                         actor.exploration = read_exploration(&started)?;
                     }
                     let Some(reply) = actor.answer(batch) else { continue };

@@ -392,8 +392,7 @@ async fn run() -> anyhow::Result<()> {
     let play_started = Instant::now();
     let mut seen = started.version();
     while table.playing() {
-        if started.version() != seen {
-            seen = started.version();
+        if started.changed_since(&mut seen) {
             sim.settings = Settings::read(&started)?;
             sim.pending.period = sim.settings.trajectory_period;
         }
