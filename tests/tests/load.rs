@@ -99,6 +99,14 @@ fn four_publishers_under_cpu_load_lose_nothing() {
     for i in 0..PUBLISHERS {
         let producer = format!("/load/flood_{i}");
         let got = ids.iter().filter(|(p, _)| *p == producer).count();
+        if got as u64 != PER_PUBLISHER {
+            for log in [format!("flood_{i}.log"), "recorder.log".to_string()] {
+                let text = std::fs::read_to_string(tmp.path().join(&log)).unwrap_or_default();
+                let tail: Vec<&str> = text.lines().rev().take(40).collect();
+                eprintln!("--- last lines of {log} ---");
+                tail.iter().rev().for_each(|line| eprintln!("{line}"));
+            }
+        }
         assert_eq!(got as u64, PER_PUBLISHER, "{producer} lost {}", PER_PUBLISHER - got as u64);
     }
     assert_eq!(lost, 0);

@@ -69,6 +69,14 @@ pub enum StartError {
         /// The topic.
         topic: &'static str,
     },
+    /// The node offered a service that is not its own (a bug in the node, caught at start).
+    #[error("node {node} does not offer the service '~/{service}' (fmrl_node::topics::SERVICES)")]
+    UndeclaredService {
+        /// The node's default name.
+        node: String,
+        /// The service.
+        service: &'static str,
+    },
     /// `FMRL_INCARNATION` is not a count.
     #[error("FMRL_INCARNATION '{0}' is not a count (the launcher sets it to a node's restarts)")]
     Incarnation(String),
@@ -284,6 +292,25 @@ impl SetupWatchdog {
     }
 }
 
+/// How often [`wait_for_subscription`] looks at the matched readers again.
+const MATCH_RECHECK: Duration = Duration::from_millis(200);
+
+/// Waits until `publisher` has a matched subscription (the node's spinner must run).
+/// ros2-client's own wait can miss the match for good: it is woken through a channel of 8
+/// graph events that drops the rest and looks again only on a subscription event, so when a
+/// burst of other endpoints' events fills the channel first (every fmrl node has about twenty
+/// endpoints, all matched at start), the one it needs is dropped. The spinner records every
+/// match in the node's map whatever the channel drops, and each new wait looks at that map
+/// first: so the wait is started again every [`MATCH_RECHECK`].
+pub async fn wait_for_subscription<M: serde::Serialize>(
+    publisher: &ros2_client::Publisher<M>,
+    node: &Node,
+) {
+    while tokio::time::timeout(MATCH_RECHECK, publisher.wait_for_subscription(node)).await.is_err()
+    {
+    }
+}
+
 /// Seconds since the Unix epoch (0 if the clock is before it), for timestamps in summaries.
 pub fn unix_seconds() -> f64 {
     std::time::SystemTime::now()
@@ -391,7 +418,10 @@ pub fn init_logging(ros: &RosArgs) {
     let _ = tracing::subscriber::set_global_default(subscriber);
 }
 
-fn dds(what: &'static str, e: impl std::error::Error + Send + Sync + 'static) -> StartError {
+pub(crate) fn dds(
+    what: &'static str,
+    e: impl std::error::Error + Send + Sync + 'static,
+) -> StartError {
     StartError::Dds { what, source: Box::new(e) }
 }
 

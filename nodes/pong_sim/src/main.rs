@@ -25,7 +25,7 @@ use fmrl_core::pong::{Action, Outcome, PongConfig};
 use fmrl_core::seeds::{Purpose, SeedStream};
 use fmrl_node::convert;
 use fmrl_node::learning::{self, Ids};
-use fmrl_node::node::{start, Check, Param, Started};
+use fmrl_node::node::{self, start, Check, Param, Started};
 use fmrl_node::receive;
 use fmrl_node::ros_args::ParamValue;
 use fmrl_node::topics;
@@ -283,7 +283,7 @@ impl Sim {
     }
 
     /// Sends the request, again every RESEND until answered (a subscriber that matched after
-    /// the first send, as another tool's reader can satisfy wait_for_subscription first, still
+    /// the first send, as another tool's reader can satisfy the wait for a subscription first, still
     /// gets it), and returns the answer's actions and policy version.
     async fn exchange(
         &mut self,
@@ -387,7 +387,7 @@ async fn run() -> anyhow::Result<()> {
     };
     started.spawn_spinner()?;
     tracing::info!(envs = table.width(), "waiting for a policy_actor");
-    sim.states.wait_for_subscription(&started.node).await;
+    node::wait_for_subscription(&sim.states, &started.node).await;
     tracing::info!(max_sample_bytes = sim.pending.max_sample, "trajectory samples");
     let play_started = Instant::now();
     let mut seen = started.version();

@@ -31,8 +31,9 @@ async fn run() -> anyhow::Result<()> {
     let producer = started.producer();
     let topic = started.topic(&fmrl_node::topics::TRAJECTORIES)?;
     let publisher = started.node.create_publisher::<TrajectoryBatch>(&topic, None)?;
-    tokio::spawn(started.node.spinner()?.spin());
-    publisher.wait_for_subscription(&started.node).await;
+    started.spawn_spinner()?;
+    node::wait_for_subscription(&publisher, &started.node).await;
+    tracing::info!(%producer, "a subscription matched: publishing");
     let config = PongConfig::default();
     let started_at = std::time::Instant::now();
     for sequence in 0..count {
@@ -51,6 +52,9 @@ async fn run() -> anyhow::Result<()> {
             trajectories: vec![trajectory_msg(&t, Outcome::Returned, id)],
         };
         publisher.async_publish(msg).await.with_context(|| format!("publish {sequence} failed"))?;
+        if (sequence + 1) % 5000 == 0 {
+            tracing::info!(published = sequence + 1, "progress");
+        }
     }
     let seconds = started_at.elapsed().as_secs_f64();
     println!(
