@@ -7,6 +7,7 @@
 pub mod definitions;
 pub mod octets;
 pub mod qos;
+pub mod std_srvs;
 pub mod view;
 
 use serde::{Deserialize, Serialize};

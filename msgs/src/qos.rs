@@ -72,13 +72,21 @@ pub const CLOCK: QosProfile = QosProfile::subscription_default()
     .durability(Durability::Volatile)
     .history(History::KeepLast { depth: 1 });
 
+/// Service requests and replies (the parameter services, the Trigger services), as rmw's
+/// services default: RELIABLE, VOLATILE, KEEP_LAST(10).
+pub const SERVICES: QosProfile = QosProfile::publisher_default()
+    .reliability(Reliability::Reliable { when_full: WhenFull::Wait(PUBLISH_BLOCKING) })
+    .durability(Durability::Volatile)
+    .history(History::KeepLast { depth: 10 });
+
 /// Every named profile with its name.
-pub const PROFILES: [(&str, QosProfile); 5] = [
+pub const PROFILES: [(&str, QosProfile); 6] = [
     ("LOSSLESS", LOSSLESS),
     ("CONTROL_LOOP", CONTROL_LOOP),
     ("LATEST", LATEST),
     ("VIEW", VIEW),
     ("CLOCK", CLOCK),
+    ("SERVICES", SERVICES),
 ];
 
 /// The name of `profile` if it is one of the named profiles.

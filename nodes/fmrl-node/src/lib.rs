@@ -10,5 +10,6 @@ pub mod parameters;
 pub mod receive;
 pub mod ros_args;
 pub mod rosout;
+pub mod services;
 pub mod topics;
 pub mod view;

@@ -17,7 +17,6 @@ use std::sync::{Arc, Mutex};
 use futures::StreamExt;
 use ros2_client::builtin_interfaces::Time;
 use ros2_client::parameters::{raw, Parameter, ParameterValue};
-use ros2_client::qos::{History, QosProfile};
 use ros2_client::rcl_interfaces as srv;
 use ros2_client::{Name, Node, Publisher, ServiceMapping, ServiceTypeName};
 
@@ -340,7 +339,7 @@ impl ParameterServices {
 }
 
 /// The server `<node>/<service>` of the rcl_interfaces service type `kind`, named as rclcpp
-/// names it, with the QoS ros2-client's own parameter services use.
+/// names it, with the services profile.
 fn server<Req, Resp>(
     node: &mut Node,
     fqn: &str,
@@ -354,8 +353,8 @@ where
     let name = Name::new(fqn, service).map_err(|e| ros2_client::CreateError::BadParameter {
         reason: format!("service name {fqn}/{service}: {e}"),
     })?;
-    let qos = QosProfile::publisher_default().history(History::KeepLast { depth: 1 });
     let kind = ServiceTypeName::new("rcl_interfaces", kind);
+    let qos = pong_msgs::qos::SERVICES;
     node.create_server(ServiceMapping::Enhanced, &name, &kind, qos.clone(), qos)
 }
 

@@ -89,6 +89,9 @@ pub struct RosArgs {
     /// its name after `__node:=`; `rosservice://` rules left out), in order: the first rule
     /// that matches a name wins, as in rcl. Names are as given; [`resolve`] expands them.
     pub remaps: Vec<(String, String)>,
+    /// Service remappings, as [`Self::remaps`] for topics: rules without a scheme and
+    /// `rosservice://` ones.
+    pub service_remaps: Vec<(String, String)>,
     /// `--enclave`/`-e`: the security enclave (for DDS Security).
     pub enclave: Option<String>,
     /// `__ns:=` if given.
@@ -190,12 +193,22 @@ impl RosArgs {
     /// rules: the first rule whose fully qualified `from` equals the name's wins, and its `to`
     /// is expanded the same way; unmatched names are returned expanded.
     pub fn remapped(&self, name: &str, namespace: &str, node: &str) -> String {
-        let full = resolve(name, namespace, node);
-        self.remaps
-            .iter()
-            .find(|(from, _)| resolve(from, namespace, node) == full)
-            .map_or(full, |(_, to)| resolve(to, namespace, node))
+        first_match(&self.remaps, name, namespace, node)
     }
+
+    /// A service name after the service rules, as [`Self::remapped`] for topics.
+    pub fn service_remapped(&self, name: &str, namespace: &str, node: &str) -> String {
+        first_match(&self.service_remaps, name, namespace, node)
+    }
+}
+
+/// `name`, fully qualified, after the first of `rules` that matches it.
+fn first_match(rules: &[(String, String)], name: &str, namespace: &str, node: &str) -> String {
+    let full = resolve(name, namespace, node);
+    rules
+        .iter()
+        .find(|(from, _)| resolve(from, namespace, node) == full)
+        .map_or(full, |(_, to)| resolve(to, namespace, node))
 }
 
 fn assignment(text: &str) -> Result<(&str, &str), RosArgsError> {
@@ -265,8 +278,12 @@ pub fn parse(args: &[String], node: &str) -> Result<RosArgs, RosArgsError> {
         if target.is_none_or(|t| t == name) {
             if let Some(from) = from.strip_prefix("rostopic://") {
                 out.remaps.push((from.to_string(), to.trim_start_matches("rostopic://").into()));
-            } else if !from.starts_with("rosservice://") {
-                out.remaps.push((from, to));
+            } else if let Some(from) = from.strip_prefix("rosservice://") {
+                let to = to.trim_start_matches("rosservice://").into();
+                out.service_remaps.push((from.to_string(), to));
+            } else {
+                out.remaps.push((from.clone(), to.clone()));
+                out.service_remaps.push((from, to));
             }
         }
     }
@@ -646,6 +663,9 @@ mod tests {
         assert_eq!(ros.remapped("failures", ns, node), "/f", "the name after __node:=");
         assert_eq!(ros.remapped("view", ns, node), "/fmrl/pair_0/shown", "to is relative too");
         assert_eq!(ros.remapped("trajectories", ns, node), "/fmrl/pair_0/trajectories");
+        assert_eq!(ros.service_remapped("trajectories", ns, node), "/no", "a service rule");
+        assert_eq!(ros.service_remapped("states", ns, node), "/other/states", "rules of both");
+        assert_eq!(ros.service_remapped("view", ns, node), "/fmrl/pair_0/view", "a topic rule");
         assert_eq!(ros.remapped("~/debug", ns, node), "/d");
         assert_eq!(ros.remapped("status", "/", node), "/status", "the root namespace");
         assert_eq!(ros.enclave.as_deref(), Some("/fmrl/pong_sim"));

@@ -195,13 +195,55 @@ pub fn endpoint_rows() -> impl Iterator<Item = (&'static str, &'static str, &'st
 /// A table of every node's endpoints in Markdown: node, topic, direction, type, QoS profile.
 pub fn endpoint_table() -> String {
     let mut out =
-        String::from("| node | topic | direction | type | QoS |\n|---|---|---|---|---|\n");
+        String::from("| node | topic or service | direction | type | QoS |\n|---|---|---|---|---|\n");
     for (node, direction, t) in endpoint_rows() {
         let qos = pong_msgs::qos::profile_name(&t.qos).unwrap_or("custom");
         out += &format!("| {node} | `{}` | {direction} | `{}` | {qos} |\n", t.name, t.ros_type());
     }
+    for s in &SERVICES {
+        out +=
+            &format!("| {} | `~/{}` | serves | `{}` | SERVICES |\n", s.node, s.name, s.ros_type());
+    }
     out
 }
+
+/// A `std_srvs/srv/Trigger` service a node offers under its private namespace (`~/name`),
+/// for a user to call with the standard type (rclpy, `ros2 service call`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PipelineService {
+    /// The node's default name (its binary).
+    pub node: &'static str,
+    /// The service's name under the node (`~/name`).
+    pub name: &'static str,
+    /// What a call does.
+    pub description: &'static str,
+}
+
+impl PipelineService {
+    /// The service type as ROS 2 tools write it.
+    pub fn ros_type(&self) -> String {
+        let (package, name) = pong_msgs::std_srvs::TRIGGER;
+        format!("{package}/srv/{name}")
+    }
+}
+
+/// The learner writes its report and checkpoint now.
+pub const WRITE_REPORT: PipelineService = PipelineService {
+    node: "learner",
+    name: "write_report",
+    description: "write the checkpoint and report.json of the run so far into output_dir now",
+};
+
+/// The learner exports its current policy.
+pub const EXPORT_POLICY: PipelineService = PipelineService {
+    node: "learner",
+    name: "export_policy",
+    description:
+        "write the current policy as output_dir/exports/policy_v<version>.fmrlpol and .onnx",
+};
+
+/// Every service of the pipeline's nodes (besides the parameter services every node has).
+pub const SERVICES: [PipelineService; 2] = [WRITE_REPORT, EXPORT_POLICY];
 
 #[doc(hidden)]
 pub use ::pong_msgs as msgs_for_dispatch;

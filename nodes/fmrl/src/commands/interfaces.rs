@@ -2,8 +2,8 @@
 //! `ros2 interface show`), for users and for the schema check against the `.msg` files; and
 //! with `--parameters`, every node's declared parameters, asked of the node binaries
 //! themselves (`fmrl_node::node::DESCRIBE_PARAMETERS`), as the table ARCHITECTURE.md holds;
-//! with `--topics`, which node publishes and subscribes to which topic
-//! (`fmrl_node::topics::ENDPOINTS`), also as ARCHITECTURE.md holds it.
+//! with `--topics`, which node publishes and subscribes to which topic and offers which
+//! service (`fmrl_node::topics::ENDPOINTS` and `SERVICES`), also as ARCHITECTURE.md holds it.
 
 use anyhow::Context as _;
 use clap::Args;
@@ -21,8 +21,8 @@ pub struct InterfacesArgs {
     /// `--json` each node's description.
     #[arg(long, conflicts_with = "topics")]
     pub parameters: bool,
-    /// Each node's topics instead of the message types: a Markdown table, or with `--json`
-    /// one object per node and topic.
+    /// Each node's topics and services instead of the message types: a Markdown table, or
+    /// with `--json` one object per node and topic or service.
     #[arg(long)]
     pub topics: bool,
 }
@@ -72,19 +72,29 @@ pub fn parameter_table(nodes: &[serde_json::Value]) -> String {
     t
 }
 
-/// One JSON object per node and topic it publishes or subscribes to.
+/// One JSON object per node and topic it publishes or subscribes to, then per service it
+/// offers.
 fn endpoint_rows() -> Vec<serde_json::Value> {
-    fmrl_node::topics::endpoint_rows()
-        .map(|(node, direction, t)| {
-            serde_json::json!({
-                "node": node,
-                "topic": t.name,
-                "direction": direction,
-                "type": t.ros_type(),
-                "qos": pong_msgs::qos::profile_name(&t.qos),
-            })
+    let topics = fmrl_node::topics::endpoint_rows().map(|(node, direction, t)| {
+        serde_json::json!({
+            "node": node,
+            "topic": t.name,
+            "direction": direction,
+            "type": t.ros_type(),
+            "qos": pong_msgs::qos::profile_name(&t.qos),
         })
-        .collect()
+    });
+    let services = fmrl_node::topics::SERVICES.iter().map(|s| {
+        serde_json::json!({
+            "node": s.node,
+            "service": format!("~/{}", s.name),
+            "direction": "serves",
+            "type": s.ros_type(),
+            "qos": pong_msgs::qos::profile_name(&pong_msgs::qos::SERVICES),
+            "description": s.description,
+        })
+    });
+    topics.chain(services).collect()
 }
 
 /// Runs `fmrl interfaces`.
