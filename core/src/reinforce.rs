@@ -79,7 +79,7 @@ pub enum ReinforceError {
 }
 
 /// Statistics of one gradient step.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct UpdateStats {
     /// Gradient steps so far, this one included.
     pub update: u64,
@@ -91,6 +91,10 @@ pub struct UpdateStats {
     pub batch_miss_rate: f64,
     /// Surrogate loss of this update.
     pub loss: f64,
+    /// Mean undiscounted return of the serves in this update's batch (+1 returned, -1 missed,
+    /// 0 cut off).
+    #[serde(default)]
+    pub mean_return: f64,
 }
 
 impl ReinforceConfig {
@@ -134,13 +138,7 @@ impl Learner {
             config: config.clone(),
             optimiser: Adam::new(&policy.net, config.learning_rate),
             buffer: UpdateBuffer::default(),
-            stats: UpdateStats {
-                update: 0,
-                env_steps: 0,
-                episodes: 0,
-                batch_miss_rate: 0.0,
-                loss: 0.0,
-            },
+            stats: UpdateStats::default(),
         })
     }
 
@@ -180,6 +178,7 @@ impl Learner {
         }
         self.stats.update += 1;
         self.stats.batch_miss_rate = self.buffer.misses as f64 / self.buffer.episodes as f64;
+        self.stats.mean_return = self.buffer.reward_sum / self.buffer.episodes as f64;
         self.stats.loss = self.buffer.apply(policy, &mut self.optimiser, self.config.entropy_bonus);
         policy.version += 1;
         Some(&self.stats)
@@ -285,6 +284,9 @@ struct UpdateBuffer {
     returns: Vec<f32>,
     episodes: usize,
     misses: usize,
+    /// Sum of the serves' undiscounted returns.
+    #[serde(default)]
+    reward_sum: f64,
 }
 
 impl UpdateBuffer {
@@ -307,6 +309,7 @@ impl UpdateBuffer {
         }
         self.episodes += 1;
         self.misses += usize::from(outcome == Outcome::Missed);
+        self.reward_sum += f64::from(reward);
     }
 
     /// Standardises the returns, takes one Adam step and empties the buffer.

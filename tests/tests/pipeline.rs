@@ -138,7 +138,47 @@ fn the_pipeline_reaches_a_policy_that_passes_held_out_serves_and_shares_work_exa
     for file in ["final.fmrlpol", "dagger.fmrlpol", "dataset.jsonl", "certificate.jsonl"] {
         assert!(dir.path().join("learner").join(file).is_file(), "{file} missing");
     }
+    check_the_metrics(&summary, &report, dir.path());
     check_the_recorded_bag(&dir.path().join("bag"));
+}
+
+/// The run's `metrics.jsonl` holds each REINFORCE update, DAgger iteration, verification round
+/// and certification of the report once (work redone after a restart replaced), and the
+/// launcher drew the learning curve from it.
+fn check_the_metrics(summary: &serde_json::Value, report: &serde_json::Value, dir: &Path) {
+    use fmrl_core::pipeline::metrics::{read, Metric};
+    let file = std::fs::File::open(dir.join("learner/metrics.jsonl")).expect("metrics.jsonl");
+    let records = read(std::io::BufReader::new(file)).expect("readable metrics");
+    let of = |kind: &str| records.iter().filter(|r| r.metric.kind() == kind).count();
+    let len = |key: &str| report[key].as_array().unwrap().len();
+    assert_eq!(of("reinforce_update") as u64, report["reinforce"]["update"].as_u64().unwrap());
+    assert_eq!(of("dagger_iteration"), len("iterations"));
+    assert_eq!(of("verification_round"), len("rounds"));
+    assert_eq!(of("certification"), len("certifications"));
+    let last_update = records.iter().rev().find_map(|r| match &r.metric {
+        Metric::ReinforceUpdate(u) => Some(u.env_steps),
+        _ => None,
+    });
+    assert_eq!(last_update, report["reinforce"]["env_steps"].as_u64());
+    let labels: Vec<u64> = records
+        .iter()
+        .filter_map(|r| match &r.metric {
+            Metric::DaggerIteration(i) => Some(i.labels_total as u64),
+            _ => None,
+        })
+        .collect();
+    let reported: Vec<u64> = report["iterations"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|i| i["labels_total"].as_u64().unwrap())
+        .collect();
+    assert_eq!(labels, reported, "the iterations' |D| in order");
+    let curve = summary["learning_curve"].as_array().expect("the run's learning curve");
+    assert_eq!(curve.len(), 2, "{curve:?}");
+    for file in curve {
+        assert!(Path::new(file.as_str().unwrap()).is_file(), "{file} missing");
+    }
 }
 
 /// The launch summary's certificate: the checker accepted the file the learner wrote, its
@@ -280,6 +320,7 @@ fn restart_after_kill(victims: &[&str]) {
         &std::fs::read_to_string(dir.path().join("learner/report.json")).unwrap(),
     )
     .unwrap();
+    check_the_metrics(&summary, &report, dir.path());
     let undiagnosed: u64 = report["iterations"]
         .as_array()
         .unwrap()

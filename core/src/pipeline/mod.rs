@@ -37,6 +37,7 @@ pub mod certification;
 mod checkpoint;
 mod gate;
 pub mod intake;
+pub mod metrics;
 pub mod pace;
 pub mod sequential;
 pub mod table;
@@ -462,13 +463,7 @@ impl Learner {
             report: PipelineReport {
                 config: None,
                 phase,
-                reinforce: UpdateStats {
-                    update: 0,
-                    env_steps: 0,
-                    episodes: 0,
-                    batch_miss_rate: 0.0,
-                    loss: 0.0,
-                },
+                reinforce: UpdateStats::default(),
                 initial_validation: None,
                 iterations: Vec::new(),
                 dagger_totals: Totals::default(),
@@ -625,6 +620,22 @@ impl Learner {
             }
             _ => String::new(),
         }
+    }
+
+    /// A cursor past the metrics of the run so far ([`metrics`]): a learner resumed from a
+    /// checkpoint writes only what it adds.
+    pub fn metrics_cursor(&self) -> metrics::MetricsCursor {
+        metrics::MetricsCursor::past(&self.report)
+    }
+
+    /// The metric records the run gained since `cursor` last moved, stamped `unix_s` (call it
+    /// after every input: see [`metrics::MetricsCursor::advance`]).
+    pub fn new_metrics(
+        &self,
+        cursor: &mut metrics::MetricsCursor,
+        unix_s: f64,
+    ) -> Vec<metrics::MetricRecord> {
+        cursor.advance(&self.report, unix_s)
     }
 
     /// The run's figures so far.

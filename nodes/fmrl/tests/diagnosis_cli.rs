@@ -332,3 +332,64 @@ fn verification_commands_refuse_bad_input_and_report_verdicts() {
     ]));
     assert!(e.contains("eta"), "{e}");
 }
+
+/// `fmrl plot run` draws a run's learning curve from the metrics its learner wrote, and
+/// refuses a file that is not one, or one with nothing to draw, saying so.
+#[test]
+fn a_runs_learning_curve_is_drawn_from_its_metrics() {
+    use fmrl_core::pipeline::metrics::{Metric, MetricRecord};
+    use fmrl_core::pipeline::IterationRecord;
+    use fmrl_core::reinforce::UpdateStats;
+    let dir = tempfile::tempdir().unwrap();
+    let update = |n: u64| {
+        Metric::ReinforceUpdate(UpdateStats {
+            update: n,
+            env_steps: 6000 * n,
+            episodes: 100 * n,
+            batch_miss_rate: 0.5 / n as f64,
+            loss: 0.1,
+            mean_return: 0.0,
+        })
+    };
+    let iteration = |n: usize| {
+        Metric::DaggerIteration(IterationRecord {
+            iteration: n,
+            policy_version: 10 + n as u64,
+            serves: 1000,
+            failures: 10 / n,
+            undiagnosed: 0,
+            labels_total: 50 * n,
+            validation_misses: 3,
+        })
+    };
+    let metrics = [update(1), update(2), iteration(1), iteration(2)]
+        .into_iter()
+        .enumerate()
+        .map(|(i, metric)| {
+            let index = match &metric {
+                Metric::ReinforceUpdate(u) => u.update,
+                Metric::DaggerIteration(it) => it.iteration as u64,
+                _ => unreachable!(),
+            };
+            let record = MetricRecord { unix_s: i as f64, index, metric };
+            serde_json::to_string(&record).unwrap() + "\n"
+        })
+        .collect::<String>();
+    let file = dir.path().join("metrics.jsonl");
+    std::fs::write(&file, &metrics).unwrap();
+    let written = json(&fmrl(&["plot", "run", "--metrics", file.to_str().unwrap(), "--json"]));
+    let files: Vec<&str> =
+        written["written"].as_array().unwrap().iter().filter_map(|f| f.as_str()).collect();
+    let beside = |ext: &str| dir.path().join(format!("learning-curve.{ext}"));
+    assert_eq!(files, [beside("svg").to_str().unwrap(), beside("png").to_str().unwrap()]);
+    let svg = std::fs::read_to_string(beside("svg")).unwrap();
+    assert!(svg.contains("2 updates") && svg.contains("2 iterations"), "the legend counts them");
+    let garbled = dir.path().join("garbled.jsonl");
+    std::fs::write(&garbled, format!("{metrics}not json\n{metrics}")).unwrap();
+    let e = error_line(&fmrl(&["plot", "run", "--metrics", garbled.to_str().unwrap()]));
+    assert!(e.contains("line 5") && e.contains("metrics.jsonl"), "{e}");
+    let empty = dir.path().join("empty.jsonl");
+    std::fs::write(&empty, "").unwrap();
+    let e = error_line(&fmrl(&["plot", "run", "--metrics", empty.to_str().unwrap()]));
+    assert!(e.contains("nothing to draw"), "{e}");
+}

@@ -16,7 +16,9 @@ use anyhow::Context as _;
 use fmrl_core::certify::check::{check, Checked};
 use fmrl_core::certify::{ServeBox, ServeSpace};
 use fmrl_core::dagger::DaggerConfig;
+use fmrl_core::export::onnx::Batch;
 use fmrl_core::pipeline::certification::CertificationConfig;
+use fmrl_core::pipeline::metrics::{MetricsCursor, METRICS_FILE};
 use fmrl_core::pipeline::pace::Pace;
 use fmrl_core::pipeline::{Command, Learner, Phase, PipelineConfig, PipelineError, PipelineReport};
 use fmrl_core::policy::{Policy, DEFAULT_HIDDEN};
@@ -31,6 +33,7 @@ use fmrl_node::ros_args::ParamValue;
 use fmrl_node::topics;
 use fmrl_node::{convert, node};
 use futures::{FutureExt, Stream, StreamExt};
+use pong_msgs::std_srvs::TriggerRequest;
 use pong_msgs::{
     CertificationRequest, CertificationResult, CertificationTask, Dataset, DatasetEdit,
     ExpertLabels, FailureEvent, PipelineStatus, PolicyWeights, TrajectoryBatch, VerificationReport,
@@ -270,6 +273,38 @@ impl Settings {
     }
 }
 
+/// The run's `metrics.jsonl` in `output_dir` ([`fmrl_core::pipeline::metrics`]), appended a
+/// whole line at a time as the learner's report grows.
+struct Metrics {
+    path: PathBuf,
+    file: std::fs::File,
+    cursor: MetricsCursor,
+}
+
+impl Metrics {
+    fn open(dir: &Path, learner: &Learner) -> anyhow::Result<Metrics> {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        let path = dir.join(METRICS_FILE);
+        let file = std::fs::OpenOptions::new().create(true).append(true).open(&path).with_context(
+            || format!("cannot open {} to append the run's metrics", path.display()),
+        )?;
+        Ok(Metrics { path, file, cursor: learner.metrics_cursor() })
+    }
+
+    /// Appends what the learner's report gained since the last call.
+    fn write_new(&mut self, learner: &Learner) -> anyhow::Result<()> {
+        use std::io::Write as _;
+        for record in learner.new_metrics(&mut self.cursor, unix_seconds()) {
+            let mut line = serde_json::to_vec(&record)?;
+            line.push(b'\n');
+            self.file
+                .write_all(&line)
+                .with_context(|| format!("cannot append to {}", self.path.display()))?;
+        }
+        Ok(())
+    }
+}
+
 /// The learner's outputs: its publishers and its checkpoint file.
 struct Outputs {
     checkpoint: PathBuf,
@@ -354,6 +389,15 @@ enum Input {
     Tick,
     /// A subscription ended.
     Closed,
+    /// A user called one of the learner's Trigger services.
+    Called(Call, ros2_client::RmwRequestId),
+}
+
+/// The learner's Trigger services ([`topics::SERVICES`]).
+#[derive(Clone, Copy, Debug)]
+enum Call {
+    WriteReport,
+    ExportPolicy,
 }
 
 impl receive::Inputs for Input {
@@ -396,6 +440,7 @@ async fn run() -> anyhow::Result<()> {
     let pong = PongConfig::default();
     let settings = Settings::read(&started)?;
     let (mut learner, first_commands) = settings.learner(&pong)?;
+    let mut metrics = Metrics::open(&settings.output_dir, &learner)?;
     learner.set_producer(&started.producer());
     if let Some(dir) = settings.checkpoint.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
@@ -407,6 +452,8 @@ async fn run() -> anyhow::Result<()> {
     let reports = started.subscription::<VerificationReport>(&topics::VERIFICATION_REPORTS)?;
     let requests = started.subscription::<CertificationRequest>(&topics::CERTIFICATION_REQUESTS)?;
     let results = started.subscription::<CertificationResult>(&topics::CERTIFICATION_RESULTS)?;
+    let write_report = started.trigger_server(&topics::WRITE_REPORT)?;
+    let export_policy = started.trigger_server(&topics::EXPORT_POLICY)?;
     let producer = started.producer();
     let mut out = Outputs {
         checkpoint: settings.checkpoint.clone(),
@@ -429,7 +476,11 @@ async fn run() -> anyhow::Result<()> {
     let reports_stream = reports.async_stream().fuse();
     let requests_stream = requests.async_stream().fuse();
     let results_stream = results.async_stream().fuse();
+    let report_calls = write_report.receive_request_stream();
+    let export_calls = export_policy.receive_request_stream();
     futures::pin_mut!(
+        report_calls,
+        export_calls,
         traj_stream,
         failure_stream,
         labels_stream,
@@ -469,12 +520,30 @@ async fn run() -> anyhow::Result<()> {
                     l.on_certification_result(&learning::key(&m.id), r, &stats, Instant::now())
                 })
             }),
+            call = report_calls.next() => called(call, Call::WriteReport),
+            call = export_calls.next() => called(call, Call::ExportPolicy),
             _ = ticker.tick().fuse() => Input::Tick,
         };
         let result = match next {
             Input::Handled(result) => result,
             Input::Skipped => continue,
             Input::Closed => break,
+            Input::Called(call, id) => {
+                let server = match call {
+                    Call::WriteReport => &write_report,
+                    Call::ExportPolicy => &export_policy,
+                };
+                let outcome = on_call(l, call, &settings, &out, &mut pace);
+                match &outcome {
+                    Ok(done) => tracing::info!(?call, "{done}"),
+                    Err(why) => tracing::warn!(?call, "refused: {why}"),
+                }
+                let response = fmrl_node::services::trigger_response(outcome);
+                if let Err(e) = server.async_send_response(id, response).await {
+                    tracing::warn!(?call, error = ?e, "cannot answer a service call");
+                }
+                continue;
+            }
             Input::Tick => match on_tick(l, &mut pace, &mut out).await? {
                 Some(result) => result,
                 None => continue,
@@ -487,6 +556,7 @@ async fn run() -> anyhow::Result<()> {
                 continue;
             }
         };
+        metrics.write_new(l)?;
         let (phase, iteration) = (l.phase(), l.iteration());
         let now = Instant::now();
         if let Some(p) = pace.on_input(now, unix_seconds(), phase, iteration, commands.len()) {
@@ -500,6 +570,75 @@ async fn run() -> anyhow::Result<()> {
         finish(&learner, &settings, &pace).await?;
     }
     Ok(())
+}
+
+/// A Trigger request as an input (an unreadable one is logged and skipped).
+fn called(
+    request: Option<ros2_client::ReadResult<(ros2_client::RmwRequestId, TriggerRequest)>>,
+    call: Call,
+) -> Input {
+    match request {
+        Some(Ok((id, _))) => Input::Called(call, id),
+        Some(Err(e)) => {
+            tracing::warn!(?call, error = %e, "unreadable service request");
+            Input::Skipped
+        }
+        None => Input::Closed,
+    }
+}
+
+/// Carries out a Trigger call: what was written, or why not.
+fn on_call(
+    learner: &Learner,
+    call: Call,
+    settings: &Settings,
+    out: &Outputs,
+    pace: &mut Pace,
+) -> Result<String, String> {
+    let dir = &settings.output_dir;
+    let version = learner.policy().version;
+    match call {
+        Call::WriteReport => {
+            out.save_checkpoint(learner, pace).map_err(|e| format!("{e:#}"))?;
+            let report = write_report(learner, dir).map_err(|e| format!("{e:#}"))?;
+            Ok(format!(
+                "wrote {} and {} (phase {}, policy version {version}, {} labels in D)",
+                report.display(),
+                out.checkpoint.display(),
+                learner.phase().as_str(),
+                learner.dataset().len()
+            ))
+        }
+        Call::ExportPolicy => {
+            let exports = dir.join("exports");
+            std::fs::create_dir_all(&exports)
+                .map_err(|e| format!("cannot create {}: {e}", exports.display()))?;
+            let policy = exports.join(format!("policy_v{version}.fmrlpol"));
+            learner
+                .policy()
+                .save(&policy)
+                .map_err(|e| format!("cannot write {}: {e}", policy.display()))?;
+            let onnx = exports.join(format!("policy_v{version}.onnx"));
+            let bytes = fmrl_core::export::onnx::to_onnx(learner.policy(), Batch::One);
+            fmrl_core::files::write_atomically(&onnx, &bytes)
+                .map_err(|e| format!("cannot write {}: {e}", onnx.display()))?;
+            Ok(format!(
+                "wrote {} and {} (policy version {version})",
+                policy.display(),
+                onnx.display()
+            ))
+        }
+    }
+}
+
+/// Writes `report.json` of the run so far into `dir`; its path.
+fn write_report(learner: &Learner, dir: &Path) -> anyhow::Result<PathBuf> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let text = serde_json::to_string_pretty(&learner.report())?;
+    let path = dir.join("report.json");
+    fmrl_core::files::write_atomically(&path, text.as_bytes())
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(path)
 }
 
 /// A batch's serves one at a time: each has its own id, de-duplicated on its own.
@@ -591,10 +730,7 @@ fn save(learner: &Learner, dir: &std::path::Path) -> anyhow::Result<serde_json::
         .save(&dataset)
         .with_context(|| format!("cannot write {}", dataset.display()))?;
     let report = learner.report();
-    let text = serde_json::to_string_pretty(&report)?;
-    let report_path = dir.join("report.json");
-    fmrl_core::files::write_atomically(&report_path, text.as_bytes())
-        .with_context(|| format!("cannot write {}", report_path.display()))?;
+    let report_path = write_report(learner, dir)?;
     let certification = certify_summary(learner, &report, dir)?;
     let last_round = report.rounds.last();
     let mut summary = serde_json::json!({

@@ -1,15 +1,16 @@
 //! `fmrl plot`: charts from the JSON that experiments write.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use clap::{Args, Subcommand};
 use fmrl_core::experiment::SampleEfficiencyResult;
+use fmrl_core::pipeline::metrics::Metric;
 use fmrl_core::verify::{CounterexampleClass, QueryResult, Verdict};
 use plotters::style::RGBColor;
 
 use super::verify::RepairResults;
-use crate::plot::{field_pairs, BallPair};
+use crate::plot::{field_pairs, BallPair, LogLogChart, Series};
 
 const GENUINE: RGBColor = RGBColor(210, 40, 40);
 const BENIGN: RGBColor = RGBColor(230, 150, 20);
@@ -72,6 +73,81 @@ pub fn robustness_figures(
     Ok(written)
 }
 
+/// The name of a run's learning curve beside its metrics, without extension.
+pub const RUN_CURVE: &str = "learning-curve";
+
+/// Draws the learning curve of the run whose metrics are in `metrics` as `<out>.svg` and
+/// `<out>.png`: the miss rate of the serves played against the serves played, for REINFORCE's
+/// batches (stochastic policy) and then DAgger's iterations (each version played greedily),
+/// with the certifications in the title. Returns the paths written: none if the run had no
+/// REINFORCE update and no DAgger iteration (a certification-only run).
+pub fn run_curve(metrics: &Path, out: &Path) -> anyhow::Result<Vec<PathBuf>> {
+    let file = std::fs::File::open(metrics)
+        .with_context(|| format!("cannot open the metrics '{}'", metrics.display()))?;
+    let records = fmrl_core::pipeline::metrics::read(std::io::BufReader::new(file))
+        .with_context(|| format!("cannot read '{}'", metrics.display()))?;
+    let mut reinforce = Vec::new();
+    let mut dagger = Vec::new();
+    let mut certifications = Vec::new();
+    let mut reinforce_serves = 0u64;
+    let mut dagger_serves = 0u64;
+    for r in &records {
+        match &r.metric {
+            Metric::ReinforceUpdate(u) => {
+                reinforce_serves = u.episodes;
+                reinforce.push((u.episodes as f64, 100.0 * u.batch_miss_rate));
+            }
+            Metric::DaggerIteration(i) if i.serves > 0 => {
+                dagger_serves += i.serves;
+                let rate = 100.0 * i.failures as f64 / i.serves as f64;
+                dagger.push(((reinforce_serves + dagger_serves) as f64, rate));
+            }
+            Metric::Certification(c) => certifications.push(c.fractions.certified),
+            _ => {}
+        }
+    }
+    if reinforce.is_empty() && dagger.is_empty() {
+        return Ok(Vec::new());
+    }
+    let series = [
+        Series {
+            name: format!("REINFORCE: misses of each update's batch ({} updates)", reinforce.len()),
+            points: reinforce,
+            color: RGBColor(200, 60, 40),
+        },
+        Series {
+            name: format!(
+                "DAgger: misses of each iteration's serves ({} iterations)",
+                dagger.len()
+            ),
+            points: dagger,
+            color: RGBColor(40, 90, 200),
+        },
+    ];
+    let certified = match certifications.last() {
+        Some(f) => format!(
+            "; {} certification(s), the last certified {:.6}% of the serve space",
+            certifications.len(),
+            100.0 * f
+        ),
+        None => String::new(),
+    };
+    let title = format!("Miss rate of the serves played during the run{certified}");
+    // A batch without a miss is drawn at the bottom line of the log axis.
+    let floor = 0.01;
+    let y_label = format!("miss rate, % (0 drawn at {floor}%)");
+    let (svg, png) = (out.with_extension("svg"), out.with_extension("png"));
+    LogLogChart {
+        title: &title,
+        x_label: "serves played (log scale)",
+        y_label: &y_label,
+        series: &series,
+        y_floor: floor,
+    }
+    .write(&svg, &png)?;
+    Ok(vec![svg, png])
+}
+
 /// Charts.
 #[derive(Subcommand)]
 pub enum PlotCommand {
@@ -80,6 +156,24 @@ pub enum PlotCommand {
     /// The paper's figures 1 and 2: ball positions whose actions differ, before and after
     /// repair, from `fmrl repair --results-out`.
     Robustness(RobustnessArgs),
+    /// One run's learning curve, from the `metrics.jsonl` its learner wrote (`fmrl launch`
+    /// draws it at the end of a run, beside report.json).
+    Run(RunArgs),
+}
+
+/// Arguments of `fmrl plot run`.
+#[derive(Args)]
+pub struct RunArgs {
+    /// The run's metrics (`<run>/learner/metrics.jsonl`).
+    #[arg(long, value_name = "FILE")]
+    pub metrics: PathBuf,
+    /// Output path without extension; `.svg` and `.png` are written [default: learning-curve
+    /// beside the metrics].
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Print one JSON object (the files written).
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// Arguments of `fmrl plot robustness`.
@@ -116,6 +210,7 @@ impl PlotCommand {
         match self {
             PlotCommand::Learning(a) => a.json,
             PlotCommand::Robustness(a) => a.json,
+            PlotCommand::Run(a) => a.json,
         }
     }
 }
@@ -155,6 +250,18 @@ pub fn run(command: PlotCommand) -> anyhow::Result<()> {
                 )
             })?;
             report(&robustness_figures(&results, &args.out)?, args.json)
+        }
+        PlotCommand::Run(args) => {
+            let out = args.out.clone().unwrap_or_else(|| {
+                args.metrics.parent().unwrap_or(std::path::Path::new(".")).join(RUN_CURVE)
+            });
+            let written = run_curve(&args.metrics, &out)?;
+            anyhow::ensure!(
+                !written.is_empty(),
+                "'{}' holds no REINFORCE update and no DAgger iteration: nothing to draw",
+                args.metrics.display()
+            );
+            report(&written, args.json)
         }
     }
 }

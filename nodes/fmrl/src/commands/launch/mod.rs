@@ -269,10 +269,17 @@ pub fn run(args: LaunchArgs) -> anyhow::Result<()> {
         false => None,
     };
     let map = certificate_map(&learner_out)?;
+    let metrics = learner_out.join(fmrl_core::pipeline::metrics::METRICS_FILE);
+    let curve = crate::commands::plot::run_curve(
+        &metrics,
+        &learner_out.join(crate::commands::plot::RUN_CURVE),
+    )?;
     let summary = serde_json::json!({
         "out": out,
         "bag": (!args.no_record).then(|| out.join("bag")),
         "certificate_map": map,
+        "metrics": metrics,
+        "learning_curve": curve,
         "domain_id": domain,
         "wall_seconds": wall,
         "learner": learner_summary,
