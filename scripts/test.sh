@@ -12,8 +12,9 @@ cargo clippy --workspace --all-targets --locked -- -D warnings
 echo "== cargo build (every binary: the end-to-end tests start them as processes)"
 cargo build --workspace --bins --locked
 cargo build --workspace --examples --locked
-echo "== benchmark peer (ddsperf, pinned; the bench smoke test runs it)"
+echo "== benchmark peer (ddsperf, pinned; the bench smoke test runs it) and tmux (pinned; the dashboard's test drives it)"
 ./scripts/setup-bench.sh
+./scripts/setup-debian.sh
 echo "== cargo test"
 cargo test --workspace --locked
 echo "== fuzz targets, 10 s each (scripts/fuzz.sh; the full run is 1,000,000 executions each)"

@@ -51,8 +51,8 @@ impl Metric {
 pub struct MetricRecord {
     /// Seconds since the Unix epoch when the learner saw it.
     pub unix_s: f64,
-    /// Its number within its kind: the update, iteration or round number, or for
-    /// certifications 1, 2, ... in order.
+    /// Its number within its kind: the REINFORCE update, or 1, 2, ... for the run's DAgger
+    /// iterations, verification rounds and certifications in order.
     pub index: u64,
     /// The event.
     #[serde(flatten)]
@@ -89,13 +89,15 @@ impl MetricsCursor {
             let metric = Metric::ReinforceUpdate(report.reinforce.clone());
             out.push(MetricRecord { unix_s, index: report.reinforce.update, metric });
         }
-        for i in &report.iterations[self.iterations.min(report.iterations.len())..] {
+        for (n, i) in report.iterations.iter().enumerate().skip(self.iterations) {
             let metric = Metric::DaggerIteration(i.clone());
-            out.push(MetricRecord { unix_s, index: i.iteration as u64, metric });
+            out.push(MetricRecord { unix_s, index: n as u64 + 1, metric });
         }
-        for r in &report.rounds[self.rounds.min(report.rounds.len())..] {
+        // A round's own number starts again with each verification phase: the index counts
+        // the run's rounds.
+        for (n, r) in report.rounds.iter().enumerate().skip(self.rounds) {
             let metric = Metric::VerificationRound(r.clone());
-            out.push(MetricRecord { unix_s, index: u64::from(r.round), metric });
+            out.push(MetricRecord { unix_s, index: n as u64 + 1, metric });
         }
         let certifications = &report.certifications;
         for (n, c) in certifications.iter().enumerate().skip(self.certifications) {

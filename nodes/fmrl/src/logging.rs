@@ -17,8 +17,32 @@ pub struct SuspendedStderr {
     bars: MultiProgress,
 }
 
+/// Log output held while a full-screen view is drawn (`None`: not held).
+static HELD: std::sync::Mutex<Option<Vec<u8>>> = std::sync::Mutex::new(None);
+/// Most log bytes held; later lines are dropped.
+const HELD_BYTES: usize = 1 << 20;
+
+/// While it lives, log lines are held instead of written over a full-screen view; dropped,
+/// it prints them.
+pub struct HeldLogs;
+
+impl Drop for HeldLogs {
+    fn drop(&mut self) {
+        let held = HELD.lock().unwrap_or_else(|e| e.into_inner()).take();
+        if let Some(bytes) = held {
+            let _ = std::io::stderr().write_all(&bytes);
+        }
+    }
+}
+
 impl Write for SuspendedStderr {
     fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        if let Some(held) = HELD.lock().unwrap_or_else(|e| e.into_inner()).as_mut() {
+            if held.len() + buf.len() <= HELD_BYTES {
+                held.extend_from_slice(buf);
+            }
+            return Ok(buf.len());
+        }
         self.bars.suspend(|| std::io::stderr().write_all(buf))?;
         Ok(buf.len())
     }
@@ -54,6 +78,12 @@ impl Output {
             .with_ansi(std::io::stderr().is_terminal())
             .init();
         Ok(output)
+    }
+
+    /// Holds log lines until the guard is dropped (for a full-screen view).
+    pub fn hold_logs(&self) -> HeldLogs {
+        *HELD.lock().unwrap_or_else(|e| e.into_inner()) = Some(Vec::new());
+        HeldLogs
     }
 
     /// A progress bar counting to `total` in `unit`s.

@@ -63,6 +63,9 @@ enum Command {
     /// Prove that a controller returns every serve: a certificate over the whole serve space
     /// (`fmrl certify check CERT` re-checks one independently).
     Certify(commands::certify::CertifyArgs),
+    /// A live dashboard of a running pipeline or a replayed bag: phase, labels, misses,
+    /// certification and its map, nodes and topic rates, and /rosout's warnings.
+    Watch(commands::watch::WatchArgs),
 }
 
 fn main() -> ExitCode {

@@ -14,6 +14,7 @@ pub mod plot;
 pub mod train;
 pub mod verification;
 pub mod verify;
+pub mod watch;
 
 use std::path::Path;
 
@@ -41,6 +42,7 @@ pub fn wants_json(command: &Command) -> bool {
         Command::Bag(b) => b.json(),
         Command::Bench(args) => args.json,
         Command::Certify(args) => args.json(),
+        Command::Watch(args) => args.json,
     }
 }
 
@@ -61,6 +63,7 @@ pub fn run(command: Command, output: &Output) -> anyhow::Result<()> {
         Command::Bag(b) => bag::run(b, output),
         Command::Bench(args) => bench::run(args),
         Command::Certify(args) => certify::run(args, output),
+        Command::Watch(args) => watch::run(args, output),
     }
 }
 
