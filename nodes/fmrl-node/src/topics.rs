@@ -194,8 +194,9 @@ pub fn endpoint_rows() -> impl Iterator<Item = (&'static str, &'static str, &'st
 
 /// A table of every node's endpoints in Markdown: node, topic, direction, type, QoS profile.
 pub fn endpoint_table() -> String {
-    let mut out =
-        String::from("| node | topic or service | direction | type | QoS |\n|---|---|---|---|---|\n");
+    let mut out = String::from(
+        "| node | topic or service | direction | type | QoS |\n|---|---|---|---|---|\n",
+    );
     for (node, direction, t) in endpoint_rows() {
         let qos = pong_msgs::qos::profile_name(&t.qos).unwrap_or("custom");
         out += &format!("| {node} | `{}` | {direction} | `{}` | {qos} |\n", t.name, t.ros_type());
