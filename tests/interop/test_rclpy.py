@@ -192,11 +192,11 @@ def test_rclpy_lists_nodes_topics_and_reaches_parameters(probe_then_nodes):
 def test_a_live_parameter_takes_effect_while_the_node_runs(trained, tmp_path):
     """pong_sim reads its live parameters again after a change: view_games set through the
     parameter service changes the very next frames of the view, while the pair plays on. Started
-    with use_sim_time:=true, it stamps the view with the time rclpy publishes on /clock, and the
-    view's frame id is its parameter."""
+    with use_sim_time:=true, it stamps the view and its /parameter_events with the time rclpy
+    publishes on /clock, and the view's frame id is its parameter."""
     import rclpy
     from builtin_interfaces.msg import Time
-    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.msg import Parameter, ParameterEvent, ParameterType, ParameterValue
     from rcl_interfaces.srv import SetParameters
     from rosgraph_msgs.msg import Clock
     from visualization_msgs.msg import MarkerArray
@@ -208,6 +208,8 @@ def test_a_live_parameter_takes_effect_while_the_node_runs(trained, tmp_path):
     probe = rclpy.create_node("fmrl_live_probe")
     frames = []
     probe.create_subscription(MarkerArray, "/live/view", frames.append, 10)
+    events = []
+    probe.create_subscription(ParameterEvent, "/parameter_events", events.append, 10)
     clock = probe.create_publisher(Clock, "/clock", 10)
     settled = time.time() + SETTLE_S
     while time.time() < settled:
@@ -244,6 +246,9 @@ def test_a_live_parameter_takes_effect_while_the_node_runs(trained, tmp_path):
         frames.clear()
         assert frame_with(8), f"no frame of two games after the change: {[len(f.markers) for f in frames]}"
         assert {m.header.frame_id for f in frames for m in f.markers} == {"pong"}
+        change = [e for e in events if e.node == "/live/pong_sim"]
+        assert [p.name for e in change for p in e.changed_parameters] == ["view_games"], events
+        assert (change[0].stamp.sec, change[0].stamp.nanosec) == (1234, 5), "stamped by /clock"
     finally:
         stop(probe, procs)
 

@@ -534,7 +534,14 @@ impl Started {
     /// spinner.
     pub fn spawn_spinner(&mut self) -> Result<(), StartError> {
         let spinner = self.node.spinner().map_err(|e| dds("start the ROS spinner", e))?;
-        if let Some(services) = self.services.take() {
+        if let Some(mut services) = self.services.take() {
+            if let Some(clock) = &self.clock {
+                let latest = clock.latest.clone();
+                services = services.with_clock(move || {
+                    let t = *latest.lock().unwrap_or_else(|e| e.into_inner());
+                    ros2_client::builtin_interfaces::Time::new(t.sec, t.nanosec)
+                });
+            }
             tokio::spawn(services.serve());
         }
         if let Some(clock) = &self.clock {

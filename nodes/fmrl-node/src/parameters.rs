@@ -243,6 +243,9 @@ pub struct ParameterServices {
     list: ros2_client::Server<srv::ListParametersRequest, srv::ListParametersResponse>,
     describe: ros2_client::Server<srv::DescribeParametersRequest, srv::DescribeParametersResponse>,
     events: Publisher<raw::ParameterEvent>,
+    /// The node's clock, which stamps the events (the system clock, or `/clock` under
+    /// `use_sim_time`).
+    clock: Box<dyn Fn() -> Time + Send + Sync>,
 }
 
 impl ParameterServices {
@@ -264,13 +267,33 @@ impl ParameterServices {
             events: node.create_publisher(events, None)?,
             node: fqn,
             store,
+            clock: Box::new(Time::now),
         })
+    }
+
+    /// Stamps the parameter events with `clock` instead of the system clock.
+    pub fn with_clock(
+        mut self,
+        clock: impl Fn() -> Time + Send + Sync + 'static,
+    ) -> ParameterServices {
+        self.clock = Box::new(clock);
+        self
     }
 
     /// Answers requests until the node ends.
     pub async fn serve(self) {
-        let ParameterServices { store, node, get, types, set, atomic, list, describe, events } =
-            self;
+        let ParameterServices {
+            store,
+            node,
+            get,
+            types,
+            set,
+            atomic,
+            list,
+            describe,
+            events,
+            clock,
+        } = self;
         let mut get_s = Box::pin(get.receive_request_stream());
         let mut types_s = Box::pin(types.receive_request_stream());
         let mut set_s = Box::pin(set.receive_request_stream());
@@ -280,12 +303,13 @@ impl ParameterServices {
         let publish = |changed: Vec<raw::Parameter>| {
             let events = &events;
             let node = node.clone();
+            let stamp = clock();
             async move {
                 if changed.is_empty() {
                     return;
                 }
                 let event = raw::ParameterEvent {
-                    stamp: Time::now(),
+                    stamp,
                     node,
                     new_parameters: Vec::new(),
                     changed_parameters: changed,
