@@ -151,15 +151,18 @@ fn check_the_metrics(summary: &serde_json::Value, report: &serde_json::Value, di
     let records = read(std::io::BufReader::new(file)).expect("readable metrics");
     let of = |kind: &str| records.iter().filter(|r| r.metric.kind() == kind).count();
     let len = |key: &str| report[key].as_array().unwrap().len();
-    assert_eq!(of("reinforce_update") as u64, report["reinforce"]["update"].as_u64().unwrap());
     assert_eq!(of("dagger_iteration"), len("iterations"));
     assert_eq!(of("verification_round"), len("rounds"));
     assert_eq!(of("certification"), len("certifications"));
-    let last_update = records.iter().rev().find_map(|r| match &r.metric {
-        Metric::ReinforceUpdate(u) => Some(u.env_steps),
-        _ => None,
-    });
-    assert_eq!(last_update, report["reinforce"]["env_steps"].as_u64());
+    let updates: Vec<u64> = records
+        .iter()
+        .filter_map(|r| match &r.metric {
+            Metric::ReinforceUpdate(u) => Some(u.update),
+            _ => None,
+        })
+        .collect();
+    let total = report["reinforce"]["update"].as_u64().unwrap();
+    assert_eq!(updates, (1..=total).collect::<Vec<_>>(), "every update once, in order");
     let labels: Vec<u64> = records
         .iter()
         .filter_map(|r| match &r.metric {

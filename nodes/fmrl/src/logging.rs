@@ -86,6 +86,13 @@ impl Output {
         HeldLogs
     }
 
+    /// A line of progress with no total: elapsed time and a message.
+    pub fn spinner(&self) -> ProgressBar {
+        let style = ProgressStyle::with_template("{spinner} [{elapsed_precise}] {wide_msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_spinner());
+        self.bars.add(ProgressBar::new_spinner().with_style(style))
+    }
+
     /// A progress bar counting to `total` in `unit`s.
     pub fn bar(&self, total: u64, unit: &str) -> ProgressBar {
         let style = ProgressStyle::with_template(&format!(

@@ -59,7 +59,7 @@ pub fn run(command: Command, output: &Output) -> anyhow::Result<()> {
         Command::Interfaces(args) => interfaces::run(args),
         Command::Verify(args) => verify::run_verify(args, output),
         Command::Repair(args) => verify::run_repair(args, output),
-        Command::Launch(args) => launch::run(args),
+        Command::Launch(args) => launch::run(args, output),
         Command::Bag(b) => bag::run(b, output),
         Command::Bench(args) => bench::run(args),
         Command::Certify(args) => certify::run(args, output),

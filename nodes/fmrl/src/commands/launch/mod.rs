@@ -18,6 +18,7 @@ use std::time::{Duration, Instant};
 use anyhow::Context as _;
 use clap::Args;
 use fmrl_core::eval::held_out;
+use fmrl_core::pipeline::metrics::{Metric, MetricRecord};
 use fmrl_core::pong::PongConfig;
 use nix::sys::signal::{kill, Signal};
 use nix::unistd::Pid;
@@ -189,7 +190,7 @@ fn emit(args: &LaunchArgs, specs: &[ProcessSpec]) -> anyhow::Result<()> {
 }
 
 /// Runs the launch.
-pub fn run(args: LaunchArgs) -> anyhow::Result<()> {
+pub fn run(args: LaunchArgs, output: &crate::logging::Output) -> anyhow::Result<()> {
     let overrides =
         args.overrides.iter().map(|o| parse_override(o)).collect::<Result<Vec<_>, _>>()?;
     if !args.params_file.is_file() {
@@ -238,8 +239,11 @@ pub fn run(args: LaunchArgs) -> anyhow::Result<()> {
         .build()
         .context("cannot start the runtime")?;
     let started = Instant::now();
+    let metrics = learner_out.join(fmrl_core::pipeline::metrics::METRICS_FILE);
+    let progress = Progress::new(output, has_learner.then_some(metrics.as_path()));
     let (learner_summary, phases, restarts) =
-        runtime.block_on(supervise(&args, specs, &bin_dir, &logs, domain))?;
+        runtime.block_on(supervise(&args, specs, &bin_dir, &logs, domain, &progress))?;
+    progress.bar.finish_and_clear();
     let wall = started.elapsed().as_secs_f64();
     if !has_learner {
         let summary = serde_json::json!({
@@ -269,7 +273,6 @@ pub fn run(args: LaunchArgs) -> anyhow::Result<()> {
         false => None,
     };
     let map = certificate_map(&learner_out)?;
-    let metrics = learner_out.join(fmrl_core::pipeline::metrics::METRICS_FILE);
     let curve = crate::commands::plot::run_curve(
         &metrics,
         &learner_out.join(crate::commands::plot::RUN_CURVE),
@@ -343,6 +346,7 @@ async fn supervise(
     bin_dir: &Path,
     logs: &Path,
     domain: u16,
+    progress: &Progress,
 ) -> anyhow::Result<(serde_json::Value, Vec<cpu::PhaseCpu>, Restarts)> {
     let has_learner = specs.iter().any(|s| s.binary == "learner");
     // Signal handlers first, for the whole run: a signal never finds the launcher unprepared
@@ -422,6 +426,8 @@ async fn supervise(
         if learner_done {
             break Ok(());
         }
+        let restarts: u32 = running.iter().map(|r| r.restarts).sum();
+        progress.update(running.len(), restarts);
     };
     let ended = unix_seconds();
     // Stop everything that still runs: SIGTERM, then SIGKILL after a grace period. The
@@ -470,6 +476,81 @@ async fn supervise(
 
 /// Draws the map of the learner's certificate (`certificate-map.png` and `.svg` beside it), if
 /// the learner wrote one; the files drawn.
+/// The launch's progress line: the nodes, their restarts and the learner's latest metric
+/// record (read from the run's `metrics.jsonl` as it grows).
+struct Progress {
+    bar: indicatif::ProgressBar,
+    metrics: Option<PathBuf>,
+    latest: std::cell::RefCell<(u64, String)>,
+}
+
+impl Progress {
+    fn new(output: &crate::logging::Output, metrics: Option<&Path>) -> Progress {
+        let bar = output.spinner();
+        bar.enable_steady_tick(Duration::from_millis(250));
+        Progress {
+            bar,
+            metrics: metrics.map(Path::to_path_buf),
+            latest: std::cell::RefCell::new((0, "the learner has no metric yet".into())),
+        }
+    }
+
+    /// Shows the nodes, the restarts and what the metrics file gained since the last call.
+    fn update(&self, nodes: usize, restarts: u32) {
+        let mut latest = self.latest.borrow_mut();
+        let (read, describe) = &mut *latest;
+        if let Some(new) = self.metrics.as_deref().and_then(|p| appended(p, *read)) {
+            // Whole lines only: the learner may be writing the last one.
+            let whole = new.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+            if let Some(record) = new[..whole]
+                .split(|&b| b == b'\n')
+                .rev()
+                .find_map(|line| serde_json::from_slice::<MetricRecord>(line).ok())
+            {
+                *describe = describe_metric(&record);
+            }
+            *read += whole as u64;
+        }
+        self.bar.set_message(format!("{nodes} nodes, {restarts} restarts; {describe}"));
+    }
+}
+
+/// What `path` holds past its first `offset` bytes (none if it cannot be read).
+fn appended(path: &Path, offset: u64) -> Option<Vec<u8>> {
+    use std::io::{Read, Seek, SeekFrom};
+    let mut file = std::fs::File::open(path).ok()?;
+    file.seek(SeekFrom::Start(offset)).ok()?;
+    let mut new = Vec::new();
+    file.read_to_end(&mut new).ok()?;
+    Some(new)
+}
+
+/// One line about a metric record, for the progress line.
+fn describe_metric(record: &MetricRecord) -> String {
+    match &record.metric {
+        Metric::ReinforceUpdate(u) => format!(
+            "REINFORCE update {}: {} ticks, {:.1}% of the batch missed",
+            u.update,
+            u.env_steps,
+            100.0 * u.batch_miss_rate
+        ),
+        Metric::DaggerIteration(i) => format!(
+            "DAgger iteration {}: {} of {} serves missed, |D| {}",
+            record.index, i.failures, i.serves, i.labels_total
+        ),
+        Metric::VerificationRound(r) => format!(
+            "verification round {}: {} queries, {} genuine counterexamples",
+            record.index, r.queries, r.summary.genuine
+        ),
+        Metric::Certification(c) => format!(
+            "certification {}: {:.4}% certified, {} failing boxes",
+            record.index,
+            100.0 * c.fractions.certified,
+            c.counts.failing
+        ),
+    }
+}
+
 fn certificate_map(learner_out: &Path) -> anyhow::Result<Vec<PathBuf>> {
     let path = learner_out.join("certificate.jsonl");
     if !path.is_file() {
