@@ -23,6 +23,42 @@ SMALL_PIPELINE = ["learner:reinforce_steps=200000", "learner:max_iterations=3", 
                   "learner:validation_serves=1000", "learner:repair_rounds=1", "learner:certify_rounds=1"]
 
 
+# A Fast DDS participant in its first second (its initial announcements) that discovers fmrl
+# nodes while they are still creating their endpoints sometimes never reports some of them,
+# although it acknowledges their SEDP data (1 run in 10-40 here; 0 in 40 with a participant
+# 2.5 s old; docs/RELIABILITY.md). So an rclpy probe joins first and settles, as a running
+# `ros2 daemon` would have, and the nodes start under its eyes.
+SETTLE_S = 3.0
+
+
+def rclpy_probe(name: str, domain: int):
+    """rclpy (Fast DDS) started on `domain`, and a node `name` of it."""
+    import rclpy
+    os.environ["ROS_DOMAIN_ID"] = str(domain)
+    os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+    rclpy.init()
+    return rclpy.create_node(name)
+
+
+def settle(probe):
+    """Spins the probe for SETTLE_S, before any node it checks starts."""
+    import rclpy
+    import time
+    settled = time.time() + SETTLE_S
+    while time.time() < settled:
+        rclpy.spin_once(probe, timeout_sec=0.1)
+
+
+def stop(probe, procs):
+    """Ends the rclpy probe, then each node by SIGTERM, on which it must exit cleanly."""
+    import rclpy
+    probe.destroy_node()
+    rclpy.shutdown()
+    for p in procs:
+        p.terminate()
+        assert p.wait(timeout=10) == 0, "a node must exit cleanly on SIGTERM"
+
+
 def fmrl(*args: str) -> str:
     done = subprocess.run([fmrl_bin(), "--quiet", "--log-level", "warn", *args], capture_output=True, text=True)
     assert done.returncode == 0, f"fmrl {' '.join(args)} failed: {done.stderr}"

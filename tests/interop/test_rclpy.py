@@ -17,15 +17,7 @@ import time
 import numpy as np
 import pytest
 
-from conftest import ROOT, fmrl_bin
-
-
-# A Fast DDS participant in its first second (its initial announcements) that discovers fmrl
-# nodes while they are still creating their endpoints sometimes never reports some of them,
-# although it acknowledges their SEDP data (1 run in 10-40 here; 0 in 40 with a participant
-# 2.5 s old; docs/RELIABILITY.md). So the probe joins first and settles, as a running
-# `ros2 daemon` would have, and the nodes start under its eyes.
-SETTLE_S = 3.0
+from conftest import ROOT, fmrl_bin, rclpy_probe, settle, stop
 
 
 def rosout_records(node):
@@ -40,29 +32,11 @@ def rosout_records(node):
     return records
 
 
-def stop(probe, procs):
-    """Ends the rclpy probe, then each node by SIGTERM, on which it must exit cleanly."""
-    import rclpy
-    probe.destroy_node()
-    rclpy.shutdown()
-    for p in procs:
-        p.terminate()
-        assert p.wait(timeout=10) == 0, "a node must exit cleanly on SIGTERM"
-
-
 @pytest.fixture
 def probe_then_nodes(trained, tmp_path):
-    """An rclpy probe node that has run SETTLE_S, then pong_sim and policy_actor in /ros."""
-    import rclpy
-
-    domain = 200 + os.getpid() % 30
-    os.environ["ROS_DOMAIN_ID"] = str(domain)
-    os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
-    rclpy.init()
-    probe = rclpy.create_node("fmrl_interop_probe")
-    settled = time.time() + SETTLE_S
-    while time.time() < settled:
-        rclpy.spin_once(probe, timeout_sec=0.1)
+    """An rclpy probe node that has settled, then pong_sim and policy_actor in /ros."""
+    probe = rclpy_probe("fmrl_interop_probe", 200 + os.getpid() % 30)
+    settle(probe)
     binaries = pathlib.Path(fmrl_bin()).parent
     env = dict(os.environ)
     procs = [
@@ -201,19 +175,13 @@ def test_a_live_parameter_takes_effect_while_the_node_runs(trained, tmp_path):
     from rosgraph_msgs.msg import Clock
     from visualization_msgs.msg import MarkerArray
 
-    domain = 170 + os.getpid() % 10
-    os.environ["ROS_DOMAIN_ID"] = str(domain)
-    os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
-    rclpy.init()
-    probe = rclpy.create_node("fmrl_live_probe")
+    probe = rclpy_probe("fmrl_live_probe", 170 + os.getpid() % 10)
     frames = []
     probe.create_subscription(MarkerArray, "/live/view", frames.append, 10)
     events = []
     probe.create_subscription(ParameterEvent, "/parameter_events", events.append, 10)
     clock = probe.create_publisher(Clock, "/clock", 10)
-    settled = time.time() + SETTLE_S
-    while time.time() < settled:
-        rclpy.spin_once(probe, timeout_sec=0.1)
+    settle(probe)
     binaries = pathlib.Path(fmrl_bin()).parent
     log = tmp_path / "pong_sim.log"
     procs = [

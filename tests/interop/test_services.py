@@ -7,10 +7,8 @@ import json
 import os
 import pathlib
 import subprocess
-import time
 
-from conftest import fmrl, fmrl_bin
-from test_rclpy import SETTLE_S, stop
+from conftest import fmrl, fmrl_bin, rclpy_probe, settle, stop
 
 
 def call(probe, service, timeout=30.0):
@@ -38,15 +36,8 @@ def learner(tmp_path, name, output_dir, policy):
 
 
 def test_rclpy_calls_the_learners_trigger_services(trained, tmp_path):
-    import rclpy
-
-    os.environ["ROS_DOMAIN_ID"] = str(170 + os.getpid() % 30)
-    os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
-    rclpy.init()
-    probe = rclpy.create_node("fmrl_services_probe")
-    settled = time.time() + SETTLE_S
-    while time.time() < settled:
-        rclpy.spin_once(probe, timeout_sec=0.1)
+    probe = rclpy_probe("fmrl_services_probe", 140 + os.getpid() % 30)
+    settle(probe)
     out = tmp_path / "run"
     # A run directory whose `exports` is a regular file: no policy can be exported into it.
     blocked = tmp_path / "blocked_run"

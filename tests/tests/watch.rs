@@ -2,32 +2,16 @@
 //! pipeline (a simulator/actor pair, the learner and the recorder; no diagnoser, so the
 //! learner warns on `/rosout` that answers are missing), the screen shows the learner's phase,
 //! the nodes alive with their traffic, the topics and the warning, and `q` quits with status 0.
+//! The launch, in a terminal of its own, shows its progress line, and Ctrl-C ends it.
 //! `--json --duration` gives the same view as data: the id-only readers count topics they do
 //! not decode whole. Then the player replays the recorded bag and the watch shows its topics
 //! and, for the recorded producers, that no such node is running.
 
 use std::path::Path;
-use std::process::{Child, Command, Output, Stdio};
+use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 use fmrl_e2e::{binary, private_domain};
-
-struct Killed(Child);
-
-impl Drop for Killed {
-    fn drop(&mut self) {
-        let _ = Command::new("kill").args(["-INT", &self.0.id().to_string()]).status();
-        let deadline = Instant::now() + Duration::from_secs(20);
-        while Instant::now() < deadline {
-            if let Ok(Some(_)) = self.0.try_wait() {
-                return;
-            }
-            std::thread::sleep(Duration::from_millis(100));
-        }
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
 
 /// tmux on a socket of this test's own, so no user's tmux server is touched.
 struct Tmux {
@@ -41,15 +25,22 @@ impl Tmux {
         })
     }
 
-    fn screen(&self) -> String {
-        String::from_utf8_lossy(&self.run(&["capture-pane", "-p", "-t", "watch"]).stdout).into()
+    fn screen(&self, session: &str) -> String {
+        String::from_utf8_lossy(&self.run(&["capture-pane", "-p", "-t", session]).stdout).into()
     }
 
-    /// The screen once every one of `wanted` is on it, or a panic with the last screen.
-    fn wait_for(&self, wanted: &[&str], limit: Duration) -> String {
+    /// Runs `command` in a new terminal (180 x 50) named `session`.
+    fn start(&self, session: &str, command: &str) {
+        let args = ["new-session", "-d", "-s", session, "-x", "180", "-y", "50", command];
+        let started = self.run(&args);
+        assert!(started.status.success(), "{}", String::from_utf8_lossy(&started.stderr));
+    }
+
+    /// The screen of `session` once every one of `wanted` is on it, or a panic with it.
+    fn wait_for(&self, session: &str, wanted: &[&str], limit: Duration) -> String {
         let deadline = Instant::now() + limit;
         loop {
-            let screen = self.screen();
+            let screen = self.screen(session);
             if wanted.iter().all(|w| screen.contains(w)) {
                 return screen;
             }
@@ -108,32 +99,23 @@ fn the_dashboard_shows_a_running_pipeline_and_a_replayed_bag() {
     let tmp = tempfile::tempdir().unwrap();
     let run = tmp.path().join("run");
     let domain = private_domain(0).to_string();
-    let launch = Killed(
-        fmrl()
-            .current_dir(env!("CARGO_MANIFEST_DIR").to_string() + "/..")
-            .args(["--quiet", "launch", "--only", "pong_sim,policy_actor,learner,recorder"])
-            .args(["--domain-id", &domain, "--time-limit-s", "300", "--out"])
-            .arg(&run)
-            .args([
-                "--set",
-                "learner:reinforce_steps=100000",
-                "--set",
-                "learner:answer_timeout_s=1",
-            ])
-            .stdout(Stdio::null())
-            .stderr(std::fs::File::create(tmp.path().join("launch.log")).unwrap())
-            .spawn()
-            .unwrap(),
-    );
     let tmux = Tmux { socket: format!("fmrl-watch-test-{}", std::process::id()) };
-    let command = format!(
-        "{} watch --domain-id {domain} --refresh-ms 300; echo WATCH-EXIT=$?; sleep 600",
-        binary("fmrl").display()
+    let fmrl = binary("fmrl").display().to_string();
+    let repo = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
+    let launch = format!(
+        "cd {repo} && {fmrl} --log-level warn launch --only pong_sim,policy_actor,learner,recorder \
+         --domain-id {domain} --time-limit-s 300 --out {} \
+         --set learner:reinforce_steps=100000 --set learner:answer_timeout_s=1; \
+         echo LAUNCH-EXIT=$?; sleep 600",
+        run.display(),
     );
-    let started =
-        tmux.run(&["new-session", "-d", "-s", "watch", "-x", "180", "-y", "50", &command]);
-    assert!(started.status.success(), "{}", String::from_utf8_lossy(&started.stderr));
+    tmux.start("launch", &launch);
+    let watch = format!(
+        "{fmrl} watch --domain-id {domain} --refresh-ms 300; echo WATCH-EXIT=$?; sleep 600"
+    );
+    tmux.start("watch", &watch);
     let screen = tmux.wait_for(
+        "watch",
         &[
             "phase       dagger",
             "/fmrl/learner",
@@ -161,8 +143,11 @@ fn the_dashboard_shows_a_running_pipeline_and_a_replayed_bag() {
     }
     assert!(!live["warnings"].as_array().unwrap().is_empty(), "{live}");
     assert!(tmux.run(&["send-keys", "-t", "watch", "q"]).status.success());
-    tmux.wait_for(&["WATCH-EXIT=0"], Duration::from_secs(20));
-    drop(launch);
+    tmux.wait_for("watch", &["WATCH-EXIT=0"], Duration::from_secs(20));
+    // The launch's own terminal: its progress line, then Ctrl-C stops the pipeline.
+    tmux.wait_for("launch", &["4 nodes, 0 restarts; DAgger iteration"], Duration::from_secs(30));
+    assert!(tmux.run(&["send-keys", "-t", "launch", "C-c"]).status.success());
+    tmux.wait_for("launch", &["LAUNCH-EXIT=1"], Duration::from_secs(30));
 
     // The recorded bag, replayed by the player to a watch on another domain.
     let bag = run.join("bag");
@@ -186,4 +171,53 @@ fn the_dashboard_shows_a_running_pipeline_and_a_replayed_bag() {
     assert!(replayed["status"]["phase"].is_string(), "the recorded status: {replayed}");
     let sim = node(&replayed, "/fmrl/pair_0/pong_sim").expect("the recorded producer");
     assert_eq!(sim["alive"], false, "no such node runs: the player publishes its messages");
+}
+
+/// The certification block and its map: the learner and a verifier certify a random policy
+/// (which misses serves, so some boxes fail) while the watch draws the results as they come.
+#[test]
+fn the_dashboard_shows_a_certification_and_its_map() {
+    let tmp = tempfile::tempdir().unwrap();
+    let pong = fmrl_core::pong::PongConfig::default();
+    let policy = fmrl_core::policy::Policy::new_random(&pong, &[16, 16], 7).unwrap();
+    let path = tmp.path().join("given.fmrlpol");
+    policy.save(&path).unwrap();
+    let domain = private_domain(1).to_string();
+    let tmux = Tmux { socket: format!("fmrl-watch-cert-{}", std::process::id()) };
+    let fmrl = binary("fmrl").display().to_string();
+    let repo = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
+    let launch = format!(
+        "cd {repo} && {fmrl} --quiet launch --only learner,verifier --verifiers 1 --no-record \\
+         --domain-id {domain} --out {} --held-out-serves 100 --set learner:certify_only=true \\
+         --set learner:init_policy={} --set learner:certify_budget_s=20 \\
+         --set learner:certify_task_s=1 > /dev/null 2>&1; sleep 600",
+        tmp.path().join("run").display(),
+        path.display()
+    );
+    tmux.start("launch", &launch);
+    let watch = format!("{fmrl} watch --domain-id {domain} --refresh-ms 300; sleep 600");
+    tmux.start("watch", &watch);
+    tmux.wait_for("watch", &["phase       certify"], Duration::from_secs(120));
+    // The map's boxes are drawn in braille dots (the canvas's marker).
+    let dots =
+        |screen: &str| screen.chars().filter(|c| ('\u{2801}'..='\u{28ff}').contains(c)).count();
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let screen = loop {
+        let screen = tmux.screen("watch");
+        if dots(&screen) > 0 || Instant::now() > deadline {
+            break screen;
+        }
+        std::thread::sleep(Duration::from_millis(500));
+    };
+    assert!(dots(&screen) > 0, "no box drawn on the map:\n{screen}");
+    let version = format!("policy version {}", policy.version);
+    assert!(screen.contains(&version), "the certified version: {screen}");
+    let live = snapshot(&domain, 4);
+    let c = &live["certification"];
+    assert_eq!(c["policy_version"], policy.version, "{live}");
+    assert!(c["results"].as_u64().unwrap() > 0, "{live}");
+    assert!(c["failing_boxes"].as_u64().unwrap() > 0, "a random policy misses serves: {live}");
+    let fractions =
+        c["certified_fraction"].as_f64().unwrap() + c["failing_fraction"].as_f64().unwrap();
+    assert!(fractions > 0.0 && fractions <= 1.0 + 1e-9, "{live}");
 }

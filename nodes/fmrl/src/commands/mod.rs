@@ -67,6 +67,24 @@ pub fn run(command: Command, output: &Output) -> anyhow::Result<()> {
     }
 }
 
+/// The DDS domain of a command that joins one: `--domain-id` if given, else `ROS_DOMAIN_ID`,
+/// else 0, as ROS 2 reads it.
+pub fn ros_domain(flag: Option<u16>) -> anyhow::Result<u16> {
+    match flag {
+        Some(d) if d <= 232 => Ok(d),
+        Some(d) => anyhow::bail!("--domain-id {d} is not a ROS domain (0 to 232)"),
+        None => match std::env::var("ROS_DOMAIN_ID") {
+            Ok(v) if !v.trim().is_empty() => v
+                .trim()
+                .parse::<u16>()
+                .ok()
+                .filter(|&d| d <= 232)
+                .with_context(|| format!("ROS_DOMAIN_ID '{v}' is not a number from 0 to 232")),
+            _ => Ok(0),
+        },
+    }
+}
+
 /// Loads a policy file with the path in any error.
 pub fn load_policy(path: &Path) -> anyhow::Result<Policy> {
     Policy::load(path).with_context(|| format!("cannot load policy '{}'", path.display()))

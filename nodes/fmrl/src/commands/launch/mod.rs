@@ -199,19 +199,7 @@ pub fn run(args: LaunchArgs, output: &crate::logging::Output) -> anyhow::Result<
             args.params_file.display()
         );
     }
-    let domain = match args.domain_id {
-        Some(d) if d <= 232 => d,
-        Some(d) => anyhow::bail!("--domain-id {d} is not a ROS domain (0 to 232)"),
-        None => match std::env::var("ROS_DOMAIN_ID") {
-            Ok(v) if !v.trim().is_empty() => v
-                .trim()
-                .parse::<u16>()
-                .ok()
-                .filter(|&d| d <= 232)
-                .with_context(|| format!("ROS_DOMAIN_ID '{v}' is not a number from 0 to 232"))?,
-            _ => 0,
-        },
-    };
+    let domain = super::ros_domain(args.domain_id)?;
     let planning_only = args.emit_launch_file.is_some() || args.dry_run;
     let out = args.out.clone().unwrap_or_else(|| match planning_only {
         true => PathBuf::from("bags/ros2-launch"),

@@ -99,22 +99,6 @@ const LATEST_AND_LOGS: QosProfile = QosProfile::subscription_default()
     .durability(Durability::TransientLocal)
     .history(History::KeepLast { depth: 1000 });
 
-fn domain(args: &WatchArgs) -> anyhow::Result<u16> {
-    match args.domain_id {
-        Some(d) if d <= 232 => Ok(d),
-        Some(d) => anyhow::bail!("--domain-id {d} is not a ROS domain (0 to 232)"),
-        None => match std::env::var("ROS_DOMAIN_ID") {
-            Ok(v) if !v.trim().is_empty() => v
-                .trim()
-                .parse::<u16>()
-                .ok()
-                .filter(|&d| d <= 232)
-                .with_context(|| format!("ROS_DOMAIN_ID '{v}' is not a number from 0 to 232")),
-            _ => Ok(0),
-        },
-    }
-}
-
 /// The full names of the watched pipeline topics with their kinds (the view aside: it has no
 /// message id).
 fn watched(
@@ -339,7 +323,7 @@ pub fn run(args: WatchArgs, output: &crate::logging::Output) -> anyhow::Result<(
         "--namespace '{}' must be absolute (e.g. /fmrl)",
         args.namespace
     );
-    let domain = domain(&args)?;
+    let domain = super::ros_domain(args.domain_id)?;
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
