@@ -166,8 +166,8 @@ def test_rclpy_lists_nodes_topics_and_reaches_parameters(probe_then_nodes):
 def test_a_live_parameter_takes_effect_while_the_node_runs(trained, tmp_path):
     """pong_sim reads its live parameters again after a change: view_games set through the
     parameter service changes the very next frames of the view, while the pair plays on. Started
-    with use_sim_time:=true, it stamps the view and its /parameter_events with the time rclpy
-    publishes on /clock, and the view's frame id is its parameter."""
+    with use_sim_time:=true, it stamps the view, its /parameter_events and its /rosout records with
+    the time rclpy publishes on /clock, and the view's frame id is its parameter."""
     import rclpy
     from builtin_interfaces.msg import Time
     from rcl_interfaces.msg import Parameter, ParameterEvent, ParameterType, ParameterValue
@@ -180,6 +180,7 @@ def test_a_live_parameter_takes_effect_while_the_node_runs(trained, tmp_path):
     probe.create_subscription(MarkerArray, "/live/view", frames.append, 10)
     events = []
     probe.create_subscription(ParameterEvent, "/parameter_events", events.append, 10)
+    records = rosout_records(probe)
     clock = probe.create_publisher(Clock, "/clock", 10)
     settle(probe)
     binaries = pathlib.Path(fmrl_bin()).parent
@@ -217,6 +218,9 @@ def test_a_live_parameter_takes_effect_while_the_node_runs(trained, tmp_path):
         change = [e for e in events if e.node == "/live/pong_sim"]
         assert [p.name for e in change for p in e.changed_parameters] == ["view_games"], events
         assert (change[0].stamp.sec, change[0].stamp.nanosec) == (1234, 5), "stamped by /clock"
+        set_record = [r for r in records if r.name == "live.pong_sim" and "parameter set" in r.msg]
+        assert set_record, [r.msg for r in records]
+        assert (set_record[0].stamp.sec, set_record[0].stamp.nanosec) == (1234, 5), "stamped by /clock"
     finally:
         stop(probe, procs)
 

@@ -208,10 +208,24 @@ pub(crate) fn from_ros(v: &ParameterValue) -> Option<ParamValue> {
     })
 }
 
+/// A node's clock as the stamps of its `/rosout` records and parameter events read it.
+pub type NodeClock = Arc<dyn Fn() -> ros2_client::builtin_interfaces::Time + Send + Sync>;
+
 /// The time on `/clock`, read by a task of the node (0 until the first sample).
 struct SimClock {
     reader: Arc<ros2_client::Subscription<Clock>>,
     latest: Arc<std::sync::Mutex<pong_msgs::view::Time>>,
+}
+
+impl SimClock {
+    /// The clock as stamps read it.
+    fn stamps(&self) -> NodeClock {
+        let latest = self.latest.clone();
+        Arc::new(move || {
+            let t = *latest.lock().unwrap_or_else(|e| e.into_inner());
+            ros2_client::builtin_interfaces::Time::new(t.sec, t.nanosec)
+        })
+    }
 }
 
 /// A started node with its resolved settings.
@@ -502,7 +516,11 @@ pub fn start(default_name: &str, params: &[Param]) -> Result<Started, StartError
         let reader = node
             .create_subscription::<Clock>(&topic, None)
             .map_err(|e| dds("subscribe to /clock", e))?;
-        Some(SimClock { reader: Arc::new(reader), latest: Arc::default() })
+        let clock = SimClock { reader: Arc::new(reader), latest: Arc::default() };
+        if let Some(rosout) = ROSOUT.get() {
+            rosout.follow_clock(clock.stamps());
+        }
+        Some(clock)
     } else {
         None
     };
@@ -536,11 +554,7 @@ impl Started {
         let spinner = self.node.spinner().map_err(|e| dds("start the ROS spinner", e))?;
         if let Some(mut services) = self.services.take() {
             if let Some(clock) = &self.clock {
-                let latest = clock.latest.clone();
-                services = services.with_clock(move || {
-                    let t = *latest.lock().unwrap_or_else(|e| e.into_inner());
-                    ros2_client::builtin_interfaces::Time::new(t.sec, t.nanosec)
-                });
+                services = services.with_clock(clock.stamps());
             }
             tokio::spawn(services.serve());
         }

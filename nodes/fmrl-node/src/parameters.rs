@@ -245,7 +245,7 @@ pub struct ParameterServices {
     events: Publisher<raw::ParameterEvent>,
     /// The node's clock, which stamps the events (the system clock, or `/clock` under
     /// `use_sim_time`).
-    clock: Box<dyn Fn() -> Time + Send + Sync>,
+    clock: crate::node::NodeClock,
 }
 
 impl ParameterServices {
@@ -267,16 +267,13 @@ impl ParameterServices {
             events: node.create_publisher(events, None)?,
             node: fqn,
             store,
-            clock: Box::new(Time::now),
+            clock: Arc::new(Time::now),
         })
     }
 
     /// Stamps the parameter events with `clock` instead of the system clock.
-    pub fn with_clock(
-        mut self,
-        clock: impl Fn() -> Time + Send + Sync + 'static,
-    ) -> ParameterServices {
-        self.clock = Box::new(clock);
+    pub fn with_clock(mut self, clock: crate::node::NodeClock) -> ParameterServices {
+        self.clock = clock;
         self
     }
 

@@ -2,7 +2,8 @@
 //! that passes the node's log filter goes to stderr and to `/rosout`, under the node's logger
 //! name (its fully qualified name with dots: `/fmrl/pair_0/pong_sim` logs as
 //! `fmrl.pair_0.pong_sim`), with level, message and structured fields, source file, module and
-//! line, and the wall-clock stamp.
+//! line, and the node's clock as the stamp (the system clock, or `/clock` under
+//! `use_sim_time`).
 //!
 //! Records are handed to one publishing thread through a bounded queue, so logging never blocks
 //! the caller (a reliable write may wait for its window, and a record logged on RustDDS's own
@@ -47,6 +48,7 @@ struct Sink {
 pub struct RosoutLayer {
     sink: Arc<OnceLock<Sink>>,
     dropped: Arc<AtomicU64>,
+    clock: Arc<OnceLock<crate::node::NodeClock>>,
 }
 
 /// The logger name rcl gives a node: its fully qualified name, `/` replaced by `.`, without the
@@ -66,6 +68,12 @@ pub fn level_of(level: &Level) -> u8 {
 }
 
 impl RosoutLayer {
+    /// Stamps the records with `clock` instead of the system clock (`use_sim_time`). A second
+    /// call does nothing.
+    pub fn follow_clock(&self, clock: crate::node::NodeClock) {
+        let _ = self.clock.set(clock);
+    }
+
     /// Starts publishing the records of this process on `node`'s `/rosout` writer, if the node
     /// has one (`--disable-rosout-logs` creates none). A second call does nothing.
     pub fn attach(&self, node: &Node) {
@@ -108,7 +116,7 @@ impl<S: Subscriber> Layer<S> for RosoutLayer {
             let _ = write!(text.fields, " rosout_dropped={dropped}");
         }
         let record = Log {
-            stamp: Time::now(),
+            stamp: self.clock.get().map_or_else(Time::now, |clock| clock()),
             level: level_of(meta.level()),
             name: sink.logger.clone(),
             msg: format!("{}{}", text.message, text.fields),
