@@ -8,5 +8,6 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out=${FMRL_OUT:-bags/run-$(date -u +%Y%m%dT%H%M%SZ)}
+./scripts/setup-openssl.sh
 cargo build --release --locked --workspace --bins
 exec target/release/fmrl launch --params-file launch_scripts/fmrl_params.yaml --out "$out" "$@"

@@ -7,6 +7,8 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 echo "== cargo fmt --check"
 cargo fmt --all -- --check
+echo "== OpenSSL headers (the openssl crate of DDS Security builds against them)"
+./scripts/setup-openssl.sh
 echo "== cargo clippy -D warnings"
 cargo clippy --workspace --all-targets --locked -- -D warnings
 echo "== cargo build (every binary: the end-to-end tests start them as processes)"

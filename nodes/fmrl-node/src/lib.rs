@@ -10,6 +10,7 @@ pub mod parameters;
 pub mod receive;
 pub mod ros_args;
 pub mod rosout;
+pub mod security;
 pub mod services;
 pub mod topics;
 pub mod view;

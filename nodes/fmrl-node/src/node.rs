@@ -11,8 +11,7 @@ use std::time::{Duration, Instant};
 use pong_msgs::view::{Clock, StdMessage};
 
 use ros2_client::{
-    Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions, ParameterValue,
-    QosProfile,
+    Context, MessageTypeName, Name, Node, NodeName, NodeOptions, ParameterValue, QosProfile,
 };
 
 use crate::parameters::{ParamStore, ParameterServices, USE_SIM_TIME};
@@ -77,6 +76,9 @@ pub enum StartError {
         /// The service.
         service: &'static str,
     },
+    /// DDS Security is on but its files are missing or wrong.
+    #[error("DDS Security: {0}")]
+    Security(#[from] crate::security::SecurityError),
     /// `FMRL_INCARNATION` is not a count.
     #[error("FMRL_INCARNATION '{0}' is not a count (the launcher sets it to a node's restarts)")]
     Incarnation(String),
@@ -472,18 +474,14 @@ pub fn start(default_name: &str, params: &[Param]) -> Result<Started, StartError
     let domain_id = domain_id()?;
     let incarnation = incarnation()?;
     let set_up = SetupWatchdog::arm(default_name)?;
-    let context = if localhost_only() {
-        // Advertise loopback only: same-host peers then get loopback's large datagrams, so
-        // batches of 256 states travel unfragmented (RustDDS fragments above the interface MTU).
-        let participant = rustdds::DomainParticipantBuilder::new(domain_id)
-            .with_only_networks([std::net::IpAddr::from([127, 0, 0, 1])])
-            .build()
-            .map_err(|e| dds("create the DDS participant", e))?;
-        Context::from_domain_participant(participant)
-    } else {
-        Context::with_options(ContextOptions::new().domain_id(domain_id))
+    let enclave = crate::security::enclave_from_env(ros.enclave.as_deref())?;
+    let participant = crate::security::participant(domain_id, localhost_only(), enclave.as_ref())
+        .map_err(|e| dds("create the DDS participant", e))?;
+    if let Some(e) = &enclave {
+        tracing::info!(enclave = %e.enclave, dir = %e.dir.display(), "DDS Security on");
     }
-    .map_err(|e| dds("start the ROS context", e))?;
+    let context = Context::from_domain_participant(participant)
+        .map_err(|e| dds("start the ROS context", e))?;
     let namespace = ros.namespace.clone().unwrap_or_else(|| "/".into());
     let name = ros.node_name.clone().unwrap_or_else(|| default_name.to_string());
     let node_name = NodeName::new(&namespace, &name).map_err(|source| StartError::Name {

@@ -232,6 +232,17 @@ fn ranges(check: Check) -> (Vec<raw::IntegerRange>, Vec<raw::FloatingPointRange>
     }
 }
 
+/// The parameter services every node offers under its name, as rclcpp names them (the
+/// permissions of a secured node allow exactly these, [`crate::security::documents`]).
+pub const PARAMETER_SERVICES: [&str; 6] = [
+    "get_parameters",
+    "get_parameter_types",
+    "set_parameters",
+    "set_parameters_atomically",
+    "list_parameters",
+    "describe_parameters",
+];
+
 /// The six parameter servers of a node and its `/parameter_events` writer.
 pub struct ParameterServices {
     store: Arc<ParamStore>,
@@ -257,13 +268,14 @@ impl ParameterServices {
         events: &rustdds::Topic,
     ) -> Result<ParameterServices, ros2_client::CreateError> {
         let fqn = node.fully_qualified_name();
+        let [get, types, set, atomic, list, describe] = PARAMETER_SERVICES;
         Ok(ParameterServices {
-            get: server(node, &fqn, "get_parameters", "GetParameters")?,
-            types: server(node, &fqn, "get_parameter_types", "GetParameterTypes")?,
-            set: server(node, &fqn, "set_parameters", "SetParameters")?,
-            atomic: server(node, &fqn, "set_parameters_atomically", "SetParametersAtomically")?,
-            list: server(node, &fqn, "list_parameters", "ListParameters")?,
-            describe: server(node, &fqn, "describe_parameters", "DescribeParameters")?,
+            get: server(node, &fqn, get, "GetParameters")?,
+            types: server(node, &fqn, types, "GetParameterTypes")?,
+            set: server(node, &fqn, set, "SetParameters")?,
+            atomic: server(node, &fqn, atomic, "SetParametersAtomically")?,
+            list: server(node, &fqn, list, "ListParameters")?,
+            describe: server(node, &fqn, describe, "DescribeParameters")?,
             events: node.create_publisher(events, None)?,
             node: fqn,
             store,

@@ -66,6 +66,10 @@ enum Command {
     /// A live dashboard of a running pipeline or a replayed bag: phase, labels, misses,
     /// certification and its map, nodes and topic rates, and /rosout's warnings.
     Watch(commands::watch::WatchArgs),
+    /// DDS Security: an SROS2 keystore, and enclaves with each node's least-privilege
+    /// permissions.
+    #[command(subcommand)]
+    Security(commands::security::SecurityCommand),
 }
 
 fn main() -> ExitCode {

@@ -11,6 +11,7 @@ pub mod export;
 pub mod interfaces;
 pub mod launch;
 pub mod plot;
+pub mod security;
 pub mod train;
 pub mod verification;
 pub mod verify;
@@ -43,6 +44,7 @@ pub fn wants_json(command: &Command) -> bool {
         Command::Bench(args) => args.json,
         Command::Certify(args) => args.json(),
         Command::Watch(args) => args.json,
+        Command::Security(c) => c.json(),
     }
 }
 
@@ -64,6 +66,7 @@ pub fn run(command: Command, output: &Output) -> anyhow::Result<()> {
         Command::Bench(args) => bench::run(args),
         Command::Certify(args) => certify::run(args, output),
         Command::Watch(args) => watch::run(args, output),
+        Command::Security(c) => security::run(c),
     }
 }
 

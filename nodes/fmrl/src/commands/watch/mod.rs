@@ -27,7 +27,7 @@ use model::{Dashboard, LearnerStatus};
 use pong_msgs::{CertificationResult, MessageId, PipelineStatus, TrajectoryBatch};
 use ros2_client::entities_info::ParticipantEntitiesInfo;
 use ros2_client::qos::{Durability, History, QosProfile, Reliability};
-use ros2_client::{Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions};
+use ros2_client::{Context, MessageTypeName, Name, Node, NodeName, NodeOptions};
 use tokio::sync::mpsc;
 
 /// Arguments of `fmrl watch`.
@@ -42,6 +42,11 @@ pub struct WatchArgs {
     /// The DDS domain (0 to 232) [default: ROS_DOMAIN_ID, else 0].
     #[arg(long)]
     pub domain_id: Option<u16>,
+    /// The DDS Security enclave to join a secured pipeline with (as `--ros-args --enclave`;
+    /// used when ROS_SECURITY_ENABLE=true; `fmrl security create-enclave KEYSTORE /fmrl_watch`
+    /// makes a read-only one).
+    #[arg(long, default_value = "/fmrl_watch")]
+    pub enclave: String,
     /// Stop after this many seconds (0: until `q` or Ctrl-C).
     #[arg(long, default_value_t = 0.0)]
     pub duration: f64,
@@ -328,8 +333,15 @@ pub fn run(args: WatchArgs, output: &crate::logging::Output) -> anyhow::Result<(
         .enable_all()
         .build()
         .context("cannot start the runtime")?;
-    let context = Context::with_options(ContextOptions::new().domain_id(domain))
-        .context("cannot join the DDS domain")?;
+    let enclave = fmrl_node::security::enclave_from_env(Some(&args.enclave))?;
+    let participant = fmrl_node::security::participant(
+        domain,
+        fmrl_node::node::localhost_only(),
+        enclave.as_ref(),
+    )
+    .context("cannot join the DDS domain")?;
+    let context =
+        Context::from_domain_participant(participant).context("cannot join the DDS domain")?;
     let local = tokio::task::LocalSet::new();
     let result = local.block_on(&runtime, watch(args, context.clone(), domain, output));
     // The readers' tasks go before the participant, which must outlive its endpoints.
