@@ -4,8 +4,10 @@
 //! host B the learner, the diagnosers and the verifiers (`--only learner,diagnoser,verifier`).
 //! Everything between them crosses the veth link over DDS. The run (the small settings of the
 //! restart tests) must end as on one host: done, with every failure diagnosed once. Host A's bag
-//! must hold the learner's weights from host B. Needs root and iproute2 (`ip netns`); without
-//! them it fails and says so.
+//! must hold the learner's weights from host B. Both hosts run secured (`--keystore`, one
+//! keystore made beforehand and shared, as it would be copied to each machine): every node in
+//! its own enclave, authenticated and encrypted across the link. Needs root and iproute2
+//! (`ip netns`); without them it fails and says so.
 
 use std::path::Path;
 use std::process::{Command, Output, Stdio};
@@ -81,7 +83,7 @@ impl Drop for Hosts {
     }
 }
 
-fn launch(ns: &str, out: &Path, domain: u16, only: &str) -> Command {
+fn launch(ns: &str, out: &Path, keystore: &Path, domain: u16, only: &str) -> Command {
     let params = Path::new(env!("CARGO_MANIFEST_DIR")).join("../launch_scripts/fmrl_params.yaml");
     let mut c = Command::new("ip");
     c.args(["netns", "exec", ns])
@@ -93,6 +95,8 @@ fn launch(ns: &str, out: &Path, domain: u16, only: &str) -> Command {
         .arg(out)
         .args(["--domain-id", &domain.to_string(), "--json", "--time-limit-s", "600"])
         .args(["--only", only])
+        .arg("--keystore")
+        .arg(keystore)
         .args(fmrl_e2e::SMALL_PIPELINE)
         // Discovery must leave the host, whatever the caller's environment says.
         .env_remove("ROS_LOCALHOST_ONLY")
@@ -107,14 +111,28 @@ fn the_pipeline_runs_across_two_hosts_joined_by_a_link() {
     let hosts = Hosts::new();
     let dir = tempfile::tempdir().unwrap();
     let domain = private_domain(0);
-    let started = Instant::now();
-    let mut host_a =
-        launch(&hosts.a, &dir.path().join("a"), domain, "pong_sim,policy_actor,recorder")
-            .spawn()
-            .unwrap();
-    let host_b = launch(&hosts.b, &dir.path().join("b"), domain, "learner,diagnoser,verifier")
+    let keystore = dir.path().join("keystore");
+    let made = Command::new(binary("fmrl"))
+        .args(["security", "create-keystore"])
+        .arg(&keystore)
+        .args(["--domain-id", &domain.to_string()])
         .output()
         .unwrap();
+    assert!(made.status.success(), "{}", String::from_utf8_lossy(&made.stderr));
+    let started = Instant::now();
+    let mut host_a = launch(
+        &hosts.a,
+        &dir.path().join("a"),
+        &keystore,
+        domain,
+        "pong_sim,policy_actor,recorder",
+    )
+    .spawn()
+    .unwrap();
+    let host_b =
+        launch(&hosts.b, &dir.path().join("b"), &keystore, domain, "learner,diagnoser,verifier")
+            .output()
+            .unwrap();
     let wall = started.elapsed();
     // Host A has no learner: a signal is its normal end.
     let _ = Command::new("kill").args(["-INT", &host_a.id().to_string()]).status();
@@ -140,6 +158,15 @@ fn the_pipeline_runs_across_two_hosts_joined_by_a_link() {
         a_summary["nodes"]
     );
     assert_eq!(summary["learner"]["phase"], "done");
+    // Every node of both hosts ran in its own enclave.
+    for (host, nodes) in [("a", 3), ("b", 5)] {
+        let logs = std::fs::read_dir(dir.path().join(host).join("logs")).unwrap();
+        let secured = logs
+            .filter_map(|e| std::fs::read_to_string(e.ok()?.path()).ok())
+            .filter(|log| log.contains("DDS Security on"))
+            .count();
+        assert_eq!(secured, nodes, "host {host}: nodes that logged their enclave");
+    }
     assert_eq!(summary["held_out"]["serves"], 1000);
     assert_eq!(a_summary["nodes"].as_array().unwrap().len(), 3, "{a_summary}");
     let report: serde_json::Value = serde_json::from_str(

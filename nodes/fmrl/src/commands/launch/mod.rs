@@ -86,6 +86,13 @@ pub struct LaunchArgs {
     /// Print the plan (every process with its arguments) and exit without running it.
     #[arg(long)]
     dry_run: bool,
+    /// Run every node secured with DDS Security, each in its own enclave (its fully qualified
+    /// name) of this SROS2 keystore, under ROS_SECURITY_STRATEGY=Enforce. A missing keystore
+    /// is created (for this launch's domain); missing enclaves are added, and every enclave's
+    /// permissions are rewritten from the topic table. For several hosts, create the keystore
+    /// once and copy it to each.
+    #[arg(long, value_name = "DIR")]
+    keystore: Option<PathBuf>,
 }
 
 struct Running {
@@ -132,6 +139,7 @@ fn spawn(
     bin_dir: &Path,
     logs: &Path,
     domain: u16,
+    keystore: Option<&Path>,
     incarnation: u32,
 ) -> anyhow::Result<Child> {
     let open = |ext: &str| -> anyhow::Result<std::fs::File> {
@@ -142,10 +150,20 @@ fn spawn(
             .open(&path)
             .with_context(|| format!("cannot open {}", path.display()))
     };
-    Command::new(bin_dir.join(spec.binary))
+    let mut command = Command::new(bin_dir.join(spec.binary));
+    command
         .args(&spec.args)
         .env("ROS_DOMAIN_ID", domain.to_string())
-        .env(fmrl_node::node::INCARNATION_ENV, incarnation.to_string())
+        .env(fmrl_node::node::INCARNATION_ENV, incarnation.to_string());
+    if let Some(keystore) = keystore {
+        use fmrl_node::security::enclave as sec;
+        command
+            .env(sec::ENABLE, "true")
+            .env(sec::STRATEGY, "Enforce")
+            .env(sec::KEYSTORE, keystore)
+            .env_remove(sec::ENCLAVE_OVERRIDE);
+    }
+    command
         .stdin(Stdio::null())
         .stdout(open("out")?)
         .stderr(open("log")?)
@@ -219,6 +237,10 @@ pub fn run(args: LaunchArgs, output: &crate::logging::Output) -> anyhow::Result<
         return emit(&args, &specs);
     }
     std::fs::create_dir_all(&logs).with_context(|| format!("cannot create {}", logs.display()))?;
+    let keystore = match &args.keystore {
+        Some(dir) => Some(prepare_keystore(dir, &specs, domain)?),
+        None => None,
+    };
     let has_learner = specs.iter().any(|s| s.binary == "learner");
     let nodes: Vec<String> = specs.iter().map(|s| s.node.clone()).collect();
     let bin_dir = node_dir()?;
@@ -229,8 +251,15 @@ pub fn run(args: LaunchArgs, output: &crate::logging::Output) -> anyhow::Result<
     let started = Instant::now();
     let metrics = learner_out.join(fmrl_core::pipeline::metrics::METRICS_FILE);
     let progress = Progress::new(output, has_learner.then_some(metrics.as_path()));
-    let (learner_summary, phases, restarts) =
-        runtime.block_on(supervise(&args, specs, &bin_dir, &logs, domain, &progress))?;
+    let (learner_summary, phases, restarts) = runtime.block_on(supervise(
+        &args,
+        specs,
+        &bin_dir,
+        &logs,
+        domain,
+        keystore.as_deref(),
+        &progress,
+    ))?;
     progress.bar.finish_and_clear();
     let wall = started.elapsed().as_secs_f64();
     if !has_learner {
@@ -272,6 +301,7 @@ pub fn run(args: LaunchArgs, output: &crate::logging::Output) -> anyhow::Result<
         "metrics": metrics,
         "learning_curve": curve,
         "domain_id": domain,
+        "keystore": keystore,
         "wall_seconds": wall,
         "learner": learner_summary,
         "phases": phases,
@@ -323,6 +353,26 @@ pub fn run(args: LaunchArgs, output: &crate::logging::Output) -> anyhow::Result<
     Ok(())
 }
 
+/// The keystore `dir` made ready for `specs`: created if missing (for `domain`), an enclave per
+/// node (kept if present), every enclave's permissions written from the topic table and its
+/// files checked as the node will check them. Returns its absolute path, for the nodes.
+fn prepare_keystore(dir: &Path, specs: &[ProcessSpec], domain: u16) -> anyhow::Result<PathBuf> {
+    use fmrl_node::security::{documents::Domains, enclave, keystore::Keystore};
+    let ks = Keystore::at(dir);
+    if !ks.is_valid() {
+        ks.create(Domains::One(domain))
+            .with_context(|| format!("cannot create the keystore {}", dir.display()))?;
+        tracing::info!(keystore = %dir.display(), "keystore created");
+    }
+    for spec in specs {
+        ks.create_enclave(&spec.node, Some(spec.binary), Domains::One(domain))
+            .with_context(|| format!("cannot prepare enclave {}", spec.node))?;
+        enclave::check(&ks.enclave_dir(&spec.node))
+            .with_context(|| format!("enclave {} is not usable", spec.node))?;
+    }
+    std::path::absolute(dir).with_context(|| format!("cannot resolve {}", dir.display()))
+}
+
 /// Restarts per node, by node name.
 type Restarts = std::collections::BTreeMap<String, u32>;
 
@@ -334,6 +384,7 @@ async fn supervise(
     bin_dir: &Path,
     logs: &Path,
     domain: u16,
+    keystore: Option<&Path>,
     progress: &Progress,
 ) -> anyhow::Result<(serde_json::Value, Vec<cpu::PhaseCpu>, Restarts)> {
     let has_learner = specs.iter().any(|s| s.binary == "learner");
@@ -344,7 +395,7 @@ async fn supervise(
     let mut term = signal(SignalKind::terminate()).context("cannot watch SIGTERM")?;
     let mut running = Vec::new();
     for spec in specs {
-        let child = spawn(&spec, bin_dir, logs, domain, 0)?;
+        let child = spawn(&spec, bin_dir, logs, domain, keystore, 0)?;
         tracing::info!(node = %spec.node, pid = child.id(), "started");
         running.push(Running { spec, child, restarts: 0, cpu_before: 0.0, cpu_now: 0.0 });
     }
@@ -406,7 +457,7 @@ async fn supervise(
             r.restarts += 1;
             r.cpu_before += std::mem::take(&mut r.cpu_now);
             tracing::warn!(node = %r.spec.node, %status, restart = r.restarts, "node died: restarting it");
-            r.child = spawn(&r.spec, bin_dir, logs, domain, r.restarts)?;
+            r.child = spawn(&r.spec, bin_dir, logs, domain, keystore, r.restarts)?;
         }
         if let Some(f) = failed {
             break Err(anyhow::anyhow!(f));

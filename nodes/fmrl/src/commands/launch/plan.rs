@@ -152,6 +152,9 @@ pub fn plan(
             format!("__ns:={namespace}"),
             "-r".into(),
             format!("__node:={name}"),
+            // Its DDS Security enclave, used when ROS_SECURITY_ENABLE=true.
+            "-e".into(),
+            format!("{namespace}/{name}"),
             "--params-file".into(),
             params_file.display().to_string(),
         ];
