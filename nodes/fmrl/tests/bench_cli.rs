@@ -36,7 +36,7 @@ fn the_quick_bench_measures_every_section_but_the_pipeline() {
             "bench",
             "--quick",
             "--sections",
-            "compute,dds,verifier,recorder,certify,verifiers",
+            "compute,dds,security,verifier,recorder,certify,verifiers",
             "--batch-sizes",
             "1,16",
             "--verifier-sample",
@@ -68,6 +68,17 @@ fn the_quick_bench_measures_every_section_but_the_pipeline() {
         .parameter_count();
     assert_eq!(c["forward_flops"].as_u64().unwrap(), 2 * parameters as u64);
 
+    // The pair plain and secured at each batch size, every round trip counted both ways.
+    let secured = r["security"]["runs"].as_array().unwrap();
+    assert_eq!(secured.len(), 2, "{}", r["security"]);
+    for run in secured {
+        for key in ["plain_steps_per_s", "secured_steps_per_s", "ratio", "secured_setup_s"] {
+            assert!(run[key].as_f64().unwrap() > 0.0, "{key}: {run}");
+        }
+        for key in ["plain_round_trip_us", "secured_round_trip_us"] {
+            assert!(run[key]["samples"].as_u64().unwrap() > 0, "{key}: {run}");
+        }
+    }
     let runs = r["dds"]["runs"].as_array().unwrap();
     assert_eq!(runs.len(), 2);
     // The same sizes again with pong_sim busy-waiting for its answers.
@@ -149,6 +160,7 @@ fn the_quick_bench_measures_every_section_but_the_pipeline() {
         "## Targets",
         "## Compute",
         "## DDS",
+        "## DDS Security: the pair secured against plain",
         "## Verifier",
         "## Recorder",
         "## Certifier",

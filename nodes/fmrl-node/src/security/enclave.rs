@@ -265,8 +265,7 @@ mod keystore_tests {
         let theirs = keystore(&tmp.path().join("theirs"), "/fmrl/learner");
         let dir = ours.enclave_dir("/fmrl/learner");
         for file in ["cert.pem", "key.pem"] {
-            std::fs::copy(theirs.enclave_dir("/fmrl/learner").join(file), dir.join(file))
-                .unwrap();
+            std::fs::copy(theirs.enclave_dir("/fmrl/learner").join(file), dir.join(file)).unwrap();
         }
         let (path, problem) = refusal(&dir);
         assert!(path.ends_with("cert.pem") && problem.contains("another CA"), "{problem}");
@@ -333,10 +332,9 @@ mod keystore_tests {
             .unwrap(),
         )
         .unwrap();
-        let now = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .unwrap()
-            .as_secs() as i64;
+        let now =
+            std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_secs()
+                as i64;
         let mut b = X509::builder().unwrap();
         b.set_version(2).unwrap();
         b.set_subject_name(&crate::security::keystore::name(enclave).unwrap()).unwrap();

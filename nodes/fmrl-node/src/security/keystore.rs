@@ -94,10 +94,21 @@ impl Keystore {
             && self.enclaves().join("governance.p7s").is_file()
     }
 
+    /// Whether it holds both CAs' private keys, so it can issue identities and sign
+    /// permissions (a machine given only its enclaves and `public/` cannot).
+    pub fn can_sign(&self) -> bool {
+        self.is_valid()
+    }
+
+    /// Whether any part of a keystore is already there.
+    pub fn exists(&self) -> bool {
+        ["public", "private", "enclaves"].iter().any(|d| self.root.join(d).exists())
+    }
+
     /// Creates the keystore: its CA and the signed governance for `domains`. Refuses a
-    /// folder that already holds a keystore (its CA would be lost).
+    /// folder that already holds any part of a keystore (its CA would be lost).
     pub fn create(&self, domains: Domains) -> Result<(), SecurityError> {
-        if self.is_valid() {
+        if self.exists() {
             return Err(SecurityError::KeystoreExists(self.root.clone()));
         }
         for dir in [self.root.join("public"), self.root.join("private"), self.enclaves()] {

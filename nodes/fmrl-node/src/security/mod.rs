@@ -31,7 +31,7 @@ pub enum SecurityError {
     #[error("{} is not a keystore (no CA or governance): create it with `fmrl security create-keystore {}`", .0.display(), .0.display())]
     NoKeystore(PathBuf),
     /// A keystore already there.
-    #[error("{} already holds a keystore; its CA is kept (remove the folder to start over)", .0.display())]
+    #[error("{} already holds (part of) a keystore; its CA is kept (remove the folder to start over)", .0.display())]
     KeystoreExists(PathBuf),
     /// The enclave's folder is missing (under Enforce, or when writing its permissions).
     #[error("enclave {enclave}: no folder {} (create it with `fmrl security create-enclave KEYSTORE {enclave}`)", dir.display())]

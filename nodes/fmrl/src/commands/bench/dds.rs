@@ -111,7 +111,8 @@ fn through_dds(
     let log = |name: &str| logs.join(format!("{name}-{envs}-spin{spin_wait_us}.log"));
     let mut sim_args = nodes::sim_args(envs, serves);
     sim_args.extend(["-p".to_string(), format!("spin_wait_us:={spin_wait_us}")]);
-    let spawner = nodes::Spawner { bin, domain, discovery: nodes::Discovery::Inherited };
+    let spawner =
+        nodes::Spawner { bin, domain, discovery: nodes::Discovery::Inherited, keystore: None };
     let actor = spawner.spawn(
         "policy_actor",
         &nodes::actor_args(policy_file),

@@ -170,6 +170,31 @@ pub fn render(r: &Report) -> String {
         }
     }
 
+    if let Some(sec) = &r.security {
+        let _ = writeln!(w, "## DDS Security: the pair secured against plain\n");
+        let _ = writeln!(
+            w,
+            "| games per batch | steps/s plain | secured | ratio | round trip p50 plain | secured | p99 plain | secured | start to first answer plain | secured |\n|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
+        );
+        for x in &sec.runs {
+            let _ = writeln!(
+                w,
+                "| {} | {} | {} | {:.1}% | {} us | {} us | {} us | {} us | {:.2} s | {:.2} s |",
+                x.envs,
+                rate(x.plain_steps_per_s),
+                rate(x.secured_steps_per_s),
+                100.0 * x.ratio,
+                x.plain_round_trip_us.p50,
+                x.secured_round_trip_us.p50,
+                x.plain_round_trip_us.p99,
+                x.secured_round_trip_us.p99,
+                x.plain_setup_s,
+                x.secured_setup_s
+            );
+        }
+        let _ = writeln!(w, "\npong_sim and policy_actor laid out as `fmrl launch` lays out a pair, each run twice in the same bench: plain, then with every node in its own enclave of a keystore made for the run (authentication, access control, every submessage encrypted and signed; docs/SECURITY.md). \"Start to first answer\" is from starting both processes to pong_sim's first answered batch: discovery, and under security the handshakes and key exchange.\n");
+    }
+
     if let Some(c) = &r.certify {
         let _ = writeln!(w, "## Certifier\n");
         let _ = writeln!(

@@ -12,6 +12,7 @@ mod markdown;
 mod nodes;
 mod pipeline;
 mod recorder;
+mod security;
 mod verifier;
 mod verifiers;
 
@@ -41,13 +42,15 @@ pub enum Section {
     Certify,
     /// Certification over DDS with 1, 2 and 4 verifier processes against the in-process rate.
     Verifiers,
+    /// The simulator/actor pair under DDS Security against plain.
+    Security,
 }
 
 /// Arguments of `fmrl bench`.
 #[derive(Args)]
 pub struct BenchArgs {
     /// Parts to run, comma-separated (default: all).
-    #[arg(long, value_delimiter = ',', default_values = ["compute", "dds", "verifier", "recorder", "pipeline", "certify", "verifiers"])]
+    #[arg(long, value_delimiter = ',', default_values = ["compute", "dds", "security", "verifier", "recorder", "pipeline", "certify", "verifiers"])]
     sections: Vec<Section>,
     /// Shorter timing windows and fewer serves: a smoke run, not figures to quote.
     #[arg(long)]
@@ -126,6 +129,8 @@ pub struct Report {
     pub certify: Option<certify::Certify>,
     /// Certification over DDS by verifier processes.
     pub verifiers: Option<verifiers::Verifiers>,
+    /// DDS Security against plain.
+    pub security: Option<security::Security>,
     /// The targets.
     pub targets: Vec<Target>,
 }
@@ -291,7 +296,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     let temp = tempfile_dir()?;
     let work = args.work_dir.clone().unwrap_or_else(|| temp.clone());
     std::fs::create_dir_all(&work).with_context(|| format!("cannot create {}", work.display()))?;
-    let needs_nodes = wants(Section::Dds) || wants(Section::Recorder);
+    let needs_nodes = wants(Section::Dds) || wants(Section::Recorder) || wants(Section::Security);
     let bin = if needs_nodes { Some(super::launch::node_dir()?) } else { None };
     let command: Vec<String> = std::env::args().skip(1).collect();
     let mut report = Report {
@@ -307,6 +312,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         pipeline: None,
         certify: None,
         verifiers: None,
+        security: None,
         targets: Vec::new(),
     };
     if wants(Section::Compute) {
@@ -324,6 +330,11 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
             domain,
             &work,
         )?);
+    }
+    if let (true, Some(bin)) = (wants(Section::Security), &bin) {
+        let policy_file = std::fs::canonicalize(&args.policy)?;
+        report.security =
+            Some(security::run(bin, &policy_file, &args.batch_sizes, args.quick, domain, &work)?);
     }
     if wants(Section::Verifier) {
         let dataset = fmrl_core::dataset::Dataset::load(

@@ -58,6 +58,8 @@ pub struct Spawner<'a> {
     pub domain: u16,
     /// Discovery range of the processes.
     pub discovery: Discovery,
+    /// A keystore to run them secured in (each in the enclave its `-e` names), or plain.
+    pub keystore: Option<&'a Path>,
 }
 
 impl Spawner<'_> {
@@ -85,6 +87,16 @@ impl Spawner<'_> {
                     .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
                     .env_remove("ROS_LOCALHOST_ONLY");
             }
+        }
+        use fmrl_node::security::enclave as sec;
+        for var in [sec::ENABLE, sec::STRATEGY, sec::KEYSTORE, sec::ENCLAVE_OVERRIDE] {
+            command.env_remove(var);
+        }
+        if let Some(keystore) = self.keystore {
+            command
+                .env(sec::ENABLE, "true")
+                .env(sec::STRATEGY, "Enforce")
+                .env(sec::KEYSTORE, keystore);
         }
         command
             .arg("--ros-args")

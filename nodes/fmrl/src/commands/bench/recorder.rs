@@ -155,7 +155,7 @@ fn record_stream(
     work: &Path,
     tag: &str,
 ) -> anyhow::Result<Stream> {
-    let spawner = nodes::Spawner { bin, domain, discovery };
+    let spawner = nodes::Spawner { bin, domain, discovery, keystore: None };
     let spawn = |binary: &str, args: &[String], log: &Path, capture: bool| {
         spawner.spawn(binary, args, log, capture)
     };

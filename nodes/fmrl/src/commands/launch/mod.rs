@@ -353,20 +353,23 @@ pub fn run(args: LaunchArgs, output: &crate::logging::Output) -> anyhow::Result<
     Ok(())
 }
 
-/// The keystore `dir` made ready for `specs`: created if missing (for `domain`), an enclave per
-/// node (kept if present), every enclave's permissions written from the topic table and its
-/// files checked as the node will check them. Returns its absolute path, for the nodes.
+/// The keystore `dir` made ready for `specs`: created if missing (for `domain`); where it
+/// holds the CA's keys, an enclave per node (identities kept if present) with its permissions
+/// written from the topic table; and every node's enclave checked as the node will check it
+/// (a host given only its enclaves uses them as they are). Returns its absolute path.
 fn prepare_keystore(dir: &Path, specs: &[ProcessSpec], domain: u16) -> anyhow::Result<PathBuf> {
     use fmrl_node::security::{documents::Domains, enclave, keystore::Keystore};
     let ks = Keystore::at(dir);
-    if !ks.is_valid() {
+    if !ks.exists() {
         ks.create(Domains::One(domain))
             .with_context(|| format!("cannot create the keystore {}", dir.display()))?;
         tracing::info!(keystore = %dir.display(), "keystore created");
     }
     for spec in specs {
-        ks.create_enclave(&spec.node, Some(spec.binary), Domains::One(domain))
-            .with_context(|| format!("cannot prepare enclave {}", spec.node))?;
+        if ks.can_sign() {
+            ks.create_enclave(&spec.node, Some(spec.binary), Domains::One(domain))
+                .with_context(|| format!("cannot prepare enclave {}", spec.node))?;
+        }
         enclave::check(&ks.enclave_dir(&spec.node))
             .with_context(|| format!("enclave {} is not usable", spec.node))?;
     }
