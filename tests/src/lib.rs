@@ -42,6 +42,37 @@ pub fn log_tails(out: &std::path::Path, lines: usize) -> String {
     text
 }
 
+/// A REINFORCE policy (`env_steps` steps from `seed`) saved as `dir/p.fmrlpol`, and its
+/// in-process evaluation on the first `serves` held-out serves: what a simulator/actor pair
+/// over DDS must reproduce exactly. The policy misses some serves, or the comparison would
+/// mean little.
+pub fn reference_policy(
+    dir: &std::path::Path,
+    env_steps: u64,
+    seed: u64,
+    serves: u64,
+) -> (PathBuf, fmrl_core::eval::EvalReport) {
+    use fmrl_core::reinforce::{self, ReinforceConfig};
+    use fmrl_core::seeds::{Purpose, SeedStream, HELD_OUT_SEED};
+    let pong = fmrl_core::pong::PongConfig::default();
+    let config = ReinforceConfig { env_steps, seed, ..ReinforceConfig::default() };
+    let (policy, _) = reinforce::train(&pong, &config, None, &mut |_, _| {}).unwrap();
+    let path = dir.join("p.fmrlpol");
+    policy.save(&path).unwrap();
+    let expected = fmrl_core::eval::evaluate(
+        &pong,
+        &mut fmrl_core::controllers::PolicyController::new(&policy),
+        SeedStream::new(HELD_OUT_SEED, Purpose::Evaluation),
+        serves,
+    )
+    .unwrap();
+    assert!(
+        expected.misses > 0,
+        "the policy must miss some serves for the comparison to mean something"
+    );
+    (path, expected)
+}
+
 /// `fmrl launch` arguments for a small pipeline run (a short REINFORCE, three DAgger iterations,
 /// no repair round, one certification of a few seconds): the restart and two-hosts tests. One
 /// certification keeps them short; the healthy run's test covers certification sending DAgger

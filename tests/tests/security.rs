@@ -172,27 +172,9 @@ fn the_recorders_permissions_do_not_let_a_participant_publish_expert_labels() {
 
 #[test]
 fn a_secured_pair_plays_the_held_out_serves_exactly_as_in_process() {
-    use fmrl_core::controllers::PolicyController;
-    use fmrl_core::eval::evaluate;
-    use fmrl_core::pong::PongConfig;
-    use fmrl_core::reinforce::{self, ReinforceConfig};
-    use fmrl_core::seeds::{Purpose, SeedStream, HELD_OUT_SEED};
-
     let dir = tempfile::tempdir().unwrap();
-    let pong = PongConfig::default();
-    let config = ReinforceConfig { env_steps: 200_000, seed: 5, ..ReinforceConfig::default() };
-    let (policy, _) = reinforce::train(&pong, &config, None, &mut |_, _| {}).unwrap();
-    let path = dir.path().join("p.fmrlpol");
-    policy.save(&path).unwrap();
     let serves = 300;
-    let expected = evaluate(
-        &pong,
-        &mut PolicyController::new(&policy),
-        SeedStream::new(HELD_OUT_SEED, Purpose::Evaluation),
-        serves,
-    )
-    .unwrap();
-    assert!(expected.misses > 0, "the comparison needs a policy that misses some serves");
+    let (path, expected) = fmrl_e2e::reference_policy(dir.path(), 200_000, 5, serves);
 
     let actor_enclave = "/fmrl/pair_0/policy_actor";
     let ks = keystore(dir.path(), &[SIM, actor_enclave]);

@@ -8,33 +8,13 @@
 use std::process::{Command, Stdio};
 use std::time::Instant;
 
-use fmrl_core::controllers::PolicyController;
-use fmrl_core::eval::evaluate;
-use fmrl_core::pong::PongConfig;
-use fmrl_core::reinforce::{self, ReinforceConfig};
-use fmrl_core::seeds::{Purpose, SeedStream, HELD_OUT_SEED};
 use fmrl_e2e::{binary, private_domain};
 
 #[test]
 fn the_dds_loop_plays_exactly_like_in_process_evaluation() {
     let dir = tempfile::tempdir().unwrap();
-    let pong = PongConfig::default();
-    let config = ReinforceConfig { env_steps: 300_000, seed: 4, ..ReinforceConfig::default() };
-    let (policy, _) = reinforce::train(&pong, &config, None, &mut |_, _| {}).unwrap();
-    let path = dir.path().join("p.fmrlpol");
-    policy.save(&path).unwrap();
     let serves = 400;
-    let expected = evaluate(
-        &pong,
-        &mut PolicyController::new(&policy),
-        SeedStream::new(HELD_OUT_SEED, Purpose::Evaluation),
-        serves,
-    )
-    .unwrap();
-    assert!(
-        expected.misses > 0,
-        "the policy must miss some serves for the comparison to mean something"
-    );
+    let (path, expected) = fmrl_e2e::reference_policy(dir.path(), 300_000, 4, serves);
 
     let domain = private_domain(0).to_string();
     let mut actor = Command::new(binary("policy_actor"))

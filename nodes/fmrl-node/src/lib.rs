@@ -3,6 +3,7 @@
 //! parse arguments here, convert messages here, and call `fmrl-core` for every decision.
 
 pub mod certification;
+pub mod civil;
 pub mod convert;
 pub mod learning;
 pub mod node;

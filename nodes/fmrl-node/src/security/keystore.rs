@@ -263,24 +263,12 @@ pub fn iso_time(t: &openssl::asn1::Asn1TimeRef) -> Result<String, SecurityError>
     Ok(civil(secs))
 }
 
-/// Unix seconds as `YYYY-MM-DDThh:mm:ss` (the proleptic Gregorian calendar, days from
-/// 1970-01-01 by Howard Hinnant's civil-from-days).
+/// Unix seconds as `YYYY-MM-DDThh:mm:ss` (UTC).
 fn civil(secs: i64) -> String {
-    let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
-    let z = days + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z - era * 146_097;
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let day = doy - (153 * mp + 2) / 5 + 1;
-    let month = if mp < 10 { mp + 3 } else { mp - 9 };
-    let year = yoe + era * 400 + i64::from(month <= 2);
+    let t = crate::civil::utc(secs);
     format!(
-        "{year:04}-{month:02}-{day:02}T{:02}:{:02}:{:02}",
-        rem / 3600,
-        rem % 3600 / 60,
-        rem % 60
+        "{:04}-{:02}-{:02}T{:02}:{:02}:{:02}",
+        t.year, t.month, t.day, t.hour, t.minute, t.second
     )
 }
 
@@ -326,14 +314,6 @@ fn link(src: &Path, dst: &Path) -> Result<(), SecurityError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn civil_dates_match_known_days() {
-        assert_eq!(civil(0), "1970-01-01T00:00:00");
-        assert_eq!(civil(951_782_400), "2000-02-29T00:00:00");
-        assert_eq!(civil(1_798_761_599), "2026-12-31T23:59:59");
-        assert_eq!(civil(-86_400), "1969-12-31T00:00:00");
-    }
 
     #[test]
     fn a_certificate_time_round_trips_through_iso() {
