@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Every check fmrl has: formatting, lints, all Rust tests, and the interop tests against
-# independent peers (onnx, onnxruntime, rosidl_adapter, Cyclone DDS, rclpy on Fast DDS). This is the README's test command and what CI runs
+# independent peers (onnx, onnxruntime, rosidl_adapter, Cyclone DDS, rclpy on Fast DDS, a secured
+# Fast DDS peer). This is the README's test command and what CI runs
 # (.ci/run). Rust dependencies come from Cargo.lock; the Python peers are installed, pinned, by
 # scripts/setup-python.sh into .venv.
 set -euo pipefail
@@ -21,6 +22,7 @@ echo "== cargo test"
 cargo test --workspace --locked
 echo "== fuzz targets, 10 s each (scripts/fuzz.sh; the full run is 1,000,000 executions each)"
 ./scripts/fuzz.sh --quick
-echo "== interop tests (pytest, pinned peers in .venv)"
+echo "== interop tests (pytest, pinned peers in .venv; the secured Fast DDS peer, built here)"
 ./scripts/setup-python.sh
+./scripts/setup-secure-peer.sh
 FMRL_BIN=target/debug/fmrl .venv/bin/python -m pytest -q tests/interop
