@@ -6,7 +6,8 @@ from the repository root (the paths in PLAN are relative to it):
     ros2 launch launch_scripts/fmrl.launch.py bin_dir:=target/release
 
 A node that dies is started again with FMRL_INCARNATION one higher, up to MAX_RESTARTS times; a
-node that finishes stays finished; the launch shuts down when the learner exits.
+node that finishes stays finished; the launch shuts down when the learner exits. With SECURITY
+set (`--keystore`), every node runs under DDS Security in the enclave its `-e` names.
 """
 import os
 
@@ -18,24 +19,26 @@ from launch.events import Shutdown
 
 # (fully qualified node name, binary, arguments), in start order.
 PLAN = [
-    ("/fmrl/recorder", "recorder", ["--ros-args", "-r", "__ns:=/fmrl", "-r", "__node:=recorder", "--params-file", "launch_scripts/fmrl_params.yaml", "-p", "output:=bags/ros2-launch/bag", "-p", "pipeline_namespace:=/fmrl", "-p", "pairs:=1"]),
-    ("/fmrl/learner", "learner", ["--ros-args", "-r", "__ns:=/fmrl", "-r", "__node:=learner", "--params-file", "launch_scripts/fmrl_params.yaml", "-p", "output_dir:=bags/ros2-launch/learner"]),
-    ("/fmrl/pair_0/pong_sim", "pong_sim", ["--ros-args", "-r", "__ns:=/fmrl/pair_0", "-r", "__node:=pong_sim", "--params-file", "launch_scripts/fmrl_params.yaml", "-r", "trajectories:=/fmrl/trajectories", "-r", "failures:=/fmrl/failures", "-r", "pipeline_status:=/fmrl/pipeline_status", "-r", "policy_weights:=/fmrl/policy_weights", "-p", "seed:=1000"]),
-    ("/fmrl/pair_0/policy_actor", "policy_actor", ["--ros-args", "-r", "__ns:=/fmrl/pair_0", "-r", "__node:=policy_actor", "--params-file", "launch_scripts/fmrl_params.yaml", "-r", "trajectories:=/fmrl/trajectories", "-r", "failures:=/fmrl/failures", "-r", "pipeline_status:=/fmrl/pipeline_status", "-r", "policy_weights:=/fmrl/policy_weights", "-p", "seed:=0"]),
-    ("/fmrl/diagnoser_0", "diagnoser", ["--ros-args", "-r", "__ns:=/fmrl", "-r", "__node:=diagnoser_0", "--params-file", "launch_scripts/fmrl_params.yaml", "-p", "worker_index:=0", "-p", "workers:=2"]),
-    ("/fmrl/diagnoser_1", "diagnoser", ["--ros-args", "-r", "__ns:=/fmrl", "-r", "__node:=diagnoser_1", "--params-file", "launch_scripts/fmrl_params.yaml", "-p", "worker_index:=1", "-p", "workers:=2"]),
-    ("/fmrl/verifier_0", "verifier", ["--ros-args", "-r", "__ns:=/fmrl", "-r", "__node:=verifier_0", "--params-file", "launch_scripts/fmrl_params.yaml", "-p", "worker_index:=0", "-p", "workers:=2"]),
-    ("/fmrl/verifier_1", "verifier", ["--ros-args", "-r", "__ns:=/fmrl", "-r", "__node:=verifier_1", "--params-file", "launch_scripts/fmrl_params.yaml", "-p", "worker_index:=1", "-p", "workers:=2"]),
+    ("/fmrl/recorder", "recorder", ["--ros-args", "-r", "__ns:=/fmrl", "-r", "__node:=recorder", "-e", "/fmrl/recorder", "--params-file", "launch_scripts/fmrl_params.yaml", "-p", "output:=bags/ros2-launch/bag", "-p", "pipeline_namespace:=/fmrl", "-p", "pairs:=1"]),
+    ("/fmrl/learner", "learner", ["--ros-args", "-r", "__ns:=/fmrl", "-r", "__node:=learner", "-e", "/fmrl/learner", "--params-file", "launch_scripts/fmrl_params.yaml", "-p", "output_dir:=bags/ros2-launch/learner"]),
+    ("/fmrl/pair_0/pong_sim", "pong_sim", ["--ros-args", "-r", "__ns:=/fmrl/pair_0", "-r", "__node:=pong_sim", "-e", "/fmrl/pair_0/pong_sim", "--params-file", "launch_scripts/fmrl_params.yaml", "-r", "trajectories:=/fmrl/trajectories", "-r", "failures:=/fmrl/failures", "-r", "pipeline_status:=/fmrl/pipeline_status", "-r", "policy_weights:=/fmrl/policy_weights", "-p", "seed:=1000"]),
+    ("/fmrl/pair_0/policy_actor", "policy_actor", ["--ros-args", "-r", "__ns:=/fmrl/pair_0", "-r", "__node:=policy_actor", "-e", "/fmrl/pair_0/policy_actor", "--params-file", "launch_scripts/fmrl_params.yaml", "-r", "trajectories:=/fmrl/trajectories", "-r", "failures:=/fmrl/failures", "-r", "pipeline_status:=/fmrl/pipeline_status", "-r", "policy_weights:=/fmrl/policy_weights", "-p", "seed:=0"]),
+    ("/fmrl/diagnoser_0", "diagnoser", ["--ros-args", "-r", "__ns:=/fmrl", "-r", "__node:=diagnoser_0", "-e", "/fmrl/diagnoser_0", "--params-file", "launch_scripts/fmrl_params.yaml", "-p", "worker_index:=0", "-p", "workers:=2"]),
+    ("/fmrl/diagnoser_1", "diagnoser", ["--ros-args", "-r", "__ns:=/fmrl", "-r", "__node:=diagnoser_1", "-e", "/fmrl/diagnoser_1", "--params-file", "launch_scripts/fmrl_params.yaml", "-p", "worker_index:=1", "-p", "workers:=2"]),
+    ("/fmrl/verifier_0", "verifier", ["--ros-args", "-r", "__ns:=/fmrl", "-r", "__node:=verifier_0", "-e", "/fmrl/verifier_0", "--params-file", "launch_scripts/fmrl_params.yaml", "-p", "worker_index:=0", "-p", "workers:=2"]),
+    ("/fmrl/verifier_1", "verifier", ["--ros-args", "-r", "__ns:=/fmrl", "-r", "__node:=verifier_1", "-e", "/fmrl/verifier_1", "--params-file", "launch_scripts/fmrl_params.yaml", "-p", "worker_index:=1", "-p", "workers:=2"]),
 ]
 MAX_RESTARTS = 3
 # The node whose exit ends the launch.
 FINAL = "/fmrl/learner"
+# DDS Security's variables for every node (empty: unsecured, or as the launching shell sets them).
+SECURITY = {}
 
 
 def start(bin_dir, node, binary, args, incarnation):
     """The node's process and the handler of its exit."""
     process = ExecuteProcess(cmd=[os.path.join(bin_dir, binary)] + args, name=node, output="log",
-                             additional_env={"FMRL_INCARNATION": str(incarnation)})
+                             additional_env={"FMRL_INCARNATION": str(incarnation), **SECURITY})
 
     def exited(event, context):
         if node == FINAL:

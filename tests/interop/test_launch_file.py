@@ -4,7 +4,9 @@ own parser, equals `fmrl launch --dry-run`). Its description, built with small s
 ROS 2's `launch` package (PyPI has no wheel of it), starts every node with FMRL_INCARNATION 0
 and the recorder first; a node that dies starts again with the next incarnation, up to
 MAX_RESTARTS; a node that finishes is not restarted; the learner's exit shuts the launch down.
-The checked-in launch_scripts/fmrl.launch.py is the generated one."""
+Written with a keystore, it starts every node with DDS Security's variables, in its own enclave,
+and the keystore holds each node's checked enclave. The checked-in launch_scripts/fmrl.launch.py
+is the generated one."""
 import ast
 import importlib.util
 import subprocess
@@ -119,3 +121,26 @@ def test_the_checked_in_launch_file_is_the_generated_one():
     generated = run_fmrl("launch", "--emit-launch-file", "-")
     checked_in = (ROOT / "launch_scripts" / "fmrl.launch.py").read_text()
     assert checked_in == generated, "launch_scripts/fmrl.launch.py is stale: fmrl launch --emit-launch-file launch_scripts/fmrl.launch.py"
+
+
+def test_a_launch_file_with_a_keystore_runs_every_node_secured_in_its_enclave(tmp_path, monkeypatch):
+    keystore = tmp_path / "keys"
+    path = tmp_path / "fmrl.launch.py"
+    run_fmrl("launch", "--keystore", str(keystore), "--domain-id", "7", "--emit-launch-file", str(path))
+    security = {"ROS_SECURITY_ENABLE": "true", "ROS_SECURITY_STRATEGY": "Enforce",
+                "ROS_SECURITY_KEYSTORE": str(keystore)}
+    assert literal(ast.parse(path.read_text()), "SECURITY") == security
+    launch_file = load(path, stand_ins(), monkeypatch)
+    context = types.SimpleNamespace(launch_configurations={"bin_dir": "bin"})
+    opaque = launch_file.generate_launch_description().args[0][1]
+    processes = opaque.kwargs["function"](context)[0::2]
+    assert processes
+    for process in processes:
+        node = process.kwargs["name"]
+        assert process.kwargs["additional_env"] == {"FMRL_INCARNATION": "0", **security}
+        cmd = process.kwargs["cmd"]
+        assert cmd[cmd.index("-e") + 1] == node, f"{node} runs in its own enclave"
+        # The keystore was made ready for it: its enclave passes the checks the node makes.
+        import json
+        check = json.loads(run_fmrl("security", "check", str(keystore), node, "--json"))
+        assert check["enclave"] == node

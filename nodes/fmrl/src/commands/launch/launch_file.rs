@@ -5,10 +5,14 @@
 //!   messages then carry a producer name of their own), up to `MAX_RESTARTS` times, after
 //!   which the launch shuts down; a node that finishes (exit 0) stays finished;
 //! - the launch shuts down when the learner exits, as `fmrl launch` ends with the learner;
-//! - the recorder, when the plan has one, starts first.
+//! - the recorder, when the plan has one, starts first;
+//! - with a keystore (`--keystore`), every node runs secured under Enforce in the enclave its
+//!   `-e` names, as `fmrl launch --keystore` runs it (`SECURITY`: the ROS_SECURITY_* variables).
 //!
 //! The nodes are plain executables (no colcon package), so they are started with
 //! `ExecuteProcess` from the `bin_dir` launch argument.
+
+use std::path::Path;
 
 use super::plan::ProcessSpec;
 
@@ -17,8 +21,9 @@ fn py(text: &str) -> String {
     serde_json::to_string(text).unwrap_or_else(|_| "\"\"".into())
 }
 
-/// The launch file of `specs`, `max_restarts` restarts per node.
-pub fn render(specs: &[ProcessSpec], max_restarts: u32) -> String {
+/// The launch file of `specs`, `max_restarts` restarts per node, secured with `keystore` if
+/// given.
+pub fn render(specs: &[ProcessSpec], max_restarts: u32, keystore: Option<&Path>) -> String {
     let mut plan = String::new();
     for s in specs {
         let args: Vec<String> = s.args.iter().map(|a| py(a)).collect();
@@ -33,8 +38,23 @@ pub fn render(specs: &[ProcessSpec], max_restarts: u32) -> String {
         .iter()
         .find(|s| s.binary == "learner")
         .map_or_else(|| "None".to_string(), |s| py(&s.node));
+    let security = match keystore {
+        None => "{}".to_string(),
+        Some(dir) => {
+            use fmrl_node::security::enclave as sec;
+            let vars = [
+                (sec::ENABLE, "true".to_string()),
+                (sec::STRATEGY, "Enforce".to_string()),
+                (sec::KEYSTORE, dir.display().to_string()),
+            ];
+            let items: Vec<String> =
+                vars.iter().map(|(k, v)| format!("{}: {}", py(k), py(v))).collect();
+            format!("{{{}}}", items.join(", "))
+        }
+    };
     TEMPLATE
         .replace("{plan}", plan.trim_end_matches('\n'))
+        .replace("{security}", &security)
         .replace("{max_restarts}", &max_restarts.to_string())
         .replace("{final}", &final_node)
 }
@@ -47,7 +67,8 @@ from the repository root (the paths in PLAN are relative to it):
     ros2 launch launch_scripts/fmrl.launch.py bin_dir:=target/release
 
 A node that dies is started again with FMRL_INCARNATION one higher, up to MAX_RESTARTS times; a
-node that finishes stays finished; the launch shuts down when the learner exits.
+node that finishes stays finished; the launch shuts down when the learner exits. With SECURITY
+set (`--keystore`), every node runs under DDS Security in the enclave its `-e` names.
 """
 import os
 
@@ -64,12 +85,14 @@ PLAN = [
 MAX_RESTARTS = {max_restarts}
 # The node whose exit ends the launch.
 FINAL = {final}
+# DDS Security's variables for every node (empty: unsecured, or as the launching shell sets them).
+SECURITY = {security}
 
 
 def start(bin_dir, node, binary, args, incarnation):
     """The node's process and the handler of its exit."""
     process = ExecuteProcess(cmd=[os.path.join(bin_dir, binary)] + args, name=node, output="log",
-                             additional_env={"FMRL_INCARNATION": str(incarnation)})
+                             additional_env={"FMRL_INCARNATION": str(incarnation), **SECURITY})
 
     def exited(event, context):
         if node == FINAL:

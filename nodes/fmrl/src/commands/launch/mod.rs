@@ -90,7 +90,8 @@ pub struct LaunchArgs {
     /// name) of this SROS2 keystore, under ROS_SECURITY_STRATEGY=Enforce. A missing keystore
     /// is created (for this launch's domain); missing enclaves are added, and every enclave's
     /// permissions are rewritten from the topic table. For several hosts, create the keystore
-    /// once and copy it to each.
+    /// once and copy it to each. With --emit-launch-file, the keystore is made ready the same
+    /// way and the launch file runs every node secured with it.
     #[arg(long, value_name = "DIR")]
     keystore: Option<PathBuf>,
 }
@@ -178,10 +179,15 @@ fn terminate(child: &Child) {
     }
 }
 
-/// `--emit-launch-file` and `--dry-run`: the plan, as a launch file or as JSON.
-fn emit(args: &LaunchArgs, specs: &[ProcessSpec]) -> anyhow::Result<()> {
+/// `--emit-launch-file` and `--dry-run`: the plan, as a launch file or as JSON. A launch file
+/// with `--keystore` runs secured: the keystore is made ready for its nodes first, as `fmrl
+/// launch --keystore` does.
+fn emit(args: &LaunchArgs, specs: &[ProcessSpec], domain: u16) -> anyhow::Result<()> {
     if let Some(file) = &args.emit_launch_file {
-        let text = launch_file::render(specs, args.max_restarts);
+        if let Some(dir) = &args.keystore {
+            prepare_keystore(dir, specs, domain)?;
+        }
+        let text = launch_file::render(specs, args.max_restarts, args.keystore.as_deref());
         if file.as_os_str() == "-" {
             print!("{text}");
             return Ok(());
@@ -200,6 +206,7 @@ fn emit(args: &LaunchArgs, specs: &[ProcessSpec]) -> anyhow::Result<()> {
         "processes": processes,
         "max_restarts": args.max_restarts,
         "launch_file": args.emit_launch_file,
+        "keystore": args.keystore,
     });
     if args.json || args.dry_run {
         return print_json(&plan);
@@ -234,7 +241,7 @@ pub fn run(args: LaunchArgs, output: &crate::logging::Output) -> anyhow::Result<
     let learner_out = out.join("learner");
     let specs = select(plan(&layout, &args.params_file, &learner_out, &overrides)?, &args.only)?;
     if planning_only {
-        return emit(&args, &specs);
+        return emit(&args, &specs, domain);
     }
     std::fs::create_dir_all(&logs).with_context(|| format!("cannot create {}", logs.display()))?;
     let keystore = match &args.keystore {
