@@ -30,6 +30,7 @@
     # misses after 3e6 steps, against 29.8% with 64 games and 26.5% in process).
     reinforce_envs: 64
     stream: training
+    wait_for_learner: true        # nothing played before the learner's first status
     action_timeout_ms: 0          # wait for the actor as long as it takes
     view_hz: 10.0
     view_games: 4

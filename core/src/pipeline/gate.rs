@@ -1,6 +1,9 @@
 //! When a simulator plays: the rule that turns the learner's status (phase, policy version,
 //! per-version quotas) into "step the games" or "wait", and "publish failures" or not.
-//! Without any status (a simulator used on its own) it plays and reports every miss.
+//! Before any status, a simulator used on its own plays and reports every miss; one in a
+//! pipeline ([`Gate::waiting_for_learner`]) waits for the learner's first status, so that
+//! nothing is played and reported under no quota while the learner is still being discovered
+//! (under DDS Security the handshakes take seconds).
 
 use super::Phase;
 
@@ -23,12 +26,20 @@ pub struct Gate {
     directive: Option<Directive>,
     serves: u64,
     failures: u32,
+    /// Nothing is played before the first directive.
+    waits_for_learner: bool,
 }
 
 impl Gate {
-    /// A gate with no directive yet.
+    /// A gate with no directive yet, for a simulator on its own: it plays meanwhile.
     pub fn new() -> Gate {
         Gate::default()
+    }
+
+    /// A gate with no directive yet, for a simulator in a pipeline: it plays and reports
+    /// nothing until the learner's first status.
+    pub fn waiting_for_learner() -> Gate {
+        Gate { waits_for_learner: true, ..Gate::default() }
     }
 
     /// Takes a new status; counts restart when the policy version changes.
@@ -47,7 +58,7 @@ impl Gate {
 
     /// Whether to step the games now.
     pub fn may_play(&self) -> bool {
-        let Some(d) = self.directive else { return true };
+        let Some(d) = self.directive else { return !self.waits_for_learner };
         match d.phase {
             Phase::Reinforce | Phase::Dagger => {
                 (d.serves_per_version == 0 || self.serves < d.serves_per_version)
@@ -62,8 +73,10 @@ impl Gate {
     /// still in flight from an older version (REINFORCE's last, or the previous iteration's) is
     /// one the learner neither counts nor waits for.
     pub fn reports_failure(&self, policy_version: u64) -> bool {
-        self.directive
-            .is_none_or(|d| d.phase == Phase::Dagger && d.policy_version == policy_version)
+        match self.directive {
+            None => !self.waits_for_learner,
+            Some(d) => d.phase == Phase::Dagger && d.policy_version == policy_version,
+        }
     }
 
     /// Counts a finished serve played with `policy_version`.
@@ -118,5 +131,15 @@ mod tests {
         assert!(!g.may_play(), "three serves played");
         g.apply(Directive { phase: Phase::Verify, ..dagger(4) });
         assert!(!g.may_play() && !g.reports_failure(4));
+    }
+
+    #[test]
+    fn a_pipelines_simulator_waits_for_the_first_status() {
+        let mut g = Gate::waiting_for_learner();
+        assert!(!g.may_play() && !g.reports_failure(0), "nothing before the learner speaks");
+        g.apply(Directive { phase: Phase::Reinforce, failures_per_version: 0, ..dagger(0) });
+        assert!(g.may_play() && !g.reports_failure(0));
+        g.apply(dagger(1));
+        assert!(g.may_play() && g.reports_failure(1));
     }
 }

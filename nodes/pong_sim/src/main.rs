@@ -5,7 +5,8 @@
 //! Parameters: `envs` (games per batch), `seed` and `stream` (where serve seeds come from:
 //! `evaluation` or `training`), `serves` (stop after this many; 0 runs until shut down),
 //! `action_timeout_ms` (0: wait for ever), `spin_wait_us` (busy-wait for answers first),
-//! `reinforce_envs` (games stepped during REINFORCE),
+//! `reinforce_envs` (games stepped during REINFORCE), `wait_for_learner` (play nothing before
+//! the learner's first status, as in a pipeline),
 //! `view_hz` and `view_games` (the live view).
 //! Topics (relative to the namespace): `states` (out), `actions` (in), `trajectories` and
 //! `failures` (out), `pipeline_status` (in), `view` (out, visualization_msgs/MarkerArray).
@@ -13,7 +14,8 @@
 //! Following the learner's status (`fmrl_core::pipeline::Gate`), it plays each policy version
 //! up to the serve (and, in DAgger, failure) quotas the status gives, reports misses as
 //! failures only in DAgger and only for the version the status names, and waits during
-//! verification. Without a status it plays and reports every miss. On finishing it prints one JSON summary on stdout.
+//! verification. Without a status it plays and reports every miss, unless `wait_for_learner`.
+//! On finishing it prints one JSON summary on stdout.
 
 use std::time::{Duration, Instant};
 
@@ -86,6 +88,13 @@ fn params() -> Vec<Param> {
             live: false,
         },
         Param {
+            name: "wait_for_learner",
+            default: ParamValue::Bool(false),
+            description: "play nothing before the learner's first pipeline status (a pipeline's simulator; false: play and report every miss meanwhile, as on its own)",
+            check: Check::Any,
+            live: false,
+        },
+        Param {
             name: "trajectory_batch_ms",
             default: ParamValue::Integer(10),
             description: "finished serves gather this many ms (0: a step), then go out as TrajectoryBatch samples of one datagram",
@@ -129,6 +138,7 @@ struct Settings {
     timeout: Duration,
     spin_wait: Duration,
     reinforce_envs: usize,
+    wait_for_learner: bool,
     trajectory_period: Duration,
     view_period: Option<Duration>,
     view_games: usize,
@@ -152,6 +162,7 @@ impl Settings {
             },
             spin_wait: Duration::from_micros(started.count("spin_wait_us")?),
             reinforce_envs: started.count("reinforce_envs")? as usize,
+            wait_for_learner: started.boolean("wait_for_learner")?,
             trajectory_period: Duration::from_millis(started.count("trajectory_batch_ms")?),
             view_period: match started.double("view_hz")? {
                 // Rates too low for a duration are shown once a very long while: never.
@@ -360,6 +371,7 @@ impl Sim {
 async fn run() -> anyhow::Result<()> {
     let mut started = start("pong_sim", &params())?;
     let settings = Settings::read(&started)?;
+    let gate = if settings.wait_for_learner { Gate::waiting_for_learner() } else { Gate::new() };
     let producer = started.producer();
     let config = PongConfig::default();
     let mut table = Table::new(config.clone(), settings.stream, settings.envs, settings.serves)?;
@@ -380,7 +392,7 @@ async fn run() -> anyhow::Result<()> {
         },
         settings,
         config,
-        gate: Gate::new(),
+        gate,
         ids: std::array::from_fn(|_| Ids::new(&producer)),
         last_view: None,
         round_trips: Histogram::default(),
