@@ -4,7 +4,8 @@
 //! without a keystore; each refusal names the file or variable. Permissive runs unsecured and
 //! says so. A participant holding only the recorder's permissions cannot publish
 //! expert_labels: access control refuses the writer. A secured simulator/actor pair plays the
-//! held-out serves exactly as an in-process evaluation does.
+//! held-out serves exactly as an in-process evaluation does, with ROS's default discovery range
+//! and with localhost only.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
@@ -42,6 +43,8 @@ fn node(binary_name: &str, ros_args: &[&str], env: &[(&str, &str)], domain: u16)
         "ROS_SECURITY_STRATEGY",
         "ROS_SECURITY_KEYSTORE",
         "ROS_SECURITY_ENCLAVE_OVERRIDE",
+        "ROS_AUTOMATIC_DISCOVERY_RANGE",
+        "ROS_LOCALHOST_ONLY",
     ] {
         c.env_remove(var);
     }
@@ -53,24 +56,52 @@ fn node(binary_name: &str, ros_args: &[&str], env: &[(&str, &str)], domain: u16)
 }
 
 /// Runs a node that must refuse to start, and returns its stderr.
-fn refused(mut command: Command) -> String {
-    let child = command.spawn().unwrap();
-    let out = wait(child, Duration::from_secs(30));
+fn refused(command: Command) -> String {
+    let out = start(command).wait(Duration::from_secs(30));
     let stderr = String::from_utf8_lossy(&out.stderr).to_string();
     assert!(!out.status.success(), "the node started:\n{stderr}");
     stderr
 }
 
-fn wait(mut child: std::process::Child, limit: Duration) -> Output {
-    let deadline = Instant::now() + limit;
-    while child.try_wait().unwrap().is_none() {
-        if Instant::now() > deadline {
-            let _ = child.kill();
-            break;
+/// A started node whose output pipes are drained from the start: a node whose log outgrows a
+/// pipe would otherwise block on writing it.
+struct Running {
+    child: std::process::Child,
+    stdout: std::thread::JoinHandle<Vec<u8>>,
+    stderr: std::thread::JoinHandle<Vec<u8>>,
+}
+
+fn drain(pipe: Option<impl std::io::Read + Send + 'static>) -> std::thread::JoinHandle<Vec<u8>> {
+    std::thread::spawn(move || {
+        let mut bytes = Vec::new();
+        if let Some(mut pipe) = pipe {
+            let _ = pipe.read_to_end(&mut bytes);
         }
-        std::thread::sleep(Duration::from_millis(50));
+        bytes
+    })
+}
+
+fn start(mut command: Command) -> Running {
+    let mut child = command.spawn().unwrap();
+    let stdout = drain(child.stdout.take());
+    let stderr = drain(child.stderr.take());
+    Running { child, stdout, stderr }
+}
+
+impl Running {
+    /// Its output once it exits, killed after `limit`.
+    fn wait(mut self, limit: Duration) -> Output {
+        let deadline = Instant::now() + limit;
+        while self.child.try_wait().unwrap().is_none() {
+            if Instant::now() > deadline {
+                let _ = self.child.kill();
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        let status = self.child.wait().unwrap();
+        Output { status, stdout: self.stdout.join().unwrap(), stderr: self.stderr.join().unwrap() }
     }
-    child.wait_with_output().unwrap()
 }
 
 const SIM: &str = "/fmrl/pair_0/pong_sim";
@@ -136,8 +167,8 @@ fn a_node_refuses_bad_security_files_and_names_the_problem() {
 
     // Permissive with no enclave folder: runs unsecured, and says so.
     let permissive = [("ROS_SECURITY_ENABLE", "true"), ("ROS_SECURITY_KEYSTORE", ks_text.as_str())];
-    let child = node("pong_sim", &["-e", "/fmrl/nobody"], &permissive, domain).spawn().unwrap();
-    let out = wait(child, Duration::from_secs(4));
+    let out = start(node("pong_sim", &["-e", "/fmrl/nobody"], &permissive, domain))
+        .wait(Duration::from_secs(4));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("running UNSECURED") && err.contains("node started"), "{err}");
 }
@@ -163,15 +194,23 @@ fn the_recorders_permissions_do_not_let_a_participant_publish_expert_labels() {
     );
     // With its own enclave the same node starts (and runs until stopped).
     let args = ["-r", "__ns:=/fmrl", "-r", "__node:=diagnoser_0", "-e", "/fmrl/diagnoser_0"];
-    let child = node("diagnoser", &args, &env, domain).spawn().unwrap();
-    let out = wait(child, Duration::from_secs(4));
+    let out = start(node("diagnoser", &args, &env, domain)).wait(Duration::from_secs(4));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("DDS Security on") && err.contains("node started"), "{err}");
     assert!(!err.contains("not allowed by security"), "{err}");
 }
 
+/// Both discovery paths of a secured participant: ROS's default range, and localhost only (one
+/// after the other, on one domain).
 #[test]
 fn a_secured_pair_plays_the_held_out_serves_exactly_as_in_process() {
+    secured_pair_matches_in_process(None);
+    secured_pair_matches_in_process(Some("LOCALHOST"));
+}
+
+/// The secured pair, with `range` as ROS_AUTOMATIC_DISCOVERY_RANGE (None: ROS's default),
+/// against the in-process evaluation.
+fn secured_pair_matches_in_process(range: Option<&str>) {
     let dir = tempfile::tempdir().unwrap();
     let serves = 300;
     let (path, expected) = fmrl_e2e::reference_policy(dir.path(), 200_000, 5, serves);
@@ -179,11 +218,14 @@ fn a_secured_pair_plays_the_held_out_serves_exactly_as_in_process() {
     let actor_enclave = "/fmrl/pair_0/policy_actor";
     let ks = keystore(dir.path(), &[SIM, actor_enclave]);
     let ks_text = ks.to_str().unwrap().to_string();
-    let env = [
+    let mut env = vec![
         ("ROS_SECURITY_ENABLE", "true"),
         ("ROS_SECURITY_STRATEGY", "Enforce"),
         ("ROS_SECURITY_KEYSTORE", ks_text.as_str()),
     ];
+    if let Some(range) = range {
+        env.push(("ROS_AUTOMATIC_DISCOVERY_RANGE", range));
+    }
     let domain = private_domain(0);
     // The pair's shared topics live in the pipeline's namespace, as `fmrl launch` remaps them.
     let shared = [
@@ -199,20 +241,19 @@ fn a_secured_pair_plays_the_held_out_serves_exactly_as_in_process() {
     let policy_param = format!("policy_file:={}", path.display());
     let mut actor_args = vec!["-r", "__ns:=/fmrl/pair_0", "-e", actor_enclave, "-p", &policy_param];
     actor_args.extend(shared);
-    let actor = node("policy_actor", &actor_args, &env, domain).spawn().unwrap();
+    let actor = start(node("policy_actor", &actor_args, &env, domain));
     let serves_param = format!("serves:={serves}");
     let mut args = sim_args();
     args.extend(["-p", &serves_param, "-p", "envs:=32"]);
     args.extend(shared);
-    let sim =
-        wait(node("pong_sim", &args, &env, domain).spawn().unwrap(), Duration::from_secs(120));
-    let _ = Command::new("kill").arg(actor.id().to_string()).status();
-    let actor_out = wait(actor, Duration::from_secs(10));
+    let sim = start(node("pong_sim", &args, &env, domain)).wait(Duration::from_secs(120));
+    let _ = Command::new("kill").arg(actor.child.id().to_string()).status();
+    let actor_out = actor.wait(Duration::from_secs(10));
     let sim_err = String::from_utf8_lossy(&sim.stderr);
     assert!(sim.status.success(), "pong_sim failed:\n{sim_err}");
     let summary: serde_json::Value = serde_json::from_slice(&sim.stdout).unwrap();
     println!(
-        "secured: {summary}; in process: {} misses, {} ticks",
+        "secured ({range:?}): {summary}; in process: {} misses, {} ticks",
         expected.misses, expected.steps
     );
     assert_eq!(summary["serves"], serves);
