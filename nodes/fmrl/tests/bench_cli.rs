@@ -79,6 +79,13 @@ fn the_quick_bench_measures_every_section_but_the_pipeline() {
             assert!(run[key]["samples"].as_u64().unwrap() > 0, "{key}: {run}");
         }
     }
+    // The recorder plain and secured: nothing lost either way, its CPU measured both ways.
+    let sec_rec = &r["security"]["recorder"];
+    assert_eq!(sec_rec["plain_dropped"], 0, "{sec_rec}");
+    assert_eq!(sec_rec["secured_dropped"], 0, "the secured recorder lost trajectories: {sec_rec}");
+    for key in ["plain_cpu_of_one_core", "secured_cpu_of_one_core", "secured_messages_per_s"] {
+        assert!(sec_rec[key].as_f64().unwrap() > 0.0, "{key}: {sec_rec}");
+    }
     let runs = r["dds"]["runs"].as_array().unwrap();
     assert_eq!(runs.len(), 2);
     // The same sizes again with pong_sim busy-waiting for its answers.

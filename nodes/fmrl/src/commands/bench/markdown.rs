@@ -193,6 +193,21 @@ pub fn render(r: &Report) -> String {
             );
         }
         let _ = writeln!(w, "\npong_sim and policy_actor laid out as `fmrl launch` lays out a pair, each run twice in the same bench: plain, then with every node in its own enclave of a keystore made for the run (authentication, access control, every submessage encrypted and signed; docs/SECURITY.md). \"Start to first answer\" is from starting both processes to pong_sim's first answered batch: discovery, and under security the handshakes and key exchange.\n");
+        let rec = &sec.recorder;
+        let _ = writeln!(
+            w,
+            "| recorder, {} serves at 256 games per batch | plain | secured | secured / plain |\n|---|---:|---:|---:|\n| messages/s recorded | {} | {} | {:.1}% |\n| recorder CPU, share of one core | {:.3} | {:.3} | {:.1}% |\n| serves not in the bag | {} | {} | |\n",
+            rec.serves,
+            rate(rec.plain_messages_per_s),
+            rate(rec.secured_messages_per_s),
+            100.0 * rec.secured_messages_per_s / rec.plain_messages_per_s.max(1e-9),
+            rec.plain_cpu_of_one_core,
+            rec.secured_cpu_of_one_core,
+            100.0 * rec.cpu_ratio,
+            rec.plain_dropped,
+            rec.secured_dropped
+        );
+        let _ = writeln!(w, "The recorder takes the pair's trajectories while pong_sim plays, plain and then with the recorder, simulator and actor each in its enclave; its CPU is read over the simulator's play time.\n");
     }
 
     if let Some(c) = &r.certify {

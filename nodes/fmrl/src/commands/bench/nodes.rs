@@ -144,6 +144,26 @@ pub fn sim_args(envs: usize, serves: u64) -> Vec<String> {
     a
 }
 
+/// The pair's namespace: pong_sim and policy_actor as `fmrl launch` lays out pair 0 of the
+/// bench's pipeline namespace `/bench`.
+pub const PAIR: &str = "/bench/pair_0";
+
+/// A pair node's arguments (`actor_args`, `sim_args`) moved into `PAIR`, its shared topics
+/// remapped one level up and its enclave named, as `fmrl launch` starts it. The enclave is
+/// used only when the spawner has a keystore.
+pub fn pair_args(binary: &str, mut args: Vec<String>) -> Vec<String> {
+    for a in args.iter_mut() {
+        if a == "__ns:=/bench" {
+            *a = format!("__ns:={PAIR}");
+        }
+    }
+    for topic in ["trajectories", "failures", "pipeline_status", "policy_weights"] {
+        args.extend(["-r".to_string(), format!("{topic}:=/bench/{topic}")]);
+    }
+    args.extend(["-e".to_string(), format!("{PAIR}/{binary}")]);
+    args
+}
+
 /// pong_sim's JSON summary: the last JSON line it printed.
 pub fn sim_summary(output: &std::process::Output) -> anyhow::Result<serde_json::Value> {
     let text = String::from_utf8_lossy(&output.stdout);

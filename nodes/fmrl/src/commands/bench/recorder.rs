@@ -111,8 +111,14 @@ fn raw_mcap(path: &Path, messages: &[(String, String, u64, Vec<u8>)]) -> anyhow:
     Ok(started.elapsed().as_secs_f64())
 }
 
+/// pong_sim's default `trajectory_batch_ms`, at which the recorder is measured.
+pub const BATCH_MS: u64 = 10;
+
+/// The recorder's fully qualified name, and its enclave under DDS Security.
+pub const ENCLAVE: &str = "/bench/recorder";
+
 /// One recorded stream: what the recorder took in and what it cost.
-struct Stream {
+pub struct Stream {
     published: u64,
     recorded: u64,
     messages: Vec<(String, String, u64, Vec<u8>)>,
@@ -122,7 +128,8 @@ struct Stream {
 }
 
 impl Stream {
-    fn messages_per_s(&self) -> f64 {
+    /// Messages recorded per second of play.
+    pub fn messages_per_s(&self) -> f64 {
         self.messages.len() as f64 / self.seconds
     }
 
@@ -135,49 +142,55 @@ impl Stream {
         self.bytes() as f64 / 1e6 / self.seconds
     }
 
-    fn cpu_of_one_core(&self) -> f64 {
+    /// The recorder's CPU over the play time, a fraction of one core.
+    pub fn cpu_of_one_core(&self) -> f64 {
         self.cpu_seconds / self.seconds
     }
 
-    fn dropped(&self) -> u64 {
+    /// Serves published but not in the bag.
+    pub fn dropped(&self) -> u64 {
         self.published.saturating_sub(self.recorded)
     }
 }
 
-/// pong_sim (publishing a TrajectoryBatch every `batch_ms`) and policy_actor play `serves`
-/// serves 256 at a time, all with `discovery`, while a recorder records the trajectories into
+/// pong_sim (publishing a TrajectoryBatch every `batch_ms`) and policy_actor, laid out as a
+/// pair (`nodes::pair_args`), play `serves` serves 256 at a time, started by `spawner` (its
+/// discovery, and its keystore if any), while a recorder records the trajectories into
 /// `work/<tag>-bag`.
-fn record_stream(
-    bin: &Path,
+pub fn record_stream(
+    spawner: &nodes::Spawner,
     policy_file: &Path,
-    (serves, batch_ms, discovery): (u64, u64, Discovery),
-    domain: u16,
+    (serves, batch_ms): (u64, u64),
     work: &Path,
     tag: &str,
 ) -> anyhow::Result<Stream> {
-    let spawner = nodes::Spawner { bin, domain, discovery, keystore: None };
     let spawn = |binary: &str, args: &[String], log: &Path, capture: bool| {
         spawner.spawn(binary, args, log, capture)
     };
     let bag = work.join(format!("{tag}-bag"));
     let log = |name: &str| work.join(format!("{tag}-{name}.log"));
     let recorder_args = vec![
-        "-p".to_string(),
+        "-r".to_string(),
+        "__ns:=/bench".into(),
+        "-p".into(),
         format!("output:={}", bag.display()),
         "-p".into(),
         "topics:=[/bench/trajectories]".into(),
+        "-e".into(),
+        ENCLAVE.into(),
     ];
     let recorder = spawn("recorder", &recorder_args, &log("recorder"), false)?;
     // SIGINT: the recorder then finishes and indexes its bag.
     let recorder = nodes::node(recorder, nix::sys::signal::Signal::SIGINT);
-    let actor = spawn("policy_actor", &nodes::actor_args(policy_file), &log("actor"), false)?;
+    let actor_args = nodes::pair_args("policy_actor", nodes::actor_args(policy_file));
+    let actor = spawn("policy_actor", &actor_args, &log("actor"), false)?;
     let actor = nodes::node(actor, nix::sys::signal::Signal::SIGTERM);
     // Discovery takes a second or two: let the recorder match before the stream starts.
     std::thread::sleep(Duration::from_secs(3));
     let cpu_before = process_cpu_seconds(recorder.id()).context("the recorder died")?;
     let mut sim_args = nodes::sim_args(super::compute::BATCH, serves);
     sim_args.extend(["-p".to_string(), format!("trajectory_batch_ms:={batch_ms}")]);
-    let sim = spawn("pong_sim", &sim_args, &log("sim"), true)?;
+    let sim = spawn("pong_sim", &nodes::pair_args("pong_sim", sim_args), &log("sim"), true)?;
     let output = sim.wait_with_output()?;
     let cpu_after = process_cpu_seconds(recorder.id()).context("the recorder died")?;
     drop(actor);
@@ -214,9 +227,10 @@ pub fn run(
     // About six seconds of play: the recorder's CPU is read from its start to its end, so a
     // short run counts discovery and the last flush as much as the stream.
     let serves = if quick { 2_500 } else { 100_000 };
-    let batch_ms = 10; // pong_sim's default trajectory_batch_ms
+    let batch_ms = BATCH_MS;
     let record = |batch_ms, discovery, tag| {
-        record_stream(bin, policy_file, (serves, batch_ms, discovery), domain, work, tag)
+        let spawner = nodes::Spawner { bin, domain, discovery, keystore: None };
+        record_stream(&spawner, policy_file, (serves, batch_ms), work, tag)
     };
     let stream = record(batch_ms, Discovery::Subnet, "batched")?;
     let per_step = record(0, Discovery::Subnet, "per-step")?;

@@ -1,7 +1,8 @@
 //! DDS Security's cost: pong_sim and policy_actor as `fmrl launch` lays out a pair, plain and
 //! secured (each in its enclave of a keystore made for the run), side by side at each batch
 //! size: steps/s, the round trip, and the time from starting the processes to the first
-//! answered batch (discovery, and under security the handshakes).
+//! answered batch (discovery, and under security the handshakes); and the recorder taking the
+//! pair's trajectories, its CPU plain and secured.
 
 use std::path::Path;
 
@@ -10,7 +11,8 @@ use fmrl_core::histogram::Quantiles;
 use fmrl_node::security::{documents::Domains, keystore::Keystore};
 use serde::Serialize;
 
-use super::nodes;
+use super::nodes::{self, pair_args, PAIR};
+use super::recorder;
 
 /// One batch size, plain and secured.
 #[derive(Serialize)]
@@ -33,28 +35,34 @@ pub struct SecuredRun {
     pub secured_setup_s: f64,
 }
 
+/// The recorder taking the pair's trajectories, plain and secured.
+#[derive(Serialize)]
+pub struct SecuredRecorder {
+    /// Serves played (and recorded) in each run.
+    pub serves: u64,
+    /// Messages/s recorded, plain.
+    pub plain_messages_per_s: f64,
+    /// Messages/s recorded, secured.
+    pub secured_messages_per_s: f64,
+    /// The recorder's CPU over the play time as a fraction of one core, plain.
+    pub plain_cpu_of_one_core: f64,
+    /// The same, secured.
+    pub secured_cpu_of_one_core: f64,
+    /// Secured CPU over plain.
+    pub cpu_ratio: f64,
+    /// Serves published but not in the bag, plain.
+    pub plain_dropped: u64,
+    /// The same, secured.
+    pub secured_dropped: u64,
+}
+
 /// The figures.
 #[derive(Serialize)]
 pub struct Security {
     /// Per batch size.
     pub runs: Vec<SecuredRun>,
-}
-
-const PAIR: &str = "/bench/pair_0";
-
-/// A pair node's arguments in `PAIR`, its shared topics one level up and its enclave named,
-/// as `fmrl launch` starts it.
-fn pair_args(binary: &str, mut args: Vec<String>) -> Vec<String> {
-    for a in args.iter_mut() {
-        if a == "__ns:=/bench" {
-            *a = format!("__ns:={PAIR}");
-        }
-    }
-    for topic in ["trajectories", "failures", "pipeline_status", "policy_weights"] {
-        args.extend(["-r".to_string(), format!("{topic}:=/bench/{topic}")]);
-    }
-    args.extend(["-e".to_string(), format!("{PAIR}/{binary}")]);
-    args
+    /// The recorder at the pair's full rate.
+    pub recorder: SecuredRecorder,
 }
 
 fn one_run(
@@ -118,8 +126,9 @@ pub fn run(
     }
     let ks = Keystore::at(&keystore);
     ks.create(Domains::One(domain)).context("cannot create the bench's keystore")?;
-    for binary in ["pong_sim", "policy_actor"] {
-        ks.create_enclave(&format!("{PAIR}/{binary}"), None, Domains::One(domain))
+    let enclaves = ["pong_sim", "policy_actor"].map(|b| format!("{PAIR}/{b}"));
+    for enclave in enclaves.iter().map(String::as_str).chain([recorder::ENCLAVE]) {
+        ks.create_enclave(enclave, None, Domains::One(domain))
             .context("cannot create the bench's enclaves")?;
     }
     let keystore = std::path::absolute(&keystore)?;
@@ -147,5 +156,23 @@ pub fn run(
             secured_setup_s: s_setup,
         });
     }
-    Ok(Security { runs })
+    let serves = if quick { 2_500 } else { 50_000 };
+    tracing::info!(serves, "security: the recorder plain, then secured");
+    let stream = |spawner: &nodes::Spawner, tag| {
+        recorder::record_stream(spawner, policy_file, (serves, recorder::BATCH_MS), work, tag)
+    };
+    let subnet = nodes::Spawner { discovery: nodes::Discovery::Subnet, ..plain };
+    let p = stream(&subnet, "recorder-plain")?;
+    let s = stream(&nodes::Spawner { keystore: Some(&keystore), ..subnet }, "recorder-secured")?;
+    let recorder = SecuredRecorder {
+        serves,
+        plain_messages_per_s: p.messages_per_s(),
+        secured_messages_per_s: s.messages_per_s(),
+        plain_cpu_of_one_core: p.cpu_of_one_core(),
+        secured_cpu_of_one_core: s.cpu_of_one_core(),
+        cpu_ratio: s.cpu_of_one_core() / p.cpu_of_one_core().max(1e-9),
+        plain_dropped: p.dropped(),
+        secured_dropped: s.dropped(),
+    };
+    Ok(Security { runs, recorder })
 }
