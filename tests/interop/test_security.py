@@ -14,7 +14,13 @@ topic and forged weights are taken by the actor (test_cyclone.py). Here:
 - every node's log holds RustDDS's refusal of the intruder's participant (its GUID), which is
   where RustDDS accounts for what it rejects: no endpoint of it is ever matched, so none of its
   samples is delivered;
-- the secured run itself ends as a plain one does: done, every failure diagnosed once."""
+- the secured run itself ends as a plain one does: done, every failure diagnosed once.
+
+The pipeline as a whole does not replay bit for bit (its nodes' timing decides which serves
+each version plays), so "the same result as without the intruder" is checked where the
+result is determined: a secured simulator/actor pair with an intruder forging newer weights
+plays the held-out serves exactly as `fmrl eval` does in process, while a plain pair's actor
+takes the forgery."""
 import json
 import os
 import subprocess
@@ -171,3 +177,71 @@ def test_an_unsecured_participant_gets_nothing_and_forges_nothing_into_a_secured
                     if "not matching with it" in line and intruder_prefix in line]
         assert refusals, f"{name} did not report refusing the intruder {intruder_prefix}"
     del cyclone_domain
+
+
+def pair_with_forged_weights(T, trained, tmp_path, domain, keystore):
+    """The simulator/actor pair (secured with `keystore`, or plain) playing 300 held-out serves
+    with the DAgger policy while an unsecured Cyclone participant keeps publishing the REINFORCE
+    policy as newer weights; pong_sim's summary and the actor's log."""
+    from cyclonedds.core import Policy, Qos
+    from cyclonedds.pub import DataWriter
+    from cyclonedds.topic import Topic
+    from cyclonedds.util import duration
+    from test_cyclone import node_bin, weights_message
+    from test_pipeline_interop import cyclone_participant
+
+    _cyclone_domain, dp = cyclone_participant(domain)
+    forge = Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.Durability.TransientLocal,
+                Policy.History.KeepLast(1))
+    writer = DataWriter(dp, Topic(dp, "rt/fmrl/policy_weights", T["PolicyWeights"]), qos=forge)
+    forged = weights_message(T, trained / "reinforce.fmrlpol")
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
+    if keystore:
+        env.update(ROS_SECURITY_ENABLE="true", ROS_SECURITY_STRATEGY="Enforce", ROS_SECURITY_KEYSTORE=str(keystore))
+    shared = ["-r", "trajectories:=/fmrl/trajectories", "-r", "failures:=/fmrl/failures",
+              "-r", "pipeline_status:=/fmrl/pipeline_status", "-r", "policy_weights:=/fmrl/policy_weights"]
+    tag = "secured" if keystore else "plain"
+    actor_log = tmp_path / f"actor-{tag}.log"
+    with open(actor_log, "w") as log:
+        actor = subprocess.Popen([node_bin("policy_actor"), "--ros-args", "-r", "__ns:=/fmrl/pair_0", "-e",
+                                  "/fmrl/pair_0/policy_actor", "-p",
+                                  f"policy_file:={trained / 'dagger.fmrlpol'}", *shared], env=env, stderr=log)
+    try:
+        deadline = time.time() + 3.0  # the forged weights are on offer while the actor starts
+        while time.time() < deadline:
+            writer.write(forged)
+            time.sleep(0.2)
+        sim = subprocess.run([node_bin("pong_sim"), "--ros-args", "-r", "__ns:=/fmrl/pair_0", "-e",
+                              "/fmrl/pair_0/pong_sim", "-p", "serves:=300", "-p", "envs:=32", *shared],
+                             env=env, capture_output=True, text=True, timeout=120)
+        assert sim.returncode == 0, sim.stderr[-3000:]
+    finally:
+        actor.terminate()
+        actor.wait(timeout=10)
+    return json.loads(sim.stdout), actor_log.read_text(), forged.version
+
+
+def test_a_secured_pair_plays_as_without_the_intruder_and_a_plain_one_does_not(trained, tmp_path):
+    """The deterministic part of the pipeline, the simulator and actor on held-out serves, with an
+    intruder forging newer weights: plain, the actor takes them; secured, the pair plays exactly
+    the serves `fmrl eval` plays in process with the actor's own policy, as it would with no
+    intruder on the domain."""
+    T = idl_types()
+    expected = json.loads(subprocess.run([fmrl_bin(), "eval", "--policy", str(trained / "dagger.fmrlpol"),
+                                          "--serves", "300", "--json"], capture_output=True, text=True,
+                                         check=True).stdout)
+    domain = 210 + os.getpid() % 10
+    _, plain_log, forged_version = pair_with_forged_weights(T, trained, tmp_path, domain, None)
+    assert f"new policy weights version={forged_version}" in plain_log, "the plain actor took the forgery"
+
+    keystore = tmp_path / "keystore"
+    for args in (["create-keystore", str(keystore)],
+                 ["create-enclave", str(keystore), "/fmrl/pair_0/pong_sim"],
+                 ["create-enclave", str(keystore), "/fmrl/pair_0/policy_actor"]):
+        subprocess.run([fmrl_bin(), "security", *args, "--domain-id", str(domain)], check=True,
+                       capture_output=True)
+    summary, secured_log, _ = pair_with_forged_weights(T, trained, tmp_path, domain, keystore)
+    assert "DDS Security on" in secured_log
+    assert f"version={forged_version}" not in secured_log, "a forged version reached the secured actor"
+    assert (summary["serves"], summary["misses"], summary["ticks"]) == \
+        (expected["serves"], expected["misses"], expected["steps"])
