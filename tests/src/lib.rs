@@ -73,6 +73,18 @@ pub fn reference_policy(
     (path, expected)
 }
 
+/// Asserts that pong_sim's JSON `summary` played `serves` serves exactly as the in-process
+/// evaluation `expected` did: the same misses in the same ticks.
+pub fn assert_plays_as_in_process(
+    summary: &serde_json::Value,
+    expected: &fmrl_core::eval::EvalReport,
+    serves: u64,
+) {
+    assert_eq!(summary["serves"], serves, "{summary}");
+    assert_eq!(summary["misses"], expected.misses, "{summary}");
+    assert_eq!(summary["ticks"], expected.steps, "{summary}");
+}
+
 /// `fmrl launch` arguments for a small pipeline run (a short REINFORCE, three DAgger iterations,
 /// no repair round, one certification of a few seconds): the restart and two-hosts tests. One
 /// certification keeps them short; the healthy run's test covers certification sending DAgger

@@ -256,9 +256,7 @@ fn secured_pair_matches_in_process(range: Option<&str>) {
         "secured ({range:?}): {summary}; in process: {} misses, {} ticks",
         expected.misses, expected.steps
     );
-    assert_eq!(summary["serves"], serves);
-    assert_eq!(summary["misses"], expected.misses);
-    assert_eq!(summary["ticks"], expected.steps);
+    fmrl_e2e::assert_plays_as_in_process(&summary, &expected, serves);
     for (name, log) in [
         ("pong_sim", sim_err.to_string()),
         ("policy_actor", String::from_utf8_lossy(&actor_out.stderr).to_string()),

@@ -53,9 +53,7 @@ fn the_dds_loop_plays_exactly_like_in_process_evaluation() {
             "spin_wait_us {spin_wait_us}: {summary} in {elapsed:?}; in process: {} misses, {} ticks",
             expected.misses, expected.steps
         );
-        assert_eq!(summary["serves"], serves);
-        assert_eq!(summary["misses"], expected.misses);
-        assert_eq!(summary["ticks"], expected.steps);
+        fmrl_e2e::assert_plays_as_in_process(&summary, &expected, serves);
         // Every batch step's round trip was timed.
         assert_eq!(summary["round_trip_us"]["samples"], summary["batch_steps"]);
         let name = format!("pong_sim with spin_wait_us {spin_wait_us}");
