@@ -31,6 +31,16 @@ pub const KEYSTORE: &str = "ROS_SECURITY_KEYSTORE";
 /// An enclave that wins over `--enclave`.
 pub const ENCLAVE_OVERRIDE: &str = "ROS_SECURITY_ENCLAVE_OVERRIDE";
 
+/// The variables that run a node secured with `keystore` under Enforce, in the enclave its
+/// `--enclave` names: what `fmrl launch --keystore`, its launch files and `fmrl bench` set.
+pub fn enforcing(keystore: &Path) -> [(&'static str, String); 3] {
+    [
+        (ENABLE, "true".into()),
+        (STRATEGY, "Enforce".into()),
+        (KEYSTORE, keystore.display().to_string()),
+    ]
+}
+
 /// What to do when the enclave's folder is missing.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Strategy {

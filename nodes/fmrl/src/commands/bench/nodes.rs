@@ -93,10 +93,7 @@ impl Spawner<'_> {
             command.env_remove(var);
         }
         if let Some(keystore) = self.keystore {
-            command
-                .env(sec::ENABLE, "true")
-                .env(sec::STRATEGY, "Enforce")
-                .env(sec::KEYSTORE, keystore);
+            command.envs(sec::enforcing(keystore));
         }
         command
             .arg("--ros-args")

@@ -41,12 +41,7 @@ pub fn render(specs: &[ProcessSpec], max_restarts: u32, keystore: Option<&Path>)
     let security = match keystore {
         None => "{}".to_string(),
         Some(dir) => {
-            use fmrl_node::security::enclave as sec;
-            let vars = [
-                (sec::ENABLE, "true".to_string()),
-                (sec::STRATEGY, "Enforce".to_string()),
-                (sec::KEYSTORE, dir.display().to_string()),
-            ];
+            let vars = fmrl_node::security::enclave::enforcing(dir);
             let items: Vec<String> =
                 vars.iter().map(|(k, v)| format!("{}: {}", py(k), py(v))).collect();
             format!("{{{}}}", items.join(", "))

@@ -158,11 +158,7 @@ fn spawn(
         .env(fmrl_node::node::INCARNATION_ENV, incarnation.to_string());
     if let Some(keystore) = keystore {
         use fmrl_node::security::enclave as sec;
-        command
-            .env(sec::ENABLE, "true")
-            .env(sec::STRATEGY, "Enforce")
-            .env(sec::KEYSTORE, keystore)
-            .env_remove(sec::ENCLAVE_OVERRIDE);
+        command.envs(sec::enforcing(keystore)).env_remove(sec::ENCLAVE_OVERRIDE);
     }
     command
         .stdin(Stdio::null())
