@@ -1,8 +1,10 @@
 #!/usr/bin/env bash
 # Measures every hot path beside its reference and rewrites BENCHMARKS.md: installs ddsperf
 # (scripts/setup-bench.sh), builds the release binaries, runs `fmrl bench` with any extra
-# arguments (e.g. --sections compute,dds --json). The whole run takes about four minutes on
-# 2 cores, two or three of them the pipeline; run nothing else meanwhile.
+# arguments (e.g. --sections compute,dds --json). Most of the time is the pipeline section: a
+# launch and the same work in one process, each certifying for up to the parameters file's
+# certify_rounds times certify_budget_s (shorter with
+# `--launch-arg=--set --launch-arg=learner:certify_budget_s=60`). Run nothing else meanwhile.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ./scripts/setup-bench.sh
