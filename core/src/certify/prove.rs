@@ -2,8 +2,8 @@
 //! concrete replay of single serves.
 
 use crate::controllers::Oracle;
-use crate::policy::{ForwardScratch, Policy};
-use crate::pong::{Action, Outcome, Pong, PongConfig, OBS_DIM};
+use crate::policy::{BatchScratch, ForwardScratch, Policy};
+use crate::pong::{advance, Action, Outcome, Pong, PongConfig, PongState, OBS_DIM};
 
 use super::ball::Tube;
 use super::bound::{NetBound, Scratch};
@@ -46,12 +46,74 @@ impl Subject {
     /// from the end of its range, or the serve does not end in a landing). Played like
     /// [`Self::replay`].
     pub fn miss_distance(&self, config: &PongConfig, serve: &[f32; 4]) -> f32 {
-        match self.play(config, serve) {
-            Some((Outcome::Missed, gap)) => gap.abs() - config.paddle_half_width,
-            Some((Outcome::Returned, gap)) if gap.abs() <= config.paddle_half_width => {
-                gap.abs() - config.paddle_half_width
+        let mut out = Vec::with_capacity(1);
+        self.miss_distances(config, &[*serve], &mut ReplayScratch::default(), &mut out);
+        out[0]
+    }
+
+    /// [`Self::miss_distance`] of each of `serves`, into `out`. The games are played in
+    /// lockstep, so that a policy's actions come from its batched kernel, which chooses as its
+    /// one-at-a-time forward pass does ([`Policy::act_rows`]).
+    pub fn miss_distances(
+        &self,
+        config: &PongConfig,
+        serves: &[[f32; 4]],
+        scratch: &mut ReplayScratch,
+        out: &mut Vec<f32>,
+    ) {
+        out.clear();
+        out.resize(serves.len(), f32::NEG_INFINITY);
+        if config.validate().is_err() {
+            return;
+        }
+        let ReplayScratch { states, live, observations, logits, actions, batch } = scratch;
+        states.clear();
+        states.extend(serves.iter().map(|s| serve_state(config, s)));
+        live.clear();
+        live.extend((0..serves.len()).filter(|&i| states[i].validate(config).is_ok()));
+        let oracle = Oracle::new(config.clone());
+        let half = config.paddle_half_width;
+        while !live.is_empty() {
+            match self {
+                Subject::Policy { policy, .. } => {
+                    observations.clear();
+                    observations.extend(live.iter().map(|&i| states[i].observation()));
+                    // The batched kernel takes whole chunks of rows as vector lanes and the
+                    // rest one at a time, several times slower: a batch short of a chunk is
+                    // padded with copies of its last row, whose actions are not used.
+                    let chunk = crate::policy::lanes::CHUNK;
+                    if observations.len() > chunk / 4 && !observations.len().is_multiple_of(chunk) {
+                        let last = observations[observations.len() - 1];
+                        let padded = observations.len().next_multiple_of(chunk);
+                        observations.resize(padded, last);
+                    }
+                    policy.act_rows(observations, batch, logits, actions);
+                }
+                Subject::Oracle => {
+                    actions.clear();
+                    actions.extend(live.iter().map(|&i| oracle.act(&states[i])));
+                }
             }
-            _ => f32::NEG_INFINITY,
+            let mut kept = 0;
+            for j in 0..live.len() {
+                let i = live[j];
+                let state = &mut states[i];
+                match advance(config, state, actions[j]).outcome {
+                    None => {
+                        live[kept] = i;
+                        kept += 1;
+                    }
+                    Some(outcome) => {
+                        let gap = (state.ball_x - state.paddle_x).abs();
+                        out[i] = match outcome {
+                            Outcome::Missed => gap - half,
+                            Outcome::Returned if gap <= half => gap - half,
+                            _ => f32::NEG_INFINITY,
+                        };
+                    }
+                }
+            }
+            live.truncate(kept);
         }
     }
 
@@ -102,6 +164,17 @@ impl Subject {
             Subject::Oracle => oracle::actions(config, span, tube.landing_x()),
         }
     }
+}
+
+/// Reusable buffers of [`Subject::miss_distances`].
+#[derive(Clone, Debug, Default)]
+pub struct ReplayScratch {
+    states: Vec<PongState>,
+    live: Vec<usize>,
+    observations: Vec<[f32; OBS_DIM]>,
+    logits: Vec<f32>,
+    actions: Vec<Action>,
+    batch: BatchScratch,
 }
 
 /// Limits of one proof attempt.
@@ -318,10 +391,13 @@ pub fn find_miss(
     serves: &ServeBox,
     replays: &mut u64,
 ) -> Option<[f32; 4]> {
+    let mut scratch = ReplayScratch::default();
+    let mut distances = Vec::new();
+    let probes = probes(serves);
+    subject.miss_distances(config, &probes, &mut scratch, &mut distances);
+    *replays += probes.len() as u64;
     let mut best = (f32::NEG_INFINITY, serves.centre());
-    for serve in probes(serves) {
-        *replays += 1;
-        let distance = subject.miss_distance(config, &serve);
+    for (&serve, &distance) in probes.iter().zip(&distances) {
         if distance > 0.0 {
             return Some(serve);
         }
@@ -349,7 +425,8 @@ pub fn find_miss(
                 }
                 left -= 1;
                 *replays += 1;
-                let d_next = subject.miss_distance(config, &next);
+                subject.miss_distances(config, &[next], &mut scratch, &mut distances);
+                let d_next = distances[0];
                 if d_next > 0.0 {
                     return Some(next);
                 }

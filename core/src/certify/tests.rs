@@ -167,10 +167,11 @@ mod end_to_end {
         landing_bands(config, -config.ball_speed_y_max, -config.ball_speed_y_min)[i].1
     }
 
-    /// The miss distance says what the replay says (positive exactly on a miss), and the
-    /// search for a miss, following it from the probe nearest a miss, finds misses in boxes
-    /// whose probes see none: boxes of a ball chaser (it lags fast balls) where dense sampling
-    /// finds a miss. Every serve it returns lies in its box and is missed.
+    /// The miss distance says what the replay says (positive exactly on a miss), alone or
+    /// played in lockstep with other serves; and the search for a miss, following it from the
+    /// probe nearest a miss, finds misses in boxes whose probes see none: boxes of a ball
+    /// chaser (it lags fast balls) where dense sampling finds a miss. Every serve it returns
+    /// lies in its box and is missed.
     #[test]
     fn the_search_for_a_miss_finds_misses_the_probes_do_not() {
         use super::super::prove::{find_miss, probes, SEARCH_REPLAYS};
@@ -201,10 +202,15 @@ mod end_to_end {
             }
             assert!(replays <= probes(&b).len() as u64 + SEARCH_REPLAYS);
         }
-        for _ in 0..2_000 {
-            let s = sample(&mut rng, &space);
-            let distance = subject.miss_distance(&config, &s);
-            assert_eq!(distance > 0.0, subject.replay(&config, &s) == Outcome::Missed, "{s:?}");
+        // Played in lockstep, each serve's distance is the one it has played alone.
+        let serves: Vec<[f32; 4]> = (0..2_000).map(|_| sample(&mut rng, &space)).collect();
+        let mut together = Vec::new();
+        let mut scratch = super::super::prove::ReplayScratch::default();
+        subject.miss_distances(&config, &serves, &mut scratch, &mut together);
+        for (s, together) in serves.iter().zip(together) {
+            let distance = subject.miss_distance(&config, s);
+            assert_eq!(distance.to_bits(), together.to_bits(), "{s:?}");
+            assert_eq!(distance > 0.0, subject.replay(&config, s) == Outcome::Missed, "{s:?}");
         }
         println!("{boxes} boxes with misses the probes do not see: the search found {by_search}");
         assert!(boxes >= 6, "only {boxes} boxes with hidden misses");

@@ -28,7 +28,7 @@ pub struct Mlp {
 }
 
 /// Reusable buffers of [`Mlp::forward_rows`].
-#[derive(Default)]
+#[derive(Clone, Debug, Default)]
 pub struct BatchScratch {
     input: Vec<f32>,
     a: Vec<f32>,
