@@ -38,7 +38,7 @@ pub fn normalise(spans: &mut Vec<Span>) {
 /// checked apart because it also reaches the wall beyond.
 pub fn lands_on(config: &PongConfig, ball: [f32; 2], span: Span) -> bool {
     let (lo, hi) = config.paddle_range();
-    let half = config.paddle_half_width;
+    let half = config.catch_half_width();
     let within = |p: Span| ball[1] - p[0] <= half && ball[0] - p[1] >= -half;
     let mut inner = span;
     if span[1] >= hi {

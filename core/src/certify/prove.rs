@@ -72,7 +72,7 @@ impl Subject {
         live.clear();
         live.extend((0..serves.len()).filter(|&i| states[i].validate(config).is_ok()));
         let oracle = Oracle::new(config.clone());
-        let half = config.paddle_half_width;
+        let half = config.catch_half_width();
         while !live.is_empty() {
             match self {
                 Subject::Policy { policy, .. } => {
@@ -331,7 +331,7 @@ pub fn attempt(
             if !lands_on(config, piece.x, span) {
                 missed = true;
                 let far = f64::from(piece.x[1] - span[0]).max(f64::from(span[1] - piece.x[0]));
-                excess = excess.max(far - f64::from(config.paddle_half_width));
+                excess = excess.max(far - f64::from(config.catch_half_width()));
             }
         }
     }

@@ -313,7 +313,7 @@ impl Frame<'_> {
 
     /// Whether every serve of the box whose paddle lies in `span` is returned.
     fn lands(&self, span: &Position) -> bool {
-        let half = f64::from(self.config.paddle_half_width);
+        let half = f64::from(self.config.catch_half_width());
         self.tube.pieces[self.tube.landing_tick].iter().all(|piece| {
             if span.relative {
                 let [g_lo, g_hi] = self.piece_gap(piece, span);
@@ -481,7 +481,7 @@ pub fn attempt(
         Subject::Oracle => &oracle_cuts,
         Subject::Policy { .. } => &[],
     };
-    let half = f64::from(config.paddle_half_width);
+    let half = f64::from(config.catch_half_width());
     let reach = 2.0 * f64::from(config.paddle_speed);
     let mut actions = Vec::with_capacity(tube.landing_tick);
     let mut widest = 1;
@@ -565,7 +565,7 @@ pub fn attempt(
             let [p_lo, p_hi] = frame.hull(span);
             let x = tube.landing_x();
             let far = f64::from(x[1] - p_lo).max(f64::from(p_hi - x[0]));
-            excess = excess.max(far - f64::from(config.paddle_half_width));
+            excess = excess.max(far - f64::from(config.catch_half_width()));
         }
     }
     if missed {

@@ -217,6 +217,39 @@ mod end_to_end {
         assert!(by_search > 0, "the search found none of {boxes}");
     }
 
+    /// A game with a catch margin is certified against its own, narrower catch, by the prover
+    /// and the checker alike: a paddle that stands still 0.025 to 0.03 beside a ball falling
+    /// straight down returns every serve of the game itself and none of a game whose catch
+    /// is 0.02.
+    #[test]
+    fn a_stricter_game_is_certified_against_its_own_catch() {
+        let nominal = PongConfig::default();
+        let strict = PongConfig { catch_margin: 0.03, ..nominal.clone() };
+        strict.validate().unwrap();
+        let [vl, vh] = band(&nominal, 12);
+        let region = ServeBox { lo: [0.5, 0.0, vl, 0.47], hi: [0.5, 0.0, vh, 0.475] };
+        let policy = stayer(&nominal);
+        let subject = Subject::policy(policy.clone());
+        // Every box there fails in the stricter game: labelled at once, not narrowed down.
+        let methods = methods().map(|o| SearchOptions { failing_depth: 0, max_depth: 8, ..o });
+        for (config, returned) in [(&nominal, true), (&strict, false)] {
+            for options in methods.clone() {
+                let result = certify_region(config, &subject, &region, &options, &|_| {});
+                let status = if returned { Status::Certified } else { Status::Failing };
+                assert!(result.leaves.iter().all(|l| l.status == status), "{:?}", result.stats);
+                for leaf in &result.leaves {
+                    if let Some(serve) = leaf.missed {
+                        assert_eq!(subject.replay(config, &serve), Outcome::Missed);
+                        assert_eq!(subject.replay(&nominal, &serve), Outcome::Returned);
+                    }
+                }
+                let cert = Certificate::new(policy_id(&policy), config, &region, &options, &result);
+                let report = check(&cert, &Checked::Policy(&policy)).unwrap();
+                assert_eq!(report.certified > 0, returned);
+            }
+        }
+    }
+
     #[test]
     fn a_planted_stay_region_is_never_certified_and_its_failing_serves_miss() {
         let config = PongConfig::default();

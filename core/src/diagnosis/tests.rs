@@ -9,9 +9,13 @@ fn poor_policy() -> Policy {
 
 /// Failed serves of `policy`, recorded from its own play.
 fn failures(policy: &Policy, count: usize) -> Vec<Trajectory> {
-    let config = PongConfig::default();
+    failures_in(&PongConfig::default(), policy, count)
+}
+
+/// Failed serves of `policy` in the game `config`.
+fn failures_in(config: &PongConfig, policy: &Policy, count: usize) -> Vec<Trajectory> {
     (0..)
-        .map(|seed| record_serve(&config, policy, seed, seed))
+        .map(|seed| record_serve(config, policy, seed, seed))
         .filter(|(_, outcome)| *outcome == Outcome::Missed)
         .map(|(t, _)| t)
         .take(count)
@@ -21,7 +25,16 @@ fn failures(policy: &Policy, count: usize) -> Vec<Trajectory> {
 /// Plays the original actions before the correction, the forced action over it and the policy
 /// after it, independently of the search.
 fn follow(policy: &Policy, failure: &Trajectory, c: &Correction) -> (Vec<PongState>, Outcome) {
-    let config = PongConfig::default();
+    follow_in(&PongConfig::default(), policy, failure, c)
+}
+
+/// [`follow`] in the game `config`.
+fn follow_in(
+    config: &PongConfig,
+    policy: &Policy,
+    failure: &Trajectory,
+    c: &Correction,
+) -> (Vec<PongState>, Outcome) {
     let mut state = failure.initial_state;
     let mut visited = Vec::new();
     for t in 0..failure.actions.len() {
@@ -33,11 +46,27 @@ fn follow(policy: &Policy, failure: &Trajectory, c: &Correction) -> (Vec<PongSta
         } else {
             policy.act(&state.observation(), &mut ForwardScratch::default())
         };
-        if let Some(outcome) = advance(&config, &mut state, action).outcome {
+        if let Some(outcome) = advance(config, &mut state, action).outcome {
             return (visited, outcome);
         }
     }
     unreachable!("every serve ends");
+}
+
+/// In a game with a catch margin, a correction returns the ball within the narrower catch.
+#[test]
+fn in_a_stricter_game_corrections_return_within_its_catch() {
+    let policy = poor_policy();
+    let strict = PongConfig { catch_margin: 0.03, ..PongConfig::default() };
+    let mut diagnoser = Diagnoser::new(strict.clone(), DiagnosisConfig::default()).unwrap();
+    let mut corrected = 0;
+    for failure in failures_in(&strict, &policy, 20) {
+        let d = diagnoser.diagnose(&policy, &failure, LabelSource::Rollout).unwrap();
+        let Some(c) = d.correction else { continue };
+        corrected += 1;
+        assert_eq!(follow_in(&strict, &policy, &failure, &c).1, Outcome::Returned);
+    }
+    assert!(corrected >= 10, "only {corrected} of 20 corrected");
 }
 
 #[test]

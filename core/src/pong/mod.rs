@@ -15,7 +15,8 @@
 //!   walls `x = 0` and `x = width` (mirror position, negate `vx`).
 //! * Order within a tick: the paddle moves, the opponent moves, the ball moves (with wall
 //!   reflection), the tick counter increases. If the ball is then at or below `y = 0` the serve
-//!   is over: *returned* if `|ball_x - paddle_x| <= paddle_half_width`, or if the paddle stands
+//!   is over: *returned* if `|ball_x - paddle_x| <= paddle_half_width` (less `catch_margin`,
+//!   zero by default), or if the paddle stands
 //!   at the end of its range and the ball is between it and that wall ([`reaches`]); else
 //!   *missed*.
 //!
@@ -120,6 +121,13 @@ pub struct PongConfig {
     pub ball_speed_x_max: f32,
     /// Ticks after which an episode is truncated.
     pub max_steps: u32,
+    /// Taken off the half width for a return: the ball must land within `paddle_half_width -
+    /// catch_margin` of the paddle's centre (or between it and the wall at an end of its
+    /// range). Zero in the game every result refers to; DAgger may train in a stricter game
+    /// (`fmrl train dagger --catch-margin`), which leaves the policy the room that a proof
+    /// over boxes of serves needs ([`crate::certify`]).
+    #[serde(default)]
+    pub catch_margin: f32,
 }
 
 impl Default for PongConfig {
@@ -133,6 +141,7 @@ impl Default for PongConfig {
             ball_speed_y_max: 0.02,
             ball_speed_x_max: 0.03,
             max_steps: 400,
+            catch_margin: 0.0,
         }
     }
 }
@@ -159,6 +168,21 @@ impl PongConfig {
             }
         }
         let bad = |msg: String| Err(PongError::InvalidConfig(msg));
+        if !(self.catch_margin.is_finite() && self.catch_margin >= 0.0) {
+            return bad(format!("catch_margin must be finite and >= 0, got {}", self.catch_margin));
+        }
+        // A paddle on its lattice of steps always has a position within half a step of the
+        // ball; a narrower catch would leave some serves out of every controller's reach.
+        if self.catch_half_width() < self.paddle_speed / 2.0 {
+            return bad(format!(
+                "catch_margin {} leaves a catch of {} each side, less than half a paddle step \
+                 ({}): give a margin of at most {}",
+                self.catch_margin,
+                self.catch_half_width(),
+                self.paddle_speed / 2.0,
+                self.paddle_half_width - self.paddle_speed / 2.0
+            ));
+        }
         if 2.0 * self.paddle_half_width >= self.width {
             return bad("the paddle must be narrower than the field".into());
         }
@@ -185,6 +209,12 @@ impl PongConfig {
             ));
         }
         Ok(())
+    }
+
+    /// How far from the paddle's centre a ball is returned: `paddle_half_width - catch_margin`
+    /// (in `f32`, as [`reaches`] computes it).
+    pub fn catch_half_width(&self) -> f32 {
+        self.paddle_half_width - self.catch_margin
     }
 
     /// Lowest and highest centre position of a paddle.
@@ -358,7 +388,7 @@ pub fn advance(config: &PongConfig, state: &mut PongState, action: Action) -> St
 }
 
 /// Whether a paddle centred at `paddle_x` meets a ball crossing the bottom line at `ball_x`:
-/// within `paddle_half_width`, or beyond the paddle's end of the field when the paddle stands at
+/// within [`PongConfig::catch_half_width`] (the half width, with the defaults), or beyond the paddle's end of the field when the paddle stands at
 /// that end of its range (it touches the wall, so nothing passes between them). The second case
 /// is empty in real numbers; in `f32`, `width - f32(width - paddle_half_width)` can exceed
 /// `paddle_half_width` (with the defaults, `1.0 - f32(0.95) > f32(0.05)`), which would leave a
@@ -366,7 +396,7 @@ pub fn advance(config: &PongConfig, state: &mut PongState, action: Action) -> St
 pub fn reaches(config: &PongConfig, ball_x: f32, paddle_x: f32) -> bool {
     let (lo, hi) = config.paddle_range();
     let gap = ball_x - paddle_x;
-    gap.abs() <= config.paddle_half_width
+    gap.abs() <= config.catch_half_width()
         || (paddle_x >= hi && gap >= 0.0)
         || (paddle_x <= lo && gap <= 0.0)
 }

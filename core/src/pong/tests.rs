@@ -33,6 +33,26 @@ fn infeasible_or_degenerate_configs_are_refused() {
 }
 
 #[test]
+fn a_catch_margin_narrows_the_catch_but_not_the_wall_rule() {
+    let nominal = PongConfig::default();
+    let strict = PongConfig { catch_margin: 0.02, ..nominal.clone() };
+    strict.validate().unwrap();
+    assert!(reaches(&nominal, 0.54, 0.5) && !reaches(&strict, 0.54, 0.5));
+    assert!(reaches(&strict, 0.52, 0.5) && reaches(&strict, 0.48, 0.5));
+    // A paddle at an end of its range still covers the wall.
+    let (lo, hi) = nominal.paddle_range();
+    assert!(reaches(&strict, 1.0, hi) && reaches(&strict, 0.0, lo));
+    assert!(!reaches(&strict, hi - 0.04, hi));
+    for bad in [-0.01, f32::NAN, f32::INFINITY, 0.045] {
+        let config = PongConfig { catch_margin: bad, ..nominal.clone() };
+        assert!(
+            matches!(config.validate(), Err(PongError::InvalidConfig(m)) if m.contains("catch_margin")),
+            "{bad}"
+        );
+    }
+}
+
+#[test]
 fn same_seed_gives_identical_trajectories() {
     let pattern = |t: usize| Action::ALL[(t * 7 + t / 3) % 3];
     for seed in [0, 1, 99, u64::MAX] {

@@ -164,6 +164,37 @@ fn dagger_repairs_a_poor_policy_and_writes_d() {
         out.to_str().unwrap(),
     ]));
     assert!(bad.contains("magic"), "{bad}");
+    // In a stricter game, and a margin that leaves no game to play.
+    let strict = json(&fmrl(&[
+        "train",
+        "dagger",
+        "--init",
+        policy.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--max-iterations",
+        "2",
+        "--validation-serves",
+        "500",
+        "--eval-serves",
+        "0",
+        "--catch-margin",
+        "0.03",
+        "--json",
+    ]));
+    assert_eq!(strict["catch_margin"].as_f64(), Some(0.03));
+    assert!(strict["totals"]["labels"].as_u64().unwrap() > 0);
+    let too_wide = error_line(&fmrl(&[
+        "train",
+        "dagger",
+        "--init",
+        policy.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--catch-margin",
+        "0.045",
+    ]));
+    assert!(too_wide.contains("catch_margin") && too_wide.contains("at most"), "{too_wide}");
 }
 
 #[test]

@@ -654,7 +654,7 @@ fn reprove(
 /// Whether every ball `x` in `ball` meets every paddle in `paddle` (the simulator's rule).
 fn meets(config: &PongConfig, ball: [f32; 2], paddle: [f32; 2]) -> bool {
     let (lo, hi) = config.paddle_range();
-    let half = config.paddle_half_width;
+    let half = config.catch_half_width();
     let mut ok = true;
     let mut p = paddle;
     // At the right end the paddle also covers the wall: fl(x - hi) >= -half suffices.

@@ -514,7 +514,7 @@ pub(super) fn reprove(
             ));
         }
     }
-    let half = f64::from(config.paddle_half_width);
+    let half = f64::from(config.catch_half_width());
     for ball in &track.balls[k_land] {
         for s in &spans {
             if s.relative {

@@ -235,6 +235,11 @@ pub struct DaggerArgs {
     /// Diagnosis threads (default: all cores).
     #[arg(long, value_parser = positive_usize)]
     pub threads: Option<usize>,
+    /// Train in a stricter game: a return needs the ball within the paddle's half width less
+    /// this margin, in the rollouts, the diagnosis and the validation (the held-out
+    /// evaluation plays the game itself).
+    #[arg(long, default_value_t = 0.0, value_name = "M")]
+    pub catch_margin: f32,
     /// Held-out serves to evaluate the result on (0: skip).
     #[arg(long, default_value_t = 10_000, value_name = "N")]
     pub eval_serves: u64,
@@ -255,6 +260,7 @@ pub enum RetrainArg {
 #[derive(Serialize)]
 struct DaggerReport<'a> {
     out: &'a Path,
+    catch_margin: f32,
     dataset_out: Option<&'a Path>,
     stop: dagger::StopReason,
     totals: dagger::Totals,
@@ -269,6 +275,8 @@ struct DaggerReport<'a> {
 
 fn run_dagger(args: DaggerArgs, output: &Output) -> anyhow::Result<()> {
     let pong = PongConfig::default();
+    let training = PongConfig { catch_margin: args.catch_margin, ..pong.clone() };
+    training.validate().context("--catch-margin")?;
     let init = load_policy(&args.init)?;
     ensure_writable_dir(&args.out)?;
     if let Some(path) = &args.dataset_out {
@@ -292,7 +300,7 @@ fn run_dagger(args: DaggerArgs, output: &Output) -> anyhow::Result<()> {
     tracing::info!(init = %args.init.display(), max_labels = config.max_labels, seed = config.seed, "DAgger training");
     let bar = output.bar(config.max_iterations as u64, "iterations");
     let started = Instant::now();
-    let outcome: DaggerOutcome = dagger::train(&pong, &config, init, &mut |it, _| {
+    let outcome: DaggerOutcome = dagger::train(&training, &config, init, &mut |it, _| {
         bar.inc(1);
         bar.set_message(format!(
             "|D| {} validation misses {}",
@@ -323,6 +331,7 @@ fn run_dagger(args: DaggerArgs, output: &Output) -> anyhow::Result<()> {
         .transpose()?;
     let report = DaggerReport {
         out: &args.out,
+        catch_margin: args.catch_margin,
         dataset_out: args.dataset_out.as_deref(),
         stop: outcome.stop,
         totals: outcome.totals,
