@@ -43,7 +43,8 @@
 //!   allowed one action are replayed, not bounded again, for the boxes cut from it.
 //! * **Landing.** On tick `K`, every ball piece must meet every paddle interval by
 //!   [`crate::pong::reaches`]: `fl(x - p)` is monotone in both, and the paddle's end positions
-//!   are checked apart.
+//!   are checked apart. The catch is the game's own, [`PongConfig::catch_half_width`] (the
+//!   half width, unless the game has a catch margin), in the prover and the checker alike.
 //!
 //! * **Relational method** ([`relational`], the default). The same ball tube, but a paddle
 //!   span may hold *offsets* `d = p - A(s)` from the real affine landing map `A(s) = sign (x0 +
@@ -62,9 +63,10 @@
 //!   velocity range, so the joined inputs hold those of every serve of each. An offset moves
 //!   by the step with its addition's rounding; where the clamp may act the paddles it stops
 //!   join at the end of the range, their offsets between the old and the moved ones. On
-//!   landing, `x - p` is an affine form again, checked against the half width (an `f32`, and
-//!   `fl` is monotone). The landing map may be any affine map: the representation is a change of variable, exact
-//!   whatever `A` is; the map chosen only decides how tight the bounds are.
+//!   landing, `x - p` is an affine form again, checked against the catch half width (an
+//!   `f32`, and `fl` is monotone). The landing map may be any affine map: the representation
+//!   is a change of variable, exact whatever `A` is; the map chosen only decides how tight the
+//!   bounds are.
 //!
 //! Every step over-approximates the set of reachable states, so a box whose landing check holds
 //! contains no serve that is missed. The bounds are inclusion-monotone (a smaller input box

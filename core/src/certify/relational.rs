@@ -19,9 +19,10 @@
 //! wider than the paddle resolution ([`uses_offsets`]), spans start relative and absolute
 //! spans (the oracle's, standing still at an end) become relative after each tick, keeping
 //! their positions as the hull; a narrower box keeps exact positions. On landing, a relative
-//! span is returned when `x - p` lies within the half width for every serve of each landing
-//! piece (an affine form again: `fl` is monotone and the half width is an `f32`); otherwise,
-//! and for absolute spans, the check of [`super::paddle::lands_on`] applies to the span's hull.
+//! span is returned when `x - p` lies within the catch half width for every serve of each
+//! landing piece (an affine form again: `fl` is monotone and the catch is an `f32`);
+//! otherwise, and for absolute spans, the check of [`super::paddle::lands_on`] applies to the
+//! span's hull.
 //!
 //! A part of a span is cut, where several actions are possible, only within two steps of the
 //! ends of the span it was cut from: a part further inside moves within the hull of the ends'

@@ -127,73 +127,60 @@ fn replay_landing_x(trajectory: &serde_json::Value) -> f64 {
     x
 }
 
+/// `fmrl train dagger --init init --out out` with `extra` arguments.
+fn dagger(init: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
+    let (init, out) = (init.to_str().unwrap(), out.to_str().unwrap());
+    let args = ["train", "dagger", "--init", init, "--out", out];
+    fmrl(&[&args[..], extra].concat())
+}
+
 #[test]
 fn dagger_repairs_a_poor_policy_and_writes_d() {
     let dir = tempfile::tempdir().unwrap();
     let policy = poor_policy(dir.path());
     let out = dir.path().join("dagger.fmrlpol");
     let d = dir.path().join("d.jsonl");
-    let report = json(&fmrl(&[
-        "train",
-        "dagger",
-        "--init",
-        policy.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--dataset-out",
-        d.to_str().unwrap(),
-        "--max-iterations",
-        "3",
-        "--validation-serves",
-        "1000",
-        "--eval-serves",
-        "1000",
-        "--json",
-    ]));
+    let report = json(&dagger(
+        &policy,
+        &out,
+        &[
+            "--dataset-out",
+            d.to_str().unwrap(),
+            "--max-iterations",
+            "3",
+            "--validation-serves",
+            "1000",
+            "--eval-serves",
+            "1000",
+            "--json",
+        ],
+    ));
     let labels = report["totals"]["labels"].as_u64().unwrap();
     assert!(labels > 0 && labels <= 5000);
     assert!(report["held_out"]["misses"].as_u64().unwrap() < 1000);
     assert_eq!(std::fs::read_to_string(&d).unwrap().lines().count() as u64, labels + 1);
     assert!(out.exists());
-    let bad = error_line(&fmrl(&[
-        "train",
-        "dagger",
-        "--init",
-        d.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]));
+    let bad = error_line(&dagger(&d, &out, &[]));
     assert!(bad.contains("magic"), "{bad}");
     // In a stricter game, and a margin that leaves no game to play.
-    let strict = json(&fmrl(&[
-        "train",
-        "dagger",
-        "--init",
-        policy.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--max-iterations",
-        "2",
-        "--validation-serves",
-        "500",
-        "--eval-serves",
-        "0",
-        "--catch-margin",
-        "0.03",
-        "--json",
-    ]));
+    let strict = json(&dagger(
+        &policy,
+        &out,
+        &[
+            "--max-iterations",
+            "2",
+            "--validation-serves",
+            "500",
+            "--eval-serves",
+            "0",
+            "--catch-margin",
+            "0.03",
+            "--json",
+        ],
+    ));
     assert_eq!(strict["catch_margin"].as_f64(), Some(0.03));
     assert!(strict["totals"]["labels"].as_u64().unwrap() > 0);
-    let too_wide = error_line(&fmrl(&[
-        "train",
-        "dagger",
-        "--init",
-        policy.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--catch-margin",
-        "0.045",
-    ]));
+    let too_wide = error_line(&dagger(&policy, &out, &["--catch-margin", "0.045"]));
     assert!(too_wide.contains("catch_margin") && too_wide.contains("at most"), "{too_wide}");
 }
 
