@@ -1,0 +1,68 @@
+#!/usr/bin/env bash
+# Trains DAgger policies in stricter games (`fmrl train dagger --catch-margin M`) from one
+# REINFORCE policy and certifies each against the game itself, then writes
+# docs/catch-margin.md. Every certification first runs SECONDS_SHORT on all cores, one margin
+# after another; then margin 0 and the best margin of those run SECONDS_LONG each on one
+# thread, side by side. Run nothing else meanwhile.
+# Usage: scripts/catch-margin.sh [MARGINS besides 0, the game itself (default "0.01 0.02 0.03")]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+MARGINS="0 ${1:-0.01 0.02 0.03}"
+SECONDS_SHORT=${SECONDS_SHORT:-120}
+SECONDS_LONG=${SECONDS_LONG:-600}
+SEED=${SEED:-0}
+cargo build --release -p fmrl --locked
+fmrl=target/release/fmrl
+work=$(mktemp -d)
+trap 'rm -rf "$work"' EXIT
+started=$(date -u '+%Y-%m-%d %H:%M UTC')
+"$fmrl" train reinforce --steps 3000000 --seed "$SEED" --out "$work/reinforce.fmrlpol" --quiet --json \
+  > "$work/reinforce.json"
+for m in $MARGINS; do
+  "$fmrl" train dagger --init "$work/reinforce.fmrlpol" --seed "$SEED" --catch-margin "$m" \
+    --out "$work/dagger-$m.fmrlpol" --quiet --json > "$work/train-$m.json"
+  "$fmrl" certify --policy "$work/dagger-$m.fmrlpol" --time-limit "$SECONDS_SHORT" --quiet \
+    --out "$work/short-$m.jsonl" --json > "$work/short-$m.json"
+done
+# The margin with the least open volume in the short runs, beside margin 0.
+best=$(python3 - "$work" $MARGINS <<'EOF'
+import json, sys
+work, margins = sys.argv[1], sys.argv[2:]
+print(min(margins, key=lambda m: json.load(open(f"{work}/short-{m}.json"))["open_fraction"]))
+EOF
+)
+long=$(printf '%s\n' 0 "$best" | sort -u)
+for m in $long; do
+  "$fmrl" certify --policy "$work/dagger-$m.fmrlpol" --time-limit "$SECONDS_LONG" --threads 1 \
+    --quiet --out "$work/long-$m.jsonl" --json > "$work/long-$m.json" &
+done
+wait
+python3 - "$work" "$started" "$SECONDS_SHORT" "$SECONDS_LONG" "$SEED" "$MARGINS" "$long" \
+  "$(nproc) cores, $(uname -sr)" "$(git rev-parse --short HEAD)" <<'EOF' > docs/catch-margin.md
+import json, sys
+work, started, short, long_s, seed, margins, long, machine, commit = sys.argv[1:]
+margins, long = margins.split(), long.split()
+load = lambda name: json.load(open(f"{work}/{name}.json"))
+print("# DAgger in a stricter game: certified fractions by catch margin\n")
+print(f"Written by `scripts/catch-margin.sh` on {started} ({machine}; fmrl at commit {commit}); "
+      "do not edit by hand. docs/PERFORMANCE.md says why the margin matters.\n")
+print(f"One REINFORCE policy (`fmrl train reinforce --steps 3000000 --seed {seed}`), then per "
+      f"margin M `fmrl train dagger --seed {seed} --catch-margin M` and `fmrl certify "
+      f"--time-limit {short}` on every core, against the game itself (catch margin 0). "
+      "Held-out misses are those of the 10,000 serves of `fmrl eval`.\n")
+print("| catch margin | labels | held-out misses | certified | failing boxes | failing | open |")
+print("|---:|---:|---:|---:|---:|---:|---:|")
+for m in margins:
+    t, c = load(f"train-{m}"), load(f"short-{m}")
+    print(f"| {m} | {t['totals']['labels']} | {t['held_out']['misses']} | "
+          f"{c['certified_fraction']:.4f} | {c['failing']} | {c['failing_fraction']:.2e} | "
+          f"{c['open_fraction']:.4f} |")
+print(f"\nThen {' and '.join(long)} for {long_s} s each, one thread each, side by side:\n")
+print("| catch margin | boxes | certified | failing boxes | open |")
+print("|---:|---:|---:|---:|---:|")
+for m in long:
+    c = load(f"long-{m}")
+    print(f"| {m} | {c['boxes']} | {c['certified_fraction']:.4f} | {c['failing']} | "
+          f"{c['open_fraction']:.4f} |")
+EOF
+echo "wrote docs/catch-margin.md"
