@@ -78,15 +78,6 @@ impl Subject {
                 Subject::Policy { policy, .. } => {
                     observations.clear();
                     observations.extend(live.iter().map(|&i| states[i].observation()));
-                    // The batched kernel takes whole chunks of rows as vector lanes and the
-                    // rest one at a time, several times slower: a batch short of a chunk is
-                    // padded with copies of its last row, whose actions are not used.
-                    let chunk = crate::policy::lanes::CHUNK;
-                    if observations.len() > chunk / 4 && !observations.len().is_multiple_of(chunk) {
-                        let last = observations[observations.len() - 1];
-                        let padded = observations.len().next_multiple_of(chunk);
-                        observations.resize(padded, last);
-                    }
                     policy.act_rows(observations, batch, logits, actions);
                 }
                 Subject::Oracle => {

@@ -37,6 +37,9 @@ pub struct BatchScratch {
     chunk_input: Vec<f32>,
     chunk_a: Vec<f32>,
     chunk_b: Vec<f32>,
+    /// A remainder of rows padded to a whole chunk, in and out.
+    padded_input: Vec<f32>,
+    padded_out: Vec<f32>,
 }
 
 /// Parameter gradients, shaped like the network's layers.
@@ -253,7 +256,9 @@ impl Mlp {
         let rows = x.len() / inputs;
         assert_eq!(x.len(), rows * inputs, "input length");
         assert_eq!(out.len(), rows * self.output_dim(), "output length");
-        // Whole chunks with games as lanes, the rest row by row: the same bits either way.
+        // Whole chunks with games as lanes, the rest row by row: the same bits either way. A
+        // remainder of more than a quarter chunk costs less as a chunk padded with copies of
+        // its last row, whose outputs are dropped.
         let chunked = rows - rows % CHUNK;
         let outputs = self.output_dim();
         for (x, out) in x[..chunked * inputs]
@@ -263,7 +268,25 @@ impl Mlp {
             self.forward_chunk(x, scratch, out);
         }
         let (x, out) = (&x[chunked * inputs..], &mut out[chunked * outputs..]);
-        self.forward_buffers(x, &mut scratch.input, &mut scratch.a, &mut scratch.b, out);
+        let rest = rows - chunked;
+        if rest > CHUNK / 4 {
+            let (mut padded, mut logits) = (
+                std::mem::take(&mut scratch.padded_input),
+                std::mem::take(&mut scratch.padded_out),
+            );
+            padded.clear();
+            padded.extend_from_slice(x);
+            let last = x.len() - inputs;
+            while padded.len() < CHUNK * inputs {
+                padded.extend_from_within(last..last + inputs);
+            }
+            logits.resize(CHUNK * outputs, 0.0);
+            self.forward_chunk(&padded, scratch, &mut logits);
+            out.copy_from_slice(&logits[..rest * outputs]);
+            (scratch.padded_input, scratch.padded_out) = (padded, logits);
+        } else {
+            self.forward_buffers(x, &mut scratch.input, &mut scratch.a, &mut scratch.b, out);
+        }
     }
 
     /// CHUNK rows of `x` through the network into `out` with games as vector lanes: transposed

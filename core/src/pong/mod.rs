@@ -16,9 +16,8 @@
 //! * Order within a tick: the paddle moves, the opponent moves, the ball moves (with wall
 //!   reflection), the tick counter increases. If the ball is then at or below `y = 0` the serve
 //!   is over: *returned* if `|ball_x - paddle_x| <= paddle_half_width` (less `catch_margin`,
-//!   zero by default), or if the paddle stands
-//!   at the end of its range and the ball is between it and that wall ([`reaches`]); else
-//!   *missed*.
+//!   zero by default), or if the paddle stands at the end of its range and the ball is between
+//!   it and that wall ([`reaches`]); else *missed*.
 //!
 //! # Serves and episodes
 //!
@@ -388,11 +387,12 @@ pub fn advance(config: &PongConfig, state: &mut PongState, action: Action) -> St
 }
 
 /// Whether a paddle centred at `paddle_x` meets a ball crossing the bottom line at `ball_x`:
-/// within [`PongConfig::catch_half_width`] (the half width, with the defaults), or beyond the paddle's end of the field when the paddle stands at
-/// that end of its range (it touches the wall, so nothing passes between them). The second case
-/// is empty in real numbers; in `f32`, `width - f32(width - paddle_half_width)` can exceed
-/// `paddle_half_width` (with the defaults, `1.0 - f32(0.95) > f32(0.05)`), which would leave a
-/// ball on the wall out of every controller's reach.
+/// within [`PongConfig::catch_half_width`] (the half width, with the defaults), or beyond the
+/// paddle's end of the field when the paddle stands at that end of its range (it touches the
+/// wall, so nothing passes between them). The second case is empty in real numbers; in `f32`,
+/// `width - f32(width - paddle_half_width)` can exceed `paddle_half_width` (with the defaults,
+/// `1.0 - f32(0.95) > f32(0.05)`), which would leave a ball on the wall out of every
+/// controller's reach.
 pub fn reaches(config: &PongConfig, ball_x: f32, paddle_x: f32) -> bool {
     let (lo, hi) = config.paddle_range();
     let gap = ball_x - paddle_x;
