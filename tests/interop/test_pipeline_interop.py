@@ -198,8 +198,10 @@ def test_cyclone_decodes_every_pipeline_topic(tmp_path):
         readers = {name: reader(name) for name in TOPICS}
         # Until every topic has data, the learner has finished (its summary on stdout, the
         # final "done" status received) and every verification report of its rounds and every
-        # counterexample they count has arrived, or the deadline.
-        deadline = time.time() + 75
+        # counterexample they count has arrived, or the deadline: a guard against a hang, not a
+        # timing (the loop leaves as soon as all has arrived), so it leaves a slow machine the
+        # room of the launcher's own time limit.
+        deadline = time.time() + 240
         summary = None
         while time.time() < deadline:
             for name, r in readers.items():
