@@ -1,0 +1,21 @@
+"""fmrl from Python: its Pong game as Gymnasium environments (`PongEnv`, `make_vector_env`),
+its policies in and out (`.fmrlpol` and ONNX), the held-out evaluation `fmrl eval` runs
+(`evaluate`), all over fmrl's Rust core."""
+
+import gymnasium as _gym
+
+from . import _fmrl
+from .env import OUTCOMES, PongEnv, PongVectorEnv, make_vector_env, observation_space
+from .policies import Policy, evaluate, export_onnx, load_onnx, load_policy, save_policy
+
+HELD_OUT_SEED = _fmrl.HELD_OUT_SEED
+OBS_NAMES = tuple(_fmrl.OBS_NAMES)
+ACTION_NAMES = tuple(_fmrl.ACTION_NAMES)
+
+if "fmrl/Pong-v0" not in _gym.registry:
+    _gym.register(id="fmrl/Pong-v0", entry_point="fmrl.env:PongEnv", vector_entry_point="fmrl.env:PongVectorEnv")
+
+__all__ = [
+    "ACTION_NAMES", "HELD_OUT_SEED", "OBS_NAMES", "OUTCOMES", "Policy", "PongEnv", "PongVectorEnv",
+    "evaluate", "export_onnx", "load_onnx", "load_policy", "make_vector_env", "observation_space", "save_policy",
+]
