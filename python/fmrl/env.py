@@ -52,7 +52,15 @@ class PongEnv(gym.Env):
         self._next = 0
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """The next serve of the training stream, or with `options={"serve": [x0, vx, vy, p0]}`
+        that serve (a certificate's failing serve, say): the ball at `x0` on the opponent's
+        line with velocity `(vx, vy)`, the paddle at `p0`."""
         super().reset(seed=seed)
+        if options and "serve" in options:
+            x0, vx, vy, p0 = (float(v) for v in options["serve"])
+            state = {"ball_x": x0, "ball_y": self.config["height"], "ball_vx": vx, "ball_vy": vy,
+                     "paddle_x": p0, "opponent_x": x0, "step": 0}
+            return self._game.reset_to(state), {}
         if seed is not None:
             self._stream, self._next = int(seed), 0
         elif self._stream is None:

@@ -13,6 +13,7 @@ use pyo3::prelude::*;
 use fmrl_core::pong::PongConfig;
 use fmrl_core::seeds::{Purpose, SeedStream};
 
+mod certify;
 mod eval;
 mod game;
 mod policy;
@@ -81,5 +82,7 @@ fn _fmrl(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<policy::Policy>()?;
     m.add_function(wrap_pyfunction!(eval::evaluate_policy, m)?)?;
     m.add_function(wrap_pyfunction!(eval::evaluate_callable, m)?)?;
+    m.add_function(wrap_pyfunction!(certify::certify, m)?)?;
+    m.add_function(wrap_pyfunction!(certify::check_certificate, m)?)?;
     Ok(())
 }

@@ -4,7 +4,9 @@
 use std::path::PathBuf;
 
 use numpy::ndarray::{Array1, Array2};
-use numpy::{PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2, ToPyArray};
+use numpy::{
+    PyArray1, PyArray2, PyArrayDyn, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, ToPyArray,
+};
 use pyo3::prelude::*;
 
 use fmrl_core::certify::cert::policy_hash;
@@ -22,29 +24,35 @@ pub struct Policy {
     pub inner: CorePolicy,
 }
 
-/// The rows of `obs` as fixed-size observations, refusing a wrong width or a non-finite value.
-fn observation_rows(obs: &PyReadonlyArray2<'_, f32>) -> PyResult<Vec<[f32; OBS_DIM]>> {
-    let view = obs.as_array();
-    if view.ncols() != OBS_DIM {
+/// Observations from any array-like of one row `(5,)` or rows `(n, 5)`, as fixed-size rows,
+/// refusing a wrong shape or a non-finite value; and whether one row was given.
+fn observation_rows(obs: &Bound<'_, PyAny>) -> PyResult<(Vec<[f32; OBS_DIM]>, bool)> {
+    let np = obs.py().import("numpy")?;
+    let array = np.call_method1("ascontiguousarray", (obs, "float32"))?;
+    let array = array
+        .cast::<PyArrayDyn<f32>>()
+        .map_err(|_| value_error("observations must be an array of numbers"))?;
+    let readonly = array.readonly();
+    let view = readonly.as_array();
+    let one = match view.shape() {
+        [n] if *n == OBS_DIM => true,
+        [_, m] if *m == OBS_DIM => false,
+        shape => {
+            return Err(value_error(format!(
+                "observations of shape {shape:?}: give (5,) or (n, 5), columns ball x, y, vx, vy, paddle x"
+            )))
+        }
+    };
+    let flat = readonly.as_slice().map_err(value_error)?;
+    if let Some(i) = flat.iter().position(|v| !v.is_finite()) {
         return Err(value_error(format!(
-            "observations have {} columns: a Pong observation has {OBS_DIM} (ball x, y, vx, vy, paddle x)",
-            view.ncols()
+            "observation {} holds {}: every value must be finite",
+            i / OBS_DIM,
+            flat[i]
         )));
     }
-    let mut rows = Vec::with_capacity(view.nrows());
-    for (i, row) in view.rows().into_iter().enumerate() {
-        let mut o = [0.0; OBS_DIM];
-        for (slot, &v) in o.iter_mut().zip(row.iter()) {
-            if !v.is_finite() {
-                return Err(value_error(format!(
-                    "observation {i} holds {v}: every value must be finite"
-                )));
-            }
-            *slot = v;
-        }
-        rows.push(o);
-    }
-    Ok(rows)
+    let out = flat.chunks_exact(OBS_DIM).map(|c| c.try_into().unwrap_or([0.0; OBS_DIM])).collect();
+    Ok((out, one))
 }
 
 #[pymethods]
@@ -141,30 +149,30 @@ impl Policy {
         policy_hash(&self.inner)
     }
 
-    /// Logits `(n, 3)` of observations `(n, 5)`, by fmrl's batched kernel.
-    fn logits<'py>(
-        &self,
-        py: Python<'py>,
-        obs: PyReadonlyArray2<'py, f32>,
-    ) -> PyResult<Bound<'py, PyArray2<f32>>> {
-        let rows = observation_rows(&obs)?;
+    /// Logits of observations: `(3,)` for one `(5,)`, `(n, 3)` for `(n, 5)`; by fmrl's batched
+    /// kernel.
+    fn logits<'py>(&self, py: Python<'py>, obs: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+        let (rows, one) = observation_rows(obs)?;
         let mut out = vec![0.0; rows.len() * NUM_ACTIONS];
         self.inner.net.forward_rows(rows.as_flattened(), &mut BatchScratch::default(), &mut out);
+        if one {
+            return Ok(PyArray1::from_vec(py, out).into_any());
+        }
         let logits = Array2::from_shape_vec((rows.len(), NUM_ACTIONS), out).map_err(value_error)?;
-        Ok(PyArray2::from_owned_array(py, logits))
+        Ok(PyArray2::from_owned_array(py, logits).into_any())
     }
 
-    /// Greedy actions `(n,)` (0 left, 1 stay, 2 right) of observations `(n, 5)`.
-    fn act<'py>(
-        &self,
-        py: Python<'py>,
-        obs: PyReadonlyArray2<'py, f32>,
-    ) -> PyResult<Bound<'py, PyArray1<i64>>> {
-        let rows = observation_rows(&obs)?;
+    /// Greedy actions (0 left, 1 stay, 2 right): an int for one observation `(5,)`, an int64
+    /// array `(n,)` for `(n, 5)`.
+    fn act<'py>(&self, py: Python<'py>, obs: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+        let (rows, one) = observation_rows(obs)?;
         let (mut logits, mut actions) = (Vec::new(), Vec::new());
         self.inner.act_rows(&rows, &mut BatchScratch::default(), &mut logits, &mut actions);
+        if one {
+            return Ok((actions[0].index() as i64).into_pyobject(py)?.into_any());
+        }
         let indices: Array1<i64> = actions.iter().map(|a: &Action| a.index() as i64).collect();
-        Ok(PyArray1::from_owned_array(py, indices))
+        Ok(PyArray1::from_owned_array(py, indices).into_any())
     }
 
     /// Writes the policy as an ONNX model (`Sub`, `Mul`, then `Gemm`/`Relu` per layer; input

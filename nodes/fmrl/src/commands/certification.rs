@@ -20,10 +20,10 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
 use super::bench::certify_region as bench_region;
-use super::certify::Summary;
 use super::{load_policy, positive_u64, print_json};
 use crate::logging::Output;
 use crate::machine;
+use fmrl_core::certify::cert::Summary;
 
 /// Arguments of `fmrl experiment certification`.
 #[derive(Args)]

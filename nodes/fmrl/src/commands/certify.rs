@@ -7,10 +7,10 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use clap::{Args, Subcommand, ValueEnum};
-use fmrl_core::certify::cert::{policy_id, Certificate, SubjectId};
+use fmrl_core::certify::cert::{policy_id, Certificate, SubjectId, Summary};
 use fmrl_core::certify::check::{check, CheckReport, Checked};
 use fmrl_core::certify::prove::Subject;
-use fmrl_core::certify::search::{certify_region, Progress, SearchOptions, Status};
+use fmrl_core::certify::search::{certify_region, Progress, SearchOptions};
 use fmrl_core::certify::ServeSpace;
 use fmrl_core::pong::PongConfig;
 use serde::Serialize;
@@ -155,71 +155,6 @@ impl CertifyArgs {
         match &self.command {
             Some(CertifyCommand::Check(c)) => c.json,
             None => self.json,
-        }
-    }
-}
-
-/// A certificate in numbers.
-#[derive(Serialize)]
-pub struct Summary {
-    /// What was certified.
-    pub subject: SubjectId,
-    /// Boxes in all.
-    pub boxes: u64,
-    /// Certified boxes.
-    pub certified: u64,
-    /// Failing boxes.
-    pub failing: u64,
-    /// Open boxes.
-    pub open: u64,
-    /// Certified fraction of the region's volume.
-    pub certified_fraction: f64,
-    /// Failing fraction.
-    pub failing_fraction: f64,
-    /// Open fraction.
-    pub open_fraction: f64,
-    /// Prover's wall seconds.
-    pub seconds: f64,
-    /// Whether the time limit ended the run.
-    pub timed_out: bool,
-    /// Boxes tried.
-    pub boxes_tried: u64,
-    /// Boxes tried per second.
-    pub boxes_per_second: f64,
-    /// Bound passes.
-    pub bound_passes: u64,
-    /// Bound passes per second.
-    pub bound_passes_per_second: f64,
-    /// The serve of every failing box.
-    pub failing_serves: Vec<[f32; 4]>,
-}
-
-impl Summary {
-    /// The summary of a certificate.
-    pub fn of(cert: &Certificate) -> Summary {
-        let h = &cert.header;
-        let seconds = h.stats.seconds.max(1e-9);
-        Summary {
-            subject: h.subject.clone(),
-            boxes: h.counts.total(),
-            certified: h.counts.certified,
-            failing: h.counts.failing,
-            open: h.counts.open,
-            certified_fraction: h.fractions.certified,
-            failing_fraction: h.fractions.failing,
-            open_fraction: h.fractions.open,
-            seconds: h.stats.seconds,
-            timed_out: h.stats.timed_out,
-            boxes_tried: h.stats.boxes_tried,
-            boxes_per_second: h.stats.boxes_tried as f64 / seconds,
-            bound_passes: h.stats.bound_passes,
-            bound_passes_per_second: h.stats.bound_passes as f64 / seconds,
-            failing_serves: cert
-                .boxes
-                .iter()
-                .filter(|b| b.status == Status::Failing)
-                .filter_map(|b| b.serve.map(|s| s.map(|v| v as f32)))
-                .collect(),
         }
     }
 }
