@@ -7,7 +7,7 @@ import gymnasium as _gym
 
 from . import _fmrl
 from .certify import certify, check_certificate
-from .env import OUTCOMES, PongEnv, PongVectorEnv, make_vector_env, observation_space
+from .env import PongEnv, PongVectorEnv, make_vector_env, observation_space
 from .policies import Policy, evaluate, export_onnx, load_onnx, load_policy, save_policy
 
 HELD_OUT_SEED = _fmrl.HELD_OUT_SEED
@@ -18,6 +18,6 @@ if "fmrl/Pong-v0" not in _gym.registry:
     _gym.register(id="fmrl/Pong-v0", entry_point="fmrl.env:PongEnv", vector_entry_point="fmrl.env:PongVectorEnv")
 
 __all__ = [
-    "ACTION_NAMES", "HELD_OUT_SEED", "certify", "check_certificate", "OBS_NAMES", "OUTCOMES", "Policy", "PongEnv", "PongVectorEnv",
+    "ACTION_NAMES", "HELD_OUT_SEED", "certify", "check_certificate", "OBS_NAMES", "Policy", "PongEnv", "PongVectorEnv",
     "evaluate", "export_onnx", "load_onnx", "load_policy", "make_vector_env", "observation_space", "save_policy",
 ]

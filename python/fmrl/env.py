@@ -16,10 +16,6 @@ from gymnasium.vector.utils import batch_space
 
 from . import _checks, _fmrl
 
-#: Codes of `infos["outcome"]` of the vector environment: how each game's serve ended.
-OUTCOMES = (None, "returned", "missed", "truncated")
-
-
 def observation_space(config: Mapping[str, Any]) -> spaces.Box:
     """Ball x, y, vx, vy and paddle x: the field, the serve speeds (y ends at most one tick's
     fall below the agent's line) and the paddle's range."""
@@ -85,8 +81,8 @@ class PongVectorEnv(VectorEnv):
     """`num_envs` games stepped in one native call, with Gymnasium's next-step autoreset: a game
     whose serve ended starts the next serve of the training stream on its next step. `reset(seed=s)`
     gives game `i` serve `i` of the stream of user seed `s`; later serves go to the games in the
-    order they finish (lowest index first within a step). `infos["outcome"]` holds a code per
-    game (see `OUTCOMES`)."""
+    order they finish (lowest index first within a step). A serve ends returned (reward +1,
+    terminated), missed (reward -1, terminated) or cut off at `max_steps` (truncated)."""
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP}
 
@@ -114,8 +110,11 @@ class PongVectorEnv(VectorEnv):
         return self._games.reset(stream), {}
 
     def step(self, actions):
-        obs, rewards, terminated, truncated, outcome = self._games.step(_checks.actions(actions, self.num_envs))
-        return obs, rewards, terminated, truncated, {"outcome": outcome, "_outcome": outcome != 0}
+        if not (type(actions) is np.ndarray and actions.dtype == np.int64 and actions.ndim == 1
+                and actions.flags.c_contiguous):
+            actions = _checks.actions(actions, self.num_envs)  # the native step checks shape and range
+        obs, rewards, terminated, truncated = self._games.step(actions)
+        return obs, rewards, terminated, truncated, {}
 
     def state(self, i: int) -> dict:
         """The complete state of game `i`."""

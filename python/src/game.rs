@@ -222,21 +222,16 @@ impl VectorGame {
     }
 
     /// One tick of every game with `actions` (`(n,)` int64, 0 left, 1 stay, 2 right):
-    /// observations `(n, 5)`, rewards, terminated, truncated, and `outcome` codes (0 going on,
-    /// 1 returned, 2 missed, 3 truncated). A game whose serve ended on the previous step starts
-    /// its next serve instead, ignoring its action (reward 0, neither flag set).
+    /// observations `(n, 5)`, rewards, terminated and truncated (a serve ends returned with
+    /// reward +1, missed with -1, or truncated). A game whose serve ended on the previous step
+    /// starts its next serve instead, ignoring its action (reward 0, neither flag set).
     #[allow(clippy::type_complexity)]
     fn step<'py>(
         &mut self,
         py: Python<'py>,
         actions: PyReadonlyArray1<'py, i64>,
-    ) -> PyResult<(
-        Bound<'py, PyArray2<f32>>,
-        Bound<'py, PyArray1<f32>>,
-        Bool1<'py>,
-        Bool1<'py>,
-        Bound<'py, PyArray1<i8>>,
-    )> {
+    ) -> PyResult<(Bound<'py, PyArray2<f32>>, Bound<'py, PyArray1<f32>>, Bool1<'py>, Bool1<'py>)>
+    {
         let n = self.pending.len();
         if self.batch.is_none() {
             return Err(closed());
@@ -247,19 +242,22 @@ impl VectorGame {
         let given = actions.as_slice().map_err(value_error)?;
         if given.len() != n {
             return Err(value_error(format!(
-                "{} actions for {n} games: give one per game",
+                "actions of shape ({},) for {n} games: give one per game, shape ({n},)",
                 given.len()
             )));
         }
-        for (slot, &a) in self.actions.iter_mut().zip(given) {
-            *slot = action_of(a)?;
+        for (i, (slot, &a)) in self.actions.iter_mut().zip(given).enumerate() {
+            *slot = usize::try_from(a).ok().and_then(Action::from_index).ok_or_else(|| {
+                value_error(format!(
+                    "action {a} of game {i} is not 0 (left), 1 (stay) or 2 (right)"
+                ))
+            })?;
         }
         self.selected.clear();
         self.selected.extend((0..n).filter(|&i| !self.pending[i]));
         let mut rewards = vec![0.0f32; n];
         let mut terminated = vec![false; n];
         let mut truncated = vec![false; n];
-        let mut outcomes = vec![0i8; n];
         let Some(batch) = self.batch.as_mut() else { return Err(closed()) };
         let results = batch.step_selected(&self.selected, &self.actions);
         for &i in &self.selected {
@@ -267,12 +265,6 @@ impl VectorGame {
             rewards[i] = r.reward;
             terminated[i] = r.terminated;
             truncated[i] = r.truncated;
-            outcomes[i] = match r.outcome {
-                None => 0,
-                Some(Outcome::Returned) => 1,
-                Some(Outcome::Missed) => 2,
-                Some(Outcome::Truncated) => 3,
-            };
         }
         for i in 0..n {
             if self.pending[i] {
@@ -288,7 +280,6 @@ impl VectorGame {
             PyArray1::from_vec(py, rewards),
             PyArray1::from_vec(py, terminated),
             PyArray1::from_vec(py, truncated),
-            PyArray1::from_vec(py, outcomes),
         ))
     }
 

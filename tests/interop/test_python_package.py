@@ -123,7 +123,7 @@ def test_trajectories_are_the_games_bit_for_bit():
             tick[g] += 1
             got[playing[g]].append(obs[g])
             if terminated[g] or truncated[g]:
-                assert infos["_outcome"][g] and fmrl.OUTCOMES[infos["outcome"][g]] in ("returned", "missed")
+                assert terminated[g] and rewards[g] in (1.0, -1.0) and infos == {}
                 assert np.array_equal(np.array(got[playing[g]]), trajectories[playing[g]]), playing[g]
                 finished += 1
                 pending[g] = True
@@ -315,3 +315,16 @@ def test_bad_input_raises_clear_python_exceptions(tmp_path):
         fmrl.load_onnx(tmp_path / "tanh.onnx")
     with pytest.raises(TypeError):
         pickle.dumps(policy)  # a native object: save it with save_policy instead
+
+
+def test_the_bench_times_the_vector_env_beside_the_batch_simulator():
+    import sys
+    from conftest import ROOT
+    report = json.loads(fmrl_cli("bench", "--quick", "--sections", "python", "--python", sys.executable,
+                                 "--policy", str(ROOT / "docs/verification/dagger.fmrlpol"), "--out", "-", "--json"))
+    p = report["python"]
+    assert p["envs"] == 256 and p["rust_steps_per_s"] > 0 and p["python_steps_per_s"] > 0, p
+    assert abs(p["ratio"] - p["python_steps_per_s"] / p["rust_steps_per_s"]) < 1e-9
+    assert p["gymnasium"] == gym.__version__
+    [target] = [t for t in report["targets"] if "make_vector_env" in t["what"]]
+    assert target["met"] == (p["ratio"] >= 0.5)

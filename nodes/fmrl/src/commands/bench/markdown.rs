@@ -170,6 +170,21 @@ pub fn render(r: &Report) -> String {
         }
     }
 
+    if let Some(p) = &r.python {
+        let _ = writeln!(w, "## Python: the vector environment against the batch simulator\n");
+        let _ = writeln!(
+            w,
+            "| games per step | Rust `PongBatch` | `fmrl.make_vector_env` from Python {} (Gymnasium {}) | Python / Rust |\n|---:|---:|---:|---:|\n| {} | {} steps | {} steps | {:.1}% |\n",
+            p.python,
+            p.gymnasium,
+            p.envs,
+            rate(p.rust_steps_per_s),
+            rate(p.python_steps_per_s),
+            100.0 * p.ratio
+        );
+        let _ = writeln!(w, "Random actions in both; each step also resets the games whose serve ended on the previous step (Gymnasium's next-step autoreset) and writes every observation. The Rust rate is the mean of a run before and one after Python's.\n");
+    }
+
     if let Some(sec) = &r.security {
         let _ = writeln!(w, "## DDS Security: the pair secured against plain\n");
         let _ = writeln!(

@@ -11,6 +11,7 @@ mod dds;
 mod markdown;
 mod nodes;
 mod pipeline;
+mod python;
 mod recorder;
 mod security;
 mod verifier;
@@ -44,13 +45,15 @@ pub enum Section {
     Verifiers,
     /// The simulator/actor pair under DDS Security against plain.
     Security,
+    /// The Python package's vector environment against the Rust batch simulator.
+    Python,
 }
 
 /// Arguments of `fmrl bench`.
 #[derive(Args)]
 pub struct BenchArgs {
     /// Parts to run, comma-separated (default: all).
-    #[arg(long, value_delimiter = ',', default_values = ["compute", "dds", "security", "verifier", "recorder", "pipeline", "certify", "verifiers"])]
+    #[arg(long, value_delimiter = ',', default_values = ["compute", "python", "dds", "security", "verifier", "recorder", "pipeline", "certify", "verifiers"])]
     sections: Vec<Section>,
     /// Shorter timing windows and fewer serves: a smoke run, not figures to quote.
     #[arg(long)]
@@ -84,6 +87,9 @@ pub struct BenchArgs {
     /// Extra arguments for the pipeline's `fmrl launch` (e.g. "--no-record").
     #[arg(long = "launch-arg", allow_hyphen_values = true)]
     launch_args: Vec<String>,
+    /// Python interpreter with the fmrl package (the python section).
+    #[arg(long, default_value = ".venv/bin/python")]
+    python: PathBuf,
     /// Print one JSON object.
     #[arg(long)]
     pub json: bool,
@@ -131,6 +137,8 @@ pub struct Report {
     pub verifiers: Option<verifiers::Verifiers>,
     /// DDS Security against plain.
     pub security: Option<security::Security>,
+    /// The Python vector environment against the batch simulator.
+    pub python: Option<python::PythonEnv>,
     /// The targets.
     pub targets: Vec<Target>,
 }
@@ -180,6 +188,14 @@ fn targets(r: &Report) -> Vec<Target> {
                 100.0 * c.forward_batch_of_peak
             ),
             met: c.forward_batch_of_peak >= 0.5,
+        });
+    }
+    if let Some(p) = &r.python {
+        t.push(Target {
+            what: format!("`fmrl.make_vector_env({})` stepped from Python", p.envs),
+            goal: "at least half of the Rust batch simulator's steps/s",
+            measured: format!("{:.1}% of the Rust rate", 100.0 * p.ratio),
+            met: p.ratio >= 0.5,
         });
     }
     if let Some(v) = &r.verifier {
@@ -313,11 +329,15 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         certify: None,
         verifiers: None,
         security: None,
+        python: None,
         targets: Vec::new(),
     };
     if wants(Section::Compute) {
         tracing::info!("compute: simulator, forward pass, FMA peak");
         report.compute = Some(compute::run(&policy, args.quick)?);
+    }
+    if wants(Section::Python) {
+        report.python = Some(python::run(&args.python, args.quick)?);
     }
     if let (true, Some(bin)) = (wants(Section::Dds), &bin) {
         let policy_file = std::fs::canonicalize(&args.policy)?;
