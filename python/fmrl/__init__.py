@@ -8,7 +8,7 @@ import gymnasium as _gym
 from . import _fmrl
 from .certify import certify, check_certificate
 from .env import PongEnv, PongVectorEnv, make_vector_env, observation_space
-from .policies import Policy, evaluate, export_onnx, load_onnx, load_policy, save_policy
+from .policies import Policy, evaluate, export_onnx, load_onnx, load_policy, observation_normalizer, save_policy
 
 HELD_OUT_SEED = _fmrl.HELD_OUT_SEED
 OBS_NAMES = tuple(_fmrl.OBS_NAMES)
@@ -19,5 +19,5 @@ if "fmrl/Pong-v0" not in _gym.registry:
 
 __all__ = [
     "ACTION_NAMES", "HELD_OUT_SEED", "certify", "check_certificate", "OBS_NAMES", "Policy", "PongEnv", "PongVectorEnv",
-    "evaluate", "export_onnx", "load_onnx", "load_policy", "make_vector_env", "observation_space", "save_policy",
+    "evaluate", "export_onnx", "load_onnx", "load_policy", "make_vector_env", "observation_normalizer", "observation_space", "save_policy",
 ]

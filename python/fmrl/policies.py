@@ -15,6 +15,12 @@ from . import _checks, _fmrl
 Policy = _fmrl.Policy
 
 
+def observation_normalizer(config: Mapping[str, Any] | None = None) -> tuple[list[float], list[float]]:
+    """`(offset, scale)` of the input normalisation `(obs - offset) * scale` that fmrl's
+    policies apply first (in float32, two roundings)."""
+    return _fmrl.observation_normalizer(_checks.config_json(config))
+
+
 def load_policy(path: str | os.PathLike) -> Policy:
     """Reads a `.fmrlpol` file; an `OSError` names the file and what is wrong with it."""
     return Policy.load(os.fspath(path))

@@ -46,6 +46,14 @@ fn check_config(text: &str) -> PyResult<String> {
     serde_json::to_string(&config).map_err(|e| PyRuntimeError::new_err(e.to_string()))
 }
 
+/// The input normalisation `(offset, scale)` fmrl's policies apply to the observations of the
+/// game `config` (JSON): `(obs - offset) * scale`.
+#[pyfunction]
+fn observation_normalizer(config: &str) -> PyResult<(Vec<f32>, Vec<f32>)> {
+    let (offset, scale) = config_from_json(config)?.observation_normalizer();
+    Ok((offset.to_vec(), scale.to_vec()))
+}
+
 /// Seed of serve `index` of the stream named by the user seed `seed` and `purpose`
 /// (`"training"`, `"validation"` or `"evaluation"`).
 #[pyfunction]
@@ -74,6 +82,7 @@ fn _fmrl(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(default_config, m)?)?;
     m.add_function(wrap_pyfunction!(check_config, m)?)?;
     m.add_function(wrap_pyfunction!(serve_seed, m)?)?;
+    m.add_function(wrap_pyfunction!(observation_normalizer, m)?)?;
     m.add("HELD_OUT_SEED", fmrl_core::seeds::HELD_OUT_SEED)?;
     m.add("OBS_NAMES", fmrl_core::pong::OBS_NAMES.to_vec())?;
     m.add("ACTION_NAMES", vec!["left", "stay", "right"])?;

@@ -328,3 +328,33 @@ def test_the_bench_times_the_vector_env_beside_the_batch_simulator():
     assert p["gymnasium"] == gym.__version__
     [target] = [t for t in report["targets"] if "make_vector_env" in t["what"]]
     assert target["met"] == (p["ratio"] >= 0.5)
+
+
+def test_the_baselines_see_the_observations_fmrls_networks_see():
+    """The baseline experiment trains on observations normalised outside the network and
+    hands fmrl the network with the normalisation inside: the same numbers, bit for bit."""
+    from fmrl import baselines
+
+    offset, scale = (np.array(v, dtype=F) for v in fmrl.observation_normalizer())
+    env = baselines.Normalized(fmrl.PongEnv(), offset, scale)
+    raw = fmrl.PongEnv()
+    obs, _ = env.reset(seed=4)
+    raw_obs, _ = raw.reset(seed=4)
+    assert obs.dtype == F and env.observation_space.contains(obs)
+    rng = np.random.default_rng(2)
+    inner = fmrl.Policy.random([16, 16], 3, json.dumps(raw.config))
+    assert (inner.input_offset, inner.input_scale) == fmrl.observation_normalizer()
+    w = [l[0] for l in inner.layers()]
+    b = [l[1] for l in inner.layers()]
+    outside = fmrl.Policy.from_layers(w, b, [0.0] * 5, [1.0] * 5)
+    states = state_samples(rng, 10_000)
+    assert np.array_equal(inner.logits(states), outside.logits((states - offset) * scale))
+    for _ in range(200):
+        a = int(rng.integers(3))
+        obs, *_, t, tr, _ = env.step(a)
+        raw_obs, *_, t2, tr2, _ = raw.step(a)
+        assert np.array_equal(obs, (raw_obs - offset) * scale)
+        if t or tr:
+            obs, _ = env.reset()
+            raw.reset()
+    assert baselines.checkpoints(250_000) == [10_000, 20_000, 50_000, 100_000, 200_000, 250_000]

@@ -188,6 +188,9 @@ fn dagger_repairs_a_poor_policy_and_writes_d() {
 fn the_experiment_writes_its_table_json_and_plots() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("docs");
+    // PPO and DQN results as `fmrl experiment baselines` leaves them: RESULTS.md shows them.
+    std::fs::create_dir_all(&out).unwrap();
+    std::fs::write(out.join("baselines.json"), baselines_fixture().to_string()).unwrap();
     let result = json(&fmrl(&[
         "experiment",
         "sample-efficiency",
@@ -228,6 +231,20 @@ fn the_experiment_writes_its_table_json_and_plots() {
     }
     let md = std::fs::read_to_string(out.join("RESULTS.md")).unwrap();
     assert!(md.contains("| DAgger + diagnosis") && md.contains("--budgets 200000,1000000"));
+    // Each baseline's best checkpoint is a row of the table, and a certificate with failing
+    // boxes is called what it is.
+    assert!(md.contains("| PPO (stable-baselines3, rl-zoo CartPole settings), its best checkpoint of 2.00e5 steps | 0 | 1.50e5 | 1.50e5 | 4 | 0.80% |"), "{md}");
+    assert!(md.contains("| DQN (stable-baselines3, sb3 defaults settings)"), "{md}");
+    assert!(md.contains("## PPO and DQN") && md.contains("not a certified policy"), "{md}");
+    // A baselines file that is not one is refused before any training.
+    std::fs::write(out.join("baselines.json"), "{\"runs\": 3}").unwrap();
+    let refused =
+        error_line(&fmrl(&["experiment", "sample-efficiency", "--out-dir", out.to_str().unwrap()]));
+    assert!(
+        refused.contains("baselines.json") && refused.contains("not a result of fmrl.baselines"),
+        "{refused}"
+    );
+    std::fs::remove_file(out.join("baselines.json")).unwrap();
     let png = std::fs::read(out.join("learning-curve.png")).unwrap();
     assert_eq!(&png[1..4], b"PNG");
     // The curve again from the JSON, by `fmrl plot learning`, which reports what it wrote.
@@ -247,6 +264,39 @@ fn the_experiment_writes_its_table_json_and_plots() {
         out.to_str().unwrap(),
     ]));
     assert!(bad.contains("ascending"), "{bad}");
+    let no_python = error_line(&fmrl(&[
+        "experiment",
+        "baselines",
+        "--python",
+        "/nonexistent/python",
+        "--out-dir",
+        out.to_str().unwrap(),
+    ]));
+    assert!(no_python.contains("setup-baselines.sh"), "{no_python}");
+}
+
+/// A small `baselines.json` in the format `python -m fmrl.baselines` writes.
+fn baselines_fixture() -> serde_json::Value {
+    let point = |steps: u64, misses: u64| {
+        serde_json::json!({"env_steps": steps, "misses": misses, "miss_rate": misses as f64 / 500.0,
+                           "seconds": 1.0, "torch_agreement": 1.0})
+    };
+    let cert = serde_json::json!({"file": "docs/x.cert.jsonl", "boxes": 10, "certified_fraction": 0.5,
+                                  "failing": 3, "failing_fraction": 0.1, "open_fraction": 0.4, "seconds": 5.0});
+    serde_json::json!({
+        "command": "python -m fmrl.baselines --out docs/baselines.json",
+        "versions": {"torch": "2.15.0", "stable-baselines3": "2.9.2"},
+        "seed": 0, "held_out_serves": 500, "seconds": 60.0,
+        "sweep": [{"algorithm": "PPO", "setting": "rl-zoo CartPole", "budget": 10000, "best": point(10000, 90), "seconds": 3.0}],
+        "runs": [
+            {"algorithm": "PPO", "setting": "rl-zoo CartPole", "budget": 200000, "seconds": 30.0,
+             "curve": [point(10000, 90), point(150000, 4), point(200000, 6)], "best": point(150000, 4),
+             "policy": "docs/ppo.fmrlpol", "certificate": cert.clone()},
+            {"algorithm": "DQN", "setting": "sb3 defaults", "budget": 100000, "seconds": 40.0,
+             "curve": [point(100000, 50)], "best": point(100000, 50),
+             "policy": "docs/dqn.fmrlpol", "certificate": cert}
+        ]
+    })
 }
 
 #[test]

@@ -1,5 +1,6 @@
-//! `fmrl experiment sample-efficiency`: REINFORCE against DAgger with the diagnosis expert;
-//! writes the table (markdown and JSON) and the learning-curve plot.
+//! `fmrl experiment sample-efficiency`: REINFORCE against DAgger with the diagnosis expert,
+//! and the PPO and DQN baselines when docs/baselines.json holds them; writes the table
+//! (markdown and JSON) and the learning-curve plot.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -12,6 +13,7 @@ use fmrl_core::experiment::{
 use fmrl_core::pong::PongConfig;
 use plotters::style::RGBColor;
 
+use super::baselines::Baselines;
 use super::{positive_u64, positive_usize, print_json};
 use crate::logging::Output;
 use crate::machine;
@@ -28,6 +30,9 @@ pub enum ExperimentCommand {
     /// The closed-loop certificate of the DAgger policy and of the oracle, re-checked, against
     /// random testing (writes docs/CERTIFICATION.md and the map).
     Certification(super::certification::CertificationArgs),
+    /// PPO and DQN from stable-baselines3 on the same held-out serves, and their certificates
+    /// (writes docs/baselines.json, which sample-efficiency puts into docs/RESULTS.md).
+    Baselines(super::baselines::BaselinesArgs),
 }
 
 impl ExperimentCommand {
@@ -37,6 +42,7 @@ impl ExperimentCommand {
             ExperimentCommand::SampleEfficiency(a) => a.json,
             ExperimentCommand::Verification(a) => a.json,
             ExperimentCommand::Certification(a) => a.json,
+            ExperimentCommand::Baselines(a) => a.json,
         }
     }
 }
@@ -68,7 +74,7 @@ pub struct SampleEfficiencyArgs {
 }
 
 /// Parses counts such as `100000`, `1e5` or `3e6`.
-fn parse_count(text: &str) -> Result<u64, String> {
+pub fn parse_count(text: &str) -> Result<u64, String> {
     let value: f64 = text.trim().parse().map_err(|_| format!("'{text}' is not a number"))?;
     if !(value.is_finite() && value >= 1.0 && value.fract() == 0.0 && value <= 1e15) {
         return Err(format!("'{text}' is not a whole number between 1 and 1e15"));
@@ -82,6 +88,7 @@ pub fn run(command: ExperimentCommand, output: &Output) -> anyhow::Result<()> {
         ExperimentCommand::SampleEfficiency(args) => run_sample_efficiency(args, output),
         ExperimentCommand::Verification(args) => super::verification::run(args, output),
         ExperimentCommand::Certification(args) => super::certification::run(args, output),
+        ExperimentCommand::Baselines(args) => super::baselines::run(args),
     }
 }
 
@@ -99,6 +106,8 @@ fn run_sample_efficiency(args: SampleEfficiencyArgs, output: &Output) -> anyhow:
     }
     std::fs::create_dir_all(&args.out_dir)
         .with_context(|| format!("cannot create output directory '{}'", args.out_dir.display()))?;
+    // A malformed baselines file is refused before the hours of training, not after.
+    let baselines = baselines_beside(&args.out_dir.join("sample-efficiency.json"))?;
     let largest = *config.reinforce_budgets.last().unwrap_or(&1);
     let bar = output.bar(largest, "REINFORCE steps");
     let result =
@@ -127,7 +136,7 @@ fn run_sample_efficiency(args: SampleEfficiencyArgs, output: &Output) -> anyhow:
     if args.json {
         return print_json(&result);
     }
-    print!("{}", table(&result));
+    print!("{}", table(&result, baselines.as_ref()));
     println!(
         "wrote {}/RESULTS.md, sample-efficiency.json, learning-curve.svg and .png",
         args.out_dir.display()
@@ -154,7 +163,19 @@ fn reproduce_command(args: &SampleEfficiencyArgs) -> String {
     cmd
 }
 
-/// Writes RESULTS.md, the JSON and the plot into `dir`.
+/// The PPO and DQN results (`baselines.json`, from `fmrl experiment baselines`) in the
+/// directory of `file`, if there are any.
+pub fn baselines_beside(file: &Path) -> anyhow::Result<Option<Baselines>> {
+    let path = file.with_file_name("baselines.json");
+    if path.exists() {
+        Baselines::load(&path).map(Some)
+    } else {
+        Ok(None)
+    }
+}
+
+/// Writes RESULTS.md, the JSON and the plot into `dir` (with the baselines when `dir` holds
+/// them).
 pub fn write_outputs(
     result: &SampleEfficiencyResult,
     dir: &Path,
@@ -164,21 +185,28 @@ pub fn write_outputs(
     let json_path = dir.join("sample-efficiency.json");
     std::fs::write(&json_path, json)
         .with_context(|| format!("cannot write '{}'", json_path.display()))?;
-    learning_curve(result, &dir.join("learning-curve.svg"), &dir.join("learning-curve.png"))?;
+    let baselines = baselines_beside(&json_path)?;
+    learning_curve(
+        result,
+        baselines.as_ref(),
+        &dir.join("learning-curve.svg"),
+        &dir.join("learning-curve.png"),
+    )?;
     let md_path = dir.join("RESULTS.md");
-    std::fs::write(&md_path, results_markdown(result, command))
+    std::fs::write(&md_path, results_markdown(result, baselines.as_ref(), command))
         .with_context(|| format!("cannot write '{}'", md_path.display()))?;
     Ok(())
 }
 
-/// Draws held-out miss rate against samples for both methods.
+/// Draws held-out miss rate against samples for every method.
 pub fn learning_curve(
     result: &SampleEfficiencyResult,
+    baselines: Option<&Baselines>,
     svg: &Path,
     png: &Path,
 ) -> anyhow::Result<()> {
     let pct = |p: &CurvePoint| 100.0 * p.miss_rate;
-    let series = [
+    let mut series = vec![
         Series {
             name: "REINFORCE (x = environment steps)".into(),
             points: result.reinforce.iter().map(|p| (p.simulator_steps as f64, pct(p))).collect(),
@@ -195,6 +223,14 @@ pub fn learning_curve(
             color: RGBColor(40, 160, 90),
         },
     ];
+    let colours = [RGBColor(150, 60, 170), RGBColor(230, 140, 20)];
+    for (run, color) in baselines.iter().flat_map(|b| &b.runs).zip(colours.into_iter().cycle()) {
+        series.push(Series {
+            name: format!("{} (stable-baselines3; x = environment steps)", run.algorithm),
+            points: run.curve.iter().map(|p| (p.env_steps as f64, 100.0 * p.miss_rate)).collect(),
+            color,
+        });
+    }
     let serves = result.config.held_out_serves;
     let title = format!("Held-out miss rate against samples ({serves} serves)");
     // Zero misses are drawn at half a miss, the bottom line of the log axis.
@@ -215,7 +251,8 @@ fn dagger_points(r: &SampleEfficiencyResult) -> impl Iterator<Item = &CurvePoint
     r.dagger.iter().chain(std::iter::once(&r.dagger_returned))
 }
 
-fn sci(x: u64) -> String {
+/// A count in short scientific notation (`3.00e6`), exact below 10,000.
+pub fn sci(x: u64) -> String {
     if x < 10_000 {
         return x.to_string();
     }
@@ -224,7 +261,7 @@ fn sci(x: u64) -> String {
     format!("{m:.2}e{e}")
 }
 
-fn table(r: &SampleEfficiencyResult) -> String {
+fn table(r: &SampleEfficiencyResult, baselines: Option<&Baselines>) -> String {
     let mut t = String::new();
     let _ = writeln!(t, "| method | expert labels | training samples | all simulator steps | held-out misses | miss rate |");
     let _ = writeln!(t, "|---|---:|---:|---:|---:|---:|");
@@ -245,6 +282,9 @@ fn table(r: &SampleEfficiencyResult) -> String {
         "| DAgger + diagnosis, from REINFORCE at {} steps ({:.2}% misses); {} | {} | {} | {} | {} | {:.2}% |",
         sci(init.simulator_steps), 100.0 * init.miss_rate, returned(r), last.labels, sci(last.training_samples), sci(last.simulator_steps), last.misses, 100.0 * last.miss_rate
     );
+    if let Some(b) = baselines {
+        t.push_str(&super::baselines::table_rows(b));
+    }
     t
 }
 
@@ -280,7 +320,11 @@ fn reinforce_trend(curve: &[CurvePoint]) -> String {
     }
 }
 
-fn results_markdown(r: &SampleEfficiencyResult, command: &str) -> String {
+fn results_markdown(
+    r: &SampleEfficiencyResult,
+    baselines: Option<&Baselines>,
+    command: &str,
+) -> String {
     let mut md = String::new();
     let held = r.config.held_out_serves;
     let _ = writeln!(
@@ -295,7 +339,7 @@ fn results_markdown(r: &SampleEfficiencyResult, command: &str) -> String {
     );
     let _ = writeln!(md, "Training seed {}; every miss rate is on the same {held} held-out serves (evaluation stream seed {}), which no training or validation step saw. REINFORCE took {:.0} s, DAgger {:.0} s.\n", r.config.seed, r.held_out_seed, r.reinforce_seconds, r.dagger_seconds);
     let _ = writeln!(md, "![learning curve](learning-curve.svg)\n");
-    md.push_str(&table(r));
+    md.push_str(&table(r, baselines));
     md.push('\n');
     let _ = writeln!(md, "Training samples are the state-action pairs a learner trains on: environment steps for REINFORCE, expert labels for DAgger. All simulator steps count every tick either method simulated; for DAgger that is the REINFORCE warm-up that made its starting policy, the rollouts that found failures, every tick of the diagnosis search and the validation serves.\n");
     if let Some(best_r) = r.reinforce.last() {
@@ -331,6 +375,11 @@ fn results_markdown(r: &SampleEfficiencyResult, command: &str) -> String {
         let largest = parts.iter().max_by_key(|(_, n)| *n).map_or("", |(name, _)| name);
         let _ = writeln!(md, "- Of DAgger's {} simulator steps, {} were the REINFORCE warm-up, {} failure-finding rollouts, {} diagnosis and {} validation; the largest part is {largest}.", sci(last_d.simulator_steps), sci(parts[0].1), sci(parts[1].1), sci(parts[2].1), sci(parts[3].1));
         let _ = writeln!(md, "\nReading this against the paper: its policy gradient learnt Pong from pixels and stayed poor after 5·10^8 samples. fmrl's learners see the five-number state (ball position and velocity, paddle position), which makes policy gradient far easier: here REINFORCE reaches {:.2}% misses at {} steps, while the diagnosis expert's {} labels bring DAgger to {:.2}%.", 100.0 * best_r.miss_rate, sci(best_r.simulator_steps), last_d.labels, 100.0 * last_d.miss_rate);
+    }
+    if let Some(b) = baselines {
+        let d = &r.dagger_returned;
+        md.push('\n');
+        md.push_str(&super::baselines::section(b, d.labels, d.simulator_steps, d.misses));
     }
     let seconds = r.reinforce_seconds + r.dagger_seconds;
     let duration = if seconds < 120.0 {

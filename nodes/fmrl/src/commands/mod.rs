@@ -1,6 +1,7 @@
 //! The subcommands.
 
 pub mod bag;
+pub mod baselines;
 pub mod bench;
 pub mod certification;
 pub mod certify;

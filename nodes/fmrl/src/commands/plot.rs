@@ -237,7 +237,8 @@ pub fn run(command: PlotCommand) -> anyhow::Result<()> {
                     format!("'{}' is not a sample-efficiency result", args.input.display())
                 })?;
             let (svg, png) = (args.out.with_extension("svg"), args.out.with_extension("png"));
-            super::experiment::learning_curve(&result, &svg, &png)?;
+            let baselines = super::experiment::baselines_beside(&args.input)?;
+            super::experiment::learning_curve(&result, baselines.as_ref(), &svg, &png)?;
             report(&[svg, png], args.json)
         }
         PlotCommand::Robustness(args) => {
