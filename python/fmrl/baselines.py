@@ -13,7 +13,7 @@ and evaluated by fmrl's forward pass. Observations are normalised as fmrl's own 
 normalise them, so the network fmrl evaluates computes what PyTorch was trained on.
 
 Writes one JSON file (`--out`); the `.fmrlpol` of each algorithm's best policy and its
-certificate go beside it."""
+certificate go beside it (certificates run to tens of megabytes: git ignores them in docs/)."""
 
 from __future__ import annotations
 

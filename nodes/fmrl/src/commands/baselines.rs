@@ -185,13 +185,18 @@ pub fn run(args: BaselinesArgs) -> anyhow::Result<()> {
             )
         })?;
     anyhow::ensure!(status.success(), "python -m fmrl.baselines failed ({status})");
-    let mut result = Baselines::load(&out)?;
-    result.generated =
-        Some(format!("{} ({})", crate::machine::now_utc(), crate::machine::describe()));
-    std::fs::write(&out, serde_json::to_string_pretty(&result)?)
+    // The record of when and where is added to the file as Python wrote it, every field kept.
+    let result = Baselines::load(&out)?;
+    let text = std::fs::read_to_string(&out)?;
+    let mut file: serde_json::Value = serde_json::from_str(&text)?;
+    let generated = format!("{} ({})", crate::machine::now_utc(), crate::machine::describe());
+    if let Some(fields) = file.as_object_mut() {
+        fields.insert("generated".into(), generated.into());
+    }
+    std::fs::write(&out, serde_json::to_string_pretty(&file)?)
         .with_context(|| format!("cannot write '{}'", out.display()))?;
     if args.json {
-        return print_json(&result);
+        return print_json(&file);
     }
     print!("{}", table_rows(&result));
     println!(
@@ -230,7 +235,13 @@ fn certified(c: &BaselineCertificate) -> bool {
 }
 
 /// RESULTS.md's section on the baselines: the sweep, and what the numbers say.
-pub fn section(b: &Baselines, dagger_labels: u64, dagger_steps: u64, dagger_misses: u64) -> String {
+pub fn section(
+    b: &Baselines,
+    reinforce: &[fmrl_core::experiment::CurvePoint],
+    dagger_labels: u64,
+    dagger_steps: u64,
+    dagger_misses: u64,
+) -> String {
     let mut md = String::new();
     let _ = writeln!(md, "## PPO and DQN\n");
     let versions: Vec<String> = b.versions.iter().map(|(k, v)| format!("{k} {v}")).collect();
@@ -261,9 +272,23 @@ pub fn section(b: &Baselines, dagger_labels: u64, dagger_steps: u64, dagger_miss
     for r in &b.runs {
         let agree = r.curve.iter().map(|p| p.torch_agreement).fold(f64::INFINITY, f64::min);
         let reached = r.curve.iter().find(|p| p.misses <= dagger_misses);
+        // REINFORCE at its budget nearest (by ratio) the baseline's best checkpoint.
+        let distance = |p: &&fmrl_core::experiment::CurvePoint| {
+            (p.simulator_steps.max(1) as f64 / r.best.env_steps.max(1) as f64).ln().abs()
+        };
+        let beside = reinforce.iter().min_by(|a, b| distance(a).total_cmp(&distance(b))).map_or(
+            String::new(),
+            |p| {
+                format!(
+                    " (REINFORCE at its nearest budget, {} steps: {:.2}%)",
+                    sci(p.simulator_steps),
+                    100.0 * p.miss_rate
+                )
+            },
+        );
         let _ = writeln!(
             md,
-            "- {} ({} settings, {} steps in {:.0} s): fewest held-out misses {} ({:.2}%) at {} steps; {}. Against DAgger's {} labels that is {:.3e} times the training samples, against DAgger's {} simulator steps {:.2} times the steps. fmrl's copy of the network acts as PyTorch's on at least {:.4} of sampled states at every checkpoint.",
+            "- {} ({} settings, {} steps in {:.0} s): fewest held-out misses {} ({:.2}%) at {} steps{beside}; {}. Against DAgger's {} labels that is {:.3e} times the training samples, against DAgger's {} simulator steps {:.2} times the steps. fmrl's copy of the network acts as PyTorch's on at least {:.4} of sampled states at every checkpoint.",
             r.algorithm,
             r.setting,
             sci(r.budget),
@@ -284,10 +309,10 @@ pub fn section(b: &Baselines, dagger_labels: u64, dagger_steps: u64, dagger_miss
         let c = &r.certificate;
         let _ = writeln!(
             md,
-            "  Its best policy (`{}`), certified for {:.0} s (`{}`, re-checked by the independent checker): {:.6} of S certified, {} failing boxes ({:.3e} of S), {:.3e} open; {}.",
+            "  Its best policy (`{}`), certified for {:.0} s and re-checked by the independent checker (the certificate is not kept; `fmrl certify --policy {}` makes one again): {:.6} of S certified, {} failing boxes ({:.3e} of S), {:.3e} open; {}.",
             r.policy,
             c.seconds,
-            c.file,
+            r.policy,
             c.certified_fraction,
             c.failing,
             c.failing_fraction,

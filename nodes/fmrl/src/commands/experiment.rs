@@ -379,7 +379,13 @@ fn results_markdown(
     if let Some(b) = baselines {
         let d = &r.dagger_returned;
         md.push('\n');
-        md.push_str(&super::baselines::section(b, d.labels, d.simulator_steps, d.misses));
+        md.push_str(&super::baselines::section(
+            b,
+            &r.reinforce,
+            d.labels,
+            d.simulator_steps,
+            d.misses,
+        ));
     }
     let seconds = r.reinforce_seconds + r.dagger_seconds;
     let duration = if seconds < 120.0 {
