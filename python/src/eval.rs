@@ -7,12 +7,17 @@ use pyo3::prelude::*;
 
 use fmrl_core::controllers::{Controller, PolicyController};
 use fmrl_core::eval::{evaluate, EvalReport};
-use fmrl_core::pong::{Action, PongState, OBS_DIM};
+use fmrl_core::pong::{Action, PongConfig, PongState, OBS_DIM};
 use fmrl_core::seeds::{Purpose, SeedStream};
 
 use crate::game::action_of;
 use crate::policy::Policy;
 use crate::{config_from_json, value_error};
+
+/// The checked game of `config` (JSON) and the evaluation stream of user seed `seed`.
+fn game_and_stream(config: &str, seed: u64) -> PyResult<(PongConfig, SeedStream)> {
+    Ok((config_from_json(config)?, SeedStream::new(seed, Purpose::Evaluation)))
+}
 
 fn report_json(report: &EvalReport) -> PyResult<String> {
     serde_json::to_string(report).map_err(value_error)
@@ -28,8 +33,7 @@ pub fn evaluate_policy(
     seed: u64,
     config: &str,
 ) -> PyResult<String> {
-    let config = config_from_json(config)?;
-    let stream = SeedStream::new(seed, Purpose::Evaluation);
+    let (config, stream) = game_and_stream(config, seed)?;
     let policy = policy.inner.clone();
     let report = py
         .detach(|| evaluate(&config, &mut PolicyController::new(&policy), stream, serves))
@@ -99,8 +103,7 @@ pub fn evaluate_callable(
     seed: u64,
     config: &str,
 ) -> PyResult<String> {
-    let config = config_from_json(config)?;
-    let stream = SeedStream::new(seed, Purpose::Evaluation);
+    let (config, stream) = game_and_stream(config, seed)?;
     let mut controller = Callable { py, f, name, error: None };
     let report = evaluate(&config, &mut controller, stream, serves).map_err(value_error)?;
     if let Some(e) = controller.error {
