@@ -14,10 +14,13 @@ use crate::{config_from_json, value_error};
 
 /// The action of index `a`, or a `ValueError` that says which are valid.
 pub fn action_of(a: i64) -> PyResult<Action> {
-    usize::try_from(a)
-        .ok()
-        .and_then(Action::from_index)
+    action_at(a)
         .ok_or_else(|| value_error(format!("action {a} is not 0 (left), 1 (stay) or 2 (right)")))
+}
+
+/// The action of index `a`, if there is one.
+fn action_at(a: i64) -> Option<Action> {
+    usize::try_from(a).ok().and_then(Action::from_index)
 }
 
 /// How a serve ended, by the name Python sees.
@@ -247,7 +250,7 @@ impl VectorGame {
             )));
         }
         for (i, (slot, &a)) in self.actions.iter_mut().zip(given).enumerate() {
-            *slot = usize::try_from(a).ok().and_then(Action::from_index).ok_or_else(|| {
+            *slot = action_at(a).ok_or_else(|| {
                 value_error(format!(
                     "action {a} of game {i} is not 0 (left), 1 (stay) or 2 (right)"
                 ))

@@ -147,7 +147,12 @@ impl Baselines {
     pub fn load(path: &Path) -> anyhow::Result<Baselines> {
         let text = std::fs::read_to_string(path)
             .with_context(|| format!("cannot read '{}'", path.display()))?;
-        let b: Baselines = serde_json::from_str(&text)
+        Baselines::parse(&text, path)
+    }
+
+    /// Parses the text of the file `path`, refusing one that is not a baselines result.
+    fn parse(text: &str, path: &Path) -> anyhow::Result<Baselines> {
+        let b: Baselines = serde_json::from_str(text)
             .with_context(|| format!("'{}' is not a result of fmrl.baselines", path.display()))?;
         anyhow::ensure!(
             b.runs.iter().all(|r| !r.curve.is_empty()),
@@ -186,8 +191,9 @@ pub fn run(args: BaselinesArgs) -> anyhow::Result<()> {
         })?;
     anyhow::ensure!(status.success(), "python -m fmrl.baselines failed ({status})");
     // The record of when and where is added to the file as Python wrote it, every field kept.
-    let result = Baselines::load(&out)?;
-    let text = std::fs::read_to_string(&out)?;
+    let text = std::fs::read_to_string(&out)
+        .with_context(|| format!("cannot read '{}'", out.display()))?;
+    let result = Baselines::parse(&text, &out)?;
     let mut file: serde_json::Value = serde_json::from_str(&text)?;
     let generated = format!("{} ({})", crate::machine::now_utc(), crate::machine::describe());
     if let Some(fields) = file.as_object_mut() {

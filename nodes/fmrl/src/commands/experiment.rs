@@ -132,7 +132,7 @@ fn run_sample_efficiency(args: SampleEfficiencyArgs, output: &Output) -> anyhow:
         })?;
     bar.finish_and_clear();
     let command = reproduce_command(&args);
-    write_outputs(&result, &args.out_dir, &command)?;
+    write_outputs(&result, baselines.as_ref(), &args.out_dir, &command)?;
     if args.json {
         return print_json(&result);
     }
@@ -174,10 +174,10 @@ pub fn baselines_beside(file: &Path) -> anyhow::Result<Option<Baselines>> {
     }
 }
 
-/// Writes RESULTS.md, the JSON and the plot into `dir` (with the baselines when `dir` holds
-/// them).
+/// Writes RESULTS.md, the JSON and the plot into `dir`, with the baselines when given.
 pub fn write_outputs(
     result: &SampleEfficiencyResult,
+    baselines: Option<&Baselines>,
     dir: &Path,
     command: &str,
 ) -> anyhow::Result<()> {
@@ -185,15 +185,14 @@ pub fn write_outputs(
     let json_path = dir.join("sample-efficiency.json");
     std::fs::write(&json_path, json)
         .with_context(|| format!("cannot write '{}'", json_path.display()))?;
-    let baselines = baselines_beside(&json_path)?;
     learning_curve(
         result,
-        baselines.as_ref(),
+        baselines,
         &dir.join("learning-curve.svg"),
         &dir.join("learning-curve.png"),
     )?;
     let md_path = dir.join("RESULTS.md");
-    std::fs::write(&md_path, results_markdown(result, baselines.as_ref(), command))
+    std::fs::write(&md_path, results_markdown(result, baselines, command))
         .with_context(|| format!("cannot write '{}'", md_path.display()))?;
     Ok(())
 }
