@@ -53,9 +53,11 @@ def test_a_fast_dds_peer_with_an_fmrl_enclave_authenticates_and_receives_what_it
     assert refused.returncode == 2 and "no reader of rt/fmrl/expert_labels" in refused.stderr, refused.stderr
 
     wanted = 20
+    # The peer also waits for both nodes' handshakes: the actor's may finish after the samples.
     peer = subprocess.Popen([peer_bin(), "--enclave", peer_dir, "--topic", "rt/fmrl/pair_0/states",
                              "--type", "pong_msgs::msg::dds_::StateBatch_", "--count", str(wanted),
-                             "--timeout", "90"], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             "--participants", "2", "--timeout", "90"],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
     shared = ["-r", "trajectories:=/fmrl/trajectories", "-r", "failures:=/fmrl/failures",
               "-r", "pipeline_status:=/fmrl/pipeline_status", "-r", "policy_weights:=/fmrl/policy_weights"]

@@ -3,7 +3,9 @@
 // `fmrl security`. It subscribes to one topic with a best-effort reader and prints, as JSON
 // lines on stdout, each remote participant's authentication outcome and the serialized payload
 // (encapsulation header included, hex) of every sample it takes, until it has --count samples
-// or --timeout seconds pass. Exit 0 when it got --count samples, 1 otherwise.
+// and --participants authorized remote participants, or --timeout seconds pass. Exit 0 when it
+// got both, 1 otherwise. Handshakes with participants that publish nothing it reads finish on
+// their own schedule, hence the second condition.
 //
 // The type is opaque here: the payload is copied as it arrived and decoded by the caller.
 
@@ -24,6 +26,7 @@
 #include <cstring>
 #include <memory>
 #include <mutex>
+#include <set>
 #include <string>
 #include <thread>
 #include <vector>
@@ -113,11 +116,22 @@ class Listener : public DomainParticipantListener {
 public:
     std::atomic<int> taken {0};
 
+    // Distinct authorized participants: a handshake may be reported more than once.
+    int authorized()
+    {
+        std::lock_guard<std::mutex> lock(mutex_);
+        return static_cast<int>(authorized_.size());
+    }
+
     void onParticipantAuthentication(
         DomainParticipant*, eprosima::fastrtps::rtps::ParticipantAuthenticationInfo&& info) override
     {
         bool ok = info.status ==
             eprosima::fastrtps::rtps::ParticipantAuthenticationInfo::AUTHORIZED_PARTICIPANT;
+        if (ok) {
+            std::lock_guard<std::mutex> lock(mutex_);
+            authorized_.insert(guid_text(info.guid));
+        }
         emit(std::string("{\"event\":\"authentication\",\"participant\":\"") +
              guid_text(info.guid) + "\",\"authorized\":" + (ok ? "true" : "false") + "}");
     }
@@ -141,13 +155,17 @@ public:
                  "\",\"cdr\":\"" + hex(sample.data) + "\"}");
         }
     }
+
+private:
+    std::mutex mutex_;
+    std::set<std::string> authorized_;
 };
 
 void usage()
 {
     std::fputs(
         "usage: fastdds_secure_peer --enclave DIR --topic NAME --type NAME [--count N] "
-        "[--timeout S]\n  DIR holds identity_ca.cert.pem, cert.pem, key.pem, "
+        "[--participants N] [--timeout S]\n  DIR holds identity_ca.cert.pem, cert.pem, key.pem, "
         "permissions_ca.cert.pem, governance.p7s, permissions.p7s (an SROS2 enclave);\n"
         "  the domain is ROS_DOMAIN_ID (0 when unset)\n",
         stderr);
@@ -159,6 +177,7 @@ int main(int argc, char** argv)
 {
     std::string enclave, topic, type;
     int count = 10;
+    int participants = 0;
     double timeout = 60;
     for (int i = 1; i < argc; i++) {
         std::string arg = argv[i];
@@ -175,6 +194,8 @@ int main(int argc, char** argv)
             type = value;
         } else if (arg == "--count") {
             count = std::atoi(value.c_str());
+        } else if (arg == "--participants") {
+            participants = std::atoi(value.c_str());
         } else if (arg == "--timeout") {
             timeout = std::atof(value.c_str());
         } else {
@@ -182,7 +203,7 @@ int main(int argc, char** argv)
             return 2;
         }
     }
-    if (enclave.empty() || topic.empty() || type.empty() || count <= 0 || timeout <= 0) {
+    if (enclave.empty() || topic.empty() || type.empty() || count <= 0 || participants < 0 || timeout <= 0) {
         usage();
         return 2;
     }
@@ -245,12 +266,16 @@ int main(int argc, char** argv)
 
     auto deadline = std::chrono::steady_clock::now() +
         std::chrono::milliseconds(static_cast<long long>(timeout * 1000));
-    while (listener.taken < count && std::chrono::steady_clock::now() < deadline) {
+    auto satisfied = [&] { return listener.taken >= count && listener.authorized() >= participants; };
+    while (!satisfied() && std::chrono::steady_clock::now() < deadline) {
         std::this_thread::sleep_for(std::chrono::milliseconds(50));
     }
+    bool ok = satisfied();
     int got = listener.taken;
+    int authorized = listener.authorized();
     participant->delete_contained_entities();
     DomainParticipantFactory::get_instance()->delete_participant(participant);
-    emit("{\"event\":\"done\",\"samples\":" + std::to_string(got) + "}");
-    return got >= count ? 0 : 1;
+    emit("{\"event\":\"done\",\"samples\":" + std::to_string(got) + ",\"authorized\":" +
+         std::to_string(authorized) + "}");
+    return ok ? 0 : 1;
 }
