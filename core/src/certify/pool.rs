@@ -135,7 +135,7 @@ impl Pool {
                 .max_by(|&a, &b| boxes[a].0.volume().total_cmp(&boxes[b].0.volume()))
                 .expect("at least one box");
             let (b, depth, tick) = boxes[largest];
-            let d = split_dimension_for(game, true, &b, tick);
+            let d = split_dimension_for(true, &b, tick);
             let Some((l, h)) = b.split(d) else { break };
             boxes[largest] = (l, depth + 1, tick);
             boxes.push((h, depth + 1, tick));

@@ -445,35 +445,26 @@ pub fn find_miss(
 pub const PADDLE_START_WEIGHT: f64 = 1.0 / 256.0;
 
 /// The dimension to cut a box along: the one whose width moves the ball's landing point or the
-/// network's inputs most, in field units (`x0` directly, `vx` by the landing tick, `vy` by its
-/// effect on `y` over the serve and on its own scaled input). The paddle start weighs little
+/// network's inputs most, in field units (`x0` directly, `vx` and `vy` by the landing tick: over
+/// the serve they move `x` and `y` by at most `K` times their width). The network's own scaled
+/// `vy` input is not weighed: counting it cut `vy` some three times as often, where the ball
+/// lands near a wall mostly in vain (the `vy` cuts there left the proofs as they were, the
+/// `x0` and `vx` cuts decided them). The paddle start weighs little
 /// ([`PADDLE_START_WEIGHT`]): spans are halved inside a proof, so the paddle's reachable set
 /// contracts by itself, and a proof over every start costs far fewer bound passes than proofs
 /// over its parts. Within
 /// a landing band `vy` moves neither the landing point nor anything the oracle reads, so for
 /// the oracle it is cut last.
-pub fn split_dimension(
-    config: &PongConfig,
-    subject: &Subject,
-    serves: &ServeBox,
-    landing_tick: usize,
-) -> usize {
+pub fn split_dimension(subject: &Subject, serves: &ServeBox, landing_tick: usize) -> usize {
     let reads_vy = matches!(subject, Subject::Policy { .. });
-    split_dimension_for(config, reads_vy, serves, landing_tick)
+    split_dimension_for(reads_vy, serves, landing_tick)
 }
 
 /// [`split_dimension`] for a controller that reads the ball's `vy` (a policy) or not (the
 /// oracle, for which it is cut last).
-pub fn split_dimension_for(
-    config: &PongConfig,
-    reads_vy: bool,
-    serves: &ServeBox,
-    landing_tick: usize,
-) -> usize {
+pub fn split_dimension_for(reads_vy: bool, serves: &ServeBox, landing_tick: usize) -> usize {
     let ticks = landing_tick.max(1) as f64;
-    let vy_half = f64::from(config.ball_speed_y_max - config.ball_speed_y_min).max(1e-9) / 2.0;
-    let w = f64::from(config.width);
-    let vy_weight = if reads_vy { ticks.max(w / vy_half / 2.0) } else { 1e-9 };
+    let vy_weight = if reads_vy { ticks } else { 1e-9 };
     let weights = [1.0, ticks, vy_weight, PADDLE_START_WEIGHT];
     let mut best = 0;
     let mut best_score = -1.0;

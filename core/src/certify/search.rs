@@ -479,7 +479,7 @@ fn decide(
     // nearest a proof (ties to the widest dimension by the static weights). Halves proved here
     // become leaves at once.
     let landing_tick = super::ball::landing_tick(config, serves.lo[2]).unwrap_or(0);
-    let fallback = split_dimension(config, subject, serves, landing_tick);
+    let fallback = split_dimension(subject, serves, landing_tick);
     let mut best: Option<Probe> = None;
     // Near the root the static weights decide: a proof attempt on a large box is dear.
     // The relational method's attempts on large boxes cost more than a cut saves: it cuts by
