@@ -447,9 +447,9 @@ pub const PADDLE_START_WEIGHT: f64 = 1.0 / 256.0;
 /// The dimension to cut a box along: the one whose width moves the ball's landing point or the
 /// network's inputs most, in field units (`x0` directly, `vx` and `vy` by the landing tick: over
 /// the serve they move `x` and `y` by at most `K` times their width). The network's own scaled
-/// `vy` input is not weighed: counting it cut `vy` some three times as often, where the ball
-/// lands near a wall mostly in vain (the `vy` cuts there left the proofs as they were, the
-/// `x0` and `vx` cuts decided them). The paddle start weighs little
+/// `vy` input is not weighed: counting it made `vy` the cut of choice where the ball lands near
+/// a wall, and there the `x0` and `vx` cuts decide the proofs (docs/PERFORMANCE.md). The
+/// paddle start weighs little
 /// ([`PADDLE_START_WEIGHT`]): spans are halved inside a proof, so the paddle's reachable set
 /// contracts by itself, and a proof over every start costs far fewer bound passes than proofs
 /// over its parts. Within
