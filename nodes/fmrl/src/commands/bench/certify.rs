@@ -1,7 +1,7 @@
 //! The certifier: boxes and bound passes per second on a fixed region of the serve space, side
 //! by side with one and with every thread, for networks of three widths and for the oracle; and
-//! a time-limited run over all of `S` with the trained policy, which says how much of `S` that
-//! budget decides.
+//! a run over all of `S` with the trained policy within the target's budget, which says how
+//! much of `S` that budget decides.
 
 use fmrl_core::certify::prove::Subject;
 use fmrl_core::certify::search::{certify, certify_region, SearchOptions, SearchResult, Status};
@@ -14,6 +14,10 @@ use serde::Serialize;
 /// right half, slow to the right, so that some land beyond the right wall's reflection.
 pub const REGION: ServeBox =
     ServeBox { lo: [0.5, 0.0, -0.02, 0.05], hi: [0.95, 0.012, -0.0196, 0.95] };
+
+/// The budget of the run over all of `S`: the target's own (all of `S` decided within 10
+/// minutes), so that the run measures the target rather than a fraction of it.
+pub const WHOLE_LIMIT_SECONDS: f64 = 600.0;
 
 /// One timed run.
 #[derive(Serialize)]
@@ -122,7 +126,7 @@ pub fn run(policy: &Policy, quick: bool) -> anyhow::Result<Certify> {
         );
     }
     timed("oracle".into(), &Subject::Oracle, all, true);
-    let whole_limit_seconds = if quick { 3.0 } else { 120.0 };
+    let whole_limit_seconds = if quick { 3.0 } else { WHOLE_LIMIT_SECONDS };
     tracing::info!(seconds = whole_limit_seconds, "certifier on all of S");
     let options = SearchOptions {
         threads: all,

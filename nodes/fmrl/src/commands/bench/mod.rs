@@ -262,7 +262,7 @@ fn targets(r: &Report) -> Vec<Target> {
                 w.failing_fraction,
                 if w.timed_out { ", stopped by the time limit" } else { "" }
             ),
-            met: w.open_fraction <= 1e-6 && w.seconds <= 600.0,
+            met: w.open_fraction <= 1e-6 && w.seconds <= certify::WHOLE_LIMIT_SECONDS,
         });
     }
     t
