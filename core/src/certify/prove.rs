@@ -449,12 +449,10 @@ pub const PADDLE_START_WEIGHT: f64 = 1.0 / 256.0;
 /// the serve they move `x` and `y` by at most `K` times their width). The network's own scaled
 /// `vy` input is not weighed: counting it made `vy` the cut of choice where the ball lands near
 /// a wall, and there the `x0` and `vx` cuts decide the proofs (docs/PERFORMANCE.md). The
-/// paddle start weighs little
-/// ([`PADDLE_START_WEIGHT`]): spans are halved inside a proof, so the paddle's reachable set
-/// contracts by itself, and a proof over every start costs far fewer bound passes than proofs
-/// over its parts. Within
-/// a landing band `vy` moves neither the landing point nor anything the oracle reads, so for
-/// the oracle it is cut last.
+/// paddle start weighs little ([`PADDLE_START_WEIGHT`]): spans are halved inside a proof, so
+/// the paddle's reachable set contracts by itself, and a proof over every start costs far
+/// fewer bound passes than proofs over its parts. Within a landing band `vy` moves neither the
+/// landing point nor anything the oracle reads, so for the oracle it is cut last.
 pub fn split_dimension(subject: &Subject, serves: &ServeBox, landing_tick: usize) -> usize {
     let reads_vy = matches!(subject, Subject::Policy { .. });
     split_dimension_for(reads_vy, serves, landing_tick)
