@@ -2,8 +2,9 @@
 # Trains DAgger policies in stricter games (`fmrl train dagger --catch-margin M`) from one
 # REINFORCE policy and certifies each against the game itself, then writes
 # docs/catch-margin.md. Every certification first runs SECONDS_SHORT on all cores, one margin
-# after another; then margin 0 and the best margin of those run SECONDS_LONG each on one
-# thread, side by side. Run nothing else meanwhile.
+# after another; then margin 0 and the best margin of those run SECONDS_LONG each (the
+# target's budget) on all cores, one after another, and the checker re-checks the best
+# margin's certificate. Run nothing else meanwhile.
 # Usage: scripts/catch-margin.sh [MARGINS besides 0, the game itself (default "0.01 0.02 0.03")]
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -32,15 +33,22 @@ print(min(margins, key=lambda m: json.load(open(f"{work}/short-{m}.json"))["open
 EOF
 )
 long=$(printf '%s\n' 0 "$best" | sort -u)
+# The best margin's policy is kept, for `fmrl certify --policy docs/dagger-margin.fmrlpol`.
+cp "$work/dagger-$best.fmrlpol" docs/dagger-margin.fmrlpol
 for m in $long; do
-  "$fmrl" certify --policy "$work/dagger-$m.fmrlpol" --time-limit "$SECONDS_LONG" --threads 1 \
-    --quiet --out "$work/long-$m.jsonl" --json > "$work/long-$m.json" &
+  "$fmrl" certify --policy "$work/dagger-$m.fmrlpol" --time-limit "$SECONDS_LONG" --quiet \
+    --out "$work/long-$m.jsonl" --json > "$work/long-$m.json"
 done
-wait
+start=$(date +%s.%N)
+"$fmrl" certify check "$work/long-$best.jsonl" --policy "$work/dagger-$best.fmrlpol" --quiet \
+  --json > "$work/check.json"
+python3 -c 'import sys; print(round(float(sys.argv[2]) - float(sys.argv[1]), 1))' \
+  "$start" "$(date +%s.%N)" > "$work/check.seconds"
 python3 - "$work" "$started" "$SECONDS_SHORT" "$SECONDS_LONG" "$SEED" "$MARGINS" "$long" \
-  "$(nproc) cores, $(uname -sr)" "$(git rev-parse --short HEAD)" <<'EOF' > docs/catch-margin.md
+  "$(nproc) cores, $(uname -sr)" "$(git rev-parse --short HEAD)" "$best" <<'EOF' \
+  > docs/catch-margin.md
 import json, sys
-work, started, short, long_s, seed, margins, long, machine, commit = sys.argv[1:]
+work, started, short, long_s, seed, margins, long, machine, commit, best = sys.argv[1:]
 margins, long = margins.split(), long.split()
 load = lambda name: json.load(open(f"{work}/{name}.json"))
 print("# DAgger in a stricter game: certified fractions by catch margin\n")
@@ -57,12 +65,26 @@ for m in margins:
     print(f"| {m} | {t['totals']['labels']} | {t['held_out']['misses']} | "
           f"{c['certified_fraction']:.4f} | {c['failing']} | {c['failing_fraction']:.2e} | "
           f"{c['open_fraction']:.4f} |")
-print(f"\nThen {' and '.join(long)} for {long_s} s each, one thread each, side by side:\n")
-print("| catch margin | boxes | certified | failing boxes | open |")
-print("|---:|---:|---:|---:|---:|")
+print(f"\nThen {' and '.join(long)} with a budget of {long_s} s each, on every core, one after "
+      f"another; `fmrl certify check` re-checked the certificate of margin {best}:\n")
+print("| catch margin | boxes | certified | failing boxes | open | prover | checker |")
+print("|---:|---:|---:|---:|---:|---:|---|")
+k, seconds = load("check"), open(f"{work}/check.seconds").read().strip()
 for m in long:
     c = load(f"long-{m}")
-    print(f"| {m} | {c['boxes']} | {c['certified_fraction']:.4f} | {c['failing']} | "
-          f"{c['open_fraction']:.4f} |")
+    checker = (f"accepted: {k['certified']} boxes re-proved in {seconds} s" if m == best
+               else "not run")
+    print(f"| {m} | {c['boxes']} | {c['certified_fraction']:.6f} | {c['failing']} | "
+          f"{c['open_fraction']:.3e} | {c['seconds']:.0f} s | {checker} |")
+print()
+for m in long:
+    c = load(f"long-{m}")
+    decided = c["open_fraction"] <= 1e-6
+    how = (f"decided all of S within the budget ({c['seconds']:.0f} s, at most 1e-6 open)"
+           if decided else f"left {c['open_fraction']:.3e} of S open after {c['seconds']:.0f} s")
+    fails = ("every serve of S is certified to be returned"
+             if c["failing"] == 0 and c["open"] == 0 else f"{c['failing']} failing boxes")
+    print(f"- Margin {m} {how}; {fails}.")
+print(f"\nThe policy of margin {best} is `docs/dagger-margin.fmrlpol`.")
 EOF
 echo "wrote docs/catch-margin.md"
