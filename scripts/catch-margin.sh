@@ -33,8 +33,6 @@ print(min(margins, key=lambda m: json.load(open(f"{work}/short-{m}.json"))["open
 EOF
 )
 long=$(printf '%s\n' 0 "$best" | sort -u)
-# The best margin's policy is kept, for `fmrl certify --policy docs/dagger-margin.fmrlpol`.
-cp "$work/dagger-$best.fmrlpol" docs/dagger-margin.fmrlpol
 for m in $long; do
   "$fmrl" certify --policy "$work/dagger-$m.fmrlpol" --time-limit "$SECONDS_LONG" --quiet \
     --out "$work/long-$m.jsonl" --json > "$work/long-$m.json"
@@ -44,6 +42,9 @@ start=$(date +%s.%N)
   --json > "$work/check.json"
 python3 -c 'import sys; print(round(float(sys.argv[2]) - float(sys.argv[1]), 1))' \
   "$start" "$(date +%s.%N)" > "$work/check.seconds"
+# The best margin's policy is kept, once its certificate checks, for
+# `fmrl certify --policy docs/dagger-margin.fmrlpol`.
+cp "$work/dagger-$best.fmrlpol" docs/dagger-margin.fmrlpol
 python3 - "$work" "$started" "$SECONDS_SHORT" "$SECONDS_LONG" "$SEED" "$MARGINS" "$long" \
   "$(nproc) cores, $(uname -sr)" "$(git rev-parse --short HEAD)" "$best" <<'EOF' \
   > docs/catch-margin.md
@@ -70,21 +71,20 @@ print(f"\nThen {' and '.join(long)} with a budget of {long_s} s each, on every c
 print("| catch margin | boxes | certified | failing boxes | open | prover | checker |")
 print("|---:|---:|---:|---:|---:|---:|---|")
 k, seconds = load("check"), open(f"{work}/check.seconds").read().strip()
+verdicts = []
 for m in long:
     c = load(f"long-{m}")
     checker = (f"accepted: {k['certified']} boxes re-proved in {seconds} s" if m == best
                else "not run")
     print(f"| {m} | {c['boxes']} | {c['certified_fraction']:.6f} | {c['failing']} | "
           f"{c['open_fraction']:.3e} | {c['seconds']:.0f} s | {checker} |")
-print()
-for m in long:
-    c = load(f"long-{m}")
     decided = c["open_fraction"] <= 1e-6
     how = (f"decided all of S within the budget ({c['seconds']:.0f} s, at most 1e-6 open)"
            if decided else f"left {c['open_fraction']:.3e} of S open after {c['seconds']:.0f} s")
     fails = ("every serve of S is certified to be returned"
              if c["failing"] == 0 and c["open"] == 0 else f"{c['failing']} failing boxes")
-    print(f"- Margin {m} {how}; {fails}.")
+    verdicts.append(f"- Margin {m} {how}; {fails}.")
+print("\n" + "\n".join(verdicts))
 print(f"\nThe policy of margin {best} is `docs/dagger-margin.fmrlpol`.")
 EOF
 echo "wrote docs/catch-margin.md"
