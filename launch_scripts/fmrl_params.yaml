@@ -9,6 +9,10 @@
 /fmrl/learner:
   ros__parameters:
     seed: 0
+    # Training plays a stricter game: a return needs the ball this much nearer the paddle's
+    # centre, so the policy returns serves with room to spare and its certificate over the game
+    # itself can close (docs/catch-margin.md). The simulators and diagnosers take the same value.
+    catch_margin: &catch_margin 0.02
     reinforce_steps: 3000000      # the warm-up that yields the paper's "poor policy"
     max_labels: 5000
     max_iterations: 40
@@ -24,6 +28,7 @@
 
 /**/pong_sim:
   ros__parameters:
+    catch_margin: *catch_margin
     envs: 256
     # Games stepped while the learner runs REINFORCE. Keep it at or below its 128 serves per
     # update: with 256 games, REINFORCE over DDS collapsed to one action (89.7% validation
@@ -41,6 +46,7 @@
 
 /fmrl/diagnoser_*:
   ros__parameters:
+    catch_margin: *catch_margin
     max_pending: 10000
 
 /fmrl/verifier_*:

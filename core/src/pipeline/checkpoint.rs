@@ -143,8 +143,13 @@ impl Learner {
             Some((p, e)) => Some((Policy::from_bytes(&p)?, e)),
             None => None,
         };
+        let training = s
+            .config
+            .training_game(&s.pong)
+            .map_err(|e| CheckpointError::Format(format!("catch_margin: {e}")))?;
         Ok(Learner {
             pong: s.pong,
+            training,
             config: s.config,
             phase: s.phase,
             policy: Policy::from_bytes(&s.policy)?,

@@ -112,6 +112,20 @@ pub struct PipelineConfig {
     /// Only certify the initial policy: no training, one certification, then done.
     #[serde(default)]
     pub certify_only: bool,
+    /// Train in a stricter game: a return needs the ball within the paddle's half width less
+    /// this margin (REINFORCE, DAgger's outcome checks and validation, and repair); the
+    /// certificate is about the game itself.
+    #[serde(default)]
+    pub catch_margin: f32,
+}
+
+impl PipelineConfig {
+    /// The game training plays: `pong` with [`PipelineConfig::catch_margin`].
+    pub fn training_game(&self, pong: &PongConfig) -> Result<PongConfig, PongError> {
+        let training = PongConfig { catch_margin: self.catch_margin, ..pong.clone() };
+        training.validate()?;
+        Ok(training)
+    }
 }
 
 /// What the node must do after an event.
@@ -342,7 +356,10 @@ enum Topic {
 
 /// The learner's state.
 pub struct Learner {
+    /// The game certified.
     pong: PongConfig,
+    /// The game trained in ([`PipelineConfig::training_game`]).
+    training: PongConfig,
     config: PipelineConfig,
     phase: Phase,
     policy: Policy,
@@ -414,6 +431,9 @@ impl Learner {
             return Err(PipelineError::Config("validation_serves must be at least 1".into()));
         }
         config.repair.verify.validate().map_err(|e| PipelineError::Config(e.to_string()))?;
+        let training = config
+            .training_game(&pong)
+            .map_err(|e| PipelineError::Config(format!("catch_margin: {e}")))?;
         config.certification.validate().map_err(PipelineError::Config)?;
         if let Some(region) = config.certification.region {
             let space = crate::certify::ServeSpace::of(&pong);
@@ -437,6 +457,7 @@ impl Learner {
         };
         Ok(Learner {
             pong,
+            training,
             config,
             phase,
             policy: init,
@@ -670,13 +691,13 @@ impl Learner {
             self.report.duplicates += 1;
             return Ok(Vec::new());
         }
-        let replayed = trajectory.replay(&self.pong)?.outcome;
+        let replayed = trajectory.replay(&self.training)?.outcome;
         if replayed != claimed {
             return Err(PipelineError::OutcomeMismatch { key: key.clone(), claimed, replayed });
         }
         match self.phase {
             Phase::Reinforce => {
-                self.reinforce.push_trajectory(&self.pong, trajectory)?;
+                self.reinforce.push_trajectory(&self.training, trajectory)?;
                 let mut commands = Vec::new();
                 if self.reinforce.maybe_update(&mut self.policy).is_some() {
                     commands.push(Command::PublishPolicy);
@@ -911,7 +932,7 @@ impl Learner {
     }
 
     pub(super) fn validate(&mut self, policy: &Policy) -> Result<EvalReport, PipelineError> {
-        let report = crate::dagger::validate(&self.pong, &self.config.dagger, policy)?;
+        let report = crate::dagger::validate(&self.training, &self.config.dagger, policy)?;
         self.report.dagger_totals.validation_steps += report.steps;
         Ok(report)
     }
@@ -1079,7 +1100,7 @@ impl Learner {
         let anchor = &self.config.repair.anchor;
         let mut training = self.dataset.clone();
         let pairs = distillation_pairs(
-            &self.pong,
+            &self.training,
             &self.policy,
             anchor.distill_serves,
             self.config.repair.seed,

@@ -47,6 +47,9 @@ pub enum SequentialError {
     /// The initial policy could not be made.
     #[error("initial policy: {0}")]
     Policy(#[from] crate::policy::PolicyError),
+    /// The training game is not a game (its catch margin).
+    #[error("catch_margin: {0}")]
+    Game(#[from] crate::pong::PongError),
 }
 
 /// One phase's wall time.
@@ -86,7 +89,8 @@ pub struct SequentialRun {
     pub checker: Option<String>,
 }
 
-/// Runs `config`'s work in this process, certifying on `threads` threads.
+/// Runs `config`'s work in this process, training in its game
+/// ([`PipelineConfig::training_game`]) and certifying `pong` on `threads` threads.
 pub fn run(
     pong: &PongConfig,
     config: &PipelineConfig,
@@ -96,26 +100,27 @@ pub fn run(
     let mut timed = |phase: &'static str, started: Instant| {
         phases.push(PhaseTime { phase, seconds: started.elapsed().as_secs_f64() });
     };
+    let training = config.training_game(pong)?;
     // The learner's initial weights.
     let mut policy = Policy::new_random(pong, &DEFAULT_HIDDEN, config.reinforce.seed)?;
     let mut reinforce_steps = 0;
     if config.reinforce.env_steps > 0 {
         let started = Instant::now();
         let (trained, stats) =
-            reinforce::train(pong, &config.reinforce, Some(policy), &mut |_, _| {})?;
+            reinforce::train(&training, &config.reinforce, Some(policy), &mut |_, _| {})?;
         policy = trained;
         reinforce_steps = stats.env_steps;
         timed("reinforce", started);
     }
     let started = Instant::now();
-    let dagger = dagger::train(pong, &config.dagger, policy, &mut |_, _| {})?;
+    let dagger = dagger::train(&training, &config.dagger, policy, &mut |_, _| {})?;
     timed("dagger", started);
     let mut dagger_iterations = dagger.iterations.len();
     let mut dataset = dagger.dataset;
     let mut policy = dagger.policy;
     let mut repairs = 0;
     let mut certifications = 0;
-    let mut diagnoser = Diagnoser::new(pong.clone(), config.repair.diagnosis.clone())
+    let mut diagnoser = Diagnoser::new(training.clone(), config.repair.diagnosis.clone())
         .map_err(repair::RepairError::from)?;
     let mut rng = ChaCha8Rng::seed_from_u64(
         SeedStream::new(config.dagger.seed, Purpose::Noise).serve_seed(1),
@@ -124,7 +129,7 @@ pub fn run(
     let certify = &config.certification;
     let certificate = loop {
         let started = Instant::now();
-        let repaired = repair::repair(pong, policy, dataset, &config.repair, &mut |_| {})?;
+        let repaired = repair::repair(&training, policy, dataset, &config.repair, &mut |_| {})?;
         timed("verify", started);
         repairs += repaired.rounds.len();
         (policy, dataset) = (repaired.policy, repaired.dataset);
@@ -163,7 +168,7 @@ pub fn run(
         let version = policy.version;
         policy = dagger::fit(policy, &dataset, &config.dagger.fit, &mut rng);
         policy.version = version + 1;
-        dagger::validate(pong, &config.dagger, &policy).map_err(dagger::DaggerError::from)?;
+        dagger::validate(&training, &config.dagger, &policy).map_err(dagger::DaggerError::from)?;
         dagger_iterations += 1;
         timed("dagger", started);
     };
@@ -226,6 +231,7 @@ mod tests {
                 ..Default::default()
             },
             certify_only: false,
+            catch_margin: 0.0,
         };
         config.repair.verify.threads = 1;
         let run = run(&pong, &config, 1).unwrap();

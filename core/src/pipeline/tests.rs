@@ -33,6 +33,7 @@ fn small_config() -> PipelineConfig {
         },
         certification: CertificationConfig { budget_seconds: 0.0, ..Default::default() },
         certify_only: false,
+        catch_margin: 0.0,
     }
 }
 
@@ -815,4 +816,35 @@ fn a_certify_only_learner_certifies_its_policy_once_and_stops() {
     assert_eq!(learner.on_clock(t0 + Duration::from_secs(60)), vec![Command::Finished]);
     assert_eq!(learner.policy().version, init.version);
     assert_eq!(learner.report().certifications.len(), 1);
+}
+
+/// A learner with a catch margin judges serves in the stricter game: a serve the game itself
+/// counts as returned, but caught outside the narrowed reach, is a miss (a simulator that says
+/// otherwise is refused). A margin that leaves no catch is refused at the start.
+#[test]
+fn a_learner_with_a_catch_margin_judges_serves_in_the_stricter_game() {
+    let pong = PongConfig::default();
+    let init = Policy::new_random(&pong, &crate::policy::DEFAULT_HIDDEN, 3).unwrap();
+    let config = PipelineConfig {
+        reinforce: ReinforceConfig { env_steps: 0, ..small_config().reinforce },
+        catch_margin: 0.02,
+        ..small_config()
+    };
+    let strict = config.training_game(&pong).unwrap();
+    let (trajectory, _) = (0..20_000)
+        .map(|i| record_serve(&pong, &init, SeedStream::new(9, Purpose::Training).serve_seed(i), i))
+        .find(|(t, outcome)| {
+            *outcome == Outcome::Returned && t.replay(&strict).unwrap().outcome == Outcome::Missed
+        })
+        .expect("a serve returned only within the margin");
+    let mut learner = Learner::new(pong.clone(), config.clone(), init.clone()).unwrap();
+    learner.start().unwrap();
+    let claimed_returned =
+        learner.on_trajectory(&MessageKey::new("/sim", 0), &trajectory, Outcome::Returned);
+    assert!(matches!(claimed_returned, Err(PipelineError::OutcomeMismatch { .. })));
+    learner.on_trajectory(&MessageKey::new("/sim", 1), &trajectory, Outcome::Missed).unwrap();
+    let too_wide = PipelineConfig { catch_margin: pong.paddle_half_width, ..config };
+    assert!(
+        matches!(Learner::new(pong, too_wide, init), Err(PipelineError::Config(m)) if m.contains("catch_margin"))
+    );
 }

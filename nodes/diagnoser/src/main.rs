@@ -20,12 +20,13 @@ use fmrl_node::node::{start, Check, Param, Started};
 use fmrl_node::receive::{self, input};
 use fmrl_node::ros_args::ParamValue;
 use fmrl_node::topics;
-use fmrl_node::{convert, node};
+use fmrl_node::{convert, game, node};
 use futures::StreamExt;
 use pong_msgs::{Counterexample, DatasetEdit, ExpertLabels, FailureEvent, PolicyWeights};
 
 fn params() -> Vec<Param> {
     vec![
+        game::catch_margin_param(),
         Param {
             name: "worker_index",
             default: ParamValue::Integer(0),
@@ -234,7 +235,7 @@ fn offer(
 async fn run() -> anyhow::Result<()> {
     let mut started = start("diagnoser", &params())?;
     let share = Share::read(&started)?;
-    let pong = PongConfig::default();
+    let pong = game::training_game(&started)?;
     let failures = started.subscription::<FailureEvent>(&topics::FAILURES)?;
     let counterexamples = started.subscription::<Counterexample>(&topics::COUNTEREXAMPLES)?;
     let weights = started.subscription::<PolicyWeights>(&topics::POLICY_WEIGHTS)?;

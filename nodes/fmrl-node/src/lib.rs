@@ -5,6 +5,7 @@
 pub mod certification;
 pub mod civil;
 pub mod convert;
+pub mod game;
 pub mod learning;
 pub mod node;
 pub mod parameters;

@@ -90,3 +90,47 @@ fn the_parameters_file_sets_only_declared_parameters() {
     // The file does set values (the test would pass vacuously on a file that matches no node).
     assert!(set_somewhere > 5, "{set_somewhere} parameters set by the file");
 }
+
+/// The simulators, the diagnosers and the learner train in one game: the parameters file gives
+/// them one catch margin (a YAML alias), and a margin that leaves no catch stops each of them
+/// at start with an error that names it.
+#[test]
+fn the_training_nodes_share_one_catch_margin_and_refuse_one_that_leaves_no_catch() {
+    let bin = Path::new(env!("CARGO_BIN_EXE_fmrl")).parent().unwrap().to_path_buf();
+    let file = repo("launch_scripts/fmrl_params.yaml");
+    let nodes = [
+        ("pong_sim", "/fmrl/pair_0", "pong_sim"),
+        ("learner", "/fmrl", "learner"),
+        ("diagnoser", "/fmrl", "diagnoser_0"),
+    ];
+    let mut margins = Vec::new();
+    for (binary, namespace, name) in nodes {
+        let out = Command::new(bin.join(binary))
+            .arg("--describe-parameters")
+            .args(["--ros-args", "--params-file", file.to_str().unwrap()])
+            .args(["-r", &format!("__ns:={namespace}"), "-r", &format!("__node:={name}")])
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{binary}: {}", String::from_utf8_lossy(&out.stderr));
+        let d: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        let margin =
+            d["parameters"].as_array().unwrap().iter().find(|p| p["name"] == "catch_margin");
+        margins.push(margin.expect("catch_margin declared")["value"].as_str().unwrap().to_string());
+    }
+    assert!(margins.iter().all(|m| *m == margins[0]), "{margins:?}");
+    assert!(margins[0].parse::<f64>().unwrap() > 0.0, "{margins:?}");
+    // (`output_dir` only keeps a learner that got past the margin from writing here.)
+    for (binary, _, _) in nodes {
+        let out = Command::new(bin.join(binary))
+            .args(["--ros-args", "-p", "catch_margin:=0.045", "-p", "output_dir:=/nonexistent/x"])
+            .env("ROS_DOMAIN_ID", "231")
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{binary} took a margin that leaves no catch");
+        assert!(
+            stderr.contains("catch_margin") && stderr.contains("at most"),
+            "{binary}: {stderr}"
+        );
+    }
+}

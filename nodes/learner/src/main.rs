@@ -31,7 +31,7 @@ use fmrl_node::node::{start, unix_seconds, Check, Param, Started};
 use fmrl_node::receive::{self, input};
 use fmrl_node::ros_args::ParamValue;
 use fmrl_node::topics;
-use fmrl_node::{convert, node};
+use fmrl_node::{convert, game, node};
 use futures::{FutureExt, Stream, StreamExt};
 use pong_msgs::std_srvs::TriggerRequest;
 use pong_msgs::{
@@ -57,6 +57,7 @@ fn params() -> Vec<Param> {
     let c = CertificationConfig::default();
     vec![
         int("seed", 0, "seed of the initial weights, validation serves and minibatches"),
+        game::catch_margin_param(),
         Param {
             name: "init_policy",
             default: ParamValue::String(String::new()),
@@ -200,6 +201,7 @@ fn config_of(s: &Started) -> anyhow::Result<PipelineConfig> {
             ..CertificationConfig::default()
         },
         certify_only: s.boolean("certify_only")?,
+        catch_margin: s.double(game::CATCH_MARGIN)? as f32,
     })
 }
 

@@ -25,19 +25,20 @@ use fmrl_core::pipeline::table::{self, Answer, Refused, Request, Table};
 use fmrl_core::pipeline::{Gate, Phase};
 use fmrl_core::pong::{Action, Outcome, PongConfig};
 use fmrl_core::seeds::{Purpose, SeedStream};
-use fmrl_node::convert;
 use fmrl_node::learning::{self, Ids};
 use fmrl_node::node::{self, start, Check, Param, Started};
 use fmrl_node::receive;
 use fmrl_node::ros_args::ParamValue;
 use fmrl_node::topics;
 use fmrl_node::view::game_markers;
+use fmrl_node::{convert, game};
 use pong_msgs::view::{MarkerArray, Time};
 use pong_msgs::{ActionBatch, FailureEvent, PipelineStatus, StateBatch, TrajectoryBatch};
 use ros2_client::{Publisher, Subscription};
 
 fn params() -> Vec<Param> {
     vec![
+        game::catch_margin_param(),
         Param {
             name: "envs",
             default: ParamValue::Integer(64),
@@ -373,7 +374,7 @@ async fn run() -> anyhow::Result<()> {
     let settings = Settings::read(&started)?;
     let gate = if settings.wait_for_learner { Gate::waiting_for_learner() } else { Gate::new() };
     let producer = started.producer();
-    let config = PongConfig::default();
+    let config = game::training_game(&started)?;
     let mut table = Table::new(config.clone(), settings.stream, settings.envs, settings.serves)?;
     let mut sim = Sim {
         status: started.subscription(&topics::PIPELINE_STATUS)?,
