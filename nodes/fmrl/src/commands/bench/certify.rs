@@ -1,7 +1,8 @@
 //! The certifier: boxes and bound passes per second on a fixed region of the serve space, side
 //! by side with one and with every thread, for networks of three widths and for the oracle; and
-//! a run over all of `S` with the trained policy within the target's budget, which says how
-//! much of `S` that budget decides.
+//! a run over all of `S` within the target's budget, of the pipeline's final policy when the
+//! pipeline section ran (else of the trained policy), which says how much of `S` that budget
+//! decides.
 
 use fmrl_core::certify::prove::Subject;
 use fmrl_core::certify::search::{certify, certify_region, SearchOptions, SearchResult, Status};
@@ -55,7 +56,9 @@ pub struct Certify {
     pub runs: Vec<CertRun>,
     /// Their budget each.
     pub region_limit_seconds: f64,
-    /// The trained policy over all of `S` within `whole_limit_seconds`.
+    /// The whole-`S` run's policy, as the report names it.
+    pub whole_policy: String,
+    /// That policy over all of `S` within `whole_limit_seconds`.
     pub whole: CertRun,
     /// That run's budget.
     pub whole_limit_seconds: f64,
@@ -92,8 +95,14 @@ pub(super) fn summarise(
     }
 }
 
-/// Runs the certifier section.
-pub fn run(policy: &Policy, quick: bool) -> anyhow::Result<Certify> {
+/// Runs the certifier section: the timed region with `policy`, all of `S` with `whole_policy`
+/// (named `whole_name` in the report).
+pub fn run(
+    policy: &Policy,
+    whole_policy: &Policy,
+    whole_name: &str,
+    quick: bool,
+) -> anyhow::Result<Certify> {
     let config = PongConfig::default();
     let all = std::thread::available_parallelism().map_or(1, |n| n.get());
     let limit = if quick { 2.0 } else { 20.0 };
@@ -133,13 +142,14 @@ pub fn run(policy: &Policy, quick: bool) -> anyhow::Result<Certify> {
         time_limit_seconds: Some(whole_limit_seconds),
         ..SearchOptions::default()
     };
-    let r = certify(&config, &trained, &options, &|_| {});
+    let r = certify(&config, &Subject::policy(whole_policy.clone()), &options, &|_| {});
     let space = fmrl_core::certify::ServeSpace::of(&config).bounds;
-    let whole = summarise(format!("trained policy {widths:?}"), &options, &space, &r);
+    let whole = summarise(whole_name.to_string(), &options, &space, &r);
     Ok(Certify {
         region: [REGION.lo, REGION.hi],
         runs,
         region_limit_seconds: limit,
+        whole_policy: whole_name.to_string(),
         whole,
         whole_limit_seconds,
     })

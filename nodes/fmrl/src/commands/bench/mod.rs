@@ -252,7 +252,7 @@ fn targets(r: &Report) -> Vec<Target> {
     if let Some(c) = &r.certify {
         let w = &c.whole;
         t.push(Target {
-            what: "certification of all of the serve space, trained policy".into(),
+            what: format!("certification of all of the serve space, {}", c.whole_policy),
             goal: "open fraction at most 1e-6 within 10 minutes on 2 cores",
             measured: format!(
                 "{:.3e} of S decided in {:.0} s ({:.3e} certified, {:.3e} failing){}",
@@ -374,7 +374,14 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         report.pipeline = Some(pipeline::run(&work.join("pipeline"), domain, &args.launch_args)?);
     }
     if wants(Section::Certify) {
-        report.certify = Some(certify::run(&policy, args.quick)?);
+        // The target is about the policy a run ends with: the launch's, when it ran.
+        let launched = work.join("pipeline").join("learner").join("final.fmrlpol");
+        let (whole_file, whole_name) = match report.pipeline {
+            Some(_) => (launched, "the launch's final policy".to_string()),
+            None => (args.policy.clone(), format!("`{}`", args.policy.display())),
+        };
+        let whole_policy = load_policy(&whole_file)?;
+        report.certify = Some(certify::run(&policy, &whole_policy, &whole_name, args.quick)?);
     }
     if wants(Section::Verifiers) {
         let policy_file = std::fs::canonicalize(&args.policy)?;
