@@ -23,6 +23,9 @@
     # ended with a policy that missed 1 of the 10,000 held-out serves.
     validation_serves: 50000
     repair_rounds: 5
+    # Each certification may take the target's whole budget: a policy certified on all of the
+    # serve space ends the run as soon as its certificate covers it.
+    certify_budget_s: 600.0
     eta: 0.01
     answer_timeout_s: 120.0
 
