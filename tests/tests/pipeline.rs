@@ -139,7 +139,8 @@ fn the_pipeline_reaches_a_policy_that_passes_held_out_serves_and_shares_work_exa
         assert!(dir.path().join("learner").join(file).is_file(), "{file} missing");
     }
     check_the_metrics(&summary, &report, dir.path());
-    check_the_recorded_bag(&dir.path().join("bag"));
+    let margin = report["config"]["catch_margin"].as_f64().expect("the learner's catch margin");
+    check_the_recorded_bag(&dir.path().join("bag"), margin);
 }
 
 /// The run's `metrics.jsonl` holds each REINFORCE update, DAgger iteration, verification round
@@ -221,12 +222,22 @@ fn check_the_certificate(summary: &serde_json::Value, dir: &Path) -> f64 {
     certified
 }
 
-/// The run's bag: every recorded serve re-simulates bit for bit, and a copy cut short still
+/// The run's bag: every recorded serve re-simulates bit for bit in the game the simulator
+/// played (`catch_margin`), not all of them in the game itself, and a copy cut short still
 /// lists what it holds up to the cut, with the damage named.
-fn check_the_recorded_bag(bag: &Path) {
+fn check_the_recorded_bag(bag: &Path, catch_margin: f64) {
     let fmrl = |args: &[&str]| Command::new(binary("fmrl")).args(args).output().unwrap();
     let bag_arg = bag.to_str().unwrap();
-    let resim = fmrl(&["bag", "resimulate", bag_arg, "--json"]);
+    let margin = catch_margin.to_string();
+    if catch_margin > 0.0 {
+        let judged_by_the_game = fmrl(&["bag", "resimulate", bag_arg, "--json"]);
+        let stderr = String::from_utf8_lossy(&judged_by_the_game.stderr);
+        assert!(
+            !judged_by_the_game.status.success() && stderr.contains("--catch-margin"),
+            "{stderr}"
+        );
+    }
+    let resim = fmrl(&["bag", "resimulate", bag_arg, "--json", "--catch-margin", &margin]);
     assert!(resim.status.success(), "{}", String::from_utf8_lossy(&resim.stderr));
     let r: serde_json::Value = serde_json::from_slice(&resim.stdout).unwrap();
     println!("re-simulation: {r}");

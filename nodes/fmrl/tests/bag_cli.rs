@@ -85,6 +85,9 @@ fn a_bag_is_listed_and_every_serve_resimulates_bit_for_bit() {
     let r = json(&fmrl(&["bag", "resimulate", path, "--json"]));
     assert_eq!((r["episodes"].clone(), r["identical"].clone()), (40.into(), 40.into()));
     assert_eq!(r["checked_against_seed"], 40);
+    let no_catch = fmrl(&["bag", "resimulate", path, "--catch-margin", "0.045"]);
+    let line = error_line(&no_catch);
+    assert!(line.contains("--catch-margin") && line.contains("at most"), "{line}");
 }
 
 #[test]

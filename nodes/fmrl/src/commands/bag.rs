@@ -24,7 +24,7 @@ pub enum BagCommand {
     /// The recorded serves: outcome, length, policy version, seed.
     Episodes(EpisodesArgs),
     /// Re-simulates every recorded serve and compares it bit for bit.
-    Resimulate(BagArgs),
+    Resimulate(ResimulateArgs),
     /// Draws a recorded serve, or the serve from a recorded counterexample, to PNG, SVG or an
     /// animated GIF.
     Render(RenderArgs),
@@ -55,7 +55,8 @@ impl BagCommand {
     /// Whether the command prints JSON.
     pub fn json(&self) -> bool {
         match self {
-            BagCommand::Info(a) | BagCommand::Resimulate(a) => a.json,
+            BagCommand::Info(a) => a.json,
+            BagCommand::Resimulate(a) => a.bag.json,
             BagCommand::Episodes(a) => a.bag.json,
             BagCommand::Render(a) => a.json,
         }
@@ -70,6 +71,17 @@ pub struct BagArgs {
     /// Print one JSON object.
     #[arg(long)]
     pub json: bool,
+}
+
+/// Arguments of `fmrl bag resimulate`.
+#[derive(Args)]
+pub struct ResimulateArgs {
+    #[command(flatten)]
+    bag: BagArgs,
+    /// The catch margin the simulators played with (a pipeline's is its parameters file's
+    /// `catch_margin`, also in the learner's report.json): outcomes are judged in that game.
+    #[arg(long, default_value_t = 0.0, value_name = "M")]
+    catch_margin: f32,
 }
 
 /// Arguments of `fmrl bag episodes`.
@@ -258,10 +270,12 @@ fn list_episodes(args: EpisodesArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn resimulate(args: BagArgs, output: &Output) -> anyhow::Result<()> {
-    let bag = read(&args.bag)?;
+fn resimulate(args: ResimulateArgs, output: &Output) -> anyhow::Result<()> {
+    let config = PongConfig { catch_margin: args.catch_margin, ..PongConfig::default() };
+    config.validate().context("--catch-margin")?;
+    let args_bag = &args.bag;
+    let bag = read(&args_bag.bag)?;
     warn_damage(&bag);
-    let config = PongConfig::default();
     let (all, undecodable) = episodes(&bag);
     let (mut identical, mut differing, mut unreplayable) = (0u64, Vec::new(), 0u64);
     let mut from_seed = 0u64;
@@ -291,7 +305,7 @@ fn resimulate(args: BagArgs, output: &Output) -> anyhow::Result<()> {
         "unreplayable": unreplayable,
         "undecodable": undecodable,
     });
-    if args.json {
+    if args_bag.json {
         print_json(&summary)?;
     } else {
         println!(
@@ -302,8 +316,10 @@ fn resimulate(args: BagArgs, output: &Output) -> anyhow::Result<()> {
     }
     if !differing.is_empty() || unreplayable > 0 {
         anyhow::bail!(
-            "{} episodes do not re-simulate as recorded",
-            differing.len() as u64 + unreplayable
+            "{} episodes do not re-simulate as recorded with catch margin {} (if the simulators \
+             trained with another, pass it as --catch-margin)",
+            differing.len() as u64 + unreplayable,
+            args.catch_margin
         );
     }
     Ok(())
