@@ -61,10 +61,23 @@ fn the_architecture_document_holds_the_declared_topic_table() {
     assert!(rows.iter().all(|r| r["qos"].is_string()), "every topic has a named profile");
 }
 
+/// A node binary's `--describe-parameters` with the pipeline's parameters file, named as
+/// `fmrl launch` names it.
+fn described(binary: &str, namespace: &str, name: &str) -> serde_json::Value {
+    let bin = Path::new(env!("CARGO_BIN_EXE_fmrl")).parent().unwrap().join(binary);
+    let file = repo("launch_scripts/fmrl_params.yaml");
+    let out = Command::new(bin)
+        .arg("--describe-parameters")
+        .args(["--ros-args", "--params-file", file.to_str().unwrap()])
+        .args(["-r", &format!("__ns:={namespace}"), "-r", &format!("__node:={name}")])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{binary}: {}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
 #[test]
 fn the_parameters_file_sets_only_declared_parameters() {
-    let bin = Path::new(env!("CARGO_BIN_EXE_fmrl")).parent().unwrap().to_path_buf();
-    let file = repo("launch_scripts/fmrl_params.yaml");
     // Each node as `fmrl launch` names it.
     let nodes = [
         ("pong_sim", "/fmrl/pair_0", "pong_sim"),
@@ -76,14 +89,7 @@ fn the_parameters_file_sets_only_declared_parameters() {
     ];
     let mut set_somewhere = 0;
     for (binary, namespace, name) in nodes {
-        let out = Command::new(bin.join(binary))
-            .arg("--describe-parameters")
-            .args(["--ros-args", "--params-file", file.to_str().unwrap()])
-            .args(["-r", &format!("__ns:={namespace}"), "-r", &format!("__node:={name}")])
-            .output()
-            .unwrap();
-        assert!(out.status.success(), "{binary}: {}", String::from_utf8_lossy(&out.stderr));
-        let d: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        let d = described(binary, namespace, name);
         assert_eq!(d["undeclared"], serde_json::json!([]), "{binary} as {namespace}/{name}");
         set_somewhere += d["set"].as_array().unwrap().len();
     }
@@ -97,7 +103,6 @@ fn the_parameters_file_sets_only_declared_parameters() {
 #[test]
 fn the_training_nodes_share_one_catch_margin_and_refuse_one_that_leaves_no_catch() {
     let bin = Path::new(env!("CARGO_BIN_EXE_fmrl")).parent().unwrap().to_path_buf();
-    let file = repo("launch_scripts/fmrl_params.yaml");
     let nodes = [
         ("pong_sim", "/fmrl/pair_0", "pong_sim"),
         ("learner", "/fmrl", "learner"),
@@ -105,14 +110,7 @@ fn the_training_nodes_share_one_catch_margin_and_refuse_one_that_leaves_no_catch
     ];
     let mut margins = Vec::new();
     for (binary, namespace, name) in nodes {
-        let out = Command::new(bin.join(binary))
-            .arg("--describe-parameters")
-            .args(["--ros-args", "--params-file", file.to_str().unwrap()])
-            .args(["-r", &format!("__ns:={namespace}"), "-r", &format!("__node:={name}")])
-            .output()
-            .unwrap();
-        assert!(out.status.success(), "{binary}: {}", String::from_utf8_lossy(&out.stderr));
-        let d: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        let d = described(binary, namespace, name);
         let margin =
             d["parameters"].as_array().unwrap().iter().find(|p| p["name"] == "catch_margin");
         margins.push(margin.expect("catch_margin declared")["value"].as_str().unwrap().to_string());
