@@ -337,25 +337,40 @@ struct IntervalNet {
     scale: Vec<f32>,
     /// (weights row-major (outputs, inputs), biases) per layer.
     layers: Vec<(Vec<f64>, Vec<f64>, usize)>,
+    /// For each pair of outputs `a < b`: `(a, b, w_a - w_b, b_a - b_b)`, each difference exact
+    /// to negate (`f64` subtraction is), so one pair's bound gives both orders.
+    differences: Vec<(usize, usize, Vec<f64>, f64)>,
 }
 
 impl IntervalNet {
     fn new(policy: &Policy) -> IntervalNet {
         let net = &policy.net;
+        let layers: Vec<(Vec<f64>, Vec<f64>, usize)> = net
+            .layers()
+            .iter()
+            .map(|l| {
+                (
+                    l.weights.iter().map(|&w| f64::from(w)).collect(),
+                    l.bias.iter().map(|&b| f64::from(b)).collect(),
+                    l.weights.ncols(),
+                )
+            })
+            .collect();
+        let mut differences = Vec::new();
+        if let Some((w, b, n)) = layers.last() {
+            let row = |j: usize| &w[j * n..(j + 1) * n];
+            for a in 0..b.len() {
+                for other in a + 1..b.len() {
+                    let diff = row(a).iter().zip(row(other)).map(|(x, y)| x - y).collect();
+                    differences.push((a, other, diff, b[a] - b[other]));
+                }
+            }
+        }
         IntervalNet {
             offset: net.input_offset().to_vec(),
             scale: net.input_scale().to_vec(),
-            layers: net
-                .layers()
-                .iter()
-                .map(|l| {
-                    (
-                        l.weights.iter().map(|&w| f64::from(w)).collect(),
-                        l.bias.iter().map(|&b| f64::from(b)).collect(),
-                        l.weights.ncols(),
-                    )
-                })
-                .collect(),
+            layers,
+            differences,
         }
     }
 

@@ -212,23 +212,26 @@ fn actions(net: &IntervalNet, inputs: &[Aff; 5], cut: Option<&Cut>) -> ActionSet
         }
     }
     let mut possible = ActionSet::ALL;
-    for a in 0..b.len() {
-        for other in 0..b.len() {
-            if a == other {
-                continue;
-            }
-            let diff: Vec<f64> = row(a).iter().zip(row(other)).map(|(x, y)| x - y).collect();
-            let Some(z) = neuron(&diff, b[a] - b[other], &layer) else {
-                return ActionSet::ALL;
-            };
-            // The difference of the computed logits: the real one plus both logits' rounding
-            // (the form's own rounding term is that of a single dot product, so it is removed).
-            let upper = up(up(up(z.form.bounds_within(cut)[1] - z.rounding) + logit_error[a])
-                + logit_error[other]);
-            let never = if other < a { upper <= 0.0 } else { upper < 0.0 };
-            if never {
-                possible.0 &= !(1 << a);
-            }
+    for (a, other, diff, bias) in &net.differences {
+        let (a, other) = (*a, *other);
+        let Some(z) = neuron(diff, *bias, &layer) else {
+            return ActionSet::ALL;
+        };
+        // The form of `other - a` is this one negated, exactly, with the same remainder and
+        // rounding: its upper bound is this one's lower bound negated.
+        let [lower, upper] = z.form.bounds_within(cut);
+        // The difference of the computed logits: the real one plus both logits' rounding
+        // (the form's own rounding term is that of a single dot product, so it is removed).
+        let above = |bound: f64, first: usize, second: usize| {
+            up(up(up(bound - z.rounding) + logit_error[first]) + logit_error[second])
+        };
+        // `a` below `other` loses ties to it only where it is strictly smaller; `other` loses
+        // ties to `a`.
+        if above(upper, a, other) < 0.0 {
+            possible.0 &= !(1 << a);
+        }
+        if above(-lower, other, a) <= 0.0 {
+            possible.0 &= !(1 << other);
         }
     }
     possible
