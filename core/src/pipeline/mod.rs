@@ -122,9 +122,7 @@ pub struct PipelineConfig {
 impl PipelineConfig {
     /// The game training plays: `pong` with [`PipelineConfig::catch_margin`].
     pub fn training_game(&self, pong: &PongConfig) -> Result<PongConfig, PongError> {
-        let training = PongConfig { catch_margin: self.catch_margin, ..pong.clone() };
-        training.validate()?;
-        Ok(training)
+        pong.with_catch_margin(self.catch_margin)
     }
 }
 

@@ -210,6 +210,13 @@ impl PongConfig {
         Ok(())
     }
 
+    /// This game with `margin` as its catch margin, refused if it leaves no catch.
+    pub fn with_catch_margin(&self, margin: f32) -> Result<PongConfig, PongError> {
+        let game = PongConfig { catch_margin: margin, ..self.clone() };
+        game.validate()?;
+        Ok(game)
+    }
+
     /// How far from the paddle's centre a ball is returned: `paddle_half_width - catch_margin`
     /// (in `f32`, as [`reaches`] computes it).
     pub fn catch_half_width(&self) -> f32 {

@@ -26,8 +26,7 @@ pub fn catch_margin_param() -> Param {
 /// leaves no catch.
 pub fn training_game(s: &Started) -> Result<PongConfig, StartError> {
     let margin = s.double(CATCH_MARGIN)?;
-    let game = PongConfig { catch_margin: margin as f32, ..PongConfig::default() };
-    game.validate()
-        .map_err(|e| StartError::Parameter { name: CATCH_MARGIN.into(), reason: e.to_string() })?;
-    Ok(game)
+    PongConfig::default()
+        .with_catch_margin(margin as f32)
+        .map_err(|e| StartError::Parameter { name: CATCH_MARGIN.into(), reason: e.to_string() })
 }

@@ -271,8 +271,8 @@ fn list_episodes(args: EpisodesArgs) -> anyhow::Result<()> {
 }
 
 fn resimulate(args: ResimulateArgs, output: &Output) -> anyhow::Result<()> {
-    let config = PongConfig { catch_margin: args.catch_margin, ..PongConfig::default() };
-    config.validate().context("--catch-margin")?;
+    let config =
+        PongConfig::default().with_catch_margin(args.catch_margin).context("--catch-margin")?;
     let args_bag = &args.bag;
     let bag = read(&args_bag.bag)?;
     warn_damage(&bag);

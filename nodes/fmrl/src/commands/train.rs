@@ -275,8 +275,7 @@ struct DaggerReport<'a> {
 
 fn run_dagger(args: DaggerArgs, output: &Output) -> anyhow::Result<()> {
     let pong = PongConfig::default();
-    let training = PongConfig { catch_margin: args.catch_margin, ..pong.clone() };
-    training.validate().context("--catch-margin")?;
+    let training = pong.with_catch_margin(args.catch_margin).context("--catch-margin")?;
     let init = load_policy(&args.init)?;
     ensure_writable_dir(&args.out)?;
     if let Some(path) = &args.dataset_out {
