@@ -56,9 +56,8 @@ pub struct Certify {
     pub runs: Vec<CertRun>,
     /// Their budget each.
     pub region_limit_seconds: f64,
-    /// The whole-`S` run's policy, as the report names it.
-    pub whole_policy: String,
-    /// That policy over all of `S` within `whole_limit_seconds`.
+    /// The whole-`S` run's policy (named by its `subject`) over all of `S` within
+    /// `whole_limit_seconds`.
     pub whole: CertRun,
     /// That run's budget.
     pub whole_limit_seconds: f64,
@@ -149,7 +148,6 @@ pub fn run(
         region: [REGION.lo, REGION.hi],
         runs,
         region_limit_seconds: limit,
-        whole_policy: whole_name.to_string(),
         whole,
         whole_limit_seconds,
     })

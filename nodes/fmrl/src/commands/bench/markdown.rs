@@ -230,7 +230,7 @@ pub fn render(r: &Report) -> String {
         let _ = writeln!(
             w,
             "`fmrl certify` on the region x0, vx, vy, p0 from {:?} to {:?}, each run stopped after at most {:.0} s; then {} over all of S for {:.0} s.\n",
-            c.region[0], c.region[1], c.region_limit_seconds, c.whole_policy, c.whole_limit_seconds
+            c.region[0], c.region[1], c.region_limit_seconds, c.whole.subject, c.whole_limit_seconds
         );
         let _ = writeln!(w, "| subject | method | threads | seconds | boxes | bound passes | decided | certified | failing | open |\n|---|---|---:|---:|---:|---:|---:|---:|---:|---:|");
         for run in c.runs.iter().chain(std::iter::once(&c.whole)) {

@@ -252,7 +252,7 @@ fn targets(r: &Report) -> Vec<Target> {
     if let Some(c) = &r.certify {
         let w = &c.whole;
         t.push(Target {
-            what: format!("certification of all of the serve space, {}", c.whole_policy),
+            what: format!("certification of all of the serve space, {}", c.whole.subject),
             goal: "open fraction at most 1e-6 within 10 minutes on 2 cores",
             measured: format!(
                 "{:.3e} of S decided in {:.0} s ({:.3e} certified, {:.3e} failing){}",
