@@ -426,18 +426,16 @@ impl IntervalNet {
         let row = |j: usize| &w[j * n..(j + 1) * n];
         let errors: Vec<f64> = (0..b.len()).map(|j| Self::neuron(row(j), b[j], &h).1).collect();
         let mut possible = ActionSet::ALL;
-        for a in 0..b.len() {
-            for other in 0..b.len() {
-                if a == other {
-                    continue;
-                }
-                let diff: Vec<f64> = row(a).iter().zip(row(other)).map(|(x, y)| x - y).collect();
-                let ([_, u], _) = Self::neuron(&diff, b[a] - b[other], &h);
-                let upper = up(up(u + errors[a]) + errors[other]);
-                let never = if other < a { upper <= 0.0 } else { upper < 0.0 };
-                if never {
-                    possible.0 &= !(1 << a);
-                }
+        for (a, other, diff, bias) in &self.differences {
+            let (a, other) = (*a, *other);
+            // Outward rounding is sign-symmetric: `other - a` encloses as this one negated.
+            let ([l, u], _) = Self::neuron(diff, *bias, &h);
+            // `a` below `other` loses ties to it only where it is strictly smaller.
+            if up(up(u + errors[a]) + errors[other]) < 0.0 {
+                possible.0 &= !(1 << a);
+            }
+            if up(up(-l + errors[other]) + errors[a]) <= 0.0 {
+                possible.0 &= !(1 << other);
             }
         }
         possible
