@@ -340,6 +340,9 @@ struct IntervalNet {
     /// For each pair of outputs `a < b`: `(a, b, w_a - w_b, b_a - b_b)`, each difference exact
     /// to negate (`f64` subtraction is), so one pair's bound gives both orders.
     differences: Vec<(usize, usize, Vec<f64>, f64)>,
+    /// The layers, and the differences as one, transposed for the relational pass.
+    columns: Vec<relational::Columns>,
+    difference_columns: relational::Columns,
 }
 
 impl IntervalNet {
@@ -361,12 +364,21 @@ impl IntervalNet {
             let row = |j: usize| &w[j * n..(j + 1) * n];
             for a in 0..b.len() {
                 for other in a + 1..b.len() {
-                    let diff = row(a).iter().zip(row(other)).map(|(x, y)| x - y).collect();
+                    let diff: Vec<f64> =
+                        row(a).iter().zip(row(other)).map(|(x, y)| x - y).collect();
                     differences.push((a, other, diff, b[a] - b[other]));
                 }
             }
         }
+        let columns = layers.iter().map(|(w, b, n)| relational::Columns::of(w, b, *n)).collect();
+        let (rows, biases): (Vec<f64>, Vec<f64>) = (
+            differences.iter().flat_map(|d| d.2.iter().copied()).collect(),
+            differences.iter().map(|d| d.3).collect(),
+        );
+        let inputs = layers.last().map_or(0, |l| l.2);
         IntervalNet {
+            columns,
+            difference_columns: relational::Columns::of(&rows, &biases, inputs),
             offset: net.input_offset().to_vec(),
             scale: net.input_scale().to_vec(),
             layers,

@@ -3,10 +3,13 @@
 //! span's offset. Written apart from the prover's [`crate::certify::symbolic`] and
 //! [`crate::certify::relational`], and plainer: every `f64` operation's rounding error is
 //! bounded by one unit in the last place of its result and added to the form's remainder (a
-//! sum of nonnegative products at once, by the dot-product error bound), and every bound is
-//! rounded outward. It cuts paddle spans by the prover's rule (which only decides precision). Like the prover, it bounds the first layer and the logit
-//! differences only where a relative span's positions lie in their hull, by weak duality with
-//! its own multipliers and rounding.
+//! sum of nonnegative terms at once, by the summation error bound), and every bound is
+//! rounded outward. It cuts paddle spans by the prover's rule (which only decides precision).
+//! Like the prover, it bounds the first layer and the logit differences only where a relative
+//! span's positions lie in their hull, by weak duality with its own multipliers and rounding.
+//!
+//! A layer's forms are summed a block of outputs at a time, in registers, each output's terms
+//! in input order: the values are those of one dot product per output, computed faster.
 
 use crate::pong::{Action, PongConfig};
 
@@ -35,10 +38,7 @@ struct Aff {
 impl Aff {
     /// Outward bounds.
     fn bounds(&self) -> [f64; 2] {
-        let mut s = self.r;
-        for v in self.g {
-            s = up(s + v.abs());
-        }
+        let s = sum5_up(self.r + self.g.iter().map(|v| v.abs()).sum::<f64>());
         [down(self.c - s), up(self.c + s)]
     }
 
@@ -52,11 +52,7 @@ impl Aff {
 
     /// `|c| + sum |g|`, rounded up.
     fn size(&self) -> f64 {
-        let mut e = self.c.abs();
-        for v in self.g {
-            e = up(e + v.abs());
-        }
-        e
+        sum5_up(self.c.abs() + self.g.iter().map(|v| v.abs()).sum::<f64>())
     }
 
     /// The rounding this form's `f64` centre and coefficients may carry, one ulp each.
@@ -69,6 +65,21 @@ impl Aff {
         self.r = up(self.r + self.own_error());
         self
     }
+}
+
+/// An upper bound of the real sum of five nonnegative `f64` values from `sum`, their sum in
+/// plain `f64` (any order): that is within `gamma(4) s` of the real sum `s` (Higham, section
+/// 4.2), so `s <= sum (1 + 5 u)`, `u = ULP / 2`; the product with `1 + 8 u` is rounded up.
+/// Additions are exact where they underflow.
+fn sum5_up(sum: f64) -> f64 {
+    above(sum * (1.0 + 4.0 * ULP))
+}
+
+/// The `f64` after `|x|`: at least `x`, and `x.next_up()` for `x >= 0` (the quantities it
+/// rounds are nonnegative); without `next_up`'s branches. NaN and infinity give NaN, which
+/// every later test reads as "cannot exclude".
+fn above(x: f64) -> f64 {
+    f64::from_bits(x.abs().to_bits() + 1)
 }
 
 /// The states of a relative span: `lo <= a . e <= hi`, where `a . e` is the variable part of
@@ -94,27 +105,41 @@ impl Cut {
 
     /// An upper bound of `g . e` over the box where the cut holds: for any real `t`,
     /// `g . e = (g - t a) . e + t (a . e) <= sum |g - t a| + t hi` (`t lo` for `t < 0`). Tried at
-    /// `t = 0` and where a term vanishes; each `f64` operation rounded up.
+    /// `t = 0` and where a term vanishes.
     fn most(&self, g: &[f64; 4]) -> f64 {
         let at = |t: f64| {
-            let mut total = if t >= 0.0 { up(t * self.hi) } else { up(t * self.lo) };
+            let base = if t >= 0.0 { up(t * self.hi) } else { up(t * self.lo) };
+            // With m = fl(t a_i) and d = fl(g_i - m), |g_i - t a_i| <= |d| + u (|m| + |d|). The
+            // plain sums `d_sum` of |d| and `both` of |m| + |d| (4 and 8 nonnegative terms) are
+            // within gamma(3) and gamma(7) of the real ones, so those are at most
+            // d_sum (1 + 4 u) and both (1 + 8 u), and the real bound at most
+            // d_sum (1 + 4 u) + both 2 u; `u = ULP / 2`.
+            let (mut d_sum, mut both) = (0.0, 0.0);
             for (&gi, &ai) in g.iter().zip(&self.a) {
                 let m = t * ai;
-                let d = gi - m;
-                // |g - t a| <= |d| plus the roundings of the product and the difference.
-                let term = up(d.abs() + up(up(m.abs() + d.abs()) * 2.0 * ULP));
-                total = up(total + term);
+                let d = (gi - m).abs();
+                d_sum += d;
+                both += m.abs() + d;
             }
-            total
+            up(base + above(above(d_sum * (1.0 + 2.0 * ULP)) + above(both * ULP)))
         };
-        let mut best = at(0.0);
+        // The multiplier is chosen in plain arithmetic (any one gives a bound); only the chosen
+        // one's bound is rounded.
+        let estimate = |t: f64| {
+            let base = if t >= 0.0 { t * self.hi } else { t * self.lo };
+            g.iter().zip(&self.a).fold(base, |total, (&gi, &ai)| total + (gi - t * ai).abs())
+        };
+        let (mut best, mut least) = (0.0, estimate(0.0));
         for (&gi, &ai) in g.iter().zip(&self.a) {
             let t = gi / ai;
             if ai != 0.0 && t.is_finite() {
-                best = best.min(at(t));
+                let e = estimate(t);
+                if e < least {
+                    (best, least) = (t, e);
+                }
             }
         }
-        best
+        at(best)
     }
 }
 
@@ -157,7 +182,28 @@ impl Span {
 /// The network's bound over affine inputs, where `cut` holds (it bounds the first layer and
 /// the logit differences; deeper layers bound over the box).
 fn actions(net: &IntervalNet, inputs: &[Aff; 5], cut: Option<&Cut>) -> ActionSet {
-    let mut layer = Layer::with_capacity(inputs.len());
+    thread_local! {
+        static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::default();
+    }
+    SCRATCH.with(|scratch| pass(net, inputs, cut, &mut scratch.borrow_mut()))
+}
+
+/// Reusable buffers of one network pass.
+#[derive(Default)]
+struct Scratch {
+    layer: Forms,
+    next: Forms,
+    sums: Sums,
+}
+
+fn pass(
+    net: &IntervalNet,
+    inputs: &[Aff; 5],
+    cut: Option<&Cut>,
+    scratch: &mut Scratch,
+) -> ActionSet {
+    let Scratch { layer, next, sums } = scratch;
+    layer.clear();
     for (d, v) in inputs.iter().enumerate() {
         let [lo, hi] = v.bounds();
         if !(lo.abs() < HUGE && hi.abs() < HUGE) {
@@ -174,15 +220,18 @@ fn actions(net: &IntervalNet, inputs: &[Aff; 5], cut: Option<&Cut>) -> ActionSet
         let [a, b] = n.bounds();
         layer.push(n, a.abs().max(b.abs()));
     }
-    let last = net.layers.len() - 1;
-    for (depth, (w, b, n)) in net.layers[..last].iter().enumerate() {
+    let (hidden, [output]) = net.columns.split_at(net.columns.len() - 1) else {
+        return ActionSet::ALL;
+    };
+    for (depth, columns) in hidden.iter().enumerate() {
         let cut = if depth == 0 { cut } else { None };
-        let mut next = Layer::with_capacity(b.len());
-        for (j, &bj) in b.iter().enumerate() {
-            let Some(z) = neuron(&w[j * n..(j + 1) * n], bj, &layer) else {
+        layer_sums(columns, layer, sums);
+        next.clear();
+        for j in 0..columns.outputs {
+            let Some(z) = sums.neuron(j) else {
                 return ActionSet::ALL;
             };
-            let [l, u] = z.bounds_within(cut);
+            let [l, u] = z.within(cut);
             if l >= 0.0 {
                 next.push(z.form, u);
             } else if u <= 0.0 {
@@ -200,26 +249,28 @@ fn actions(net: &IntervalNet, inputs: &[Aff; 5], cut: Option<&Cut>) -> ActionSet
                 next.push(relaxed, u);
             }
         }
-        layer = next;
+        std::mem::swap(layer, next);
     }
-    let (w, b, n) = &net.layers[last];
-    let row = |j: usize| &w[j * n..(j + 1) * n];
-    let mut logit_error = Vec::with_capacity(b.len());
-    for (j, &bj) in b.iter().enumerate() {
-        match neuron(row(j), bj, &layer) {
-            Some(z) => logit_error.push(z.rounding),
+    layer_sums(output, layer, sums);
+    let mut logit_error = [0.0; 8];
+    if output.outputs > logit_error.len() {
+        return ActionSet::ALL;
+    }
+    for (j, error) in logit_error.iter_mut().enumerate().take(output.outputs) {
+        match sums.neuron(j) {
+            Some(z) => *error = z.rounding,
             None => return ActionSet::ALL,
         }
     }
+    layer_sums(&net.difference_columns, layer, sums);
     let mut possible = ActionSet::ALL;
-    for (a, other, diff, bias) in &net.differences {
-        let (a, other) = (*a, *other);
-        let Some(z) = neuron(diff, *bias, &layer) else {
+    for (pair, &(a, other, _, _)) in net.differences.iter().enumerate() {
+        let Some(z) = sums.neuron(pair) else {
             return ActionSet::ALL;
         };
         // The form of `other - a` is this one negated, exactly, with the same remainder and
         // rounding: its upper bound is this one's lower bound negated.
-        let [lower, upper] = z.form.bounds_within(cut);
+        let [lower, upper] = z.within(cut);
         // The difference of the computed logits: the real one plus both logits' rounding
         // (the form's own rounding term is that of a single dot product, so it is removed).
         let above = |bound: f64, first: usize, second: usize| {
@@ -237,10 +288,81 @@ fn actions(net: &IntervalNet, inputs: &[Aff; 5], cut: Option<&Cut>) -> ActionSet
     possible
 }
 
+/// Outputs summed together, in registers.
+const LANES: usize = 8;
+
+/// A layer with its weights transposed, `(inputs, outputs)` row-major, beside their
+/// magnitudes: the sums run over the outputs innermost, contiguous, so they vectorise.
+pub(super) struct Columns {
+    inputs: usize,
+    outputs: usize,
+    wt: Vec<f64>,
+    abs_wt: Vec<f64>,
+    b: Vec<f64>,
+    /// `outputs` rounded up to whole blocks of [`LANES`]; the padding's weights are zero.
+    stride: usize,
+    /// Terms of each dot product, the bias included.
+    count: f64,
+    /// At most two `f64` ulps per term of the magnitudes summed.
+    f64_factor: f64,
+    /// `gamma(count)` of `f32`.
+    gamma: f64,
+    /// A sum of `count` nonnegative products computed in `f64` (round to nearest, any order)
+    /// is within `gamma(count) < count ULP` of the real sum relatively (Higham, *Accuracy and
+    /// Stability of Numerical Algorithms*, 2nd ed., section 3.1), plus at most the smallest
+    /// subnormal per product for underflow: `sum * widen + underflow`, rounded up, bounds it.
+    widen: f64,
+    underflow: f64,
+}
+
+impl Columns {
+    /// From weights `w`, `(outputs, inputs)` row-major, and biases `b`.
+    pub(super) fn of(w: &[f64], b: &[f64], inputs: usize) -> Columns {
+        let outputs = b.len();
+        let count = (inputs + 1) as f64;
+        let stride = outputs.div_ceil(LANES) * LANES;
+        let mut wt = vec![0.0; inputs * stride];
+        for j in 0..outputs {
+            for k in 0..inputs {
+                wt[k * stride + j] = w[j * inputs + k];
+            }
+        }
+        let mut b = b.to_vec();
+        b.resize(stride, 0.0);
+        let abs_wt = wt.iter().map(|v| v.abs()).collect();
+        Columns {
+            inputs,
+            outputs,
+            wt,
+            abs_wt,
+            b,
+            stride,
+            count,
+            f64_factor: up(2.0 * count * ULP),
+            gamma: up(up(count * U) / down(1.0 - up(count * U))),
+            widen: up(1.0 + 2.0 * count * ULP),
+            underflow: count * f64::from_bits(1),
+        }
+    }
+}
+
 /// A neuron's pre-activation as the `f32` pass computes it, and the `f32` rounding included.
 struct Neuron {
     form: Aff,
     rounding: f64,
+    /// The form's outward bounds.
+    bounds: [f64; 2],
+}
+
+impl Neuron {
+    /// Its bounds where `cut` holds.
+    fn within(&self, cut: Option<&Cut>) -> [f64; 2] {
+        if cut.is_some() {
+            self.form.bounds_within(cut)
+        } else {
+            self.bounds
+        }
+    }
 }
 
 impl std::ops::Deref for Neuron {
@@ -250,64 +372,123 @@ impl std::ops::Deref for Neuron {
     }
 }
 
-/// A layer's inputs: their forms, the largest magnitude of each, and each form's size
-/// ([`Aff::size`]).
-struct Layer {
-    h: Vec<Aff>,
+/// A layer's values: their forms, one array per part, the largest magnitude of each, and each
+/// form's size ([`Aff::size`]).
+#[derive(Default)]
+struct Forms {
+    c: Vec<f64>,
+    g: [Vec<f64>; 4],
+    r: Vec<f64>,
     mags: Vec<f64>,
     sizes: Vec<f64>,
 }
 
-impl Layer {
-    fn with_capacity(n: usize) -> Layer {
-        Layer {
-            h: Vec::with_capacity(n),
-            mags: Vec::with_capacity(n),
-            sizes: Vec::with_capacity(n),
+impl Forms {
+    fn clear(&mut self) {
+        for v in [&mut self.c, &mut self.r, &mut self.mags, &mut self.sizes]
+            .into_iter()
+            .chain(self.g.iter_mut())
+        {
+            v.clear();
         }
     }
 
     fn push(&mut self, form: Aff, mag: f64) {
-        self.sizes.push(form.size());
-        self.h.push(form);
+        self.c.push(form.c);
+        for (v, g) in self.g.iter_mut().zip(form.g) {
+            v.push(g);
+        }
+        self.r.push(form.r);
         self.mags.push(mag);
+        self.sizes.push(form.size());
     }
 }
 
-/// An upper bound of a sum of `n` nonnegative products computed in `f64` (round to nearest,
-/// any order): the real sum is within `gamma(n) < 2 n ULP / 2` of it relatively (Higham,
-/// *Accuracy and Stability of Numerical Algorithms*, 2nd ed., section 3.1), plus at most the
-/// smallest subnormal per product for underflow.
-fn widened(sum: f64, n: f64) -> f64 {
-    up(up(sum * up(1.0 + 2.0 * n * ULP)) + n * f64::from_bits(1))
+/// Per output of a layer, over its inputs: the form `b + w . h` (centre and coefficients summed
+/// in plain `f64`), and the sums of nonnegative products `|w| . r`, `|b| + |w| . mag` and
+/// `|b| + |w| . size`.
+#[derive(Default)]
+struct Sums {
+    count: f64,
+    f64_factor: f64,
+    gamma: f64,
+    widen: f64,
+    underflow: f64,
+    c: Vec<f64>,
+    g: [Vec<f64>; 4],
+    r: Vec<f64>,
+    mag: Vec<f64>,
+    terms: Vec<f64>,
 }
 
 /// Wider vectors where the machine has them: the same operations in the same order (no fused
 /// multiply-add), so the same values.
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2"))]
-fn neuron(w: &[f64], b: f64, layer: &Layer) -> Option<Neuron> {
-    let mut z = Aff { c: b, g: [0.0; 4], r: 0.0 };
-    // Sums of nonnegative products, bounded by `widened`.
-    let (mut r, mut mag, mut terms) = (0.0, b.abs(), b.abs());
-    for (((&wk, hk), &m), &size) in w.iter().zip(&layer.h).zip(&layer.mags).zip(&layer.sizes) {
-        z.c += wk * hk.c;
-        for v in 0..4 {
-            z.g[v] += wk * hk.g[v];
-        }
-        let a = wk.abs();
-        r += a * hk.r;
-        mag += a * m;
-        terms += a * size;
+fn layer_sums(layer: &Columns, h: &Forms, out: &mut Sums) {
+    (out.count, out.f64_factor, out.gamma) = (layer.count, layer.f64_factor, layer.gamma);
+    (out.widen, out.underflow) = (layer.widen, layer.underflow);
+    let stride = layer.stride;
+    for v in out.g.iter_mut().chain([&mut out.c, &mut out.r, &mut out.mag, &mut out.terms]) {
+        v.clear();
+        v.resize(stride, 0.0);
     }
-    let count = (w.len() + 1) as f64;
-    let (r, mag, terms) = (widened(r, count), widened(mag, count), widened(terms, count));
-    // f64 rounding of the form's own sums: at most two ulps per term of the magnitudes summed.
-    let f64_error = up(up(2.0 * count * ULP) * terms);
-    let gamma = up(up(count * U) / down(1.0 - up(count * U)));
-    let rounding = up(up(gamma * mag) + count * TINY);
-    z.r = up(up(r + f64_error) + rounding);
-    let [l, u] = z.bounds();
-    (l.abs() < HUGE && u.abs() < HUGE).then_some(Neuron { form: z, rounding })
+    let inputs = layer.inputs.min(h.c.len());
+    // Each block of outputs is summed in registers over all inputs, in input order.
+    for block in (0..stride).step_by(LANES) {
+        let lanes = block..block + LANES;
+        let mut c: [f64; LANES] = std::array::from_fn(|l| layer.b[block + l]);
+        let mut mag: [f64; LANES] = std::array::from_fn(|l| layer.b[block + l].abs());
+        let mut terms = mag;
+        let (mut g, mut r) = ([[0.0; LANES]; 4], [0.0; LANES]);
+        for k in 0..inputs {
+            let at = k * stride + block;
+            let w: &[f64; LANES] = layer.wt[at..at + LANES].try_into().expect("a block of lanes");
+            let a: &[f64; LANES] =
+                layer.abs_wt[at..at + LANES].try_into().expect("a block of lanes");
+            let (hc, hr, hm, hs) = (h.c[k], h.r[k], h.mags[k], h.sizes[k]);
+            let hg: [f64; 4] = std::array::from_fn(|v| h.g[v][k]);
+            for l in 0..LANES {
+                c[l] += w[l] * hc;
+                for (gv, &x) in g.iter_mut().zip(&hg) {
+                    gv[l] += w[l] * x;
+                }
+                r[l] += a[l] * hr;
+                mag[l] += a[l] * hm;
+                terms[l] += a[l] * hs;
+            }
+        }
+        out.c[lanes.clone()].copy_from_slice(&c);
+        for (into, gv) in out.g.iter_mut().zip(&g) {
+            into[lanes.clone()].copy_from_slice(gv);
+        }
+        out.r[lanes.clone()].copy_from_slice(&r);
+        out.mag[lanes.clone()].copy_from_slice(&mag);
+        out.terms[lanes].copy_from_slice(&terms);
+    }
+}
+
+impl Sums {
+    /// Output `j`'s form with every rounding in its remainder, unless it may overflow.
+    fn neuron(&self, j: usize) -> Option<Neuron> {
+        let count = self.count;
+        // Every quantity here is nonnegative.
+        let widened = |sum: f64| above(above(sum * self.widen) + self.underflow);
+        let (r, mag, terms) = (widened(self.r[j]), widened(self.mag[j]), widened(self.terms[j]));
+        // f64 rounding of the form's own sums: at most two ulps per term of the magnitudes summed.
+        let f64_error = above(self.f64_factor * terms);
+        let rounding = above(above(self.gamma * mag) + count * TINY);
+        let z = Aff {
+            c: self.c[j],
+            g: std::array::from_fn(|v| self.g[v][j]),
+            r: above(above(r + f64_error) + rounding),
+        };
+        let bounds = z.bounds();
+        (bounds[0].abs() < HUGE && bounds[1].abs() < HUGE).then_some(Neuron {
+            form: z,
+            rounding,
+            bounds,
+        })
+    }
 }
 
 /// Re-proves one box certified by the relational method.
@@ -698,4 +879,129 @@ fn merge(mut spans: Vec<Span>) -> Vec<Span> {
         }
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::policy::{ForwardScratch, Policy};
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// Raw observations as random affine forms; their remainders cover `f32` rounding.
+    fn random_inputs(rng: &mut ChaCha8Rng) -> [Aff; 5] {
+        let size = 10f64.powi(-rng.random_range(1..4));
+        let centre =
+            [rng.random(), rng.random(), rng.random_range(-0.03..0.03), -0.015, rng.random()];
+        std::array::from_fn(|d| {
+            let scale = if d == 2 || d == 3 { 0.01 } else { 1.0 };
+            Aff {
+                c: centre[d],
+                g: std::array::from_fn(|_| rng.random_range(-0.5..0.5) * size * scale),
+                r: 1e-7 + rng.random::<f64>() * size * scale * 0.1,
+            }
+        })
+    }
+
+    /// Every action the `f32` network takes at a point of affine inputs is allowed by the
+    /// checker's bound over the box, and, where a cut on the paddle input holds, by its bound
+    /// under the cut; the cut never allows more than the box.
+    #[test]
+    fn every_action_the_network_takes_is_allowed_over_the_box_and_under_a_cut() {
+        let config = PongConfig::default();
+        let mut rng = ChaCha8Rng::seed_from_u64(21);
+        let mut forward = ForwardScratch::default();
+        let (mut decided, mut narrower, mut inside) = (0, 0, 0);
+        for seed in 0..4 {
+            let policy = Policy::new_random(&config, &[32, 32], seed).unwrap();
+            let net = IntervalNet::new(&policy);
+            for _ in 0..80 {
+                let inputs = random_inputs(&mut rng);
+                let whole = actions(&net, &inputs, None);
+                decided += usize::from(whole.len() == 1);
+                // The paddle input's variable part confined to the middle half of its range.
+                let p = &inputs[4];
+                let quarter = p.g.iter().map(|v| v.abs()).sum::<f64>() * 0.25;
+                let cut = Cut { a: p.g, lo: -quarter, hi: quarter };
+                let within = actions(&net, &inputs, Some(&cut));
+                assert!(within.is_subset(whole), "{within:?} not within {whole:?}");
+                narrower += usize::from(within.len() < whole.len());
+                for _ in 0..200 {
+                    let e: [f64; 4] = std::array::from_fn(|_| rng.random_range(-1.0..=1.0));
+                    let point: [f32; 5] = std::array::from_fn(|d| {
+                        let f = &inputs[d];
+                        let noise = rng.random_range(-1.0..=1.0) * (f.r - 1e-7);
+                        (f.c + (0..4).map(|v| f.g[v] * e[v]).sum::<f64>() + noise) as f32
+                    });
+                    let a = policy.act(&point, &mut forward);
+                    assert!(whole.contains(a), "{a:?} at {point:?} not in {whole:?}");
+                    let ae: f64 = (0..4).map(|v| cut.a[v] * e[v]).sum();
+                    if cut.lo < ae && ae < cut.hi {
+                        inside += 1;
+                        assert!(within.contains(a), "{a:?} at {point:?} not in {within:?}");
+                    }
+                }
+            }
+        }
+        assert!(decided > 0 && narrower > 0 && inside > 0, "{decided} {narrower} {inside}");
+    }
+
+    /// The bound of `g . e` under a cut holds at every point of the cut box and is never above
+    /// the box's own bound by more than rounding.
+    #[test]
+    fn the_bound_under_a_cut_holds_on_the_cut_box() {
+        let mut rng = ChaCha8Rng::seed_from_u64(22);
+        let mut tighter = 0;
+        for _ in 0..2_000 {
+            let g: [f64; 4] = std::array::from_fn(|_| rng.random_range(-1.0..1.0));
+            let a: [f64; 4] = std::array::from_fn(|_| rng.random_range(-1.0..1.0));
+            let reach: f64 = a.iter().map(|v| v.abs()).sum();
+            let lo = rng.random_range(-reach..reach);
+            let cut = Cut { a, lo, hi: rng.random_range(lo..=reach) };
+            let bound = cut.most(&g);
+            let whole: f64 = g.iter().map(|v| v.abs()).sum();
+            assert!(bound <= whole * (1.0 + 1e-9) + 1e-12, "{bound} above the box's {whole}");
+            tighter += usize::from(bound < whole - 1e-9);
+            for _ in 0..200 {
+                let e: [f64; 4] = std::array::from_fn(|_| rng.random_range(-1.0..=1.0));
+                let ae: f64 = (0..4).map(|i| a[i] * e[i]).sum();
+                if cut.lo <= ae && ae <= cut.hi {
+                    let ge: f64 = (0..4).map(|i| g[i] * e[i]).sum();
+                    assert!(ge <= bound + 1e-12, "{ge} at {e:?} above {bound}");
+                }
+            }
+        }
+        assert!(tighter > 100, "the cut tightens the bound ({tighter} cases)");
+    }
+
+    /// `above` is at least its argument, and the next float for nonnegative ones, zeros and
+    /// subnormals included.
+    #[test]
+    fn above_is_an_upper_bound_and_the_next_float_of_nonnegatives() {
+        let values = [0.0, -0.0, f64::from_bits(1), f64::MIN_POSITIVE, 1.0, 3.5e300, -2.0, -1e-310];
+        for x in values {
+            assert!(above(x) > x, "{x}");
+            if x >= 0.0 {
+                assert_eq!(above(x).to_bits(), x.abs().next_up().to_bits(), "{x}");
+            }
+        }
+        assert!(above(f64::INFINITY).is_nan() && above(f64::NAN).is_nan());
+    }
+
+    /// The bound of a sum of five nonnegative values is at least their exact sum (computed in
+    /// integers), over sums whose rounding is as bad as random magnitudes make it.
+    #[test]
+    fn the_bound_of_five_nonnegative_terms_is_at_least_their_exact_sum() {
+        let mut rng = ChaCha8Rng::seed_from_u64(23);
+        for _ in 0..100_000 {
+            let terms: [f64; 5] = std::array::from_fn(|_| {
+                let mantissa = rng.random_range(1u64..1 << 53) as f64;
+                mantissa * 2f64.powi(rng.random_range(-113..=-53))
+            });
+            // Each term is an integer multiple of 2^-113, so `term * 2^113` is exact.
+            let exact: u128 = terms.iter().map(|t| (t * 2f64.powi(113)) as u128).sum();
+            let bound = sum5_up(terms.iter().sum());
+            assert!((bound * 2f64.powi(113)).floor() as u128 >= exact, "{terms:?}");
+        }
+    }
 }
