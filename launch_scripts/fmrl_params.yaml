@@ -11,7 +11,8 @@
     seed: 0
     # Training plays a stricter game: a return needs the ball this much nearer the paddle's
     # centre, so the policy returns serves with room to spare and its certificate over the game
-    # itself can close (docs/catch-margin.md). The simulators and diagnosers take the same value.
+    # itself can close (docs/catch-margin.md). The simulators, the diagnosers and the recorder
+    # (which names the game in the bag) take the same value.
     catch_margin: &catch_margin 0.02
     reinforce_steps: 3000000      # the warm-up that yields the paper's "poor policy"
     max_labels: 5000
@@ -51,6 +52,10 @@
   ros__parameters:
     catch_margin: *catch_margin
     max_pending: 10000
+
+/fmrl/recorder:
+  ros__parameters:
+    catch_margin: *catch_margin
 
 /fmrl/verifier_*:
   ros__parameters:

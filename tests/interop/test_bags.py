@@ -1,7 +1,8 @@
 """Bags the pipeline records are ordinary rosbag2 bags: two independent readers — PyPI `mcap`
 with `mcap-ros2-support`, and `rosbags` — decode every message of a bag recorded by
 `fmrl launch` (a small pipeline run), with the types from the schemas in the bag itself, and
-count exactly what the recorder says it wrote; the decoded content is the pipeline's."""
+count exactly what the recorder says it wrote; the decoded content is the pipeline's. Every
+file names the game its serves were played in (an MCAP metadata record): the learner's."""
 import collections
 import json
 import os
@@ -29,9 +30,14 @@ def test_independent_readers_decode_every_recorded_message(tmp_path):
     assert recorded["/fmrl/trajectories"] > 0 and recorded["/fmrl/counterexamples"] > 0, recorded
     assert "metadata.yaml" in os.listdir(bag)
 
+    margin = json.loads((out / "learner" / "report.json").read_text())["config"]["catch_margin"]
     by_mcap = collections.Counter()
     phases = []
     for path in sorted(bag.glob("*.mcap")):
+        with open(path, "rb") as f:
+            games = [m for m in make_reader(f).iter_metadata() if m.name == "fmrl_game"]
+        assert len(games) == 1, path
+        assert abs(json.loads(games[0].metadata["pong_config"])["catch_margin"] - margin) < 1e-6, games
         with open(path, "rb") as f:
             reader = make_reader(f, decoder_factories=[DecoderFactory()])
             assert reader.get_header().profile == "ros2"

@@ -222,25 +222,25 @@ fn check_the_certificate(summary: &serde_json::Value, dir: &Path) -> f64 {
     certified
 }
 
-/// The run's bag: every recorded serve re-simulates bit for bit in the game the simulator
-/// played (`catch_margin`), not all of them in the game itself, and a copy cut short still
-/// lists what it holds up to the cut, with the damage named.
+/// The run's bag: it names the game the simulator played (the learner's `catch_margin`), every
+/// recorded serve re-simulates bit for bit in that game, not all of them in the game itself,
+/// and a copy cut short still lists what it holds up to the cut, with the damage named.
 fn check_the_recorded_bag(bag: &Path, catch_margin: f64) {
     let fmrl = |args: &[&str]| Command::new(binary("fmrl")).args(args).output().unwrap();
     let bag_arg = bag.to_str().unwrap();
-    let margin = catch_margin.to_string();
     if catch_margin > 0.0 {
-        let judged_by_the_game = fmrl(&["bag", "resimulate", bag_arg, "--json"]);
-        let stderr = String::from_utf8_lossy(&judged_by_the_game.stderr);
+        let in_the_game_itself = fmrl(&["bag", "resimulate", bag_arg, "--catch-margin", "0"]);
+        let stderr = String::from_utf8_lossy(&in_the_game_itself.stderr);
         assert!(
-            !judged_by_the_game.status.success() && stderr.contains("--catch-margin"),
+            !in_the_game_itself.status.success() && stderr.contains("do not re-simulate"),
             "{stderr}"
         );
     }
-    let resim = fmrl(&["bag", "resimulate", bag_arg, "--json", "--catch-margin", &margin]);
+    let resim = fmrl(&["bag", "resimulate", bag_arg, "--json"]);
     assert!(resim.status.success(), "{}", String::from_utf8_lossy(&resim.stderr));
     let r: serde_json::Value = serde_json::from_slice(&resim.stdout).unwrap();
     println!("re-simulation: {r}");
+    assert_eq!(r["catch_margin"].as_f64().unwrap() as f32, catch_margin as f32, "{r}");
     assert!(r["episodes"].as_u64().unwrap() > 1000, "{r}");
     assert_eq!(r["identical"], r["episodes"]);
     assert_eq!(r["checked_against_seed"], r["episodes"], "every serve has its seed");

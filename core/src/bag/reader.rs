@@ -2,7 +2,7 @@
 //! cut short (a killed recorder) or corrupted yields every message before the damage, and the
 //! damage is reported by file and position instead of failing the whole read.
 
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 
 use super::BagError;
@@ -33,6 +33,8 @@ pub struct FileReport {
     pub indexed: bool,
     /// The damage found, if any, after the messages read.
     pub problem: Option<String>,
+    /// Its MCAP metadata records, by name, in file order.
+    pub metadata: Vec<(String, BTreeMap<String, String>)>,
 }
 
 /// A read bag.
@@ -114,6 +116,7 @@ fn read_guarded(bytes: &[u8], file: &Path, messages: &mut Vec<RecordedMessage>) 
     })) {
         Ok(report) => report,
         Err(_) => FileReport {
+            metadata: Vec::new(),
             path: file.to_path_buf(),
             messages: (messages.len() - before) as u64,
             indexed: false,
@@ -129,8 +132,13 @@ fn read_records(bytes: &[u8], file: &Path, messages: &mut Vec<RecordedMessage>) 
     use mcap::records::Record;
     use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
 
-    let mut report =
-        FileReport { path: file.to_path_buf(), messages: 0, indexed: false, problem: None };
+    let mut report = FileReport {
+        path: file.to_path_buf(),
+        messages: 0,
+        indexed: false,
+        problem: None,
+        metadata: Vec::new(),
+    };
     let mut reader = LinearReader::new_with_options(
         LinearReaderOptions::default()
             .with_skip_end_magic(true)
@@ -164,7 +172,8 @@ fn read_records(bytes: &[u8], file: &Path, messages: &mut Vec<RecordedMessage>) 
             Ok(LinearReadEvent::Record { data, opcode }) => match opcode {
                 mcap::records::op::SCHEMA
                 | mcap::records::op::CHANNEL
-                | mcap::records::op::MESSAGE => mcap::parse_record(opcode, data),
+                | mcap::records::op::MESSAGE
+                | mcap::records::op::METADATA => mcap::parse_record(opcode, data),
                 // A footer pointing at a summary section: the file was closed cleanly.
                 mcap::records::op::FOOTER => {
                     report.indexed = data.get(..8).is_some_and(|start| start != [0u8; 8]);
@@ -181,6 +190,7 @@ fn read_records(bytes: &[u8], file: &Path, messages: &mut Vec<RecordedMessage>) 
             Ok(Record::Channel(c)) => {
                 channels.insert(c.id, (c.topic, c.schema_id));
             }
+            Ok(Record::Metadata(m)) => report.metadata.push((m.name, m.metadata)),
             Ok(Record::Message { header, data }) => {
                 let Some((topic, schema_id)) = channels.get(&header.channel_id) else {
                     report.problem = Some(damage(

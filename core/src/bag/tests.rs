@@ -1,6 +1,7 @@
 //! Writing and reading bags: round trip, splitting, metadata, and what survives damage.
 
 use super::*;
+use crate::pong::PongConfig;
 
 fn topic(name: &str) -> TopicSpec {
     TopicSpec {
@@ -64,6 +65,44 @@ fn files_split_by_size_and_read_in_order() {
     assert!(read.files.len() >= 12, "{} files", read.files.len());
     assert_eq!(read.messages.len(), 1_200);
     assert!(read.messages.windows(2).all(|w| w[0].log_time < w[1].log_time), "split order kept");
+}
+
+/// The game record is written into every file of a split bag and read back as the game;
+/// files that name different games, or a record that is no game, are refused with the file
+/// named.
+#[test]
+fn every_file_names_the_bags_game() {
+    let tmp = tempfile::tempdir().unwrap();
+    let game = PongConfig::default().with_catch_margin(0.02).unwrap();
+    let dir = tmp.path().join("game");
+    let mut w =
+        BagWriter::create(&dir, WriterOptions { split_bytes: 64 * 50, ..WriterOptions::default() })
+            .unwrap();
+    w.add_metadata(GAME_RECORD, game_record(&game)).unwrap();
+    let a = w.add_topic(topic("/a"));
+    for i in 0..400 {
+        w.write(a, 1_000_000_000 + i, 0, &payload(i)).unwrap();
+    }
+    w.finish().unwrap();
+    let read = read_bag(&dir).unwrap();
+    assert!(read.files.len() > 2, "{} files", read.files.len());
+    assert!(read.files.iter().all(|f| f.metadata.iter().any(|(n, _)| n == GAME_RECORD)));
+    assert_eq!(read.game().unwrap(), Some(game.clone()));
+    assert_eq!(
+        read_bag(&write_bag(&tmp.path().join("plain"), 10, WriterOptions::default()))
+            .unwrap()
+            .game()
+            .unwrap(),
+        None
+    );
+    let mut mixed = read.clone();
+    mixed.files[1].metadata = vec![(GAME_RECORD.into(), game_record(&PongConfig::default()))];
+    let e = mixed.game().unwrap_err().to_string();
+    assert!(e.contains("record different games") && e.contains("game_1.mcap"), "{e}");
+    let mut broken = read.clone();
+    broken.files[0].metadata[0].1.insert(GAME_KEY.into(), "{\"width\": 1}".into());
+    let e = broken.game().unwrap_err().to_string();
+    assert!(e.contains("game_0.mcap") && e.contains("is not a game"), "{e}");
 }
 
 #[test]

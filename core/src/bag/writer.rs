@@ -76,6 +76,8 @@ pub struct BagWriter {
     bytes_in_file: u64,
     last_flush: u64,
     sequence: u32,
+    /// Metadata records, written at the start of every file.
+    metadata: Vec<mcap::records::Metadata>,
 }
 
 fn mcap_err(e: mcap::McapError) -> BagError {
@@ -106,6 +108,7 @@ impl BagWriter {
             bytes_in_file: 0,
             last_flush: 0,
             sequence: 0,
+            metadata: Vec::new(),
         })
     }
 
@@ -115,6 +118,21 @@ impl BagWriter {
         self.counts.push(0);
         self.channels.push(None);
         self.topics.len() - 1
+    }
+
+    /// Adds an MCAP metadata record, written into every file of the bag (a reader of one file
+    /// of a split bag finds it too).
+    pub fn add_metadata(
+        &mut self,
+        name: &str,
+        pairs: BTreeMap<String, String>,
+    ) -> Result<(), BagError> {
+        let record = mcap::records::Metadata { name: name.into(), metadata: pairs };
+        if let Some(w) = self.writer.as_mut() {
+            w.write_metadata(&record).map_err(mcap_err)?;
+        }
+        self.metadata.push(record);
+        Ok(())
     }
 
     fn open_file(&mut self) -> Result<(), BagError> {
@@ -130,6 +148,10 @@ impl BagWriter {
             .chunk_size(Some(768 * 1024))
             .create(BufWriter::new(file))
             .map_err(mcap_err)?;
+        let mut writer = writer;
+        for record in &self.metadata {
+            writer.write_metadata(record).map_err(mcap_err)?;
+        }
         self.writer = Some(writer);
         self.channels.iter_mut().for_each(|c| *c = None);
         self.files.push(FileStats { path: file_name, first: None, last: 0, messages: 0 });

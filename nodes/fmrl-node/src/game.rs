@@ -1,5 +1,6 @@
 //! The game a node trains in. The simulators, the diagnosers and the learner declare the same
-//! `catch_margin` parameter and must agree on it: the learner replays every trajectory and
+//! `catch_margin` parameter and must agree on it (the recorder declares it too, to name the game
+//! in its bag): the learner replays every trajectory and
 //! validates every policy in its own training game, so a simulator playing another one is
 //! caught by the outcomes it claims. Certification and the verifiers play the game itself.
 
@@ -16,7 +17,7 @@ pub fn catch_margin_param() -> Param {
     Param {
         name: CATCH_MARGIN,
         default: ParamValue::Double(0.0),
-        description: "train in a stricter game: a return needs the ball within the paddle's half width less this margin (set the same on the simulators, diagnosers and learner; the certificate is about the game itself)",
+        description: "train in a stricter game: a return needs the ball within the paddle's half width less this margin (set the same on the simulators, diagnosers, learner and recorder; the certificate is about the game itself)",
         check: Check::NonNegativeReal,
         live: false,
     }

@@ -5,7 +5,7 @@
 mod common;
 
 use common::{error_line, fmrl, json};
-use fmrl_core::bag::{BagWriter, RecordedQos, TopicSpec, WriterOptions};
+use fmrl_core::bag::{game_record, BagWriter, RecordedQos, TopicSpec, WriterOptions, GAME_RECORD};
 use fmrl_core::policy::{Policy, DEFAULT_HIDDEN};
 use fmrl_core::pong::PongConfig;
 use fmrl_core::trajectory::record_serve;
@@ -16,16 +16,22 @@ use pong_msgs::TrajectoryBatch;
 /// A bag of `serves` recorded serves, as the simulator publishes them (TrajectoryBatch
 /// messages of two or three serves) or, with `per_serve`, one Trajectory message each (bags
 /// recorded before batching); `tamper` moves serve 3's recorded initial ball a little away from
-/// where its seed serves it (the actions still replay).
-fn write_bag_as(
+/// where its seed serves it (the actions still replay). With `game`, the serves are played in
+/// it and the bag names it, as the recorder does; without, they are played in the game itself
+/// and the bag names none.
+fn write_bag_in(
     dir: &std::path::Path,
     serves: u64,
     tamper: bool,
     per_serve: bool,
+    game: Option<&PongConfig>,
 ) -> std::path::PathBuf {
-    let config = PongConfig::default();
+    let config = game.cloned().unwrap_or_default();
     let policy = Policy::new_random(&config, &DEFAULT_HIDDEN, 5).unwrap();
     let mut bag = BagWriter::create(dir, WriterOptions::default()).unwrap();
+    if let Some(game) = game {
+        bag.add_metadata(GAME_RECORD, game_record(game)).unwrap();
+    }
     let type_name =
         if per_serve { "pong_msgs/msg/Trajectory" } else { "pong_msgs/msg/TrajectoryBatch" };
     let topic = bag.add_topic(TopicSpec {
@@ -61,7 +67,7 @@ fn write_bag_as(
 }
 
 fn write_bag(dir: &std::path::Path, serves: u64, tamper: bool) -> std::path::PathBuf {
-    write_bag_as(dir, serves, tamper, false)
+    write_bag_in(dir, serves, tamper, false, None)
 }
 
 #[test]
@@ -90,10 +96,41 @@ fn a_bag_is_listed_and_every_serve_resimulates_bit_for_bit() {
     assert!(line.contains("--catch-margin") && line.contains("at most"), "{line}");
 }
 
+/// A bag that names its game is judged in it without a flag: serves played with a catch margin
+/// re-simulate bit for bit and `bag info` shows the game; judged in the game itself, which
+/// returns some of those serves, the same bag is refused.
+#[test]
+fn a_bag_that_names_its_game_is_judged_in_it() {
+    let strict = PongConfig::default().with_catch_margin(0.02).unwrap();
+    let serves = 200;
+    let policy = Policy::new_random(&strict, &DEFAULT_HIDDEN, 5).unwrap();
+    let outcomes = |game: &PongConfig| -> Vec<_> {
+        (0..serves).map(|i| record_serve(game, &policy, 1000 + i, i).1).collect()
+    };
+    let differ = outcomes(&strict)
+        .iter()
+        .zip(outcomes(&PongConfig::default()))
+        .filter(|(a, b)| **a != *b)
+        .count();
+    assert!(differ > 0, "some serves are missed only in the stricter game");
+    let tmp = tempfile::tempdir().unwrap();
+    let bag = write_bag_in(&tmp.path().join("strict"), serves, false, false, Some(&strict));
+    let path = bag.to_str().unwrap();
+    let info = json(&fmrl(&["bag", "info", path, "--json"]));
+    assert_eq!(info["game"]["catch_margin"].as_f64().unwrap() as f32, 0.02, "{info}");
+    let r = json(&fmrl(&["bag", "resimulate", path, "--json"]));
+    assert_eq!((r["episodes"].clone(), r["identical"].clone()), (serves.into(), serves.into()));
+    assert_eq!(r["catch_margin"].as_f64().unwrap() as f32, 0.02);
+    let in_the_game_itself = fmrl(&["bag", "resimulate", path, "--catch-margin", "0"]);
+    let line = error_line(&in_the_game_itself);
+    assert!(line.contains(&format!("{differ} episodes do not re-simulate")), "{line}");
+    assert!(line.contains("catch margin 0 (--catch-margin)"), "{line}");
+}
+
 #[test]
 fn a_bag_recorded_before_serves_were_batched_still_reads() {
     let tmp = tempfile::tempdir().unwrap();
-    let bag = write_bag_as(&tmp.path().join("old"), 10, false, true);
+    let bag = write_bag_in(&tmp.path().join("old"), 10, false, true, None);
     let path = bag.to_str().unwrap();
     let info = json(&fmrl(&["bag", "info", path, "--json"]));
     assert_eq!(info["messages"], 10);

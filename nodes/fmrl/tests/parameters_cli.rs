@@ -97,9 +97,9 @@ fn the_parameters_file_sets_only_declared_parameters() {
     assert!(set_somewhere > 5, "{set_somewhere} parameters set by the file");
 }
 
-/// The simulators, the diagnosers and the learner train in one game: the parameters file gives
-/// them one catch margin (a YAML alias), and a margin that leaves no catch stops each of them
-/// at start with an error that names it.
+/// The simulators, the diagnosers and the learner train in one game, and the recorder names it
+/// in the bag: the parameters file gives them one catch margin (a YAML alias), and a margin
+/// that leaves no catch stops each of them at start with an error that names it.
 #[test]
 fn the_training_nodes_share_one_catch_margin_and_refuse_one_that_leaves_no_catch() {
     let bin = Path::new(env!("CARGO_BIN_EXE_fmrl")).parent().unwrap().to_path_buf();
@@ -107,6 +107,7 @@ fn the_training_nodes_share_one_catch_margin_and_refuse_one_that_leaves_no_catch
         ("pong_sim", "/fmrl/pair_0", "pong_sim"),
         ("learner", "/fmrl", "learner"),
         ("diagnoser", "/fmrl", "diagnoser_0"),
+        ("recorder", "/fmrl", "recorder"),
     ];
     let mut margins = Vec::new();
     for (binary, namespace, name) in nodes {

@@ -3,12 +3,15 @@
 //! `pipeline_namespace` and `pairs`); each is subscribed with the QoS its publishers offer and
 //! written as the CDR bytes of the wire format. The bag is flushed every `flush_interval_ms`
 //! (what a crash can lose), split every `split_mb` or `split_s`, and finished — fully indexed, with
-//! `metadata.yaml` — on SIGINT or SIGTERM. Prints the per-topic counts as JSON at the end.
+//! `metadata.yaml` — on SIGINT or SIGTERM. Every file names the game the episodes are played in
+//! (`catch_margin`, as the simulators have it) in an MCAP metadata record. Prints the per-topic
+//! counts as JSON at the end.
 
 use std::time::{Duration, SystemTime};
 
 use anyhow::Context as _;
-use fmrl_core::bag::{BagWriter, TopicSpec, WriterOptions};
+use fmrl_core::bag::{game_record, BagWriter, TopicSpec, WriterOptions, GAME_RECORD};
+use fmrl_node::game;
 use fmrl_node::node::{self, start, Check, Param, Started};
 use fmrl_node::ros_args::ParamValue;
 use fmrl_node::topics::{self, PipelineTopic};
@@ -20,6 +23,10 @@ use tokio::sync::mpsc;
 
 fn params() -> Vec<Param> {
     vec![
+        Param {
+            description: "the simulators' catch_margin: the game the bag names as its episodes' (fmrl bag resimulate judges them in it)",
+            ..game::catch_margin_param()
+        },
         Param {
             name: "output",
             default: ParamValue::String(String::new()),
@@ -226,8 +233,10 @@ impl Settings {
 async fn run() -> anyhow::Result<()> {
     let mut started = start("recorder", &params())?;
     let Settings { names, output, options, poll, flush_period } = Settings::read(&started)?;
+    let game = game::training_game(&started)?;
     let mut bag = BagWriter::create(std::path::Path::new(&output), options)
         .with_context(|| format!("cannot create the bag {output}"))?;
+    bag.add_metadata(GAME_RECORD, game_record(&game)).context("cannot name the game in the bag")?;
     let (tx, mut rx) = mpsc::unbounded_channel();
     for name in &names {
         let topic = topics::by_full_name(name).with_context(|| {

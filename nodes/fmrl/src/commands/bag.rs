@@ -78,10 +78,11 @@ pub struct BagArgs {
 pub struct ResimulateArgs {
     #[command(flatten)]
     bag: BagArgs,
-    /// The catch margin the simulators played with (a pipeline's is its parameters file's
-    /// `catch_margin`, also in the learner's report.json): outcomes are judged in that game.
-    #[arg(long, default_value_t = 0.0, value_name = "M")]
-    catch_margin: f32,
+    /// Judge outcomes in the game with this catch margin rather than the game the bag names
+    /// (fmrl's recorder names the simulators' game in every file; a bag that names none is
+    /// judged in the game itself, margin 0).
+    #[arg(long, value_name = "M")]
+    catch_margin: Option<f32>,
 }
 
 /// Arguments of `fmrl bag episodes`.
@@ -228,9 +229,18 @@ fn info(args: BagArgs) -> anyhow::Result<()> {
             "duration_s": duration_s,
             "files": files,
             "topics": topics.values().collect::<Vec<_>>(),
+            "game": match bag.game() {
+                Ok(game) => serde_json::json!(game),
+                Err(e) => serde_json::json!({ "error": e.to_string() }),
+            },
         }));
     }
     println!("bag {}: {} messages over {duration_s:.1} s", args.bag.display(), bag.messages.len());
+    match bag.game() {
+        Ok(Some(game)) => println!("  game: catch margin {}", game.catch_margin),
+        Ok(None) => println!("  game: not named (bags before fmrl's recorder named it)"),
+        Err(e) => println!("  game: {e}"),
+    }
     for f in &files {
         let state = match &f.problem {
             None => "indexed".to_string(),
@@ -270,12 +280,31 @@ fn list_episodes(args: EpisodesArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The game a bag's outcomes are judged in: `--catch-margin`'s, else the one the bag names,
+/// else the game itself; and where it comes from.
+fn judging_game(bag: &BagRead, catch_margin: Option<f32>) -> anyhow::Result<(PongConfig, String)> {
+    let named = bag.game().context("the bag's game record cannot be used")?;
+    Ok(match (catch_margin, named) {
+        (Some(m), _) => (
+            PongConfig::default().with_catch_margin(m).context("--catch-margin")?,
+            format!("catch margin {m} (--catch-margin)"),
+        ),
+        (None, Some(game)) => {
+            let m = game.catch_margin;
+            (game, format!("catch margin {m} (the bag's game record)"))
+        }
+        (None, None) => (
+            PongConfig::default(),
+            "the game itself (the bag names no game; --catch-margin M judges it in another)".into(),
+        ),
+    })
+}
+
 fn resimulate(args: ResimulateArgs, output: &Output) -> anyhow::Result<()> {
-    let config =
-        PongConfig::default().with_catch_margin(args.catch_margin).context("--catch-margin")?;
     let args_bag = &args.bag;
     let bag = read(&args_bag.bag)?;
     warn_damage(&bag);
+    let (config, judged_in) = judging_game(&bag, args.catch_margin)?;
     let (all, undecodable) = episodes(&bag);
     let (mut identical, mut differing, mut unreplayable) = (0u64, Vec::new(), 0u64);
     let mut from_seed = 0u64;
@@ -304,22 +333,21 @@ fn resimulate(args: ResimulateArgs, output: &Output) -> anyhow::Result<()> {
         "differing": differing,
         "unreplayable": unreplayable,
         "undecodable": undecodable,
+        "catch_margin": config.catch_margin,
     });
     if args_bag.json {
         print_json(&summary)?;
     } else {
         println!(
-            "{} episodes: {identical} re-simulate bit for bit ({from_seed} from their serve seed), {} differ, {unreplayable} do not replay, {undecodable} undecodable",
+            "{} episodes judged in {judged_in}: {identical} re-simulate bit for bit ({from_seed} from their serve seed), {} differ, {unreplayable} do not replay, {undecodable} undecodable",
             all.len(),
             differing.len()
         );
     }
     if !differing.is_empty() || unreplayable > 0 {
         anyhow::bail!(
-            "{} episodes do not re-simulate as recorded with catch margin {} (if the simulators \
-             trained with another, pass it as --catch-margin)",
+            "{} episodes do not re-simulate as recorded, judged in {judged_in}",
             differing.len() as u64 + unreplayable,
-            args.catch_margin
         );
     }
     Ok(())
