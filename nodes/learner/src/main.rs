@@ -363,7 +363,15 @@ impl Outputs {
                     self.tasks.async_publish(m).await.context("cannot publish a task")?;
                 }
                 Command::PublishFailures(failures) => {
-                    tracing::info!(count = failures.len(), "failing serves of the certificate");
+                    let report = learner.report();
+                    let last = report.certifications.last();
+                    tracing::info!(
+                        count = failures.len(),
+                        failing_boxes = last.map_or(0, |c| c.counts.failing),
+                        failing_fraction = last.map_or(0.0, |c| c.fractions.failing),
+                        open_fraction = last.map_or(0.0, |c| c.fractions.open),
+                        "failing serves of the certificate go to diagnosis"
+                    );
                     for (key, t) in failures {
                         let id = learning::message_id(&key.producer, key.sequence);
                         let trajectory = convert::trajectory_msg(t, Outcome::Missed, id.clone());
