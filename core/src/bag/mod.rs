@@ -43,21 +43,13 @@ impl BagRead {
                     continue;
                 }
                 let where_ = file.path.display();
-                let json = pairs.get(GAME_KEY).ok_or_else(|| {
-                    BagError::BadMetadata(format!(
-                        "{where_}: its {GAME_RECORD} record has no {GAME_KEY}"
-                    ))
-                })?;
-                let game: PongConfig = serde_json::from_str(json).map_err(|e| {
-                    BagError::BadMetadata(format!(
-                        "{where_}: its {GAME_RECORD} record is not a game: {e}"
-                    ))
-                })?;
-                game.validate().map_err(|e| {
-                    BagError::BadMetadata(format!(
-                        "{where_}: its {GAME_RECORD} record is an invalid game: {e}"
-                    ))
-                })?;
+                let bad = |what: String| {
+                    BagError::BadMetadata(format!("{where_}: its {GAME_RECORD} record {what}"))
+                };
+                let json = pairs.get(GAME_KEY).ok_or_else(|| bad(format!("has no {GAME_KEY}")))?;
+                let game: PongConfig =
+                    serde_json::from_str(json).map_err(|e| bad(format!("is not a game: {e}")))?;
+                game.validate().map_err(|e| bad(format!("is an invalid game: {e}")))?;
                 match &found {
                     Some((first, at)) if *first != game => {
                         return Err(BagError::BadMetadata(format!(

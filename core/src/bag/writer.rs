@@ -140,7 +140,7 @@ impl BagWriter {
         let path = self.dir.join(&file_name);
         let file = File::create(&path).map_err(|e| BagError::io(&path, e))?;
         let compression = self.options.zstd.then_some(mcap::Compression::Zstd);
-        let writer = mcap::WriteOptions::new()
+        let mut writer = mcap::WriteOptions::new()
             .profile("ros2")
             .library(concat!("fmrl ", env!("CARGO_PKG_VERSION")))
             .compression(compression)
@@ -148,7 +148,6 @@ impl BagWriter {
             .chunk_size(Some(768 * 1024))
             .create(BufWriter::new(file))
             .map_err(mcap_err)?;
-        let mut writer = writer;
         for record in &self.metadata {
             writer.write_metadata(record).map_err(mcap_err)?;
         }

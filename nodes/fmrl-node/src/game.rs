@@ -1,8 +1,8 @@
 //! The game a node trains in. The simulators, the diagnosers and the learner declare the same
 //! `catch_margin` parameter and must agree on it (the recorder declares it too, to name the game
-//! in its bag): the learner replays every trajectory and
-//! validates every policy in its own training game, so a simulator playing another one is
-//! caught by the outcomes it claims. Certification and the verifiers play the game itself.
+//! in its bag): the learner replays every trajectory and validates every policy in its own
+//! training game, so a simulator playing another one is caught by the outcomes it claims.
+//! Certification and the verifiers play the game itself.
 
 use fmrl_core::pong::PongConfig;
 

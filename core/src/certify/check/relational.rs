@@ -228,7 +228,7 @@ fn pass(
         layer_sums(columns, layer, sums);
         next.clear();
         for j in 0..columns.outputs {
-            let Some(z) = sums.neuron(j) else {
+            let Some(z) = sums.neuron(columns, j) else {
                 return ActionSet::ALL;
             };
             let [l, u] = z.within(cut);
@@ -257,7 +257,7 @@ fn pass(
         return ActionSet::ALL;
     }
     for (j, error) in logit_error.iter_mut().enumerate().take(output.outputs) {
-        match sums.neuron(j) {
+        match sums.neuron(output, j) {
             Some(z) => *error = z.rounding,
             None => return ActionSet::ALL,
         }
@@ -265,7 +265,7 @@ fn pass(
     layer_sums(&net.difference_columns, layer, sums);
     let mut possible = ActionSet::ALL;
     for (pair, &(a, other, _, _)) in net.differences.iter().enumerate() {
-        let Some(z) = sums.neuron(pair) else {
+        let Some(z) = sums.neuron(&net.difference_columns, pair) else {
             return ActionSet::ALL;
         };
         // The form of `other - a` is this one negated, exactly, with the same remainder and
@@ -409,11 +409,6 @@ impl Forms {
 /// `|b| + |w| . size`.
 #[derive(Default)]
 struct Sums {
-    count: f64,
-    f64_factor: f64,
-    gamma: f64,
-    widen: f64,
-    underflow: f64,
     c: Vec<f64>,
     g: [Vec<f64>; 4],
     r: Vec<f64>,
@@ -425,8 +420,6 @@ struct Sums {
 /// multiply-add), so the same values.
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2"))]
 fn layer_sums(layer: &Columns, h: &Forms, out: &mut Sums) {
-    (out.count, out.f64_factor, out.gamma) = (layer.count, layer.f64_factor, layer.gamma);
-    (out.widen, out.underflow) = (layer.widen, layer.underflow);
     let stride = layer.stride;
     for v in out.g.iter_mut().chain([&mut out.c, &mut out.r, &mut out.mag, &mut out.terms]) {
         v.clear();
@@ -468,15 +461,15 @@ fn layer_sums(layer: &Columns, h: &Forms, out: &mut Sums) {
 }
 
 impl Sums {
-    /// Output `j`'s form with every rounding in its remainder, unless it may overflow.
-    fn neuron(&self, j: usize) -> Option<Neuron> {
-        let count = self.count;
+    /// Output `j`'s form, of the sums of `layer`, with every rounding in its remainder, unless
+    /// it may overflow.
+    fn neuron(&self, layer: &Columns, j: usize) -> Option<Neuron> {
         // Every quantity here is nonnegative.
-        let widened = |sum: f64| above(above(sum * self.widen) + self.underflow);
+        let widened = |sum: f64| above(above(sum * layer.widen) + layer.underflow);
         let (r, mag, terms) = (widened(self.r[j]), widened(self.mag[j]), widened(self.terms[j]));
         // f64 rounding of the form's own sums: at most two ulps per term of the magnitudes summed.
-        let f64_error = above(self.f64_factor * terms);
-        let rounding = above(above(self.gamma * mag) + count * TINY);
+        let f64_error = above(layer.f64_factor * terms);
+        let rounding = above(above(layer.gamma * mag) + layer.count * TINY);
         let z = Aff {
             c: self.c[j],
             g: std::array::from_fn(|v| self.g[v][j]),
