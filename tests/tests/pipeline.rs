@@ -1,8 +1,9 @@
 //! The whole pipeline as separate processes over DDS, started by `fmrl launch` on a private
 //! domain with the repository's parameters file: a simulator/actor pair, the learner, two
-//! diagnosers and two verifiers. DAgger must stop on a serve quota played without a miss, and
-//! both its policy and the final one must miss at most 3 of the 10,000 held-out serves (the
-//! stopping rule is statistical: the certificate, not this test, is the proof). The run ends
+//! diagnosers and two verifiers. DAgger stops on a serve quota played without a miss, or at
+//! its iteration or label limit with its best validated version, and both that policy and the
+//! final one must miss at most 3 of the 10,000 held-out serves (the stopping rule is
+//! statistical: the certificate, not this test, is the proof). The run ends
 //! with a verification report, every failure and every verification query handled exactly once
 //! (none twice, none lost), and a certificate of the final policy over the serve space that the
 //! independent checker accepts. Smaller runs kill one node of each kind with SIGKILL in DAgger,
@@ -35,6 +36,34 @@ fn launch(out: &Path, domain: u16, extra: &[&str]) -> Command {
     c
 }
 
+/// DAgger's stop reason is one it earned. After one certification (none sent DAgger on) it is
+/// a clean serve quota or one of DAgger's limits, reached: the nodes' timing decides which
+/// version plays which serves, so a run may use all its iterations. After more, the last
+/// DAgger iteration was the one a certification's failing serves started.
+fn assert_dagger_stop_is_earned(report: &serde_json::Value, certifications: usize) {
+    let stop = report["dagger_stop"].as_str().expect("dagger_stop");
+    let iterations = report["iterations"].as_array().expect("iterations");
+    let dagger = &report["config"]["dagger"];
+    if certifications > 1 {
+        assert_eq!(stop, "CertificateFailures", "{iterations:?}");
+        return;
+    }
+    match stop {
+        "NoFailuresFound" => {}
+        "IterationLimit" => assert_eq!(
+            iterations.len() as u64,
+            dagger["max_iterations"].as_u64().unwrap(),
+            "{iterations:?}"
+        ),
+        "DatasetFull" => assert!(
+            report["dagger_totals"]["labels"].as_u64() >= dagger["max_labels"].as_u64(),
+            "{}",
+            report["dagger_totals"]
+        ),
+        other => panic!("DAgger stopped for {other} before any certification: {iterations:?}"),
+    }
+}
+
 #[test]
 fn the_pipeline_reaches_a_policy_that_passes_held_out_serves_and_shares_work_exactly_once() {
     let _one = ONE_PIPELINE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
@@ -64,9 +93,10 @@ fn the_pipeline_reaches_a_policy_that_passes_held_out_serves_and_shares_work_exa
     println!("{summary}");
     assert_eq!(summary["held_out"]["serves"], 10_000);
     // DAgger hands on a version that played a whole serve quota without a miss and validated
-    // no worse than the best: with the parameters file's quotas that bounds its miss rate near
-    // 3e-5 (95%). At that rate 0 or 1 of 10,000 held-out misses is usual; more than 3 would
-    // mean the stopping rule let a worse policy through (under 0.4% at that bound).
+    // no worse than the best, or at a limit the best on validation: with the parameters file's
+    // quotas that bounds its miss rate near 3e-5 (95%) when the best validated clean. At that
+    // rate 0 or 1 of 10,000 held-out misses is usual; more than 3 would mean the stopping rule
+    // let a worse policy through (under 0.4% at that bound).
     for (which, key) in [("DAgger's", "dagger_held_out"), ("the final", "held_out")] {
         let misses = summary[key]["misses"].as_u64().expect("held-out misses");
         assert_eq!(summary[key]["serves"], 10_000);
@@ -95,8 +125,7 @@ fn the_pipeline_reaches_a_policy_that_passes_held_out_serves_and_shares_work_exa
     .unwrap();
     let certifications = report["certifications"].as_array().unwrap().len();
     assert_eq!(certifications, 1 + names[4..].len() / 3, "{phases:?}");
-    let stop = if certifications == 1 { "NoFailuresFound" } else { "CertificateFailures" };
-    assert_eq!(report["dagger_stop"], stop, "{}", report["iterations"]);
+    assert_dagger_stop_is_earned(&report, certifications);
     assert!(report["dagger_handed_on"].is_string(), "{report}");
     // Every failure the simulator reported was diagnosed once, none twice.
     assert!(report["failures_seen"].as_u64().unwrap() > 0);
