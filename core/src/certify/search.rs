@@ -13,10 +13,14 @@ use std::time::{Duration, Instant};
 
 use serde::{Deserialize, Serialize};
 
+use crate::policy::Policy;
 use crate::pong::{Action, PongConfig};
 
 use super::ball::band_boxes;
-use super::prove::{attempt, find_miss, split_dimension, Proof, ProofLimits, Subject, Workspace};
+use super::prove::{
+    attempt, find_miss, probes, split_dimension, Proof, ProofLimits, ReplayScratch, Subject,
+    Workspace,
+};
 use super::{ServeBox, ServeSpace};
 
 /// How a box of the certificate is labelled.
@@ -331,6 +335,47 @@ pub fn missed_serves(leaves: &[Leaf]) -> Vec<[f32; 4]> {
     let mut failing: Vec<&Leaf> = leaves.iter().filter(|l| l.status == Status::Failing).collect();
     failing.sort_by(|a, b| b.serves.volume().total_cmp(&a.serves.volume()));
     failing.iter().filter_map(|l| l.missed).collect()
+}
+
+/// Serves of the failing leaves to play again after a refit, at most `limit`: round by round,
+/// one serve of each failing box, the largest box's first; first each box's missed serve, then
+/// its [`probes`] in turn. The first few serves a refit still misses then spread over the
+/// failing boxes instead of crowding into the largest.
+pub fn failing_probes(leaves: &[Leaf], limit: usize) -> Vec<[f32; 4]> {
+    let mut failing: Vec<&Leaf> = leaves.iter().filter(|l| l.status == Status::Failing).collect();
+    failing.sort_by(|a, b| b.serves.volume().total_cmp(&a.serves.volume()));
+    let mut out: Vec<[f32; 4]> = failing.iter().filter_map(|l| l.missed).take(limit).collect();
+    if out.len() == limit {
+        return out;
+    }
+    let per_box: Vec<Vec<[f32; 4]>> = failing.iter().map(|l| probes(&l.serves)).collect();
+    let rounds = per_box.iter().map(Vec::len).max().unwrap_or(0);
+    let later = (0..rounds).flat_map(|r| per_box.iter().filter_map(move |p| p.get(r).copied()));
+    out.extend(later.take(limit - out.len()));
+    out
+}
+
+/// The first `limit` of `serves` (in their order) that `policy` misses in `config`.
+pub fn still_missed(
+    config: &PongConfig,
+    policy: &Policy,
+    serves: &[[f32; 4]],
+    limit: usize,
+) -> Vec<[f32; 4]> {
+    // Played in chunks so that a policy that misses many stops early.
+    const CHUNK: usize = 1024;
+    let subject = Subject::policy(policy.clone());
+    let (mut scratch, mut distances) = (ReplayScratch::default(), Vec::new());
+    let mut missed = Vec::new();
+    for chunk in serves.chunks(CHUNK) {
+        subject.miss_distances(config, chunk, &mut scratch, &mut distances);
+        let more = chunk.iter().zip(&distances).filter(|(_, &d)| d > 0.0).map(|(s, _)| *s);
+        missed.extend(more.take(limit - missed.len()));
+        if missed.len() == limit {
+            break;
+        }
+    }
+    missed
 }
 
 /// Sorts a partition's leaves by their lower corner (the order of a certificate's boxes).

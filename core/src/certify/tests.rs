@@ -79,9 +79,11 @@ mod end_to_end {
     use super::super::ball::landing_bands;
     use super::super::cert::{policy_id, Certificate};
     use super::super::check::{check, Checked, Flaw};
-    use super::super::prove::Subject;
-    use super::super::search::{certify_region, SearchOptions, SearchResult, Status};
-    use super::super::{serve_failure, ServeBox};
+    use super::super::prove::{probes, Subject};
+    use super::super::search::{
+        certify_region, failing_probes, still_missed, Leaf, SearchOptions, SearchResult, Status,
+    };
+    use super::super::{serve_failure, ServeBox, ServeSpace};
     use crate::dataset::LabelSource;
     use crate::diagnosis::{Diagnoser, DiagnosisConfig};
     use crate::policy::{BatchScratch, Dense, ForwardScratch, Mlp, Policy};
@@ -248,6 +250,45 @@ mod end_to_end {
                 assert_eq!(report.certified > 0, returned);
             }
         }
+    }
+
+    /// The serves replayed after a refit: the failing boxes' missed serves, the largest box's
+    /// first, then one probe of each failing box in turn, at most the limit, none of an open
+    /// box; of any serves, exactly those the replay misses are still missed, in their order.
+    #[test]
+    fn a_refit_replays_the_failing_boxes_serves_spread_over_the_boxes() {
+        let config = PongConfig::default();
+        let (large, rest) = ServeSpace::of(&config).bounds.split(0).unwrap();
+        let (small, open) = rest.split(0).unwrap();
+        let leaf = |serves: ServeBox, status| Leaf {
+            serves,
+            status,
+            missed: (status == Status::Failing).then(|| serves.centre()),
+            proof: None,
+            depth: 1,
+        };
+        let leaves =
+            [leaf(small, Status::Failing), leaf(open, Status::Open), leaf(large, Status::Failing)];
+        let all = failing_probes(&leaves, usize::MAX);
+        let (in_large, in_small) = (probes(&large), probes(&small));
+        assert_eq!(all.len(), 2 + in_large.len() + in_small.len());
+        assert_eq!(all[..4], [large.centre(), small.centre(), in_large[0], in_small[0]]);
+        assert!(all.iter().all(|s| (large.contains(s) || small.contains(s)) && !open.contains(s)));
+        assert_eq!(failing_probes(&leaves, 3), all[..3]);
+        assert!(failing_probes(&leaves[1..2], 10).is_empty());
+
+        let policy = stayer(&config);
+        let subject = Subject::policy(policy.clone());
+        // Enough serves for several of the replay's chunks.
+        let serves: Vec<[f32; 4]> = all.iter().cycle().take(all.len() * 20).copied().collect();
+        let missed: Vec<[f32; 4]> = serves
+            .iter()
+            .filter(|s| subject.replay(&config, s) == Outcome::Missed)
+            .copied()
+            .collect();
+        assert!(missed.len() > 5 && missed.len() < serves.len(), "{}", missed.len());
+        assert_eq!(still_missed(&config, &policy, &serves, usize::MAX), missed);
+        assert_eq!(still_missed(&config, &policy, &serves, 5), missed[..5]);
     }
 
     #[test]

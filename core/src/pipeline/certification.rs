@@ -14,12 +14,15 @@ use serde::{Deserialize, Serialize};
 use super::{Command, Learner, Phase, PipelineError, Topic};
 use crate::certify::cert::{policy_id, tally, Certificate, Counts, Fractions, SubjectId};
 use crate::certify::pool::{Pool, Refusal, Task, TaskResult};
-use crate::certify::search::{sort_leaves, Leaf, SearchOptions, SearchResult, SearchStats};
+use crate::certify::search::{
+    failing_probes, sort_leaves, still_missed, Leaf, SearchOptions, SearchResult, SearchStats,
+};
 use crate::certify::serve_failure;
 use crate::certify::{ServeBox, ServeSpace};
 use crate::delivery::{Arrival, MessageKey};
 use crate::policy::ForwardScratch;
 use crate::pong::PongConfig;
+use crate::trajectory::Trajectory;
 
 /// Settings of the certification stage.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -40,6 +43,11 @@ pub struct CertificationConfig {
     /// were made.
     #[serde(default = "default_rounds")]
     pub rounds: usize,
+    /// DAgger refits after a certification with failing boxes, at most (at least one): after
+    /// each, the failing boxes' serves the refit still misses are diagnosed and fitted again;
+    /// once it misses none of them, or after this many, the refit is certified.
+    #[serde(default = "default_refits")]
+    pub refits: usize,
     /// The box of the serve space to certify (`None`: all of it); fractions are of its volume.
     #[serde(default)]
     pub region: Option<ServeBox>,
@@ -48,6 +56,15 @@ pub struct CertificationConfig {
 fn default_rounds() -> usize {
     CertificationConfig::default().rounds
 }
+
+fn default_refits() -> usize {
+    CertificationConfig::default().refits
+}
+
+/// Serves of a certificate's failing boxes replayed after each refit, at most
+/// ([`failing_probes`]): a poor policy fails in thousands of boxes, and the replay is the
+/// learner's own work.
+pub const REFIT_PROBES: usize = 16_384;
 
 impl Default for CertificationConfig {
     fn default() -> Self {
@@ -58,6 +75,7 @@ impl Default for CertificationConfig {
             lease_margin_seconds: 10.0,
             open_bound: 1e-6,
             rounds: 3,
+            refits: 5,
             region: None,
         }
     }
@@ -78,8 +96,8 @@ impl CertificationConfig {
         if !(self.task_seconds.is_finite() && self.task_seconds > 0.0) {
             return Err("certification task_seconds must be finite and > 0".into());
         }
-        if self.tasks == 0 || self.rounds == 0 {
-            return Err("certification tasks and rounds must be at least 1".into());
+        if self.tasks == 0 || self.rounds == 0 || self.refits == 0 {
+            return Err("certification tasks, rounds and refits must be at least 1".into());
         }
         if !(0.0..=1.0).contains(&self.open_bound) {
             return Err("certification open_bound must lie in [0, 1]".into());
@@ -420,27 +438,36 @@ impl Learner {
             return self.finish();
         }
         // Failing boxes: their missed serves are this version's failures, diagnosed like
-        // missed rollouts, and DAgger goes on from this version. An iteration takes as many
-        // as a DAgger iteration collects, the largest boxes' first (a poor policy fails in
-        // thousands of boxes).
+        // missed rollouts, and DAgger goes on from this version, refitting while the refit
+        // still misses serves of these boxes.
+        self.certificate_probes = failing_probes(stage.leaves(), REFIT_PROBES);
+        self.refits_left = self.config.certification.refits;
+        self.phase = Phase::Dagger;
+        vec![Command::PublishFailures(self.certificate_failures())]
+    }
+
+    /// The serves of the last certificate's failing boxes that the current version misses, as
+    /// many as a DAgger iteration collects, as its failures to diagnose. The version has played
+    /// its serves: the iteration closes once these are diagnosed.
+    pub(super) fn certificate_failures(&mut self) -> Vec<(MessageKey, Trajectory)> {
+        let limit = self.config.dagger.failures_per_iteration;
+        let missed = still_missed(&self.pong, &self.policy, &self.certificate_probes, limit);
         let mut scratch = ForwardScratch::default();
         let mut failures = Vec::new();
-        for serve in missed.iter().take(self.config.dagger.failures_per_iteration) {
+        for serve in &missed {
             let key = MessageKey::new(self.producer.clone(), self.failures_published);
             let id = self.failures_published;
             let Some(t) = serve_failure(&self.pong, &self.policy, serve, id, &mut scratch) else {
-                continue; // the checker would refuse such a box; nothing to diagnose
+                continue; // the batched replay and this one disagree: nothing to diagnose
             };
             self.failures_published += 1;
             self.misses_at_version.insert(key.clone());
             failures.push((key, t));
         }
         self.report.failures_seen += failures.len() as u64;
-        self.phase = Phase::Dagger;
-        // The version played its serves already: the iteration closes once these are diagnosed.
         self.serves_at_version = self.config.dagger.max_serves_per_iteration;
         self.missed_serves_at_version = 0;
-        vec![Command::PublishFailures(failures)]
+        failures
     }
 
     /// The certificate of the last policy certified, once certification has begun.

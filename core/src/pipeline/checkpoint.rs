@@ -75,6 +75,10 @@ struct State {
     finishing: bool,
     #[serde(default)]
     excluded: BTreeSet<[u32; crate::pong::OBS_DIM]>,
+    #[serde(default)]
+    certificate_probes: Vec<[f32; 4]>,
+    #[serde(default)]
+    refits_left: usize,
     report: PipelineReport,
 }
 
@@ -114,6 +118,8 @@ impl Learner {
             undiagnosed: self.undiagnosed.clone(),
             finishing: self.finishing,
             excluded: self.excluded.clone(),
+            certificate_probes: self.certificate_probes.clone(),
+            refits_left: self.refits_left,
             report: self.report.clone(),
         };
         serde_json::to_vec(&state).unwrap_or_default()
@@ -180,6 +186,8 @@ impl Learner {
             finishing: s.finishing,
             certification: None,
             best_certified: None,
+            certificate_probes: s.certificate_probes,
+            refits_left: s.refits_left,
             producer: "/learner".into(),
             failures_published: s.failures_published,
             requests: SequenceTracker::new(),

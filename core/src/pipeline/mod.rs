@@ -401,6 +401,11 @@ pub struct Learner {
     certification: Option<Stage>,
     /// The best certification so far, with its policy (the run ends with it).
     best_certified: Option<(Policy, Stage, CertificationSummary)>,
+    /// Serves of the last certificate's failing boxes, replayed after each refit
+    /// ([`certification::REFIT_PROBES`] at most).
+    certificate_probes: Vec<[f32; 4]>,
+    /// Refits left before the refit policy is certified again.
+    refits_left: usize,
     /// The producer name of the learner's own messages (failure events of failing serves).
     producer: String,
     /// Failure events of failing serves published so far.
@@ -509,6 +514,8 @@ impl Learner {
             finishing: false,
             certification: None,
             best_certified: None,
+            certificate_probes: Vec::new(),
+            refits_left: 0,
             producer: "/learner".into(),
             failures_published: 0,
             requests: SequenceTracker::new(),
@@ -990,7 +997,16 @@ impl Learner {
         self.missed_serves_at_version = 0;
         self.misses_at_version.clear();
         if !self.report.certifications.is_empty() {
-            // DAgger went on from a certification: its failures are fitted, so certify again.
+            // DAgger went on from a certification: while refits remain, the serves of its
+            // failing boxes that the refit still misses are diagnosed and fitted in turn; once
+            // it misses none of them, or no refit remains, it is certified again.
+            self.refits_left = self.refits_left.saturating_sub(1);
+            if self.refits_left > 0 {
+                let failures = self.certificate_failures();
+                if !failures.is_empty() {
+                    return Ok(vec![Command::PublishPolicy, Command::PublishFailures(failures)]);
+                }
+            }
             return self.enter_verification(StopReason::CertificateFailures);
         }
         let full = self.dataset.len() >= self.config.dagger.max_labels;

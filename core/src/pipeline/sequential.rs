@@ -4,9 +4,10 @@
 //! learner's region with the same budget, and the independent checker. Set beside a launch with
 //! the same parameters, it shows what running the pipeline as processes over DDS costs.
 //!
-//! A certification with failing boxes sends DAgger on as in the learner: their missed serves
-//! (the largest boxes' first, a DAgger iteration's worth) are diagnosed and fitted, the refit
-//! validated, verified and certified again, up to the certification rounds. It is not the
+//! A certification with failing boxes sends DAgger on as in the learner: their serves that
+//! the policy misses (a DAgger iteration's worth at a time, spread over the boxes) are
+//! diagnosed and fitted until a refit misses none of them or the refits run out, and the
+//! refit is verified and certified again, up to the certification rounds. It is not the
 //! learner's state machine: DAgger and repair run as `fmrl train dagger` and `fmrl repair` do,
 //! so iteration counts may differ from a launch's; each phase reports what it did, so the two
 //! can be compared item by item.
@@ -15,11 +16,14 @@ use std::time::Instant;
 
 use serde::Serialize;
 
+use super::certification::REFIT_PROBES;
 use super::PipelineConfig;
 use crate::certify::cert::{policy_id, Certificate, Counts, Fractions};
 use crate::certify::check::{check, Checked};
 use crate::certify::prove::Subject;
-use crate::certify::search::{certify_region, missed_serves, sort_leaves, SearchOptions};
+use crate::certify::search::{
+    certify_region, failing_probes, missed_serves, sort_leaves, still_missed, SearchOptions,
+};
 use crate::certify::serve_failure;
 use crate::dagger::{self, StopReason};
 use crate::dataset::LabelSource;
@@ -71,7 +75,8 @@ pub struct SequentialRun {
     pub wall_seconds: f64,
     /// REINFORCE ticks.
     pub reinforce_steps: u64,
-    /// DAgger iterations run (one more after each certification that sent DAgger on).
+    /// DAgger iterations run (up to the certification's refits more after each certification
+    /// that sent DAgger on).
     pub dagger_iterations: usize,
     /// Why DAgger's first run stopped.
     pub dagger_stop: StopReason,
@@ -149,27 +154,36 @@ pub fn run(
         let cert = Certificate::new(policy_id(&policy), pong, &region, &options, &result);
         timed("certify", started);
         certifications += 1;
-        let missed = missed_serves(&result.leaves);
-        if missed.is_empty() || certifications >= certify.rounds {
+        if missed_serves(&result.leaves).is_empty() || certifications >= certify.rounds {
             break Some(cert);
         }
-        // As the learner does: the failing boxes' serves are diagnosed and fitted in one
-        // DAgger iteration, the refit validated, then verified and certified again.
+        // As the learner does: the failing boxes' serves are diagnosed and fitted, a DAgger
+        // iteration's worth at a time, while the refit still misses some of them and refits
+        // remain; the refit is then verified and certified again.
         let started = Instant::now();
-        for (id, serve) in missed.iter().take(config.dagger.failures_per_iteration).enumerate() {
-            let Some(t) = serve_failure(pong, &policy, serve, id as u64, &mut scratch) else {
-                continue;
-            };
-            let d = diagnoser
-                .diagnose(&policy, &t, LabelSource::Rollout)
-                .map_err(repair::RepairError::from)?;
-            dataset.aggregate(&d.labels, config.dagger.max_labels);
+        let probes = failing_probes(&result.leaves, REFIT_PROBES);
+        for _ in 0..certify.refits {
+            let limit = config.dagger.failures_per_iteration;
+            let missed = still_missed(pong, &policy, &probes, limit);
+            if missed.is_empty() {
+                break;
+            }
+            for (id, serve) in missed.iter().enumerate() {
+                let Some(t) = serve_failure(pong, &policy, serve, id as u64, &mut scratch) else {
+                    continue;
+                };
+                let d = diagnoser
+                    .diagnose(&policy, &t, LabelSource::Rollout)
+                    .map_err(repair::RepairError::from)?;
+                dataset.aggregate(&d.labels, config.dagger.max_labels);
+            }
+            let version = policy.version;
+            policy = dagger::fit(policy, &dataset, &config.dagger.fit, &mut rng);
+            policy.version = version + 1;
+            dagger::validate(&training, &config.dagger, &policy)
+                .map_err(dagger::DaggerError::from)?;
+            dagger_iterations += 1;
         }
-        let version = policy.version;
-        policy = dagger::fit(policy, &dataset, &config.dagger.fit, &mut rng);
-        policy.version = version + 1;
-        dagger::validate(&training, &config.dagger, &policy).map_err(dagger::DaggerError::from)?;
-        dagger_iterations += 1;
         timed("dagger", started);
     };
     let (mut counts, mut fractions, mut checker) = (None, None, None);
@@ -207,8 +221,8 @@ mod tests {
     use crate::verify::repair::RepairConfig;
 
     /// A short run of every phase, in order: a barely trained policy fails somewhere in the
-    /// region, so its certification sends DAgger on once, and the second certificate (the
-    /// last of two rounds) is decided into boxes the checker accepts.
+    /// region, so its certification sends DAgger on once (for its refits), and the second
+    /// certificate (the last of two rounds) is decided into boxes the checker accepts.
     #[test]
     fn every_phase_runs_in_order_and_a_failing_certificate_sends_dagger_on() {
         let pong = PongConfig::default();
@@ -228,6 +242,7 @@ mod tests {
                 budget_seconds: 1.0,
                 region: Some(band),
                 rounds: 2,
+                refits: 2,
                 ..Default::default()
             },
             certify_only: false,
@@ -238,7 +253,9 @@ mod tests {
         let names: Vec<&str> = run.phases.iter().map(|p| p.phase).collect();
         let once = ["reinforce", "dagger", "verify", "certify"];
         assert_eq!(names, [&once[..], &once[1..], &["check"]].concat(), "{run:?}");
-        assert_eq!((run.certifications, run.dagger_iterations), (2, 2));
+        // DAgger's one iteration, then both refits: a barely trained policy refitted once still
+        // misses serves of its failing boxes.
+        assert_eq!((run.certifications, run.dagger_iterations), (2, 1 + 2));
         let sum: f64 = run.phases.iter().map(|p| p.seconds).sum();
         assert_eq!(run.wall_seconds, sum);
         assert!(run.reinforce_steps >= 20_000);

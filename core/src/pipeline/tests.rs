@@ -691,8 +691,14 @@ fn a_failing_box_of_the_certificate_is_diagnosed_and_dagger_goes_on() {
     use std::time::{Duration, Instant};
 
     let mut config = dagger_only();
-    config.certification =
-        CertificationConfig { budget_seconds: 1.0, tasks: 2, rounds: 2, ..Default::default() };
+    // One refit: the refit goes to verification whatever it misses.
+    config.certification = CertificationConfig {
+        budget_seconds: 1.0,
+        tasks: 2,
+        rounds: 2,
+        refits: 1,
+        ..Default::default()
+    };
     // Two failing boxes, one failure an iteration: the larger box's serve goes to diagnosis.
     config.dagger.failures_per_iteration = 1;
     let mut learner = into_verification(config);
@@ -782,6 +788,96 @@ fn a_failing_box_of_the_certificate_is_diagnosed_and_dagger_goes_on() {
     assert_eq!(report.certified_version, Some(version));
     let cert = learner.certificate(Instant::now()).expect("the first policy's certificate");
     assert_eq!(cert.header.counts.failing, 2);
+    assert_eq!(learner.report().failures_seen, learner.report().dagger_totals.failures);
+}
+
+/// After a certification with failing boxes, DAgger refits while the refit still misses serves
+/// of those boxes: each refit's misses among them are published as failures of the refit's
+/// version (missed, and each one of the box's replayed serves), and after the last refit the
+/// policy goes to verification. A barely trained policy fitted on a few labels still misses
+/// serves of half the serve space, so every refit is used.
+#[test]
+fn a_refit_that_still_misses_the_failing_boxes_serves_has_them_diagnosed_again() {
+    use crate::certify::pool::TaskResult;
+    use crate::certify::prove::{find_miss, Subject};
+    use crate::certify::search::{failing_probes, Leaf, SearchStats, Status};
+    use crate::certify::serve_state;
+    use certification::REFIT_PROBES;
+    use std::time::{Duration, Instant};
+
+    let mut config = dagger_only();
+    let refits = 3;
+    config.certification = CertificationConfig {
+        budget_seconds: 1.0,
+        tasks: 2,
+        rounds: 2,
+        refits,
+        ..Default::default()
+    };
+    config.dagger.failures_per_iteration = 4;
+    let mut learner = into_verification(config);
+    learner.set_producer("/fmrl/learner");
+    close_verification(&mut learner, 0);
+    let pong = PongConfig::default();
+    let version = learner.policy().version;
+    let t0 = Instant::now();
+    let [Command::SendTask(a)] =
+        &learner.on_certification_request(&MessageKey::new("/v", 0), version, t0).unwrap()[..]
+    else {
+        panic!("one task")
+    };
+    let failing = a.task.serves;
+    let subject = Subject::policy(learner.policy().clone());
+    let missed = find_miss(&pong, &subject, &failing, &mut 0).expect("a random policy misses");
+    let leaves = vec![Leaf {
+        serves: failing,
+        status: Status::Failing,
+        missed: Some(missed),
+        proof: None,
+        depth: 1,
+    }];
+    let replayed: Vec<PongState> =
+        failing_probes(&leaves, REFIT_PROBES).iter().map(|s| serve_state(&pong, s)).collect();
+    let result = TaskResult { id: a.task.id, version, leaves };
+    let stats = SearchStats::default();
+    learner.on_certification_result(&MessageKey::new("/v", 1), result, &stats, t0).unwrap();
+    let iterations_before = learner.report().iterations.len();
+    let mut commands = learner.on_clock(t0 + Duration::from_secs(60));
+    let mut diagnoser = Diagnoser::new(pong.clone(), DiagnosisConfig::default()).unwrap();
+    let mut answers = 0;
+    let mut fits = 0;
+    loop {
+        let failures = match &commands[..] {
+            [Command::PublishFailures(f)] if fits == 0 => f.clone(),
+            [Command::PublishPolicy, Command::PublishFailures(f)] if fits > 0 => f.clone(),
+            [Command::PublishPolicy, Command::PublishDataset] => break,
+            other => panic!("after {fits} refits: {other:?}"),
+        };
+        assert!((1..=4).contains(&failures.len()), "{}", failures.len());
+        for (key, t) in &failures {
+            assert_eq!(key.producer, "/fmrl/learner");
+            assert_eq!(t.policy_version, learner.policy().version);
+            assert_eq!(t.replay(&pong).unwrap().outcome, Outcome::Missed);
+            assert!(replayed.contains(&t.initial_state), "a serve of the failing box");
+            let d = diagnoser.diagnose(learner.policy(), t, LabelSource::Rollout).unwrap();
+            let answer = DiagnosisAnswer {
+                failure: key.clone(),
+                policy_version: t.policy_version,
+                source: LabelSource::Rollout,
+                labels: d.labels,
+                sim_steps: 0,
+                smt_checks: 0,
+            };
+            answers += 1;
+            commands = learner.on_diagnosis(&MessageKey::new("/d", answers), answer).unwrap();
+        }
+        fits += 1;
+        assert!(fits <= refits, "at most {refits} refits");
+    }
+    assert_eq!(fits, refits);
+    assert_eq!(learner.phase(), Phase::Verify);
+    assert_eq!(learner.report().dagger_stop, Some(StopReason::CertificateFailures));
+    assert_eq!(learner.report().iterations.len() - iterations_before, refits);
     assert_eq!(learner.report().failures_seen, learner.report().dagger_totals.failures);
 }
 

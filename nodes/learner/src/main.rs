@@ -108,6 +108,13 @@ fn params() -> Vec<Param> {
             live: false,
         },
         Param {
+            name: "certify_refits",
+            default: ParamValue::Integer(c.refits as i64),
+            description: "DAgger refits after a certification with failing boxes, at most: each diagnoses and fits the boxes' serves the last refit still misses",
+            check: Check::Positive,
+            live: false,
+        },
+        Param {
             name: "certify_region",
             default: ParamValue::DoubleArray(Vec::new()),
             description: "the box of the serve space to certify, lowest then highest x0, vx, vy, p0 (empty: all of it; only all of it can end training as covered)",
@@ -197,6 +204,7 @@ fn config_of(s: &Started) -> anyhow::Result<PipelineConfig> {
             tasks: count("certify_tasks")?,
             task_seconds: s.double("certify_task_s")?,
             rounds: count("certify_rounds")?,
+            refits: count("certify_refits")?,
             region: certify_region(s)?,
             ..CertificationConfig::default()
         },
