@@ -442,6 +442,9 @@ impl Learner {
         // still misses serves of these boxes.
         self.certificate_probes = failing_probes(stage.leaves(), REFIT_PROBES);
         self.refits_left = self.config.certification.refits;
+        // The certified version misses serves: it is no longer a candidate to hand on, however
+        // it validated, or the next certification would be spent on it again.
+        self.best = None;
         self.phase = Phase::Dagger;
         vec![Command::PublishFailures(self.certificate_failures())]
     }

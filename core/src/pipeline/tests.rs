@@ -827,7 +827,8 @@ fn a_refit_that_still_misses_the_failing_boxes_serves_has_them_diagnosed_again()
         panic!("one task")
     };
     let failing = a.task.serves;
-    let subject = Subject::policy(learner.policy().clone());
+    let certified = learner.policy().clone();
+    let subject = Subject::policy(certified.clone());
     let missed = find_miss(&pong, &subject, &failing, &mut 0).expect("a random policy misses");
     let leaves = vec![Leaf {
         serves: failing,
@@ -876,6 +877,8 @@ fn a_refit_that_still_misses_the_failing_boxes_serves_has_them_diagnosed_again()
     }
     assert_eq!(fits, refits);
     assert_eq!(learner.phase(), Phase::Verify);
+    // A refit goes on, not the certified version, whatever they validated.
+    assert_ne!(learner.policy().net, certified.net);
     assert_eq!(learner.report().dagger_stop, Some(StopReason::CertificateFailures));
     assert_eq!(learner.report().iterations.len() - iterations_before, refits);
     assert_eq!(learner.report().failures_seen, learner.report().dagger_totals.failures);
