@@ -142,6 +142,16 @@ fn the_quick_bench_measures_every_section_but_the_pipeline() {
         assert!((parts - 1.0).abs() < 1e-9, "decided and open make the whole: {run}");
         assert!(run["bound_passes_per_s"].as_f64().unwrap() > 0.0, "{run}");
     }
+    // When all of S first had at most 1e-6 undecided: within the budget, and what it leaves
+    // open at the end is no more; a run that finished within the budget got there.
+    let whole = &cert["whole"];
+    match cert["whole_open_target_seconds"].as_f64() {
+        Some(at) => {
+            assert!(at < cert["whole_limit_seconds"].as_f64().unwrap(), "{cert}");
+            assert!(whole["open_fraction"].as_f64().unwrap() <= 1e-6, "{cert}");
+        }
+        None => assert!(whole["timed_out"].as_bool().unwrap(), "{cert}"),
+    }
 
     // In process on one thread and on every thread, then one certify-only launch of two
     // verifier processes; speed-ups are over the first.

@@ -5,7 +5,9 @@
 //! decides.
 
 use fmrl_core::certify::prove::Subject;
-use fmrl_core::certify::search::{certify, certify_region, SearchOptions, SearchResult, Status};
+use fmrl_core::certify::search::{
+    certify, certify_region, Progress, SearchOptions, SearchResult, Status,
+};
 use fmrl_core::certify::ServeBox;
 use fmrl_core::policy::Policy;
 use fmrl_core::pong::PongConfig;
@@ -19,6 +21,9 @@ pub const REGION: ServeBox =
 /// The budget of the run over all of `S`: the target's own (all of `S` decided within 10
 /// minutes), so that the run measures the target rather than a fraction of it.
 pub const WHOLE_LIMIT_SECONDS: f64 = 600.0;
+
+/// The open fraction of `S` the target allows.
+pub const WHOLE_OPEN_TARGET: f64 = 1e-6;
 
 /// One timed run.
 #[derive(Serialize)]
@@ -61,6 +66,10 @@ pub struct Certify {
     pub whole: CertRun,
     /// That run's budget.
     pub whole_limit_seconds: f64,
+    /// Seconds into that run when at most [`WHOLE_OPEN_TARGET`] of `S` was left undecided
+    /// (an undecided box ends failing or open, so the open fraction was at most that then);
+    /// `None` if not within the budget.
+    pub whole_open_target_seconds: Option<f64>,
 }
 
 /// One run's figures, its fractions of `region`.
@@ -141,7 +150,17 @@ pub fn run(
         time_limit_seconds: Some(whole_limit_seconds),
         ..SearchOptions::default()
     };
-    let r = certify(&config, &Subject::policy(whole_policy.clone()), &options, &|_| {});
+    // Only progress before the deadline counts: past it, what is left is labelled open.
+    let started = std::time::Instant::now();
+    let reached = std::sync::Mutex::new(None);
+    let watch = |p: Progress| {
+        let at = started.elapsed().as_secs_f64();
+        if at < whole_limit_seconds && 1.0 - p.decided <= WHOLE_OPEN_TARGET {
+            reached.lock().unwrap_or_else(|e| e.into_inner()).get_or_insert(at);
+        }
+    };
+    let r = certify(&config, &Subject::policy(whole_policy.clone()), &options, &watch);
+    let whole_open_target_seconds = reached.into_inner().unwrap_or_else(|e| e.into_inner());
     let space = fmrl_core::certify::ServeSpace::of(&config).bounds;
     let whole = summarise(whole_name.to_string(), &options, &space, &r);
     Ok(Certify {
@@ -150,5 +169,6 @@ pub fn run(
         region_limit_seconds: limit,
         whole,
         whole_limit_seconds,
+        whole_open_target_seconds,
     })
 }

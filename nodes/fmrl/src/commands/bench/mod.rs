@@ -255,14 +255,18 @@ fn targets(r: &Report) -> Vec<Target> {
             what: format!("certification of all of the serve space, {}", c.whole.subject),
             goal: "open fraction at most 1e-6 within 10 minutes on 2 cores",
             measured: format!(
-                "{:.3e} of S decided in {:.0} s ({:.3e} certified, {:.3e} failing){}",
+                "{}; {:.3e} of S decided in {:.0} s ({:.3e} certified, {:.3e} failing){}",
+                match c.whole_open_target_seconds {
+                    Some(at) => format!("at most 1e-6 of S undecided after {at:.0} s"),
+                    None => "more than 1e-6 of S undecided throughout".into(),
+                },
                 w.decided_fraction,
                 w.seconds,
                 w.certified_fraction,
                 w.failing_fraction,
                 if w.timed_out { ", stopped by the time limit" } else { "" }
             ),
-            met: w.open_fraction <= 1e-6 && w.seconds <= certify::WHOLE_LIMIT_SECONDS,
+            met: c.whole_open_target_seconds.is_some(),
         });
     }
     t
