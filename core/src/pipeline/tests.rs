@@ -679,6 +679,34 @@ fn certification_hands_out_the_serve_space_and_ends_with_a_checked_certificate()
     assert_eq!((checked.failing, checked.boxes), (summary.counts.failing, summary.counts.total()));
 }
 
+/// A learner in its certification after DAgger and verification (two tasks, two rounds,
+/// `refits` refits, `failures` failures an iteration), with the task it hands the first
+/// verifier that asks and when it was asked.
+fn certifying(
+    refits: usize,
+    failures: usize,
+) -> (Learner, certification::Assignment, std::time::Instant) {
+    let mut config = dagger_only();
+    config.certification = CertificationConfig {
+        budget_seconds: 1.0,
+        tasks: 2,
+        rounds: 2,
+        refits,
+        ..Default::default()
+    };
+    config.dagger.failures_per_iteration = failures;
+    let mut learner = into_verification(config);
+    learner.set_producer("/fmrl/learner");
+    close_verification(&mut learner, 0);
+    let version = learner.policy().version;
+    let t0 = std::time::Instant::now();
+    let commands = learner.on_certification_request(&MessageKey::new("/v", 0), version, t0);
+    let commands = commands.unwrap();
+    let [Command::SendTask(a)] = &commands[..] else { panic!("one task: {commands:?}") };
+    let a = a.clone();
+    (learner, a, t0)
+}
+
 /// A certification that finds a failing box sends the learner back to DAgger: the box's missed
 /// serve is published as a failure of the certified version (under the learner's own name,
 /// which it ignores when the event comes back), its diagnosis joins D, and the iteration waits
@@ -690,28 +718,11 @@ fn a_failing_box_of_the_certificate_is_diagnosed_and_dagger_goes_on() {
     use crate::certify::search::{Leaf, SearchStats, Status};
     use std::time::{Duration, Instant};
 
-    let mut config = dagger_only();
-    // One refit: the refit goes to verification whatever it misses.
-    config.certification = CertificationConfig {
-        budget_seconds: 1.0,
-        tasks: 2,
-        rounds: 2,
-        refits: 1,
-        ..Default::default()
-    };
-    // Two failing boxes, one failure an iteration: the larger box's serve goes to diagnosis.
-    config.dagger.failures_per_iteration = 1;
-    let mut learner = into_verification(config);
-    learner.set_producer("/fmrl/learner");
-    close_verification(&mut learner, 0);
+    // One refit: the refit goes to verification whatever it misses. Two failing boxes, one
+    // failure an iteration: the larger box's serve goes to diagnosis.
+    let (mut learner, a, t0) = certifying(1, 1);
     let pong = PongConfig::default();
     let version = learner.policy().version;
-    let t0 = Instant::now();
-    let key = MessageKey::new("/v", 0);
-    let [Command::SendTask(a)] = &learner.on_certification_request(&key, version, t0).unwrap()[..]
-    else {
-        panic!("one task")
-    };
     let (failing, rest) = a.task.serves.split(0).unwrap();
     let (smaller, open) = rest.split(0).unwrap();
     let subject = Subject::policy(learner.policy().clone());
@@ -803,29 +814,12 @@ fn a_refit_that_still_misses_the_failing_boxes_serves_has_them_diagnosed_again()
     use crate::certify::search::{failing_probes, Leaf, SearchStats, Status};
     use crate::certify::serve_state;
     use certification::REFIT_PROBES;
-    use std::time::{Duration, Instant};
+    use std::time::Duration;
 
-    let mut config = dagger_only();
     let refits = 3;
-    config.certification = CertificationConfig {
-        budget_seconds: 1.0,
-        tasks: 2,
-        rounds: 2,
-        refits,
-        ..Default::default()
-    };
-    config.dagger.failures_per_iteration = 4;
-    let mut learner = into_verification(config);
-    learner.set_producer("/fmrl/learner");
-    close_verification(&mut learner, 0);
+    let (mut learner, a, t0) = certifying(refits, 4);
     let pong = PongConfig::default();
     let version = learner.policy().version;
-    let t0 = Instant::now();
-    let [Command::SendTask(a)] =
-        &learner.on_certification_request(&MessageKey::new("/v", 0), version, t0).unwrap()[..]
-    else {
-        panic!("one task")
-    };
     let failing = a.task.serves;
     let certified = learner.policy().clone();
     let subject = Subject::policy(certified.clone());
