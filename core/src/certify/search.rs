@@ -332,9 +332,14 @@ fn unfinished(serves: ServeBox, depth: u32, missed: Option<[f32; 4]>) -> Leaf {
 /// The missed serves of the failing leaves, the largest box's first (a poor policy fails in
 /// thousands of boxes: the widest failing regions are diagnosed first).
 pub fn missed_serves(leaves: &[Leaf]) -> Vec<[f32; 4]> {
+    failing_largest_first(leaves).iter().filter_map(|l| l.missed).collect()
+}
+
+/// The failing leaves, the largest box's first.
+fn failing_largest_first(leaves: &[Leaf]) -> Vec<&Leaf> {
     let mut failing: Vec<&Leaf> = leaves.iter().filter(|l| l.status == Status::Failing).collect();
     failing.sort_by(|a, b| b.serves.volume().total_cmp(&a.serves.volume()));
-    failing.iter().filter_map(|l| l.missed).collect()
+    failing
 }
 
 /// Serves of the failing leaves to play again after a refit, at most `limit`: round by round,
@@ -342,8 +347,7 @@ pub fn missed_serves(leaves: &[Leaf]) -> Vec<[f32; 4]> {
 /// its [`probes`] in turn. The first few serves a refit still misses then spread over the
 /// failing boxes instead of crowding into the largest.
 pub fn failing_probes(leaves: &[Leaf], limit: usize) -> Vec<[f32; 4]> {
-    let mut failing: Vec<&Leaf> = leaves.iter().filter(|l| l.status == Status::Failing).collect();
-    failing.sort_by(|a, b| b.serves.volume().total_cmp(&a.serves.volume()));
+    let failing = failing_largest_first(leaves);
     let mut out: Vec<[f32; 4]> = failing.iter().filter_map(|l| l.missed).take(limit).collect();
     if out.len() == limit {
         return out;

@@ -410,7 +410,6 @@ impl Learner {
     fn close_certification_if_done(&mut self, now: Instant) -> Vec<Command> {
         let Some(stage) = &self.certification else { return Vec::new() };
         let summary = stage.summary(&self.pong, now);
-        let missed = stage.missed_serves();
         let finished = stage.finished();
         if let Some(last) = self.report.certifications.last_mut() {
             *last = summary.clone();
@@ -423,7 +422,7 @@ impl Learner {
         }
         let made = self.report.certifications.len();
         let last = made >= self.config.certification.rounds || self.config.certify_only;
-        if summary.covers || missed.is_empty() || last {
+        if summary.covers || stage.missed_serves().is_empty() || last {
             // The run ends with the best certified policy: a later one that certified worse
             // does not replace it.
             if let Some((policy, stage, _)) = self.best_certified.take() {

@@ -162,8 +162,8 @@ pub fn run(
         // remain; the refit is then verified and certified again.
         let started = Instant::now();
         let probes = failing_probes(&result.leaves, REFIT_PROBES);
+        let limit = config.dagger.failures_per_iteration;
         for _ in 0..certify.refits {
-            let limit = config.dagger.failures_per_iteration;
             let missed = still_missed(pong, &policy, &probes, limit);
             if missed.is_empty() {
                 break;
